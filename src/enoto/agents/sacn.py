@@ -1,0 +1,378 @@
+"""SAC-N and CQL-N: soft actor-critic with an N-member critic ensemble, and its conservative
+offline variant (SPEC §1). One code path: CQL-N is SAC-N with ``conservative_weight`` β > 0.
+
+Critic target, with a' ~ π(·|s'):
+    y = r + γ (1 − d) (T({Q̄_i(s', a')}_i) − α log π(a'|s'))
+Critic loss:
+    Σ_i mean_batch w · (Q_i(s, a) − y)²  +  β Σ_i mean_batch[ logsumexp_k {…} − Q_i(s, a) ]
+where T is a target rule (``enoto.targets``), w the SUNRISE weight (``enoto.exploration``;
+w = 1 without SUNRISE) and the second term is CQL's conservative penalty (only when β > 0).
+Actor loss: mean_batch[α log π(a|s) − min_i Q_i(s, a)], a ~ π(·|s) reparameterised.
+Temperature loss: α · mean_batch[−log π(a|s) − H̄], target entropy H̄ = −|A|.
+
+Departures from the reference code (E2O, a d3rlpy 1.x fork), each deliberate:
+- The CQL Lagrange multiplier is not represented at all: the reference code keeps it fixed
+  (learning rate 0, value 1), so the penalty is multiplied by the constant β.
+- ``sunrise_weighting="sample"`` (SUNRISE as the paper describes it) is the default online;
+  the reference code's one-scalar-per-batch weight is ``"batch"``.
+- UCB action selection is implemented and used when ``exploration="ucb"``; the released E2O
+  online script never reaches its UCB code path.
+
+The agent is an immutable pytree (:class:`AgentState`); every step is a pure function of the
+state, a batch and a PRNG key, jit-compiled with the frozen config as a static argument.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any, Literal
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax.training.train_state import TrainState
+
+from enoto import exploration, targets
+from enoto.networks import EnsembleCritic, TanhGaussianActor, Temperature, deterministic_action, tanh_gaussian_sample
+
+Batch = dict[str, jax.Array]
+"""Keys ``observations`` (B, obs), ``actions`` (B, act), ``rewards`` (B,),
+``next_observations`` (B, obs), ``terminals`` (B,) with 1.0 for true terminations."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SACNConfig:
+    """Hyperparameters of SAC-N / CQL-N. Defaults are the paper's (SPEC §4)."""
+
+    num_critics: int = 10
+    """N, the number of Q-networks in the ensemble."""
+    hidden_dims: tuple[int, ...] = (256, 256, 256)
+    """Hidden layer widths of the actor and of every critic."""
+    actor_lr: float = 3e-5
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the critics."""
+    temperature_lr: float = 1e-4
+    """Adam learning rate of log α."""
+    discount: float = 0.99
+    """γ."""
+    tau: float = 0.005
+    """Soft target update rate: Q̄ ← τ Q + (1 − τ) Q̄ after every update."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    initial_temperature: float = 1.0
+    """α at initialisation."""
+    target_entropy: float | None = None
+    """H̄ of the temperature loss; None means −|A|."""
+    target_rule: Literal["min", "mean", "rem", "random_min_pair", "weighted_min_pair"] = "min"
+    """Ensemble target rule T of the Bellman target (SPEC §2)."""
+    actor_q_reduction: Literal["min", "mean"] = "min"
+    """How the actor loss reduces the ensemble: min (reference code) or mean (REDQ, RLPD)."""
+    conservative_weight: float = 0.0
+    """CQL's β. 0 gives SAC-N; the paper's CQL-N uses 5."""
+    cql_num_samples: int = 10
+    """n, the action samples per kind (uniform, π(·|s), π(·|s')) in CQL's logsumexp."""
+    sunrise_weighting: Literal["none", "sample", "batch"] = "none"
+    """SUNRISE weighted Bellman backup: per transition, one scalar per batch, or off."""
+    sunrise_temperature: float = 10.0
+    """T_w of the SUNRISE weight (reference code 10; SUNRISE's own code 20)."""
+    exploration: Literal["none", "ucb"] = "none"
+    """Action selection while collecting data: sample from π, or SUNRISE's UCB over candidates."""
+    ucb_lambda: float = 10.0
+    """λ of the UCB score mean + λ·std (reference code 10; SUNRISE's default 0)."""
+    ucb_num_candidates: int | None = None
+    """K candidate actions drawn from π for UCB; None means K = num_critics (reference code)."""
+    compute_dtype: Literal["float32", "bfloat16"] = "float32"
+    """Dtype of the matrix multiplies. bfloat16 is faster on CPUs with AMX and on GPUs;
+    parameters, losses and optimiser states stay float32."""
+
+    def validate(self) -> None:
+        """Raise ValueError naming the field when a setting cannot work."""
+        if self.num_critics < 1:
+            raise ValueError(f"num_critics must be at least 1, got {self.num_critics}")
+        if self.target_rule not in targets.TARGET_RULES:
+            raise ValueError(f"target_rule {self.target_rule!r}: expected one of {sorted(targets.TARGET_RULES)}")
+        if self.target_rule in targets.NEEDS_PAIRS and self.num_critics < 2:
+            raise ValueError(f"target_rule {self.target_rule!r} needs num_critics >= 2, got {self.num_critics}")
+        if self.sunrise_weighting not in exploration.SUNRISE_WEIGHTINGS:
+            raise ValueError(f"sunrise_weighting {self.sunrise_weighting!r}: expected one of {exploration.SUNRISE_WEIGHTINGS}")
+        if self.exploration not in ("none", "ucb"):
+            raise ValueError(f"exploration {self.exploration!r}: expected 'none' or 'ucb'")
+        if self.actor_q_reduction not in ("min", "mean"):
+            raise ValueError(f"actor_q_reduction {self.actor_q_reduction!r}: expected 'min' or 'mean'")
+        if self.compute_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"compute_dtype {self.compute_dtype!r}: expected 'float32' or 'bfloat16'")
+        if not 0 < self.tau <= 1 or not 0 <= self.discount <= 1 or self.batch_size < 1:
+            raise ValueError("tau must be in (0, 1], discount in [0, 1] and batch_size >= 1")
+
+    @property
+    def dtype(self):
+        return jnp.bfloat16 if self.compute_dtype == "bfloat16" else jnp.float32
+
+
+class AgentState(flax.struct.PyTreeNode):
+    """Everything an update changes: networks, optimiser states, target critics, step count."""
+
+    actor: TrainState
+    critic: TrainState
+    target_critic_params: Any
+    temperature: TrainState
+    step: jax.Array
+    observation_dim: int = flax.struct.field(pytree_node=False, default=0)
+    action_dim: int = flax.struct.field(pytree_node=False, default=0)
+
+
+def networks(config: SACNConfig, action_dim: int) -> tuple[TanhGaussianActor, EnsembleCritic, Temperature]:
+    actor = TanhGaussianActor(action_dim, config.hidden_dims, config.dtype)
+    critic = EnsembleCritic(config.num_critics, config.hidden_dims, config.dtype)
+    return actor, critic, Temperature(config.initial_temperature)
+
+
+def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: SACNConfig) -> AgentState:
+    """Fresh networks and optimisers; target critics start equal to the critics."""
+    config.validate()
+    actor, critic, temperature = networks(config, action_dim)
+    k_actor, k_critic, k_temp = jax.random.split(key, 3)
+    obs = jnp.zeros((1, observation_dim), jnp.float32)
+    act = jnp.zeros((1, action_dim), jnp.float32)
+    actor_params = actor.init(k_actor, obs)
+    critic_params = critic.init(k_critic, obs, act)
+    temp_params = temperature.init(k_temp)
+    return AgentState(
+        actor=TrainState.create(apply_fn=actor.apply, params=actor_params, tx=optax.adam(config.actor_lr)),
+        critic=TrainState.create(apply_fn=critic.apply, params=critic_params, tx=optax.adam(config.critic_lr)),
+        target_critic_params=critic_params,
+        temperature=TrainState.create(apply_fn=temperature.apply, params=temp_params, tx=optax.adam(config.temperature_lr)),
+        step=jnp.zeros((), jnp.int32),
+        observation_dim=observation_dim,
+        action_dim=action_dim,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Losses: module-level pure functions with explicit arguments.
+
+
+def td_loss(q_pred: jax.Array, target: jax.Array, weights: jax.Array) -> jax.Array:
+    """Σ_i mean_b w_b (Q_i(s_b, a_b) − y_b)². q_pred: (N, B); target, weights: (B,) -> ()."""
+    return jnp.sum(jnp.mean(weights[None, :] * (q_pred - target[None, :]) ** 2, axis=1))
+
+
+def conservative_penalty(
+    q_data: jax.Array,
+    q_uniform: jax.Array,
+    q_policy: jax.Array,
+    logp_policy: jax.Array,
+    q_next_policy: jax.Array,
+    logp_next_policy: jax.Array,
+    action_dim: int,
+) -> jax.Array:
+    """CQL's penalty per member, before the factor β:
+    mean_b[ logsumexp_k {Q(s, u_k) − log 0.5^|A|, Q(s, a_k) − log π(a_k|s), Q(s, a'_k) − log π(a'_k|s')}
+            − Q(s, a) ].
+
+    q_data: (N, B); q_uniform, q_policy, q_next_policy: (N, n, B); logp_*: (n, B),
+    already stop-gradient. Returns (N,).
+    """
+    uniform_log_density = action_dim * math.log(0.5)
+    stacked = jnp.concatenate(
+        [q_uniform - uniform_log_density, q_policy - logp_policy[None], q_next_policy - logp_next_policy[None]], axis=1
+    )  # (N, 3n, B)
+    return jnp.mean(jax.nn.logsumexp(stacked, axis=1) - q_data, axis=1)
+
+
+def actor_loss(q: jax.Array, log_prob: jax.Array, alpha: jax.Array, reduction: str) -> jax.Array:
+    """mean_b[α log π(a|s) − reduce_i Q_i(s, a)]. q: (N, B); log_prob: (B,) -> ()."""
+    q_reduced = jnp.min(q, axis=0) if reduction == "min" else jnp.mean(q, axis=0)
+    return jnp.mean(alpha * log_prob - q_reduced)
+
+
+def temperature_loss(alpha: jax.Array, log_prob: jax.Array, target_entropy: float) -> jax.Array:
+    """α · mean_b[−log π(a|s) − H̄]: α grows while the entropy is below its target."""
+    return alpha * jnp.mean(-jax.lax.stop_gradient(log_prob) - target_entropy)
+
+
+def soft_update(params: Any, target_params: Any, tau: float) -> Any:
+    """Q̄ ← τ Q + (1 − τ) Q̄."""
+    return jax.tree_util.tree_map(lambda p, t: tau * p + (1.0 - tau) * t, params, target_params)
+
+
+def _all_finite(*trees: Any) -> jax.Array:
+    leaves = [jnp.all(jnp.isfinite(x)) for tree in trees for x in jax.tree_util.tree_leaves(tree)]
+    return jnp.all(jnp.stack(leaves))
+
+
+# ---------------------------------------------------------------------------------------------
+# The update.
+
+
+def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) -> tuple[AgentState, dict]:
+    """One gradient step of critics, actor and temperature, then the soft target update."""
+    k_next, k_rule, k_cql, k_actor = jax.random.split(key, 4)
+    obs, actions = batch["observations"], batch["actions"]
+    next_obs = batch["next_observations"]
+    batch_size, action_dim = actions.shape
+    alpha = state.temperature.apply_fn(state.temperature.params)
+    target_entropy = -float(action_dim) if config.target_entropy is None else config.target_entropy
+
+    # Bellman target, with a' ~ π(·|s').
+    next_mean, next_log_std = state.actor.apply_fn(state.actor.params, next_obs)
+    next_actions, next_log_prob = tanh_gaussian_sample(k_next, next_mean, next_log_std)
+    q_next = state.critic.apply_fn(state.target_critic_params, next_obs, next_actions)  # (N, B)
+    target_values = targets.get_target_rule(config.target_rule)(q_next, k_rule) - alpha * next_log_prob  # (B,)
+    y = jax.lax.stop_gradient(batch["rewards"] + config.discount * (1.0 - batch["terminals"]) * target_values)
+    weights = exploration.sunrise_weights(q_next, config.sunrise_temperature, config.sunrise_weighting)  # (B,)
+
+    conservative = config.conservative_weight > 0
+    if conservative:
+        n = config.cql_num_samples
+        k_uniform, k_pi, k_pi_next = jax.random.split(k_cql, 3)
+        uniform = jax.random.uniform(k_uniform, (n, batch_size, action_dim), minval=-1.0, maxval=1.0)
+        mean, log_std = state.actor.apply_fn(state.actor.params, obs)
+        pi_actions, pi_log_prob = tanh_gaussian_sample(k_pi, jnp.broadcast_to(mean, (n, *mean.shape)),
+                                                       jnp.broadcast_to(log_std, (n, *log_std.shape)))
+        pi_next_actions, pi_next_log_prob = tanh_gaussian_sample(
+            k_pi_next, jnp.broadcast_to(next_mean, (n, *next_mean.shape)), jnp.broadcast_to(next_log_std, (n, *next_log_std.shape))
+        )  # (n, B, act), (n, B)
+        sampled = jax.lax.stop_gradient(jnp.concatenate([uniform, pi_actions, pi_next_actions], axis=0))  # (3n, B, act)
+        pi_log_prob, pi_next_log_prob = jax.lax.stop_gradient((pi_log_prob, pi_next_log_prob))
+        # One forward pass over dataset actions and all 3n sampled actions: ((3n + 1) B) rows.
+        all_obs = jnp.broadcast_to(obs, (3 * n + 1, *obs.shape)).reshape(-1, obs.shape[-1])
+        all_actions = jnp.concatenate([actions[None], sampled], axis=0).reshape(-1, action_dim)
+
+    def critic_loss_fn(critic_params):
+        if conservative:
+            q_all = state.critic.apply_fn(critic_params, all_obs, all_actions)  # (N, (3n+1) B)
+            q_all = q_all.reshape(config.num_critics, 3 * n + 1, batch_size)  # (N, 3n+1, B)
+            q_pred = q_all[:, 0]  # (N, B)
+            penalty = conservative_penalty(
+                q_pred, q_all[:, 1 : n + 1], q_all[:, n + 1 : 2 * n + 1], pi_log_prob,
+                q_all[:, 2 * n + 1 :], pi_next_log_prob, action_dim,
+            )  # (N,)
+        else:
+            q_pred = state.critic.apply_fn(critic_params, obs, actions)  # (N, B)
+            penalty = jnp.zeros((config.num_critics,))
+        td = td_loss(q_pred, y, weights)
+        loss = td + config.conservative_weight * jnp.sum(penalty)
+        return loss, (td, jnp.mean(penalty), q_pred)
+
+    (_, (td, penalty, q_pred)), critic_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(state.critic.params)
+    critic = state.critic.apply_gradients(grads=critic_grads)
+
+    # Actor, against the updated critics.
+    def actor_loss_fn(actor_params):
+        mean, log_std = state.actor.apply_fn(actor_params, obs)
+        new_actions, log_prob = tanh_gaussian_sample(k_actor, mean, log_std)
+        q = critic.apply_fn(critic.params, obs, new_actions)  # (N, B)
+        return actor_loss(q, log_prob, alpha, config.actor_q_reduction), log_prob
+
+    (a_loss, log_prob), actor_grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(state.actor.params)
+    actor = state.actor.apply_gradients(grads=actor_grads)
+
+    def temp_loss_fn(temp_params):
+        return temperature_loss(state.temperature.apply_fn(temp_params), log_prob, target_entropy)
+
+    t_loss, temp_grads = jax.value_and_grad(temp_loss_fn)(state.temperature.params)
+    temperature = state.temperature.apply_gradients(grads=temp_grads)
+
+    new_state = AgentState(
+        actor=actor,
+        critic=critic,
+        target_critic_params=soft_update(critic.params, state.target_critic_params, config.tau),
+        temperature=temperature,
+        step=state.step + 1,
+        observation_dim=state.observation_dim,
+        action_dim=state.action_dim,
+    )
+    info = {
+        "critic_loss": td,
+        "conservative_penalty": penalty,
+        "actor_loss": a_loss,
+        "temperature_loss": t_loss,
+        "temperature": alpha,
+        "entropy": -jnp.mean(log_prob),
+        "q_pred": jnp.mean(q_pred),
+        "target_q": jnp.mean(y),
+        "sunrise_weight": jnp.mean(weights),
+        "finite": _all_finite(td, penalty, a_loss, t_loss, critic.params, actor.params, temperature.params),
+    }
+    return new_state, info
+
+
+update_jit = jax.jit(update, static_argnames="config")
+
+
+@functools.partial(jax.jit, static_argnames=("config", "num_steps"))
+def update_many(state: AgentState, data: Batch, key: jax.Array, config: SACNConfig, num_steps: int):
+    """``num_steps`` updates fused in one ``lax.scan``, each on a batch drawn uniformly (with
+    replacement) from the device-resident arrays ``data``. Returns the mean of each metric and
+    whether every step stayed finite."""
+    size = data["rewards"].shape[0]
+
+    def body(state, step_key):
+        k_idx, k_update = jax.random.split(step_key)
+        idx = jax.random.randint(k_idx, (config.batch_size,), 0, size)
+        batch = jax.tree_util.tree_map(lambda x: x[idx], data)
+        return update(state, batch, k_update, config)
+
+    state, infos = jax.lax.scan(body, state, jax.random.split(key, num_steps))
+    info = {k: jnp.mean(v) for k, v in infos.items() if k != "finite"}
+    info["finite"] = jnp.all(infos["finite"])
+    return state, info
+
+
+# ---------------------------------------------------------------------------------------------
+# Acting.
+
+
+@jax.jit
+def eval_action(state: AgentState, observation: jax.Array) -> jax.Array:
+    """Deterministic evaluation action tanh(μ(s)); observation (obs,) or (B, obs)."""
+    mean, _ = state.actor.apply_fn(state.actor.params, observation)
+    return deterministic_action(mean)
+
+
+@jax.jit
+def sample_action(state: AgentState, observation: jax.Array, key: jax.Array) -> jax.Array:
+    """a ~ π(·|s)."""
+    mean, log_std = state.actor.apply_fn(state.actor.params, observation)
+    return tanh_gaussian_sample(key, mean, log_std)[0]
+
+
+@functools.partial(jax.jit, static_argnames=("num_candidates", "ucb_lambda"))
+def ucb_action(state: AgentState, observation: jax.Array, key: jax.Array, num_candidates: int, ucb_lambda: float):
+    """SUNRISE's UCB: draw K candidates from π(·|s), act with argmax of mean + λ·std over members.
+
+    observation: (obs,) -> (act,).
+    """
+    mean, log_std = state.actor.apply_fn(state.actor.params, observation)
+    shape = (num_candidates, mean.shape[-1])
+    candidates, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, shape), jnp.broadcast_to(log_std, shape))  # (K, act)
+    obs = jnp.broadcast_to(observation, (num_candidates, observation.shape[-1]))
+    q = state.critic.apply_fn(state.critic.params, obs, candidates)  # (N, K)
+    return exploration.ucb_select(candidates, q, ucb_lambda)
+
+
+def explore_action(state: AgentState, observation: np.ndarray, key: jax.Array, config: SACNConfig) -> np.ndarray:
+    """The data-collecting action the config asks for (``exploration``)."""
+    obs = jnp.asarray(observation, jnp.float32)
+    if config.exploration == "ucb":
+        k = config.ucb_num_candidates or config.num_critics
+        return np.asarray(ucb_action(state, obs, key, k, float(config.ucb_lambda)))
+    return np.asarray(sample_action(state, obs, key))
+
+
+@jax.jit
+def diagnostics(state: AgentState, batch: Batch) -> dict:
+    """Paper Fig. 1b/1c quantities on a batch of dataset transitions: mean Q(s, a_data),
+    ensemble standard deviation, and the mean L2 distance between π's deterministic action
+    and the dataset action."""
+    obs, actions = batch["observations"], batch["actions"]
+    q = state.critic.apply_fn(state.critic.params, obs, actions)  # (N, B)
+    mean, _ = state.actor.apply_fn(state.actor.params, obs)
+    distance = jnp.linalg.norm(deterministic_action(mean) - actions, axis=-1)  # (B,)
+    return {"dataset_q": jnp.mean(q), "q_std": jnp.mean(jnp.std(q, axis=0)), "action_distance": jnp.mean(distance)}

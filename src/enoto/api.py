@@ -1,0 +1,113 @@
+"""Python API mirroring the CLI, in the shape of d3rlpy's ``fit`` / ``fit_online``::
+
+    agent = enoto.Agent("enoto-cql", env_id="Hopper-v5", preset="smoke")
+    agent.fit(enoto.data.load("hopper-medium-v5-demo"))   # offline phase (CQL-N)
+    agent.fit_online()                                     # switch, then SAC-N + WMP + SUNRISE
+    agent.evaluate(episodes=5); agent.save("agent.ckpt")
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from enoto import checkpoints, data
+from enoto.agents import sacn
+from enoto.envs import env_spec, make_env
+from enoto.evaluation import evaluate
+from enoto.experiment import switch_to_online
+from enoto.logger import MetricsLogger
+from enoto.methods import build_run_config
+from enoto.training import PhaseContext, finetune, pretrain
+
+
+class Agent:
+    """An ENOTO agent for one environment. ``overrides`` are the same KEY=VALUE settings as the
+    CLI's ``--set`` (``online.ucb_lambda=0``, ``eval_episodes=3``, …), given as keywords with
+    ``__`` for the dot: ``Agent(..., online__ucb_lambda=0.0)``."""
+
+    def __init__(self, method: str = "enoto-cql", env_id: str = "Hopper-v5", preset: str = "cpu", seed: int = 0,
+                 **overrides: Any):
+        self.method, self.env_id, self.preset, self.seed = method, env_id, preset, seed
+        self.overrides = {k.replace("__", "."): v for k, v in overrides.items()}
+        self.run = build_run_config(method, env_id, "<in-memory>", seed=seed, preset=preset, overrides=self.overrides)
+        env = make_env(env_id)
+        self.spec = env_spec(env)
+        env.close()
+        first = self.run.offline if self.run.pretrained else self.run.online
+        self.state = sacn.create_agent(jax.random.PRNGKey(seed), self.spec.observation_dim, self.spec.action_dim, first)
+        self.phase = "offline" if self.run.pretrained else "online"
+        self.dataset: data.Dataset | None = None
+
+    def _context(self, out: str | Path | None, progress: bool, dataset: data.Dataset | None, **run_changes):
+        run = dataclasses.replace(self.run, **run_changes)
+        out = Path(out) if out else None
+        logger = MetricsLogger(out, append=True) if out else None
+        return PhaseContext(run, logger, out / "checkpoints" if out else None, make_env(self.env_id), dataset, progress,
+                            dataset_metadata=dataset.metadata if dataset is not None else None)
+
+    def fit(self, dataset: data.Dataset | str, steps: int | None = None, out: str | Path | None = None,
+            progress: bool = False) -> dict:
+        """Offline phase on ``dataset`` for ``steps`` gradient steps (default: the preset's)."""
+        if not self.run.pretrained:
+            raise ValueError(f"method '{self.method}' has no offline phase")
+        dataset = data.load(dataset) if isinstance(dataset, (str, Path)) else dataset
+        data.check_compatible(dataset, self.spec)
+        self.dataset = dataset
+        ctx = self._context(out, progress, dataset, offline_steps=steps or self.run.offline_steps)
+        self.state = pretrain(self.state, self.run.offline, ctx)
+        return self._close(ctx)
+
+    def fit_online(self, steps: int | None = None, out: str | Path | None = None, progress: bool = False) -> dict:
+        """Online phase in a fresh environment; the first call after :meth:`fit` makes the switch."""
+        if self.phase == "offline":
+            self.state = switch_to_online(self.state, self.run.online)
+            self.phase = "online"
+        env = make_env(self.env_id, seed=self.seed)
+        ctx = self._context(out, progress, self.dataset, online_steps=steps or self.run.online_steps)
+        try:
+            self.state = finetune(self.state, self.run.online, env, ctx)
+        finally:
+            env.close()
+        return self._close(ctx)
+
+    def _close(self, ctx: PhaseContext) -> dict:
+        result = self.evaluate(ctx.run.eval_episodes)
+        if ctx.logger:
+            ctx.logger.close()
+        ctx.eval_env.close()
+        return result
+
+    def evaluate(self, episodes: int = 10) -> dict:
+        """Mean return and normalised score of the deterministic policy."""
+        env = make_env(self.env_id)
+        try:
+            meta = self.dataset.metadata if self.dataset is not None else None
+            return evaluate(self.state, env, episodes, seed=10_000 + self.seed, env_id=self.env_id, metadata=meta)
+        finally:
+            env.close()
+
+    def predict(self, observations: np.ndarray) -> np.ndarray:
+        """Deterministic actions tanh(μ(s)) for observations (obs,) or (B, obs)."""
+        return np.asarray(sacn.eval_action(self.state, jnp.asarray(observations, jnp.float32)))
+
+    def save(self, path: str | Path) -> Path:
+        config = self.run.offline if self.phase == "offline" else self.run.online
+        return checkpoints.save(path, self.state, config, {"phase": self.phase, "method": self.method,
+                                                            "env_id": self.env_id, "preset": self.preset,
+                                                            "seed": self.seed, "overrides": self.overrides})
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Agent":
+        """Restore an agent saved with :meth:`save` (same method, preset and phase)."""
+        state, _, meta = checkpoints.load(path)
+        extra = meta["extra"]
+        agent = cls(extra["method"], extra["env_id"], extra["preset"], extra["seed"],
+                    **{k.replace(".", "__"): v for k, v in extra.get("overrides", {}).items()})
+        agent.state, agent.phase = state, extra["phase"]
+        return agent

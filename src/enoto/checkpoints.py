@@ -1,0 +1,68 @@
+"""Checkpoints: the whole agent (actor, critics, target critics, temperature, optimiser states,
+step) plus the config that built it, in one msgpack file. Round trips are bit-exact."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import flax.serialization
+import jax
+import msgpack
+import numpy as np
+
+from enoto.agents import sacn
+from enoto.errors import EnotoError
+
+FORMAT = "enoto-checkpoint-v1"
+
+
+def save(path: str | os.PathLike, state: sacn.AgentState, config: sacn.SACNConfig,
+         extra: dict[str, Any] | None = None) -> Path:
+    """Write atomically (temporary file, then rename), so a crash never leaves half a checkpoint."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"format": FORMAT, "config": dataclasses.asdict(config), "observation_dim": state.observation_dim,
+            "action_dim": state.action_dim, "extra": extra or {}}
+    payload = {"meta": json.dumps(meta), "agent": flax.serialization.to_state_dict(jax.device_get(state))}
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_bytes(flax.serialization.msgpack_serialize(payload))
+    os.replace(tmp, path)
+    return path
+
+
+def read_meta(path: str | os.PathLike) -> dict[str, Any]:
+    return _read(path)[0]
+
+
+def load(path: str | os.PathLike) -> tuple[sacn.AgentState, sacn.SACNConfig, dict[str, Any]]:
+    """(state, config, meta) of a checkpoint written by :func:`save`."""
+    meta, agent = _read(path)
+    cfg = meta["config"]
+    config = sacn.SACNConfig(**{**cfg, "hidden_dims": tuple(cfg["hidden_dims"])})
+    template = sacn.create_agent(jax.random.PRNGKey(0), meta["observation_dim"], meta["action_dim"], config)
+    state = flax.serialization.from_state_dict(template, agent)
+    return state, config, meta
+
+
+def _read(path: str | os.PathLike) -> tuple[dict[str, Any], Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise EnotoError(f"checkpoint '{path}' not found; expected a file written by enoto (checkpoints/*.ckpt)")
+    try:
+        payload = flax.serialization.msgpack_restore(path.read_bytes())
+        meta = json.loads(payload["meta"])
+    except (ValueError, KeyError, TypeError, msgpack.exceptions.ExtraData) as e:
+        raise EnotoError(f"checkpoint '{path}' is not an enoto checkpoint ({e.__class__.__name__})") from None
+    if meta.get("format") != FORMAT:
+        raise EnotoError(f"checkpoint '{path}' has format {meta.get('format')!r}, expected {FORMAT!r}")
+    return meta, payload["agent"]
+
+
+def params_equal(a: Any, b: Any) -> bool:
+    """True when two pytrees hold bit-identical arrays."""
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))

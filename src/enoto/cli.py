@@ -1,0 +1,280 @@
+"""The ``enoto`` command line. Bad input ends with exit code 2 and one line naming the thing and
+what was expected; a diverged run with exit code 3."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from enoto.errors import EnotoError
+
+Overrides = Annotated[tuple[str, ...], tyro.conf.arg(name="set", help="KEY=VALUE settings, e.g. online.ucb_lambda=0 eval_episodes=3")]
+
+
+def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides):
+    from enoto.methods import build_run_config, parse_overrides
+
+    return build_run_config(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
+                            online_steps=online_steps, overrides=parse_overrides(overrides))
+
+
+def _report(summary: dict) -> None:
+    print(json.dumps(summary))
+
+
+def run(
+    method: str,
+    env: str,
+    out: Path,
+    dataset: str | None = None,
+    seed: int = 0,
+    preset: str = "cpu",
+    offline_steps: int | None = None,
+    online_steps: int | None = None,
+    overrides: Overrides = (),
+    resume: bool = False,
+    tensorboard: bool = False,
+    progress: bool = True,
+) -> None:
+    """Pre-train offline, then fine-tune online (methods without an offline phase only fine-tune).
+
+    Args:
+        method: enoto-cql, cqln-sacn, cql-sac, cql-cql, scratch or sac.
+        env: Gymnasium environment id, e.g. Hopper-v5.
+        out: Output folder (config.json, metrics.jsonl, checkpoints/, curve.png).
+        dataset: D4RL-layout HDF5 file, or a dataset name (e.g. hopper-medium-v5-demo).
+        seed: Random seed.
+        preset: paper (GPU), cpu (this machine) or smoke (tests).
+        offline_steps: Offline gradient steps (default: the preset's).
+        online_steps: Online environment steps (default: the preset's).
+        resume: Continue the run already in --out from its last checkpoint.
+        tensorboard: Also write TensorBoard event files.
+        progress: Show progress bars.
+    """
+    from enoto.experiment import run_experiment
+
+    config = _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides)
+    _report(run_experiment(config, out, resume=resume, tensorboard=tensorboard, progress=progress))
+
+
+def pretrain(
+    method: str,
+    env: str,
+    dataset: str,
+    out: Path,
+    seed: int = 0,
+    preset: str = "cpu",
+    offline_steps: int | None = None,
+    overrides: Overrides = (),
+    resume: bool = False,
+    tensorboard: bool = False,
+    progress: bool = True,
+) -> None:
+    """Offline phase only; writes checkpoints/offline_final.ckpt for ``enoto finetune``.
+
+    Args:
+        method: A method with an offline phase: enoto-cql, cqln-sacn, cql-sac, cql-cql.
+        env: Gymnasium environment id used for evaluation, e.g. Hopper-v5.
+        dataset: D4RL-layout HDF5 file, or a dataset name.
+        out: Output folder.
+        seed: Random seed.
+        preset: paper, cpu or smoke.
+        offline_steps: Offline gradient steps (default: the preset's).
+        resume: Continue the run already in --out.
+        tensorboard: Also write TensorBoard event files.
+        progress: Show progress bars.
+    """
+    from enoto.experiment import run_experiment
+
+    config = _build(method, env, dataset, seed, preset, offline_steps, None, overrides)
+    if not config.pretrained:
+        raise EnotoError(f"method '{method}' has no offline phase; use `enoto run` for it")
+    _report(run_experiment(config, out, phases=("offline",), resume=resume, tensorboard=tensorboard, progress=progress))
+
+
+def finetune(
+    checkpoint: Path,
+    method: str,
+    env: str,
+    out: Path,
+    dataset: str | None = None,
+    seed: int = 0,
+    preset: str = "cpu",
+    online_steps: int | None = None,
+    overrides: Overrides = (),
+    resume: bool = False,
+    tensorboard: bool = False,
+    progress: bool = True,
+) -> None:
+    """Online phase only, starting from a pre-trained checkpoint.
+
+    Args:
+        checkpoint: A checkpoint written by the offline phase (checkpoints/offline_final.ckpt).
+        method: Sets the online learner: enoto-cql, cqln-sacn, cql-sac or cql-cql.
+        env: Gymnasium environment id, e.g. Hopper-v5.
+        out: Output folder.
+        dataset: The offline dataset, for diagnostics, a seeded or mixed buffer (optional).
+        seed: Random seed.
+        preset: paper, cpu or smoke.
+        online_steps: Online environment steps (default: the preset's).
+        resume: Continue the run already in --out.
+        tensorboard: Also write TensorBoard event files.
+        progress: Show progress bars.
+    """
+    from enoto.experiment import run_experiment
+
+    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides)
+    if dataset is None:
+        import dataclasses
+
+        config = dataclasses.replace(config, dataset=None)
+    _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, resume=resume,
+                           tensorboard=tensorboard, progress=progress))
+
+
+def demo(out: Path = Path("demo-run"), progress: bool = True) -> None:
+    """ENOTO-CQL on the small Hopper-v5 dataset shipped with enoto (about 5 minutes on 2 cores).
+
+    Args:
+        out: Output folder (replaced if it holds an earlier demo).
+        progress: Show progress bars.
+    """
+    import shutil
+
+    from enoto.experiment import run_experiment
+    from enoto.methods import build_run_config
+
+    if (out / "config.json").exists():
+        shutil.rmtree(out)
+    config = build_run_config("enoto-cql", "Hopper-v5", "hopper-medium-v5-demo", seed=0, preset="cpu",
+                              offline_steps=DEMO_OFFLINE_STEPS, online_steps=DEMO_ONLINE_STEPS,
+                              overrides=DEMO_OVERRIDES)
+    summary = run_experiment(config, out, progress=progress)
+    print(f"demo finished: metrics, checkpoint and curve in {out}/ "
+          f"(final normalised score {summary['online']['normalized_score']:.1f})")
+    _report(summary)
+
+
+DEMO_OFFLINE_STEPS = 1500
+DEMO_ONLINE_STEPS = 8000
+DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 2000, "log_interval": 250}
+
+
+def bench(
+    algo: Literal["sac-n", "cql-n"] = "sac-n",
+    num_critics: int = 10,
+    steps: int = 100,
+    batch_size: int = 256,
+    hidden_dims: tuple[int, ...] = (256, 256, 256),
+    observation_dim: int = 17,
+    action_dim: int = 6,
+    compute_dtype: Literal["float32", "bfloat16"] = "float32",
+    fused: int = 1,
+) -> None:
+    """Time ``steps`` updates on synthetic data after compiling; prints one JSON line.
+
+    Args:
+        algo: sac-n (WeightedMinPair + SUNRISE, the online learner) or cql-n (the offline learner).
+        num_critics: N.
+        steps: Timed updates.
+        batch_size: Batch size.
+        hidden_dims: Hidden layers of actor and critics.
+        observation_dim: Observation dimension of the synthetic data.
+        action_dim: Action dimension of the synthetic data.
+        compute_dtype: float32 or bfloat16 matrix multiplies.
+        fused: Updates fused per jitted call with lax.scan (1: one call per update, as online).
+    """
+    from enoto.bench import bench_updates
+
+    print(json.dumps(bench_updates(algo, num_critics, steps, batch_size, hidden_dims, observation_dim, action_dim,
+                                   compute_dtype, fused)))
+
+
+def data_info(path: str, json_output: Annotated[bool, tyro.conf.arg(name="json")] = False, env: str | None = None) -> None:
+    """Print a dataset's card.
+
+    Args:
+        path: D4RL-layout HDF5 file or dataset name.
+        json_output: One JSON object instead of text.
+        env: Environment id for normalised returns (default: from the file's metadata or name).
+    """
+    from enoto import data
+
+    dataset = data.load(path)
+    card = data.summary(dataset, env or _guess_env(path, dataset))
+    if json_output:
+        print(json.dumps(card))
+        return
+    for key, value in card.items():
+        if key != "metadata":
+            print(f"{key:>24}: {value}")
+    for key, value in card["metadata"].items():
+        print(f"{'metadata/' + key:>24}: {value}")
+
+
+def _guess_env(path: str, dataset) -> str | None:
+    from enoto.data.generate import TASKS
+
+    if "env_id" in dataset.metadata:
+        return str(dataset.metadata["env_id"])
+    stem = Path(path).name.lower()
+    for task, env_id in TASKS.items():
+        if stem.startswith(task):
+            return env_id
+    return None
+
+
+def data_make(name: str, preset: str = "cpu", out: Path | None = None, seed: int = 0, progress: bool = True) -> None:
+    """Generate a D4RL-style dataset on a Gymnasium v5 task (SAC behaviour run, D4RL recipe).
+
+    Args:
+        name: {hopper,halfcheetah,walker2d,ant}-{random,medium,medium-replay,expert,medium-expert}-v5.
+        preset: smoke (seconds), demo, cpu or paper (D4RL's sizes).
+        out: Output file (default: $ENOTO_DATA_DIR/NAME.hdf5).
+        seed: Seed of the behaviour run and the samples.
+        progress: Show progress bars.
+    """
+    from enoto.data import generate
+
+    path = generate.make(name, preset=preset, out=out, seed=seed, progress=progress)
+    print(json.dumps({"path": str(path)}))
+
+
+def data_list() -> None:
+    """List the datasets shipped with enoto and those cached in $ENOTO_DATA_DIR."""
+    from enoto import data
+
+    for label, folder in (("shipped", data.shipped_dir()), ("cached", data.cache_dir())):
+        for path in sorted(Path(folder).glob("*.hdf5")) if Path(folder).exists() else []:
+            print(f"{label:8} {path.stem:32} {path}")
+
+
+COMMANDS = {"run": run, "pretrain": pretrain, "finetune": finetune, "demo": demo, "bench": bench}
+DATA_COMMANDS = {"info": data_info, "make": data_make, "list": data_list}
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    try:
+        if argv[:1] == ["data"]:
+            tyro.extras.subcommand_cli_from_dict(DATA_COMMANDS, prog="enoto data", args=argv[1:])
+        else:
+            tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="enoto", args=argv,
+                                                 description="Offline-to-online RL with Q-ensembles (ENOTO). "
+                                                             "Also: `enoto data {info,make,list}`.")
+    except EnotoError as e:
+        print(f"enoto: error: {e}", file=sys.stderr)
+        sys.exit(e.exit_code)
+    except KeyboardInterrupt:
+        print("enoto: interrupted", file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

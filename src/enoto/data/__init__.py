@@ -1,0 +1,103 @@
+"""Datasets: loading, name resolution, validation against an environment, and summaries.
+
+``enoto.data.load(path_or_name)`` accepts a path to a D4RL-layout HDF5 file, or the name of a
+dataset shipped with enoto or cached under ``ENOTO_DATA_DIR`` (default
+``~/.cache/enoto/datasets``), e.g. ``hopper-medium-v5-demo``.
+"""
+
+from __future__ import annotations
+
+import os
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enoto.data.d4rl import from_arrays, read_hdf5, write_hdf5
+from enoto.data.dataset import TRANSITION_KEYS, Dataset
+from enoto.envs import EnvSpec, normalized_score, reference_scores
+from enoto.errors import EnotoError
+
+__all__ = ["Dataset", "TRANSITION_KEYS", "load", "resolve", "check_compatible", "summary", "from_arrays",
+           "read_hdf5", "write_hdf5", "cache_dir", "shipped_dir"]
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("ENOTO_DATA_DIR", Path.home() / ".cache" / "enoto" / "datasets"))
+
+
+def shipped_dir() -> Path:
+    return Path(str(resources.files("enoto") / "assets"))
+
+
+def resolve(path_or_name: str | os.PathLike) -> Path:
+    """The file a ``--dataset`` argument means: an existing path, else a cached or shipped name."""
+    p = Path(path_or_name)
+    if p.exists():
+        if p.is_dir():
+            raise EnotoError(f"dataset '{p}' is a directory; expected a D4RL-layout .hdf5 file")
+        return p
+    name = str(path_or_name)
+    if os.sep not in name and not name.endswith((".hdf5", ".h5")):
+        for folder in (cache_dir(), shipped_dir()):
+            candidate = folder / f"{name}.hdf5"
+            if candidate.exists():
+                return candidate
+        raise EnotoError(
+            f"dataset '{name}' not found: no such file, nor a cached or shipped dataset of that name "
+            f"(looked in {cache_dir()} and {shipped_dir()}); make it with `enoto data make {name}`"
+        )
+    raise EnotoError(f"dataset file '{name}' not found; expected a path to a D4RL-layout .hdf5 file or a dataset name")
+
+
+def load(path_or_name: str | os.PathLike, max_episode_steps: int = 1000) -> Dataset:
+    """Load a dataset (see the module docstring). Raises :class:`EnotoError` on bad input."""
+    return read_hdf5(resolve(path_or_name), max_episode_steps=max_episode_steps)
+
+
+def check_compatible(dataset: Dataset, spec: EnvSpec, tolerance: float = 1e-4) -> None:
+    """Raise :class:`EnotoError` when the dataset's dimensions or action range do not fit the env."""
+    if dataset.observation_dim != spec.observation_dim:
+        raise EnotoError(
+            f"{dataset.source}: key 'observations' has dimension {dataset.observation_dim}, "
+            f"expected {spec.observation_dim} for {spec.env_id}"
+        )
+    if dataset.action_dim != spec.action_dim:
+        raise EnotoError(
+            f"{dataset.source}: key 'actions' has dimension {dataset.action_dim}, expected {spec.action_dim} for {spec.env_id}"
+        )
+    low, high = dataset.actions.min(axis=0), dataset.actions.max(axis=0)
+    if np.any(low < spec.action_low - tolerance) or np.any(high > spec.action_high + tolerance):
+        raise EnotoError(
+            f"{dataset.source}: key 'actions' ranges over [{low.min():.3g}, {high.max():.3g}], expected values inside "
+            f"{spec.env_id}'s action space [{spec.action_low.min():.3g}, {spec.action_high.max():.3g}]"
+        )
+
+
+def summary(dataset: Dataset, env_id: str | None = None) -> dict[str, Any]:
+    """The dataset card as a JSON-ready dict."""
+    returns = dataset.episode_returns
+    env_id = env_id or str(dataset.metadata.get("env_id", dataset.metadata.get("task", "")))
+    card: dict[str, Any] = {
+        "source": dataset.source,
+        "transitions": len(dataset),
+        "episodes": dataset.num_episodes,
+        "observation_dim": dataset.observation_dim,
+        "action_dim": dataset.action_dim,
+        "terminals": int(dataset.terminals.sum()),
+        "timeouts": int(dataset.timeouts.sum()),
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std()),
+        "return_min": float(returns.min()),
+        "return_max": float(returns.max()),
+        "length_mean": float(dataset.episode_lengths.mean()),
+        "action_min": float(dataset.actions.min()),
+        "action_max": float(dataset.actions.max()),
+    }
+    ref = reference_scores(env_id, dataset.metadata) if env_id else None
+    if ref is not None:
+        card["normalized_return_mean"] = float(normalized_score(env_id, float(returns.mean()), dataset.metadata))
+        card["reference"] = ref[2]
+    card["metadata"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in dataset.metadata.items()}
+    return card

@@ -1,0 +1,249 @@
+"""D4RL-style datasets generated on Gymnasium v5 tasks, by D4RL's own recipe (SPEC §5).
+
+One SAC behaviour-training run per task and seed keeps policy snapshots (each with its
+evaluated return) and its replay buffer; from it:
+- ``expert``: stochastic-policy samples of the final snapshot;
+- ``medium``: stochastic-policy samples of the snapshot whose return is nearest one third of
+  the expert's;
+- ``medium-replay``: the behaviour run's replay buffer up to the medium snapshot;
+- ``medium-expert``: medium followed by expert;
+- ``random``: a uniform policy.
+Episodes cap at 1,000 steps; the last step of a capped episode is a timeout, never a terminal.
+Files are written in the D4RL HDF5 layout with the recipe in ``metadata/*``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from enoto.agents import sacn
+from enoto.data.d4rl import write_hdf5
+from enoto.envs import make_env, normalized_score
+from enoto.errors import EnotoError
+from enoto.networks import tanh_gaussian_sample
+
+TASKS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "walker2d": "Walker2d-v5", "ant": "Ant-v5"}
+KINDS = ("random", "medium", "medium-replay", "expert", "medium-expert")
+
+
+@dataclasses.dataclass(frozen=True)
+class GenerationConfig:
+    """Sizes of the behaviour run and of the sampled datasets."""
+
+    behaviour_steps: int
+    """Environment steps of the SAC behaviour-training run."""
+    snapshot_interval: int
+    """Keep (and evaluate) a policy snapshot every this many steps."""
+    transitions: int
+    """Transitions sampled for random, medium and expert (medium-expert has twice as many)."""
+    hidden_dims: tuple[int, ...] = (256, 256)
+    """Behaviour SAC's hidden layers."""
+    learning_starts: int = 5000
+    """Uniform random actions (and no updates) for the first steps of the behaviour run."""
+    eval_episodes: int = 5
+    """Episodes evaluating each snapshot."""
+
+
+GENERATION_PRESETS = {
+    "smoke": GenerationConfig(behaviour_steps=600, snapshot_interval=200, transitions=500, hidden_dims=(32, 32),
+                              learning_starts=200, eval_episodes=1),
+    "demo": GenerationConfig(behaviour_steps=60_000, snapshot_interval=5000, transitions=40_000),
+    "cpu": GenerationConfig(behaviour_steps=150_000, snapshot_interval=10_000, transitions=200_000),
+    "paper": GenerationConfig(behaviour_steps=1_000_000, snapshot_interval=50_000, transitions=1_000_000,
+                              hidden_dims=(256, 256), learning_starts=10_000, eval_episodes=10),
+}
+
+
+def parse_name(name: str) -> tuple[str, str, str]:
+    """'hopper-medium-replay-v5' -> ('hopper', 'medium-replay', 'Hopper-v5')."""
+    m = re.fullmatch(r"([a-z0-9]+)-(random|medium|medium-replay|expert|medium-expert)-v5", name)
+    if not m or m.group(1) not in TASKS:
+        raise EnotoError(f"unknown dataset name '{name}'; expected {{{','.join(TASKS)}}}-{{{','.join(KINDS)}}}-v5")
+    return m.group(1), m.group(2), TASKS[m.group(1)]
+
+
+@jax.jit
+def _sample_with_log_prob(state: sacn.AgentState, obs: jax.Array, key: jax.Array):
+    mean, log_std = state.actor.apply_fn(state.actor.params, obs)
+    return tanh_gaussian_sample(key, mean, log_std)
+
+
+class _Recorder:
+    """Per-step arrays in the D4RL layout."""
+
+    def __init__(self):
+        self.rows: dict[str, list] = {k: [] for k in ("observations", "actions", "rewards", "next_observations", "terminals",
+                                                      "timeouts", "infos/qpos", "infos/qvel", "infos/action_log_probs")}
+
+    def add(self, env, obs, action, log_prob, reward, next_obs, terminated, truncated):
+        data = env.unwrapped.data
+        r = self.rows
+        r["observations"].append(obs)
+        r["actions"].append(action)
+        r["rewards"].append(reward)
+        r["next_observations"].append(next_obs)
+        r["terminals"].append(bool(terminated))
+        r["timeouts"].append(bool(truncated and not terminated))
+        r["infos/qpos"].append(np.array(data.qpos))
+        r["infos/qvel"].append(np.array(data.qvel))
+        r["infos/action_log_probs"].append(log_prob)
+
+    def __len__(self):
+        return len(self.rows["rewards"])
+
+    def arrays(self, end: int | None = None) -> dict[str, np.ndarray]:
+        out = {k: np.asarray(v[:end]) for k, v in self.rows.items()}
+        if len(out["timeouts"]):
+            out["timeouts"][-1] |= ~out["terminals"][-1]  # the cut ends the last episode: a truncation
+        for k, v in out.items():
+            if v.dtype == np.float64:
+                out[k] = v.astype(np.float32)
+        return out
+
+
+def _evaluate(state, env, episodes: int, seed: int) -> float:
+    returns = []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=seed + e)
+        done, total = False, 0.0
+        while not done:
+            obs, r, term, trunc, _ = env.step(np.asarray(sacn.eval_action(state, jnp.asarray(obs, jnp.float32))))
+            total += float(r)
+            done = term or trunc
+        returns.append(total)
+    return float(np.mean(returns))
+
+
+def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: bool = True) -> dict[str, Any]:
+    """SAC (N = 2, MinQ, the paper's learning rates but 3e-4 for the actor as in standard SAC)
+    on the task; returns the snapshots, their returns, and the replay buffer as a recorder."""
+    env, eval_env = make_env(env_id, seed=seed), make_env(env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    config = sacn.SACNConfig(num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4)
+    state = sacn.create_agent(jax.random.PRNGKey(seed), obs_dim, act_dim, config)
+    rng = np.random.default_rng(seed)
+    key = jax.random.PRNGKey(seed + 1)
+    recorder = _Recorder()
+    snapshots: list[dict[str, Any]] = []
+    obs, _ = env.reset(seed=seed)
+    for step in tqdm(range(1, cfg.behaviour_steps + 1), desc=f"behaviour SAC {env_id}", disable=not progress,
+                     dynamic_ncols=True, mininterval=1.0):
+        key, k_act, k_upd = jax.random.split(key, 3)
+        if step <= cfg.learning_starts:
+            action = rng.uniform(-1, 1, act_dim).astype(np.float32)
+            log_prob = act_dim * math.log(0.5)
+        else:
+            a, lp = _sample_with_log_prob(state, jnp.asarray(obs, jnp.float32), k_act)
+            action, log_prob = np.asarray(a), float(lp)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        recorder.add(env, obs, action, log_prob, reward, next_obs, terminated, truncated)
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+        if step > cfg.learning_starts:
+            arrays = recorder.rows
+            idx = rng.integers(0, len(recorder), config.batch_size)
+            batch = {k: np.asarray([arrays[k][i] for i in idx], np.float32) for k in
+                     ("observations", "actions", "rewards", "next_observations", "terminals")}
+            state, _ = sacn.update_jit(state, batch, k_upd, config)
+        if step % cfg.snapshot_interval == 0:
+            snapshots.append({"step": step, "state": state,
+                              "return": _evaluate(state, eval_env, cfg.eval_episodes, 50_000 + seed)})
+    env.close()
+    eval_env.close()
+    return {"snapshots": snapshots, "buffer": recorder, "config": config}
+
+
+def rollout(env_id: str, state: sacn.AgentState | None, transitions: int, seed: int, progress: bool, desc: str):
+    """Stochastic-policy samples (uniform actions when ``state`` is None)."""
+    env = make_env(env_id, seed=seed)
+    act_dim = env.action_space.shape[0]
+    rng, key = np.random.default_rng(seed), jax.random.PRNGKey(seed)
+    recorder = _Recorder()
+    obs, _ = env.reset(seed=seed)
+    for _ in tqdm(range(transitions), desc=desc, disable=not progress, dynamic_ncols=True, mininterval=1.0):
+        if state is None:
+            action, log_prob = rng.uniform(-1, 1, act_dim).astype(np.float32), act_dim * math.log(0.5)
+        else:
+            key, k = jax.random.split(key)
+            a, lp = _sample_with_log_prob(state, jnp.asarray(obs, jnp.float32), k)
+            action, log_prob = np.asarray(a), float(lp)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        recorder.add(env, obs, action, log_prob, reward, next_obs, terminated, truncated)
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+    env.close()
+    return recorder.arrays()
+
+
+def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True) -> Path:
+    """Generate dataset ``name`` (e.g. 'hopper-medium-v5') and write it; returns the path."""
+    from enoto.data import cache_dir
+
+    task, kind, env_id = parse_name(name)
+    if preset not in GENERATION_PRESETS:
+        raise EnotoError(f"unknown preset '{preset}'; expected one of {', '.join(GENERATION_PRESETS)}")
+    cfg = GENERATION_PRESETS[preset]
+    out = Path(out) if out else cache_dir() / f"{name}.hdf5"
+    meta: dict[str, Any] = {"task": env_id, "env_id": env_id, "kind": kind, "seed": seed, "preset": preset,
+                            "generation_config": dataclasses.asdict(cfg), "versions": _versions(),
+                            "recipe": "D4RL: SAC behaviour run; medium = snapshot nearest 1/3 of the expert's return"}
+    random_return = None
+    if kind == "random":
+        arrays = rollout(env_id, None, cfg.transitions, seed, progress, "random policy")
+    else:
+        run = train_behaviour(env_id, cfg, seed, progress)
+        snaps = run["snapshots"]
+        expert = snaps[-1]
+        medium = min(snaps, key=lambda s: abs(s["return"] - expert["return"] / 3.0))
+        meta.update({"expert_return": expert["return"], "expert_step": expert["step"], "medium_return": medium["return"],
+                     "medium_step": medium["step"], "snapshot_returns": [[s["step"], s["return"]] for s in snaps]})
+        if kind == "medium":
+            arrays = rollout(env_id, medium["state"], cfg.transitions, seed + 1, progress, "medium samples")
+        elif kind == "expert":
+            arrays = rollout(env_id, expert["state"], cfg.transitions, seed + 2, progress, "expert samples")
+        elif kind == "medium-replay":
+            arrays = run["buffer"].arrays(end=medium["step"])
+        else:
+            med = rollout(env_id, medium["state"], cfg.transitions, seed + 1, progress, "medium samples")
+            exp = rollout(env_id, expert["state"], cfg.transitions, seed + 2, progress, "expert samples")
+            arrays = {k: np.concatenate([med[k], exp[k]]) for k in med}
+        meta["snapshot_step"] = medium["step"] if kind in ("medium", "medium-replay") else expert["step"]
+    random_return = meta.get("random_return")
+    if random_return is None:
+        meta["random_return"] = float(np.mean(_episode_returns(rollout(env_id, None, 3000, seed + 3, False, ""))))
+    meta["normalized_return_reference"] = "d4rl"
+    ep = _episode_returns(arrays)
+    meta["mean_return"] = float(np.mean(ep))
+    score = normalized_score(env_id, float(np.mean(ep)))
+    meta["mean_normalized_return"] = float(score) if score is not None else float("nan")
+    write_hdf5(out, arrays, meta)
+    return out
+
+
+def _episode_returns(arrays: dict[str, np.ndarray]) -> np.ndarray:
+    ends = arrays["terminals"] | arrays["timeouts"]
+    ends[-1] = True
+    ids = np.concatenate([[0], np.cumsum(ends[:-1])])
+    return np.bincount(ids, weights=arrays["rewards"].astype(np.float64))
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for pkg in ("enoto", "gymnasium", "mujoco", "jax", "flax", "numpy"):
+        try:
+            out[pkg] = importlib_metadata.version(pkg)
+        except importlib_metadata.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out

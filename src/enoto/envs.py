@@ -1,0 +1,88 @@
+"""Environments (Gymnasium MuJoCo v5 tasks) and D4RL normalised scores."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import gymnasium as gym
+import numpy as np
+
+from enoto.errors import EnotoError
+
+D4RL_REFERENCE_SCORES: dict[str, tuple[float, float]] = {
+    "hopper": (-20.272305, 3234.3),
+    "halfcheetah": (-280.178953, 12135.0),
+    "walker2d": (1.629008, 4592.3),
+    "ant": (-325.6, 3879.7),
+    "antmaze": (0.0, 1.0),
+}
+"""(random, expert) returns of D4RL's ``infos.py``. Approximate on v5 tasks (v5 changed healthy
+rewards, Walker2d-v5 its foot friction)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    env_id: str
+    observation_dim: int
+    action_dim: int
+    action_low: np.ndarray
+    action_high: np.ndarray
+    max_episode_steps: int
+
+
+def make_env(env_id: str, seed: int | None = None) -> gym.Env:
+    """Create a Gymnasium environment; an unknown id is an :class:`EnotoError`."""
+    try:
+        env = gym.make(env_id)
+    except gym.error.Error as e:
+        raise EnotoError(f"unknown environment '{env_id}' ({e.__class__.__name__}); expected a Gymnasium id such as Hopper-v5") from None
+    if not isinstance(env.action_space, gym.spaces.Box) or not isinstance(env.observation_space, gym.spaces.Box):
+        env.close()
+        raise EnotoError(f"environment '{env_id}' needs Box observations and actions for enoto's learners")
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def env_spec(env: gym.Env) -> EnvSpec:
+    space = env.action_space
+    max_steps = env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else 1000
+    return EnvSpec(
+        env_id=env.spec.id if env.spec else "?",
+        observation_dim=int(np.prod(env.observation_space.shape)),
+        action_dim=int(np.prod(space.shape)),
+        action_low=np.asarray(space.low, np.float32),
+        action_high=np.asarray(space.high, np.float32),
+        max_episode_steps=int(max_steps),
+    )
+
+
+def task_family(env_id: str) -> str:
+    """'Hopper-v5' -> 'hopper', 'AntMaze_UMaze-v5' -> 'antmaze', 'hopper-medium-v2' -> 'hopper'."""
+    name = env_id.split(":")[-1].lower()
+    name = re.split(r"[-_]", name)[0]
+    return name
+
+
+def reference_scores(env_id: str, metadata: dict | None = None) -> tuple[float, float, str] | None:
+    """(min, max, name of the reference): the dataset's own when its metadata has
+    ``ref_min_score``/``ref_max_score`` (Minari), else D4RL's table; None if neither knows it."""
+    metadata = metadata or {}
+    if "ref_min_score" in metadata and "ref_max_score" in metadata:
+        return float(metadata["ref_min_score"]), float(metadata["ref_max_score"]), "dataset"
+    family = task_family(env_id)
+    if family in D4RL_REFERENCE_SCORES:
+        low, high = D4RL_REFERENCE_SCORES[family]
+        return low, high, "d4rl"
+    return None
+
+
+def normalized_score(env_id: str, episode_return: float, metadata: dict | None = None) -> float | None:
+    """100 · (R − min) / (max − min), or None for a task without reference scores."""
+    ref = reference_scores(env_id, metadata)
+    if ref is None:
+        return None
+    low, high, _ = ref
+    return 100.0 * (episode_return - low) / (high - low)

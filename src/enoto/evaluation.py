@@ -1,0 +1,38 @@
+"""Evaluation: episodes with the deterministic policy tanh(μ(s)), never the exploration rule."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import jax.numpy as jnp
+import numpy as np
+
+from enoto.agents import sacn
+from enoto.envs import normalized_score
+
+
+def evaluate(state: sacn.AgentState, env: gym.Env, num_episodes: int, seed: int, env_id: str,
+             metadata: dict | None = None) -> dict[str, float]:
+    """Mean undiscounted return over ``num_episodes`` episodes, and its normalised score.
+
+    Episodes are seeded ``seed, seed + 1, …`` so that evaluations are reproducible.
+    """
+    returns, lengths = [], []
+    for episode in range(num_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, total, steps = False, 0.0, 0
+        while not done:
+            action = np.asarray(sacn.eval_action(state, jnp.asarray(obs, jnp.float32)))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            steps += 1
+            done = terminated or truncated
+        returns.append(total)
+        lengths.append(steps)
+    mean_return = float(np.mean(returns))
+    score = normalized_score(env_id, mean_return, metadata)
+    return {
+        "return": mean_return,
+        "return_std": float(np.std(returns)),
+        "normalized_score": None if score is None else float(score),
+        "episode_length": float(np.mean(lengths)),
+    }

@@ -1,0 +1,183 @@
+"""One experiment end to end: output folder, dataset and environment checks, the offline phase,
+the offline → online switch, the online phase, resume, and the learning curve.
+
+Layout of an output folder::
+
+    config.json          every setting used (RunConfig), plus versions and the dataset card
+    metrics.jsonl        one JSON object a line: kind (train/eval), phase, step, values
+    evaluations.csv      the evaluation lines as a table
+    checkpoints/         offline_final.ckpt, online_final.ckpt, *_latest.ckpt, online_buffer.npz
+    curve.png            normalised return against steps, the switch marked
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+from pathlib import Path
+from typing import Any, Sequence
+
+import jax
+
+import enoto
+from enoto import checkpoints, data
+from enoto.agents import sacn
+from enoto.envs import env_spec, make_env
+from enoto.errors import EnotoError
+from enoto.logger import MetricsLogger, read_metrics
+from enoto.methods import RunConfig, run_config_from_json
+from enoto.plotting import plot_run
+from enoto.training import PhaseContext, finetune, load_buffer, pretrain
+
+PHASES = ("offline", "online")
+
+
+def switch_to_online(state: sacn.AgentState, online: sacn.SACNConfig) -> sacn.AgentState:
+    """Algorithm 1's switch: keep actor, critics, target critics and temperature; the online
+    learner's config then drops the conservative term and sets the target rule and exploration.
+
+    Optimiser states start fresh with the online learning rates (the reference code restores
+    d3rlpy's optimisers instead; with Adam the difference fades within a few hundred steps).
+    """
+    fresh = sacn.create_agent(jax.random.PRNGKey(0), state.observation_dim, state.action_dim, online)
+    return fresh.replace(
+        actor=fresh.actor.replace(params=state.actor.params),
+        critic=fresh.critic.replace(params=state.critic.params),
+        target_critic_params=state.target_critic_params,
+        temperature=fresh.temperature.replace(params=state.temperature.params),
+    )
+
+
+def run_experiment(
+    run: RunConfig,
+    out_dir: str | Path,
+    phases: Sequence[str] = PHASES,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
+    tensorboard: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run the phases asked for into ``out_dir``; returns the last evaluation of each phase."""
+    out_dir = Path(out_dir)
+    phases = [p for p in PHASES if p in phases and (p != "offline" or run.pretrained)]
+    dataset = data.load(run.dataset) if run.dataset else None
+    env = make_env(run.env_id, seed=run.seed)
+    eval_env = make_env(run.env_id)
+    spec = env_spec(env)
+    if dataset is not None:
+        data.check_compatible(dataset, spec)
+    start_state = None
+    if checkpoint is not None:
+        start_state = _load_pretrained(checkpoint, run, spec)
+    _prepare_out_dir(out_dir, run, resume, dataset)
+    ckpt_dir = out_dir / "checkpoints"
+    resume_points = _resume_points(ckpt_dir) if resume else {}
+    if resume:
+        _truncate_metrics(out_dir / "metrics.jsonl", resume_points)
+    logger = MetricsLogger(out_dir, tensorboard=tensorboard, append=resume)
+    ctx = PhaseContext(run, logger, ckpt_dir, eval_env, dataset, progress,
+                       dataset_metadata=dataset.metadata if dataset is not None else None)
+    try:
+        state = start_state
+        if "offline" in phases:
+            state = _offline_phase(run, ctx, spec, resume_points)
+        if "online" in phases:
+            if state is None and run.pretrained:
+                state, _, _ = checkpoints.load(ckpt_dir / "offline_final.ckpt")
+            _online_phase(run, ctx, env, spec, state, resume_points)
+    finally:
+        logger.close()
+        env.close()
+        eval_env.close()
+    plot_run(out_dir)
+    return summarize(out_dir)
+
+
+def summarize(out_dir: str | Path) -> dict[str, Any]:
+    evals = [r for r in read_metrics(Path(out_dir) / "metrics.jsonl") if r.get("kind") == "eval"]
+    out: dict[str, Any] = {"out": str(out_dir)}
+    for phase in PHASES:
+        last = [r for r in evals if r["phase"] == phase]
+        if last:
+            out[phase] = {k: last[-1][k] for k in ("step", "return", "normalized_score")}
+    return out
+
+
+def _offline_phase(run: RunConfig, ctx: PhaseContext, spec, resume_points: dict) -> sacn.AgentState:
+    if "offline_final" in resume_points:
+        return checkpoints.load(ctx.checkpoint_dir / "offline_final.ckpt")[0]
+    if "offline_latest" in resume_points:
+        state, _, meta = checkpoints.load(ctx.checkpoint_dir / "offline_latest.ckpt")
+        return pretrain(state, run.offline, ctx, start_step=meta["extra"]["step"])
+    state = sacn.create_agent(jax.random.PRNGKey(run.seed), spec.observation_dim, spec.action_dim, run.offline)
+    return pretrain(state, run.offline, ctx)
+
+
+def _online_phase(run: RunConfig, ctx: PhaseContext, env, spec, state, resume_points: dict) -> None:
+    if "online_final" in resume_points:
+        return
+    if "online_latest" in resume_points and (ctx.checkpoint_dir / "online_buffer.npz").exists():
+        state, _, meta = checkpoints.load(ctx.checkpoint_dir / "online_latest.ckpt")
+        buffer = load_buffer(ctx.checkpoint_dir / "online_buffer.npz", run.buffer_capacity, spec.observation_dim, spec.action_dim)
+        finetune(state, run.online, env, ctx, start_step=meta["extra"]["step"], buffer=buffer)
+        return
+    if state is None:  # from scratch
+        state = sacn.create_agent(jax.random.PRNGKey(run.seed), spec.observation_dim, spec.action_dim, run.online)
+    else:
+        state = switch_to_online(state, run.online)
+    finetune(state, run.online, env, ctx)
+
+
+def _load_pretrained(path: str | Path, run: RunConfig, spec) -> sacn.AgentState:
+    state, config, _ = checkpoints.load(path)
+    if (state.observation_dim, state.action_dim) != (spec.observation_dim, spec.action_dim):
+        raise EnotoError(f"checkpoint '{path}' was trained for observation/action dimensions "
+                         f"{state.observation_dim}/{state.action_dim}, expected {spec.observation_dim}/{spec.action_dim} for {spec.env_id}")
+    for field in ("num_critics", "hidden_dims", "compute_dtype"):
+        if getattr(config, field) != getattr(run.online, field):
+            raise EnotoError(f"checkpoint '{path}' has {field}={getattr(config, field)}, the online learner "
+                             f"{getattr(run.online, field)}; pass --set {field}=... to match")
+    return state
+
+
+def _prepare_out_dir(out_dir: Path, run: RunConfig, resume: bool, dataset) -> None:
+    config_path = out_dir / "config.json"
+    if out_dir.exists() and any(out_dir.iterdir()):
+        if not resume:
+            raise EnotoError(f"output folder '{out_dir}' already holds files; pass --resume to continue that run, "
+                             "or choose another --out")
+        if not config_path.exists():
+            raise EnotoError(f"--resume: '{out_dir}' holds no config.json of an enoto run")
+        previous = run_config_from_json(json.loads(config_path.read_text())["run"])
+        if previous != run:
+            diff = [f.name for f in dataclasses.fields(RunConfig) if getattr(previous, f.name) != getattr(run, f.name)]
+            raise EnotoError(f"--resume: the run in '{out_dir}' used other settings ({', '.join(diff)}); "
+                             "resume with the same command or choose another --out")
+        return
+    out_dir.mkdir(parents=True, exist_ok=True)
+    card = data.summary(dataset, run.env_id) if dataset is not None else None
+    if card is not None:
+        card.pop("metadata", None)
+    config = {"run": run.to_json(), "enoto_version": enoto.__version__, "jax_version": jax.__version__,
+              "python": platform.python_version(), "dataset_card": card}
+    config_path.write_text(json.dumps(config, indent=2))
+
+
+def _resume_points(ckpt_dir: Path) -> dict[str, int]:
+    points = {}
+    for name in ("offline_latest", "offline_final", "online_latest", "online_final"):
+        path = ckpt_dir / f"{name}.ckpt"
+        if path.exists():
+            points[name] = int(checkpoints.read_meta(path)["extra"]["step"])
+    return points
+
+
+def _truncate_metrics(path: Path, points: dict[str, int]) -> None:
+    """Drop the lines a resumed phase will write again, so that no step is logged twice."""
+    if not path.exists():
+        return
+    limits = {"offline": points.get("offline_final", points.get("offline_latest", -1)),
+              "online": points.get("online_final", points.get("online_latest", -1))}
+    lines = [json.dumps(r) for r in read_metrics(path) if r["step"] <= limits[r["phase"]]]
+    path.write_text("".join(line + "\n" for line in lines))

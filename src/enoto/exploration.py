@@ -1,0 +1,41 @@
+"""Uncertainty-driven pieces of SUNRISE (SPEC §3): weighted Bellman backups and UCB action
+selection. Pure functions with explicit arguments.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+SUNRISE_WEIGHTINGS = ("none", "sample", "batch")
+
+
+def sunrise_weights(q_next: jax.Array, temperature: float, mode: str) -> jax.Array:
+    """Weights of the TD errors, ``w = sigmoid(−std · T_w) + 0.5`` ∈ (0.5, 1], stop-gradient.
+
+    q_next: (N, B), target critics at (s', a') with a' ~ π(·|s'). Returns (B,).
+    - ``sample`` (default, SUNRISE as the paper describes it): std over members per transition.
+    - ``batch`` (the reference code): one scalar for the whole batch, the std across members of
+      each member's batch-mean target value.
+    - ``none``: all ones.
+    """
+    q_next = jax.lax.stop_gradient(q_next)
+    if mode == "none":
+        return jnp.ones(q_next.shape[1:], q_next.dtype)
+    if mode == "sample":
+        std = jnp.std(q_next, axis=0)  # (B,)
+    elif mode == "batch":
+        std = jnp.broadcast_to(jnp.std(jnp.mean(q_next, axis=1)), q_next.shape[1:])  # (B,)
+    else:
+        raise ValueError(f"unknown sunrise weighting {mode!r}; expected one of {SUNRISE_WEIGHTINGS}")
+    return jax.nn.sigmoid(-std * temperature) + 0.5
+
+
+def ucb_scores(q: jax.Array, ucb_lambda: float) -> jax.Array:
+    """UCB score mean_i Q_i + λ std_i Q_i. q: (N, K) -> (K,)."""
+    return jnp.mean(q, axis=0) + ucb_lambda * jnp.std(q, axis=0)
+
+
+def ucb_select(candidates: jax.Array, q: jax.Array, ucb_lambda: float) -> jax.Array:
+    """The candidate with the highest UCB score. candidates: (K, act), q: (N, K) -> (act,)."""
+    return candidates[jnp.argmax(ucb_scores(q, ucb_lambda))]

@@ -1,0 +1,236 @@
+"""Named methods (SPEC §1) and presets, resolved into one :class:`RunConfig`.
+
+Every method is a preset of the same code path: an optional offline learner config, an online
+learner config, and the loop settings. Presets size the networks and the loops:
+``paper`` (the paper's settings, for a GPU), ``cpu`` (this 2-core machine), ``smoke`` (tests).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from typing import Any, Literal
+
+from enoto.agents.sacn import SACNConfig
+from enoto.errors import EnotoError
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """An offline → online experiment: everything ``enoto run`` uses, written to config.json."""
+
+    method: str
+    """Named method (``enoto.methods.METHODS``)."""
+    preset: str
+    """``paper``, ``cpu`` or ``smoke``."""
+    env_id: str
+    """Gymnasium id of the online environment, also used for evaluation."""
+    dataset: str | None
+    """Path or name of the offline dataset (None for methods without an offline phase)."""
+    seed: int
+    """Seeds the networks, the replay sampling and the environments."""
+    offline: SACNConfig | None
+    """Offline learner (CQL-N, …); None for methods trained from scratch."""
+    online: SACNConfig
+    """Online learner (SAC-N, …)."""
+    offline_steps: int
+    """Offline gradient steps."""
+    online_steps: int
+    """Online environment steps."""
+    learning_starts: int = 1000
+    """Online updates start after this many environment steps."""
+    random_steps: int = 0
+    """Uniform random actions for the first online steps (only for runs without pre-training)."""
+    utd_ratio: int = 1
+    """Gradient updates per online environment step."""
+    online_buffer: Literal["empty", "offline"] = "empty"
+    """Initial content of the online replay buffer: empty (paper) or the whole offline dataset."""
+    offline_ratio: float = 0.0
+    """Fraction of every online batch drawn from the offline dataset (0: online buffer only)."""
+    buffer_capacity: int = 1_000_000
+    """Online replay capacity."""
+    offline_eval_interval: int = 5000
+    """Evaluate every this many offline gradient steps (and at the end of the phase)."""
+    online_eval_interval: int = 5000
+    """Evaluate every this many online environment steps (and at the end of the phase)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation, deterministic policy."""
+    log_interval: int = 1000
+    """Log training metrics every this many steps (offline updates are fused in chunks of it)."""
+
+    @property
+    def pretrained(self) -> bool:
+        return self.offline is not None
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def validate(self) -> None:
+        for name, cfg in (("offline", self.offline), ("online", self.online)):
+            if cfg is not None:
+                try:
+                    cfg.validate()
+                except ValueError as e:
+                    raise EnotoError(f"{name} learner: {e}") from None
+        if self.offline is not None:
+            mismatched = [f for f in ("num_critics", "hidden_dims", "compute_dtype") if getattr(self.offline, f) != getattr(self.online, f)]
+            if mismatched:
+                raise EnotoError(f"offline and online learners must share {', '.join(mismatched)} to load the pre-trained networks")
+            if self.dataset is None:
+                raise EnotoError(f"method '{self.method}' pre-trains offline: it needs --dataset")
+        if self.online_buffer not in ("empty", "offline"):
+            raise EnotoError(f"online_buffer {self.online_buffer!r}: expected 'empty' or 'offline'")
+        if not 0.0 <= self.offline_ratio <= 1.0:
+            raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
+        if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
+            raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
+        if self.offline_steps < 0 or self.online_steps < 0:
+            raise EnotoError("offline_steps and online_steps must be non-negative")
+
+
+# ---------------------------------------------------------------------------------------------
+# Methods: (offline learner, online learner, loop overrides), before the preset's sizes.
+
+CQL_N = dict(num_critics=10, target_rule="min", conservative_weight=5.0)
+ENOTO_ONLINE = dict(num_critics=10, target_rule="weighted_min_pair", sunrise_weighting="sample", exploration="ucb")
+
+METHODS: dict[str, dict[str, Any]] = {
+    "enoto-cql": {"offline": CQL_N, "online": ENOTO_ONLINE},
+    "cqln-sacn": {"offline": CQL_N, "online": dict(num_critics=10, target_rule="min")},
+    "cql-sac": {"offline": dict(num_critics=2, target_rule="min", conservative_weight=5.0),
+                "online": dict(num_critics=2, target_rule="min")},
+    "cql-cql": {"offline": dict(num_critics=2, target_rule="min", conservative_weight=5.0),
+                "online": dict(num_critics=2, target_rule="min", conservative_weight=5.0)},
+    "scratch": {"offline": None, "online": ENOTO_ONLINE, "loop": {"random_steps": None}},
+    "sac": {"offline": None, "online": dict(num_critics=2, target_rule="min"), "loop": {"random_steps": None}},
+}
+"""``random_steps: None`` means "as many as learning_starts" (SAC's usual warm-up)."""
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {
+        "agent": {},
+        "loop": dict(offline_steps=1_000_000, online_steps=250_000, learning_starts=1000, offline_eval_interval=5000,
+                     online_eval_interval=5000, eval_episodes=10, log_interval=1000, buffer_capacity=1_000_000),
+    },
+    "cpu": {
+        "agent": dict(hidden_dims=(128, 128)),
+        "loop": dict(offline_steps=5000, online_steps=20_000, learning_starts=1000, offline_eval_interval=1000,
+                     online_eval_interval=2000, eval_episodes=5, log_interval=500, buffer_capacity=200_000),
+    },
+    "smoke": {
+        "agent": dict(hidden_dims=(32, 32), batch_size=32, cql_num_samples=4),
+        "loop": dict(offline_steps=40, online_steps=300, learning_starts=100, offline_eval_interval=20,
+                     online_eval_interval=150, eval_episodes=1, log_interval=20, buffer_capacity=10_000),
+    },
+}
+
+
+def build_run_config(
+    method: str,
+    env_id: str,
+    dataset: str | None,
+    seed: int = 0,
+    preset: str = "cpu",
+    offline_steps: int | None = None,
+    online_steps: int | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> RunConfig:
+    """Resolve a method and a preset into a RunConfig. ``overrides`` maps field names to values:
+    ``offline.<field>`` / ``online.<field>`` for one learner, a bare learner field for both, or a
+    RunConfig field (``eval_episodes``, ``offline_ratio``, …)."""
+    if method not in METHODS:
+        raise EnotoError(f"unknown method '{method}'; expected one of {', '.join(METHODS)}")
+    if preset not in PRESETS:
+        raise EnotoError(f"unknown preset '{preset}'; expected one of {', '.join(PRESETS)}")
+    spec, sizes = METHODS[method], PRESETS[preset]
+    offline_fields = {**sizes["agent"], **spec["offline"]} if spec["offline"] is not None else None
+    online_fields = {**sizes["agent"], **spec["online"]}
+    loop = dict(sizes["loop"])
+    loop.update(spec.get("loop", {}))
+    if spec["offline"] is None:
+        loop["offline_steps"] = 0
+    if offline_steps is not None and spec["offline"] is not None:
+        loop["offline_steps"] = offline_steps
+    if online_steps is not None:
+        loop["online_steps"] = online_steps
+    agent_names = {f.name: f for f in dataclasses.fields(SACNConfig)}
+    run_names = {f.name: f for f in dataclasses.fields(RunConfig)}
+    for key, raw in (overrides or {}).items():
+        scope, _, name = key.rpartition(".")
+        if scope in ("offline", "online") and name in agent_names:
+            value = _coerce(key, raw, agent_names[name])
+            if scope == "offline" and offline_fields is None:
+                raise EnotoError(f"override '{key}': method '{method}' has no offline phase")
+            (offline_fields if scope == "offline" else online_fields)[name] = value
+        elif not scope and name in agent_names:
+            value = _coerce(key, raw, agent_names[name])
+            online_fields[name] = value
+            if offline_fields is not None:
+                offline_fields[name] = value
+        elif not scope and name in run_names and name not in ("offline", "online", "method", "preset"):
+            loop[name] = _coerce(key, raw, run_names[name])
+        else:
+            raise EnotoError(f"unknown setting '{key}'; expected a learner field ({', '.join(agent_names)}), "
+                             f"optionally prefixed offline./online., or a run field ({', '.join(sorted(loop))})")
+    if loop.get("random_steps") is None:
+        loop["random_steps"] = loop["learning_starts"]
+    loop.pop("env_id", None), loop.pop("dataset", None), loop.pop("seed", None)
+    run = RunConfig(
+        method=method, preset=preset, env_id=env_id, dataset=dataset if spec["offline"] is not None or dataset else None,
+        seed=seed, offline=SACNConfig(**offline_fields) if offline_fields is not None else None,
+        online=SACNConfig(**online_fields), **loop,
+    )
+    run.validate()
+    return run
+
+
+def run_config_from_json(d: dict[str, Any]) -> RunConfig:
+    d = dict(d)
+    for k in ("offline", "online"):
+        if d.get(k) is not None:
+            d[k] = SACNConfig(**{**d[k], "hidden_dims": tuple(d[k]["hidden_dims"])})
+    return RunConfig(**d)
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """['online.ucb_lambda=0', 'eval_episodes=3'] -> {'online.ucb_lambda': '0', 'eval_episodes': '3'}."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise EnotoError(f"--set '{item}': expected KEY=VALUE, e.g. --set online.ucb_lambda=0")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _coerce(key: str, raw: Any, field: dataclasses.Field) -> Any:
+    if not isinstance(raw, str):
+        return raw
+    hints = _AGENT_HINTS if field.name in _AGENT_HINTS else _RUN_HINTS
+    hint = hints[field.name]
+    text = raw.strip()
+    try:
+        origin = typing.get_origin(hint)
+        args = typing.get_args(hint)
+        if text.lower() == "none" and type(None) in args:
+            return None
+        if hint is bool:
+            return text.lower() in ("1", "true", "yes")
+        if hint is int or (int in args and float not in args):
+            return int(text)
+        if hint is float or float in args:
+            return float(text)
+        if origin is tuple:
+            return tuple(int(x) for x in text.strip("()[] ").split(",") if x.strip())
+        if origin is Literal:
+            if text not in args:
+                raise ValueError(f"expected one of {', '.join(map(str, args))}")
+            return text
+        return json.loads(text) if text[:1] in "[{" else text
+    except ValueError as e:
+        raise EnotoError(f"setting '{key}={raw}': {e}") from None
+
+
+_AGENT_HINTS = typing.get_type_hints(SACNConfig)
+_RUN_HINTS = typing.get_type_hints(RunConfig)

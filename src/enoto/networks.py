@@ -1,0 +1,125 @@
+"""Networks: a tanh-Gaussian actor, an N-member ensemble critic in one vectorized module, and
+the entropy temperature.
+
+The ensemble keeps every member's weights stacked, kernel shape (N, in, out), so one forward
+pass is one batched matrix multiply per layer (CORL's ``VectorizedLinear``; rlpd uses
+``nn.vmap`` for the same effect). ``compute_dtype`` sets the dtype of the matrix multiplies
+(float32 or bfloat16); parameters, losses and optimiser state always stay in float32.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+"""Clipping of the actor's log standard deviation, as d3rlpy 1.x (the reference code) does."""
+
+
+def torch_default_init(batch_axis=()):
+    """U(−1/√fan_in, 1/√fan_in): PyTorch's nn.Linear default, which the reference code uses."""
+    return nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform", batch_axis=batch_axis)
+
+
+class MLP(nn.Module):
+    """ReLU multilayer perceptron with a linear output layer."""
+
+    hidden_dims: Sequence[int]
+    out_dim: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for width in self.hidden_dims:
+            x = nn.relu(nn.Dense(width, dtype=self.dtype, kernel_init=torch_default_init())(x))
+        return nn.Dense(self.out_dim, dtype=self.dtype, kernel_init=torch_default_init())(x)
+
+
+class EnsembleDense(nn.Module):
+    """N independent dense layers applied in one batched matmul.
+
+    Input (B, in) (shared by all members) or (N, B, in); output (N, B, out).
+    """
+
+    num_members: int
+    features: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        fan_in = x.shape[-1]
+        kernel = self.param("kernel", torch_default_init(batch_axis=(0,)), (self.num_members, fan_in, self.features))
+        bound = 1.0 / math.sqrt(fan_in)
+        bias = self.param(
+            "bias", lambda k, s: jax.random.uniform(k, s, minval=-bound, maxval=bound), (self.num_members, self.features)
+        )
+        x, kernel = x.astype(self.dtype), kernel.astype(self.dtype)
+        # Accumulate in float32 (on CPUs with AMX this is what maps bf16 products onto it).
+        if x.ndim == 2:
+            x = jnp.broadcast_to(x, (self.num_members, *x.shape))  # (N, B, in): keep every dot batched
+        y = jnp.einsum("nbi,nio->nbo", x, kernel, preferred_element_type=jnp.float32)  # (N, B, out)
+        return y + bias[:, None, :]
+
+
+class EnsembleCritic(nn.Module):
+    """Q_1..Q_N(s, a): returns shape (N, B) for observations (B, obs) and actions (B, act)."""
+
+    num_critics: int
+    hidden_dims: Sequence[int]
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, observations: jax.Array, actions: jax.Array) -> jax.Array:
+        x = jnp.concatenate([observations, actions], axis=-1)  # (B, obs + act)
+        for width in self.hidden_dims:
+            x = nn.relu(EnsembleDense(self.num_critics, width, self.dtype)(x))  # (N, B, width)
+        q = EnsembleDense(self.num_critics, 1, self.dtype)(x)  # (N, B, 1)
+        return q[..., 0].astype(jnp.float32)  # (N, B)
+
+
+class TanhGaussianActor(nn.Module):
+    """π(a|s) = tanh(u), u ~ N(μ(s), σ(s)²). Returns (μ, log σ), each (B, act)."""
+
+    action_dim: int
+    hidden_dims: Sequence[int]
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, observations: jax.Array) -> tuple[jax.Array, jax.Array]:
+        out = MLP(self.hidden_dims, 2 * self.action_dim, self.dtype)(observations).astype(jnp.float32)
+        mean, log_std = jnp.split(out, 2, axis=-1)
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+
+
+class Temperature(nn.Module):
+    """Entropy temperature α = exp(log α), a single learned scalar."""
+
+    initial_value: float = 1.0
+
+    @nn.compact
+    def __call__(self) -> jax.Array:
+        log_alpha = self.param("log_alpha", lambda _: jnp.asarray(math.log(self.initial_value), jnp.float32))
+        return jnp.exp(log_alpha)
+
+
+def tanh_gaussian_sample(key: jax.Array, mean: jax.Array, log_std: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Reparameterised sample a = tanh(μ + σ ε) and its log-density (tanh change of variables).
+
+    log π(a|s) = Σ_j [log N(u_j; μ_j, σ_j) − log(1 − tanh(u_j)²)], with the stable identity
+    log(1 − tanh(u)²) = 2 (log 2 − u − softplus(−2u)). Shapes: (..., act) -> (..., act), (...).
+    """
+    std = jnp.exp(log_std)
+    eps = jax.random.normal(key, mean.shape, mean.dtype)
+    u = mean + std * eps
+    log_normal = -0.5 * eps**2 - log_std - 0.5 * math.log(2 * math.pi)
+    log_det = 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+    return jnp.tanh(u), jnp.sum(log_normal - log_det, axis=-1)
+
+
+def deterministic_action(mean: jax.Array) -> jax.Array:
+    """The evaluation action tanh(μ)."""
+    return jnp.tanh(mean)

@@ -1,0 +1,40 @@
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+import numpy as np
+import pytest
+
+from enoto.data import write_hdf5
+
+
+def rollout_arrays(env_id="Hopper-v5", steps=400, seed=0, max_len=60):
+    """Random-policy steps in D4RL layout, episodes cut at ``max_len`` steps (timeouts)."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    rng = np.random.default_rng(seed)
+    rows = {k: [] for k in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")}
+    obs, _ = env.reset(seed=seed)
+    t = 0
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        nxt, r, term, trunc, _ = env.step(a)
+        t += 1
+        trunc = trunc or t >= max_len
+        for k, v in zip(rows, (obs, a, r, nxt, term, trunc and not term)):
+            rows[k].append(v)
+        obs = nxt
+        if term or trunc:
+            obs, _ = env.reset()
+            t = 0
+    env.close()
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+@pytest.fixture(scope="session")
+def hopper_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "hopper-random-small.hdf5"
+    write_hdf5(path, rollout_arrays(), {"env_id": "Hopper-v5"})
+    return path
