@@ -195,7 +195,7 @@ def bench(
                                    compute_dtype, fused)))
 
 
-def data_info(path: str, json_output: Annotated[bool, tyro.conf.arg(name="json")] = False, env: str | None = None) -> None:
+def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro.conf.arg(name="json")] = False, env: str | None = None) -> None:
     """Print a dataset's card.
 
     Args:
@@ -229,7 +229,7 @@ def _guess_env(path: str, dataset) -> str | None:
     return None
 
 
-def data_make(name: str, preset: str = "cpu", out: Path | None = None, seed: int = 0, progress: bool = True) -> None:
+def data_make(name: tyro.conf.Positional[str], preset: str = "cpu", out: Path | None = None, seed: int = 0, progress: bool = True) -> None:
     """Generate a D4RL-style dataset on a Gymnasium v5 task (SAC behaviour run, D4RL recipe).
 
     Args:

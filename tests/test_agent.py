@@ -1,0 +1,137 @@
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from enoto import checkpoints
+from enoto.agents import sacn
+from enoto.bench import synthetic_data
+from enoto.experiment import switch_to_online
+
+SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(32, 32), batch_size=64, cql_num_samples=4)
+
+
+def _agent(config=SMALL, seed=0):
+    return sacn.create_agent(jax.random.PRNGKey(seed), 5, 2, config)
+
+
+def _batch(seed=0, n=64):
+    return {k: jnp.asarray(v) for k, v in synthetic_data(n, 5, 2, seed).items()}
+
+
+def test_conservative_penalty_is_larger_for_out_of_distribution_actions():
+    n, b, a = 3, 8, 2
+    low, high = jnp.zeros((n, b)), jnp.full((n, b), 5.0)
+    zeros_k = jnp.zeros((n, 4, b))
+    logp = jnp.zeros((4, b))
+    # Critic that rates the dataset action highly vs. one that rates the sampled (OOD) actions highly.
+    in_dist = sacn.conservative_penalty(high, zeros_k, zeros_k, logp, zeros_k, logp, a)
+    ood = sacn.conservative_penalty(low, zeros_k + 5.0, zeros_k + 5.0, logp, zeros_k + 5.0, logp, a)
+    assert np.all(np.asarray(ood) > np.asarray(in_dist))
+
+
+def test_cql_training_pushes_dataset_q_above_random_action_q():
+    data = _batch(0, 512)
+    data["actions"] = jnp.full_like(data["actions"], 0.5)  # a narrow behaviour policy: uniform actions are OOD
+    gaps = {}
+    for beta in (0.0, 5.0):
+        cfg = dataclasses.replace(SMALL, conservative_weight=beta, critic_lr=1e-3)
+        state, _ = sacn.update_many(_agent(cfg), data, jax.random.PRNGKey(1), cfg, 150)
+        q_data = state.critic.apply_fn(state.critic.params, data["observations"], data["actions"]).mean()
+        rand = jax.random.uniform(jax.random.PRNGKey(2), data["actions"].shape, minval=-1, maxval=1)
+        q_rand = state.critic.apply_fn(state.critic.params, data["observations"], rand).mean()
+        gaps[beta] = float(q_data - q_rand)
+    assert gaps[5.0] > 0 and gaps[5.0] > gaps[0.0]
+
+
+@pytest.mark.parametrize("beta,rule,weighting", [(0.0, "weighted_min_pair", "sample"), (5.0, "min", "none"),
+                                                 (0.0, "rem", "batch")])
+def test_parameters_change_on_update(beta, rule, weighting):
+    cfg = dataclasses.replace(SMALL, conservative_weight=beta, target_rule=rule, sunrise_weighting=weighting)
+    state = _agent(cfg)
+    new, info = sacn.update_jit(state, _batch(), jax.random.PRNGKey(0), cfg)
+    assert bool(info["finite"]) and int(new.step) == 1
+    for old_tree, new_tree in ((state.actor.params, new.actor.params), (state.critic.params, new.critic.params),
+                               (state.temperature.params, new.temperature.params),
+                               (state.target_critic_params, new.target_critic_params)):
+        assert not checkpoints.params_equal(old_tree, new_tree)
+    if weighting == "none":
+        assert float(info["sunrise_weight"]) == 1.0
+    else:
+        assert 0.5 <= float(info["sunrise_weight"]) <= 1.0
+
+
+def test_soft_target_update_follows_tau():
+    state = _agent()
+    new, _ = sacn.update_jit(state, _batch(), jax.random.PRNGKey(0), SMALL)
+    expected = jax.tree_util.tree_map(lambda p, t: SMALL.tau * p + (1 - SMALL.tau) * t, new.critic.params,
+                                      state.target_critic_params)
+    for a, b in zip(jax.tree_util.tree_leaves(expected), jax.tree_util.tree_leaves(new.target_critic_params)):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_acting_and_evaluation_leave_parameters_unchanged(tmp_path):
+    import gymnasium as gym
+
+    from enoto.evaluation import evaluate
+
+    cfg = dataclasses.replace(SMALL, exploration="ucb")
+    env = gym.make("Hopper-v5")
+    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, cfg)
+    before = jax.device_get(state)
+    evaluate(state, env, 1, seed=0, env_id="Hopper-v5")
+    obs, _ = env.reset(seed=0)
+    a = sacn.explore_action(state, obs, jax.random.PRNGKey(0), cfg)
+    assert a.shape == (3,) and np.all(np.abs(a) <= 1)
+    assert checkpoints.params_equal(before, jax.device_get(state))
+
+
+def test_evaluation_action_is_deterministic_and_ucb_is_not_used():
+    state = _agent()
+    obs = jnp.ones((5,))
+    a1, a2 = sacn.eval_action(state, obs), sacn.eval_action(state, obs)
+    np.testing.assert_array_equal(a1, a2)
+    mean, _ = state.actor.apply_fn(state.actor.params, obs)
+    np.testing.assert_array_equal(a1, jnp.tanh(mean))
+
+
+def test_same_seed_gives_same_updates():
+    cfg = SMALL
+    data = _batch(0, 256)
+    a, ia = sacn.update_many(_agent(cfg, 7), data, jax.random.PRNGKey(3), cfg, 5)
+    b, ib = sacn.update_many(_agent(cfg, 7), data, jax.random.PRNGKey(3), cfg, 5)
+    assert checkpoints.params_equal(a, b) and float(ia["critic_loss"]) == float(ib["critic_loss"])
+
+
+def test_checkpoint_round_trips_bit_exactly(tmp_path):
+    cfg = dataclasses.replace(SMALL, conservative_weight=5.0)
+    state, _ = sacn.update_many(_agent(cfg), _batch(0, 256), jax.random.PRNGKey(0), cfg, 3)
+    path = checkpoints.save(tmp_path / "a.ckpt", state, cfg, {"step": 3})
+    loaded, loaded_cfg, meta = checkpoints.load(path)
+    assert loaded_cfg == cfg and meta["extra"]["step"] == 3
+    assert checkpoints.params_equal(jax.device_get(state), jax.device_get(loaded))
+    # and the loaded agent keeps training exactly as the original would
+    s1, _ = sacn.update_jit(state, _batch(1), jax.random.PRNGKey(9), cfg)
+    s2, _ = sacn.update_jit(loaded, _batch(1), jax.random.PRNGKey(9), cfg)
+    assert checkpoints.params_equal(s1, s2)
+
+
+def test_switch_keeps_pretrained_networks_and_drops_the_penalty():
+    offline = dataclasses.replace(SMALL, conservative_weight=5.0, target_rule="min")
+    online = dataclasses.replace(SMALL, target_rule="weighted_min_pair", sunrise_weighting="sample", exploration="ucb")
+    state, _ = sacn.update_many(_agent(offline), _batch(0, 256), jax.random.PRNGKey(0), offline, 3)
+    switched = switch_to_online(state, online)
+    for name in ("actor", "critic", "temperature"):
+        assert checkpoints.params_equal(getattr(state, name).params, getattr(switched, name).params)
+    assert checkpoints.params_equal(state.target_critic_params, switched.target_critic_params)
+    _, info = sacn.update_jit(switched, _batch(), jax.random.PRNGKey(0), online)
+    assert float(info["conservative_penalty"]) == 0.0
+
+
+def test_bad_configs_are_refused():
+    with pytest.raises(ValueError, match="num_critics >= 2"):
+        sacn.create_agent(jax.random.PRNGKey(0), 3, 1, sacn.SACNConfig(num_critics=1, target_rule="weighted_min_pair"))
+    with pytest.raises(ValueError, match="target_rule"):
+        sacn.SACNConfig(target_rule="median").validate()

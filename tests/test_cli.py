@@ -1,0 +1,135 @@
+"""The command line end to end on real Hopper-v5, smoke preset, and every bad-input case."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from enoto.logger import read_metrics
+
+
+def enoto(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "enoto.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory, hopper_file):
+    out = tmp_path_factory.mktemp("runs") / "enoto"
+    enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--seed", 0, "--out", out,
+          "--preset", "smoke", "--no-progress")
+    return out
+
+
+def test_run_writes_config_metrics_checkpoints_and_curve(smoke_run):
+    config = json.loads((smoke_run / "config.json").read_text())
+    assert config["run"]["online"]["num_critics"] == 10 and config["run"]["online"]["target_rule"] == "weighted_min_pair"
+    assert config["run"]["offline"]["conservative_weight"] == 5.0
+    records = read_metrics(smoke_run / "metrics.jsonl")
+    evals = [r for r in records if r["kind"] == "eval"]
+    assert {r["phase"] for r in evals} == {"offline", "online"}
+    for r in evals:
+        assert {"step", "return", "normalized_score"} <= set(r)
+    train = [r for r in records if r["kind"] == "train"]
+    for key in ("critic_loss", "actor_loss", "temperature", "conservative_penalty", "dataset_q", "q_std",
+                "sunrise_weight", "action_distance"):
+        assert any(key in r for r in train), key
+    online_train = [r for r in train if r["phase"] == "online"]
+    assert all(r["conservative_penalty"] == 0.0 for r in online_train if "conservative_penalty" in r)
+    assert (smoke_run / "checkpoints" / "offline_final.ckpt").exists()
+    assert (smoke_run / "checkpoints" / "online_final.ckpt").exists()
+    assert (smoke_run / "curve.png").stat().st_size > 1000
+
+
+def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):
+    out = tmp_path / "again"
+    enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--seed", 0, "--out", out,
+          "--preset", "smoke", "--no-progress")
+
+    def evals(d):
+        return [(r["phase"], r["step"], r["return"]) for r in read_metrics(d / "metrics.jsonl") if r["kind"] == "eval"]
+
+    assert evals(out) == evals(smoke_run)
+
+
+def test_existing_output_folder_is_refused_then_resumed(smoke_run, hopper_file):
+    args = ["run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", smoke_run,
+            "--preset", "smoke", "--no-progress"]
+    before = (smoke_run / "metrics.jsonl").read_text()
+    refused = enoto(*args, check=False)
+    assert refused.returncode == 2 and "--resume" in refused.stderr
+    assert (smoke_run / "metrics.jsonl").read_text() == before
+    enoto(*args, "--resume")  # finished run: nothing to redo
+    assert (smoke_run / "metrics.jsonl").read_text() == before
+
+
+def test_pretrain_then_finetune_from_checkpoint(tmp_path, hopper_file):
+    pre = tmp_path / "pre"
+    enoto("pretrain", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", pre,
+          "--preset", "smoke", "--no-progress")
+    ckpt = pre / "checkpoints" / "offline_final.ckpt"
+    fine = tmp_path / "fine"
+    proc = enoto("finetune", "--checkpoint", ckpt, "--method", "cql-sac", "--env", "Hopper-v5", "--out", fine,
+                 "--preset", "smoke", "--no-progress", "--set", "online_steps=200")
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["online"]["step"] == 200
+    assert {r["phase"] for r in read_metrics(fine / "metrics.jsonl")} == {"online"}
+
+
+def test_divergence_stops_with_the_phase_and_step_and_keeps_the_last_checkpoint(tmp_path, hopper_file):
+    out = tmp_path / "nan"
+    proc = enoto("run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
+                 "--preset", "smoke", "--no-progress", "--set", "online.critic_lr=1e38", check=False)
+    assert proc.returncode == 3
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "online phase diverged at step" in lines[0] and "Traceback" not in proc.stderr
+    assert (out / "checkpoints" / "offline_final.ckpt").exists()
+    assert not (out / "checkpoints" / "online_final.ckpt").exists()
+
+
+def test_data_info_json(hopper_file):
+    card = json.loads(enoto("data", "info", hopper_file, "--json").stdout)
+    assert card["observation_dim"] == 11 and card["action_dim"] == 3
+    assert card["transitions"] > 0 and card["episodes"] > 1
+
+
+def test_bench_prints_updates_per_sec():
+    proc = enoto("bench", "--algo", "cql-n", "--num-critics", 2, "--steps", 2, "--hidden-dims", 16, 16, "--batch-size", 16)
+    assert json.loads(proc.stdout)["updates_per_sec"] > 0
+
+
+@pytest.mark.parametrize("case", ["missing_dataset", "unreadable_dataset", "unknown_method", "unknown_env",
+                                  "dims_mismatch", "unknown_setting"])
+def test_bad_input_exits_2_with_one_line(case, tmp_path, hopper_file):
+    args = dict(method="enoto-cql", dataset=str(hopper_file), env="Hopper-v5")
+    extra = []
+    if case == "missing_dataset":
+        args["dataset"] = str(tmp_path / "missing.hdf5")
+        expect = "missing.hdf5"
+    elif case == "unreadable_dataset":
+        bad = tmp_path / "bad.hdf5"
+        bad.write_bytes(b"\x00" * 100)
+        args["dataset"] = str(bad)
+        expect = "bad.hdf5"
+    elif case == "unknown_method":
+        args["method"] = "cql-magic"
+        expect = "unknown method 'cql-magic'"
+    elif case == "unknown_env":
+        args["env"] = "Hoppr-v5"
+        expect = "unknown environment 'Hoppr-v5'"
+    elif case == "dims_mismatch":
+        args["env"] = "Walker2d-v5"
+        expect = "expected 17 for Walker2d-v5"
+    else:
+        extra = ["--set", "online.num_critic=3"]
+        expect = "unknown setting 'online.num_critic'"
+    proc = enoto("run", "--method", args["method"], "--dataset", args["dataset"], "--env", args["env"], "--out",
+                 tmp_path / "out", "--preset", "smoke", "--no-progress", *extra, check=False)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0], proc.stderr
+    assert not (tmp_path / "out").exists()
