@@ -21,7 +21,7 @@ def enoto(*args, check=True):
 def smoke_run(tmp_path_factory, hopper_file):
     out = tmp_path_factory.mktemp("runs") / "enoto"
     enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--seed", 0, "--out", out,
-          "--preset", "smoke", "--no-progress")
+          "--preset", "smoke", "--no-progress", "--tensorboard")
     return out
 
 
@@ -43,6 +43,7 @@ def test_run_writes_config_metrics_checkpoints_and_curve(smoke_run):
     assert (smoke_run / "checkpoints" / "offline_final.ckpt").exists()
     assert (smoke_run / "checkpoints" / "online_final.ckpt").exists()
     assert (smoke_run / "curve.png").stat().st_size > 1000
+    assert list((smoke_run / "tensorboard").glob("events.out.tfevents.*"))
 
 
 def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):

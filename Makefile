@@ -1,0 +1,23 @@
+# Two targets, as the README's Quickstart: `make demo` and `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+
+$(BIN)/enoto: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e .
+	@touch $@
+
+.PHONY: demo test install bench
+install: $(BIN)/enoto
+
+demo: $(BIN)/enoto
+	$(BIN)/enoto demo --out demo-run
+
+test: $(BIN)/enoto
+	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/python -m pytest tests
+
+bench: $(BIN)/enoto
+	$(BIN)/python benchmarks/compare_d3rlpy.py
