@@ -35,3 +35,31 @@ def test_tanh_gaussian_log_prob_matches_change_of_variables():
     expected = (normal - np.log(1 - np.tanh(u) ** 2)).sum(-1)
     np.testing.assert_allclose(logp, expected, rtol=1e-3, atol=1e-3)
     assert np.all(np.abs(a) < 1)
+
+
+def test_bf16_matmul_custom_backward_matches_autodiff():
+    from enoto.networks import _batched_matmul, _bf16_batched_matmul
+
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(rng.normal(size=(3, 40, 8)), jnp.bfloat16)
+    w = jnp.asarray(rng.normal(size=(3, 8, 5)), jnp.bfloat16)
+    g = jnp.asarray(rng.normal(size=(3, 40, 5)), jnp.float32)
+    ref = jax.vjp(lambda a, b: _batched_matmul(a.astype(jnp.float32), b.astype(jnp.float32)), x, w)[1](g)
+    out = jax.vjp(_bf16_batched_matmul, x, w)[1](g)
+    for a, b in zip(ref, out):
+        a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
+        assert np.max(np.abs(a - b)) <= 0.02 * np.max(np.abs(a))
+
+
+def test_bf16_critic_parameter_gradients_are_close_to_float32():
+    obs = jnp.asarray(np.random.default_rng(1).normal(size=(32, 4)), jnp.float32)
+    act = jnp.asarray(np.random.default_rng(2).uniform(-1, 1, (32, 2)), jnp.float32)
+    params = EnsembleCritic(3, (16, 16)).init(jax.random.PRNGKey(0), obs, act)
+
+    def grads(dtype):
+        critic = EnsembleCritic(3, (16, 16), dtype)
+        return jax.grad(lambda p: jnp.sum(critic.apply(p, obs, act) ** 2))(params)
+
+    g32, g16 = grads(jnp.float32), grads(jnp.bfloat16)
+    for a, b in zip(jax.tree_util.tree_leaves(g32), jax.tree_util.tree_leaves(g16)):
+        assert float(jnp.max(jnp.abs(a - b))) <= 0.05 * float(jnp.max(jnp.abs(a)))

@@ -58,11 +58,38 @@ class EnsembleDense(nn.Module):
             "bias", lambda k, s: jax.random.uniform(k, s, minval=-bound, maxval=bound), (self.num_members, self.features)
         )
         x, kernel = x.astype(self.dtype), kernel.astype(self.dtype)
-        # Accumulate in float32 (on CPUs with AMX this is what maps bf16 products onto it).
         if x.ndim == 2:
             x = jnp.broadcast_to(x, (self.num_members, *x.shape))  # (N, B, in): keep every dot batched
-        y = jnp.einsum("nbi,nio->nbo", x, kernel, preferred_element_type=jnp.float32)  # (N, B, out)
-        return y + bias[:, None, :]
+        matmul = _bf16_batched_matmul if self.dtype == jnp.bfloat16 else _batched_matmul
+        return matmul(x, kernel) + bias[:, None, :]  # (N, B, out), float32
+
+
+def _batched_matmul(x: jax.Array, w: jax.Array) -> jax.Array:
+    """(N, B, in) @ (N, in, out) -> (N, B, out), accumulated in float32."""
+    return jnp.einsum("nbi,nio->nbo", x, w, preferred_element_type=jnp.float32)
+
+
+@jax.custom_vjp
+def _bf16_batched_matmul(x: jax.Array, w: jax.Array) -> jax.Array:
+    """bf16 batched matmul whose backward pass keeps to the dot layouts XLA's CPU backend runs
+    fast in bf16 (measured on this project's AMX CPU: the forward and input-gradient products are
+    2-3x faster than float32, but the weight gradient, contracting over the batch, is slower than
+    float32, so it is computed in float32)."""
+    return _batched_matmul(x, w)
+
+
+def _bf16_fwd(x, w):
+    return _batched_matmul(x, w), (x, w)
+
+
+def _bf16_bwd(res, g):
+    x, w = res
+    dx = jnp.einsum("nbo,nio->nbi", g.astype(w.dtype), w, preferred_element_type=jnp.float32).astype(x.dtype)
+    dw = jnp.einsum("nbi,nbo->nio", x.astype(jnp.float32), g).astype(w.dtype)
+    return dx, dw
+
+
+_bf16_batched_matmul.defvjp(_bf16_fwd, _bf16_bwd)
 
 
 class EnsembleCritic(nn.Module):

@@ -20,8 +20,13 @@ def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
     use_score = all(r.get("normalized_score") is not None for r in records) and records
     key = "normalized_score" if use_score else "return"
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    last_offline = None
     for phase, color in (("offline", "tab:blue"), ("online", "tab:orange")):
         pts = sorted((r.get("total_step", r["step"]), r[key]) for r in records if r["phase"] == phase)
+        if phase == "offline" and pts:
+            last_offline = pts[-1]
+        elif last_offline is not None and pts and pts[0][0] > 0:
+            pts = [(0, last_offline[1]), *pts]  # the online phase starts from the pre-trained policy
         if pts:
             xs, ys = zip(*pts)
             ax.plot(xs, ys, marker="o", ms=3, color=color, label=f"{phase} ({'gradient' if phase == 'offline' else 'environment'} steps)")
