@@ -29,6 +29,7 @@ from tqdm.auto import tqdm
 from enoto.agents import sacn
 from enoto.data.d4rl import write_hdf5
 from enoto.envs import make_env, normalized_score
+from enoto.evaluation import evaluate
 from enoto.errors import EnotoError
 from enoto.networks import tanh_gaussian_sample
 
@@ -111,19 +112,6 @@ class _Recorder:
         return out
 
 
-def _evaluate(state, env, episodes: int, seed: int) -> float:
-    returns = []
-    for e in range(episodes):
-        obs, _ = env.reset(seed=seed + e)
-        done, total = False, 0.0
-        while not done:
-            obs, r, term, trunc, _ = env.step(np.asarray(sacn.eval_action(state, jnp.asarray(obs, jnp.float32))))
-            total += float(r)
-            done = term or trunc
-        returns.append(total)
-    return float(np.mean(returns))
-
-
 def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: bool = True) -> dict[str, Any]:
     """SAC (N = 2, MinQ, the paper's learning rates but 3e-4 for the actor as in standard SAC)
     on the task; returns the snapshots, their returns, and the replay buffer as a recorder."""
@@ -158,7 +146,7 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
             state, _ = sacn.update_jit(state, batch, k_upd, config)
         if step % cfg.snapshot_interval == 0:
             snapshots.append({"step": step, "state": state,
-                              "return": _evaluate(state, eval_env, cfg.eval_episodes, 50_000 + seed)})
+                              "return": evaluate(state, eval_env, cfg.eval_episodes, 50_000 + seed, env_id)["return"]})
     env.close()
     eval_env.close()
     return {"snapshots": snapshots, "buffer": recorder, "config": config}
