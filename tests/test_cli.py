@@ -134,3 +134,25 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, hopper_file):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0], proc.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file):
+    out = tmp_path / "interrupted"
+    args = ["run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
+            "--preset", "smoke", "--no-progress"]
+    enoto(*args)
+    # Simulate a crash after the online checkpoint at step 150: drop what came later.
+    (out / "checkpoints" / "online_final.ckpt").unlink()
+    records = read_metrics(out / "metrics.jsonl")
+    kept = [r for r in records if r["phase"] == "offline" or r["step"] <= 150]
+    (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in kept))
+    enoto(*args, "--resume")
+    resumed = read_metrics(out / "metrics.jsonl")
+    keys = [(r["kind"], r["phase"], r["step"]) for r in resumed]
+    assert len(keys) == len(set(keys)), "no step may be logged twice"
+    assert max(r["step"] for r in resumed if r["phase"] == "online") == 300
+    assert (out / "checkpoints" / "online_final.ckpt").exists()
+    csv_rows = (out / "evaluations.csv").read_text().strip().splitlines()[1:]
+    assert len(csv_rows) == sum(1 for r in resumed if r["kind"] == "eval")
+    other = enoto(*args, "--resume", "--seed", 1, check=False)
+    assert other.returncode == 2 and "used other settings (seed)" in other.stderr

@@ -12,6 +12,7 @@ Layout of an output folder::
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import platform
@@ -25,7 +26,7 @@ from enoto import checkpoints, data
 from enoto.agents import sacn
 from enoto.envs import env_spec, make_env
 from enoto.errors import EnotoError
-from enoto.logger import MetricsLogger, read_metrics
+from enoto.logger import EVAL_CSV_COLUMNS, MetricsLogger, read_metrics
 from enoto.methods import RunConfig, run_config_from_json
 from enoto.plotting import plot_run
 from enoto.training import PhaseContext, finetune, load_buffer, pretrain
@@ -179,5 +180,11 @@ def _truncate_metrics(path: Path, points: dict[str, int]) -> None:
         return
     limits = {"offline": points.get("offline_final", points.get("offline_latest", -1)),
               "online": points.get("online_final", points.get("online_latest", -1))}
-    lines = [json.dumps(r) for r in read_metrics(path) if r["step"] <= limits[r["phase"]]]
-    path.write_text("".join(line + "\n" for line in lines))
+    kept = [r for r in read_metrics(path) if r["step"] <= limits[r["phase"]]]
+    path.write_text("".join(json.dumps(r) + "\n" for r in kept))
+    with open(path.parent / "evaluations.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(EVAL_CSV_COLUMNS)
+        for r in kept:
+            if r["kind"] == "eval":
+                writer.writerow([r.get(c) for c in EVAL_CSV_COLUMNS])

@@ -12,6 +12,9 @@ from typing import Any
 from enoto.errors import EnotoError
 
 
+EVAL_CSV_COLUMNS = ("phase", "step", "total_step", "return", "normalized_score")
+
+
 class MetricsLogger:
     """Each record carries ``kind`` ("train" or "eval"), ``phase`` ("offline"/"online") and ``step``."""
 
@@ -25,7 +28,7 @@ class MetricsLogger:
         self._csv_file = open(csv_path, mode, newline="")
         self._csv = csv.writer(self._csv_file)
         if new_csv:
-            self._csv.writerow(["phase", "step", "total_step", "return", "normalized_score"])
+            self._csv.writerow(EVAL_CSV_COLUMNS)
         self._tb = None
         if tensorboard:
             try:
@@ -42,7 +45,7 @@ class MetricsLogger:
         self._jsonl.write(json.dumps(record) + "\n")
         self._jsonl.flush()
         if kind == "eval":
-            self._csv.writerow([phase, step, total_step, record.get("return"), record.get("normalized_score")])
+            self._csv.writerow([record.get(c) for c in EVAL_CSV_COLUMNS])
             self._csv_file.flush()
         if self._tb is not None:
             prefix = "eval" if kind == "eval" else phase
