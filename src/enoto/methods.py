@@ -126,6 +126,10 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+NOT_OVERRIDABLE = ("offline", "online", "method", "preset", "env_id", "dataset", "seed")
+"""RunConfig fields that have their own arguments (--method, --env, --seed, …) instead of --set."""
+
+
 def build_run_config(
     method: str,
     env_id: str,
@@ -168,14 +172,14 @@ def build_run_config(
             online_fields[name] = value
             if offline_fields is not None:
                 offline_fields[name] = value
-        elif not scope and name in run_names and name not in ("offline", "online", "method", "preset"):
+        elif not scope and name in run_names and name not in NOT_OVERRIDABLE:
             loop[name] = _coerce(key, raw, run_names[name])
         else:
             raise EnotoError(f"unknown setting '{key}'; expected a learner field ({', '.join(agent_names)}), "
-                             f"optionally prefixed offline./online., or a run field ({', '.join(sorted(loop))})")
+                             f"optionally prefixed offline./online., or a run field "
+                             f"({', '.join(n for n in run_names if n not in NOT_OVERRIDABLE)})")
     if loop.get("random_steps") is None:
         loop["random_steps"] = loop["learning_starts"]
-    loop.pop("env_id", None), loop.pop("dataset", None), loop.pop("seed", None)
     run = RunConfig(
         method=method, preset=preset, env_id=env_id, dataset=dataset if spec["offline"] is not None or dataset else None,
         seed=seed, offline=SACNConfig(**offline_fields) if offline_fields is not None else None,

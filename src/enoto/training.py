@@ -16,8 +16,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
-from typing import Callable
-
 import gymnasium as gym
 import jax
 import jax.numpy as jnp
@@ -32,9 +30,6 @@ from enoto.evaluation import evaluate
 from enoto.logger import MetricsLogger
 from enoto.methods import RunConfig
 from enoto.replay import ReplayBuffer, sample_mixed
-
-EvalFn = Callable[[sacn.AgentState], dict]
-
 
 @dataclasses.dataclass
 class PhaseContext:

@@ -187,7 +187,6 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
     meta: dict[str, Any] = {"task": env_id, "env_id": env_id, "kind": kind, "seed": seed, "preset": preset,
                             "generation_config": dataclasses.asdict(cfg), "versions": _versions(),
                             "recipe": "D4RL: SAC behaviour run; medium = snapshot nearest 1/3 of the expert's return"}
-    random_return = None
     if kind == "random":
         arrays = rollout(env_id, None, cfg.transitions, seed, progress, "random policy")
     else:
@@ -208,9 +207,7 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
             exp = rollout(env_id, expert["state"], cfg.transitions, seed + 2, progress, "expert samples")
             arrays = {k: np.concatenate([med[k], exp[k]]) for k in med}
         meta["snapshot_step"] = medium["step"] if kind in ("medium", "medium-replay") else expert["step"]
-    random_return = meta.get("random_return")
-    if random_return is None:
-        meta["random_return"] = float(np.mean(_episode_returns(rollout(env_id, None, 3000, seed + 3, False, ""))))
+    meta["random_return"] = float(np.mean(_episode_returns(rollout(env_id, None, 3000, seed + 3, False, ""))))
     meta["normalized_return_reference"] = "d4rl"
     ep = _episode_returns(arrays)
     meta["mean_return"] = float(np.mean(ep))
