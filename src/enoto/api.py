@@ -77,7 +77,7 @@ class Agent:
         return self._close(ctx)
 
     def _close(self, ctx: PhaseContext) -> dict:
-        result = self.evaluate(ctx.run.eval_episodes)
+        result = ctx.last_eval  # the loop's final evaluation: no second pass over the episodes
         if ctx.logger:
             ctx.logger.close()
         ctx.eval_env.close()

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
+
 import gymnasium as gym
 import jax
 import jax.numpy as jnp
@@ -42,10 +43,13 @@ class PhaseContext:
     dataset: Dataset | None
     progress: bool = True
     dataset_metadata: dict | None = None
+    last_eval: dict | None = None
+    """The latest evaluation of either loop (each phase ends with one)."""
 
     def evaluate(self, state: sacn.AgentState, phase: str, step: int, total_step: int) -> dict:
         result = evaluate(state, self.eval_env, self.run.eval_episodes, seed=10_000 + self.run.seed,
                           env_id=self.run.env_id, metadata=self.dataset_metadata)
+        self.last_eval = result
         if self.logger is not None:
             self.logger.log("eval", phase, step, result, total_step=total_step)
         return result

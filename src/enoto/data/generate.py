@@ -27,7 +27,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from enoto.agents import sacn
-from enoto.data.d4rl import write_hdf5
+from enoto.replay import ReplayBuffer
+from enoto.data.d4rl import from_arrays, write_hdf5
 from enoto.envs import make_env, normalized_score
 from enoto.evaluation import evaluate
 from enoto.errors import EnotoError
@@ -121,7 +122,8 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     state = sacn.create_agent(jax.random.PRNGKey(seed), obs_dim, act_dim, config)
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed + 1)
-    recorder = _Recorder()
+    recorder = _Recorder()  # the D4RL-layout record of every step (medium-replay is cut from it)
+    replay = ReplayBuffer(cfg.behaviour_steps, obs_dim, act_dim)  # what the learner samples from
     snapshots: list[dict[str, Any]] = []
     obs, _ = env.reset(seed=seed)
     for step in tqdm(range(1, cfg.behaviour_steps + 1), desc=f"behaviour SAC {env_id}", disable=not progress,
@@ -135,15 +137,12 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
             action, log_prob = np.asarray(a), float(lp)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         recorder.add(env, obs, action, log_prob, reward, next_obs, terminated, truncated)
+        replay.add(obs, action, reward, next_obs, terminated)
         obs = next_obs
         if terminated or truncated:
             obs, _ = env.reset()
         if step > cfg.learning_starts:
-            arrays = recorder.rows
-            idx = rng.integers(0, len(recorder), config.batch_size)
-            batch = {k: np.asarray([arrays[k][i] for i in idx], np.float32) for k in
-                     ("observations", "actions", "rewards", "next_observations", "terminals")}
-            state, _ = sacn.update_jit(state, batch, k_upd, config)
+            state, _ = sacn.update_jit(state, replay.sample(rng, config.batch_size), k_upd, config)
         if step % cfg.snapshot_interval == 0:
             snapshots.append({"step": step, "state": state,
                               "return": evaluate(state, eval_env, cfg.eval_episodes, 50_000 + seed, env_id)["return"]})
@@ -218,10 +217,7 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
 
 
 def _episode_returns(arrays: dict[str, np.ndarray]) -> np.ndarray:
-    ends = arrays["terminals"] | arrays["timeouts"]
-    ends[-1] = True
-    ids = np.concatenate([[0], np.cumsum(ends[:-1])])
-    return np.bincount(ids, weights=arrays["rewards"].astype(np.float64))
+    return from_arrays(arrays).episode_returns
 
 
 def _versions() -> dict[str, str]:
