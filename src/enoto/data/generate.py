@@ -15,6 +15,7 @@ Files are written in the D4RL HDF5 layout with the recipe in ``metadata/*``.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 from importlib import metadata as importlib_metadata
@@ -26,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from enoto import checkpoints
 from enoto.agents import sacn
 from enoto.replay import ReplayBuffer
 from enoto.data.d4rl import from_arrays, write_hdf5
@@ -60,7 +62,7 @@ GENERATION_PRESETS = {
     "smoke": GenerationConfig(behaviour_steps=600, snapshot_interval=200, transitions=500, hidden_dims=(32, 32),
                               learning_starts=200, eval_episodes=1),
     "demo": GenerationConfig(behaviour_steps=60_000, snapshot_interval=5000, transitions=40_000),
-    "cpu": GenerationConfig(behaviour_steps=150_000, snapshot_interval=10_000, transitions=200_000),
+    "cpu": GenerationConfig(behaviour_steps=300_000, snapshot_interval=10_000, transitions=200_000),
     "paper": GenerationConfig(behaviour_steps=1_000_000, snapshot_interval=50_000, transitions=1_000_000,
                               hidden_dims=(256, 256), learning_starts=10_000, eval_episodes=10),
 }
@@ -103,8 +105,8 @@ class _Recorder:
     def __len__(self):
         return len(self.rows["rewards"])
 
-    def arrays(self, end: int | None = None) -> dict[str, np.ndarray]:
-        out = {k: np.asarray(v[:end]) for k, v in self.rows.items()}
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {k: np.asarray(v) for k, v in self.rows.items()}
         if len(out["timeouts"]):
             out["timeouts"][-1] |= ~out["terminals"][-1]  # the cut ends the last episode: a truncation
         for k, v in out.items():
@@ -174,8 +176,65 @@ def rollout(env_id: str, state: sacn.AgentState | None, transitions: int, seed: 
     return recorder.arrays()
 
 
+class BehaviourRun:
+    """A behaviour-training run cached on disk, so that every kind of one task, seed and preset
+    comes from the same run: ``<ENOTO_DATA_DIR>/behaviour/<task>-seed<S>-<preset>/`` holds each
+    snapshot's checkpoint, the replay record (``buffer.npz``), the policy samples drawn so far
+    (``samples-<which>.npz``) and, written last, ``run.json``. A run interrupted before
+    ``run.json`` exists is redone from the start; files are renamed into place when complete."""
+
+    def __init__(self, folder: Path, env_id: str, cfg: GenerationConfig, seed: int, progress: bool):
+        self.folder, self.env_id, self.cfg, self.seed, self.progress = folder, env_id, cfg, seed, progress
+        self.info_path = folder / "run.json"
+        if self.info_path.exists():
+            info = json.loads(self.info_path.read_text())
+            if info.get("generation_config") != _jsonable(dataclasses.asdict(cfg)):
+                raise EnotoError(f"{self.info_path}: cached behaviour run used other settings; delete {folder} to redo it")
+        else:
+            self._train()
+            info = json.loads(self.info_path.read_text())
+        self.snapshots = info["snapshots"]  # [{"step", "return"}], in training order
+        self.expert = self.snapshots[-1]
+        self.medium = min(self.snapshots, key=lambda s: abs(s["return"] - self.expert["return"] / 3.0))
+
+    def _train(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        run = train_behaviour(self.env_id, self.cfg, self.seed, self.progress)
+        for snap in run["snapshots"]:
+            checkpoints.save(self.folder / f"snapshot-{snap['step']}.ckpt", snap["state"], run["config"],
+                             {"step": snap["step"], "return": snap["return"]})
+        _save_npz(self.folder / "buffer.npz", run["buffer"].arrays())
+        info = {"env_id": self.env_id, "seed": self.seed, "generation_config": _jsonable(dataclasses.asdict(self.cfg)),
+                "snapshots": [{"step": s["step"], "return": s["return"]} for s in run["snapshots"]]}
+        tmp = self.info_path.with_name("run.json.partial")
+        tmp.write_text(json.dumps(info, indent=2))
+        tmp.replace(self.info_path)
+
+    def policy(self, snapshot: dict) -> sacn.AgentState:
+        return checkpoints.load(self.folder / f"snapshot-{snapshot['step']}.ckpt")[0]
+
+    def samples(self, which: str) -> dict[str, np.ndarray]:
+        """Stochastic-policy samples of the medium or expert snapshot, drawn once and cached."""
+        path = self.folder / f"samples-{which}.npz"
+        if path.exists():
+            return _load_npz(path)
+        snapshot, offset = (self.medium, 1) if which == "medium" else (self.expert, 2)
+        arrays = rollout(self.env_id, self.policy(snapshot), self.cfg.transitions, self.seed + offset, self.progress,
+                         f"{which} samples")
+        _save_npz(path, arrays)
+        return arrays
+
+    def replay(self, end: int) -> dict[str, np.ndarray]:
+        """The behaviour run's record up to environment step ``end``, the cut ending an episode."""
+        arrays = {k: v[:end].copy() for k, v in _load_npz(self.folder / "buffer.npz").items()}
+        arrays["timeouts"][-1] |= ~arrays["terminals"][-1]
+        return arrays
+
+
 def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True) -> Path:
-    """Generate dataset ``name`` (e.g. 'hopper-medium-v5') and write it; returns the path."""
+    """Generate dataset ``name`` (e.g. 'hopper-medium-v5') and write it; returns the path.
+
+    The behaviour run of (task, seed, preset) is trained once and reused by every kind."""
     from enoto.data import cache_dir
 
     task, kind, env_id = parse_name(name)
@@ -189,21 +248,18 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
     if kind == "random":
         arrays = rollout(env_id, None, cfg.transitions, seed, progress, "random policy")
     else:
-        run = train_behaviour(env_id, cfg, seed, progress)
-        snaps = run["snapshots"]
-        expert = snaps[-1]
-        medium = min(snaps, key=lambda s: abs(s["return"] - expert["return"] / 3.0))
+        run = BehaviourRun(cache_dir() / "behaviour" / f"{task}-seed{seed}-{preset}", env_id, cfg, seed, progress)
+        medium, expert = run.medium, run.expert
         meta.update({"expert_return": expert["return"], "expert_step": expert["step"], "medium_return": medium["return"],
-                     "medium_step": medium["step"], "snapshot_returns": [[s["step"], s["return"]] for s in snaps]})
+                     "medium_step": medium["step"], "snapshot_returns": [[s["step"], s["return"]] for s in run.snapshots]})
         if kind == "medium":
-            arrays = rollout(env_id, medium["state"], cfg.transitions, seed + 1, progress, "medium samples")
+            arrays = run.samples("medium")
         elif kind == "expert":
-            arrays = rollout(env_id, expert["state"], cfg.transitions, seed + 2, progress, "expert samples")
+            arrays = run.samples("expert")
         elif kind == "medium-replay":
-            arrays = run["buffer"].arrays(end=medium["step"])
+            arrays = run.replay(end=medium["step"])
         else:
-            med = rollout(env_id, medium["state"], cfg.transitions, seed + 1, progress, "medium samples")
-            exp = rollout(env_id, expert["state"], cfg.transitions, seed + 2, progress, "expert samples")
+            med, exp = run.samples("medium"), run.samples("expert")
             arrays = {k: np.concatenate([med[k], exp[k]]) for k in med}
         meta["snapshot_step"] = medium["step"] if kind in ("medium", "medium-replay") else expert["step"]
     meta["random_return"] = float(np.mean(_episode_returns(rollout(env_id, None, 3000, seed + 3, False, ""))))
@@ -214,6 +270,21 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
     meta["mean_normalized_return"] = float(score) if score is not None else float("nan")
     write_hdf5(out, arrays, meta)
     return out
+
+
+def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    tmp = path.with_name(path.stem + ".partial.npz")
+    np.savez(tmp, **{k.replace("/", "__"): v for k, v in arrays.items()})
+    tmp.replace(path)
+
+
+def _load_npz(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as f:
+        return {k.replace("__", "/"): f[k] for k in f.files}
+
+
+def _jsonable(d: dict) -> dict:
+    return json.loads(json.dumps(d))
 
 
 def _episode_returns(arrays: dict[str, np.ndarray]) -> np.ndarray:
