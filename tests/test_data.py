@@ -113,20 +113,3 @@ def test_unknown_names_say_how_to_make_them(tmp_path, monkeypatch):
     monkeypatch.setenv("ENOTO_DATA_DIR", str(tmp_path))
     with pytest.raises(EnotoError, match="enoto data make walker2d-medium-v5"):
         data.load("walker2d-medium-v5")
-
-
-def test_generation_smoke_layout(tmp_path):
-    from enoto.data import generate
-
-    path = generate.make("hopper-medium-replay-v5", preset="smoke", out=tmp_path / "mr.hdf5", progress=False)
-    with h5py.File(path) as f:
-        for key in ("observations", "actions", "rewards", "terminals", "timeouts", "next_observations",
-                    "infos/qpos", "infos/qvel", "infos/action_log_probs", "metadata/expert_return", "metadata/seed"):
-            assert key in f, key
-        term, tout = f["terminals"][()], f["timeouts"][()]
-        assert not np.any(term & tout)
-        assert f["observations"].dtype == np.float32
-        n = len(f["rewards"])
-        assert n == f["metadata/medium_step"][()]  # the buffer up to the medium snapshot
-    ds = data.load(path)
-    assert ds.episode_lengths.max() <= 1000

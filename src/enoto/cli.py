@@ -195,18 +195,31 @@ def bench(
                                    compute_dtype, fused)))
 
 
-def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro.conf.arg(name="json")] = False, env: str | None = None) -> None:
-    """Print a dataset's card.
+def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+              env: str | None = None, plot: Path | None = None) -> None:
+    """Print a dataset's card; checks it against its environment when that is known.
 
     Args:
-        path: D4RL-layout HDF5 file or dataset name.
+        path: D4RL-layout HDF5 file, dataset name, or minari:<dataset_id>.
         json_output: One JSON object instead of text.
-        env: Environment id for normalised returns (default: from the file's metadata or name).
+        env: Environment id for the checks and normalised returns (default: from the metadata or name).
+        plot: Also draw the histogram of episode returns into this PNG file.
     """
     from enoto import data
 
     dataset = data.load(path)
-    card = data.summary(dataset, env or _guess_env(path, dataset))
+    env_id = env or _guess_env(path, dataset)
+    if env_id:
+        from enoto.envs import env_spec, make_env
+
+        e = make_env(env_id)
+        data.check_compatible(dataset, env_spec(e))
+        e.close()
+    card = data.summary(dataset, env_id)
+    if plot is not None:
+        from enoto.plotting import plot_returns_histogram
+
+        card["plot"] = str(plot_returns_histogram(dataset, plot, env_id))
     if json_output:
         print(json.dumps(card))
         return
@@ -220,10 +233,10 @@ def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro
 def _guess_env(path: str, dataset) -> str | None:
     from enoto.data.generate import TASKS
 
-    if "env_id" in dataset.metadata:
+    if "env_id" in dataset.metadata and str(dataset.metadata["env_id"]) not in ("", "None"):
         return str(dataset.metadata["env_id"])
     stem = Path(path).name.lower()
-    for task, env_id in TASKS.items():
+    for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):  # 'antmaze' before 'ant'
         if stem.startswith(task):
             return env_id
     return None

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from enoto.agents import sacn
-from enoto.envs import normalized_score
+from enoto.envs import normalized_score, reference_scores
 
 
 def evaluate(state: sacn.AgentState, env: gym.Env, num_episodes: int, seed: int, env_id: str,
@@ -34,5 +34,6 @@ def evaluate(state: sacn.AgentState, env: gym.Env, num_episodes: int, seed: int,
         "return": mean_return,
         "return_std": float(np.std(returns)),
         "normalized_score": None if score is None else float(score),
+        "reference": None if score is None else reference_scores(env_id, metadata)[2],
         "episode_length": float(np.mean(lengths)),
     }

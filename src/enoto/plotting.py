@@ -44,3 +44,23 @@ def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def plot_returns_histogram(dataset, path: str | Path, env_id: str | None = None) -> Path:
+    """Histogram of the dataset's episode returns (normalised when the task has a reference)."""
+    from enoto.envs import normalized_score, reference_scores
+
+    returns = dataset.episode_returns
+    ref = reference_scores(env_id, dataset.metadata) if env_id else None
+    if ref is not None:
+        returns = [normalized_score(env_id, float(r), dataset.metadata) for r in returns]
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=110)
+    ax.hist(returns, bins=40, color="tab:blue", alpha=0.85)
+    ax.set_xlabel(f"episode return (normalised, {ref[2]} reference)" if ref else "episode return")
+    ax.set_ylabel("episodes")
+    ax.set_title(f"{Path(dataset.source).name}: {dataset.num_episodes} episodes, {len(dataset)} transitions", fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)

@@ -2,7 +2,8 @@
 
 ``enoto.data.load(path_or_name)`` accepts a path to a D4RL-layout HDF5 file, or the name of a
 dataset shipped with enoto or cached under ``ENOTO_DATA_DIR`` (default
-``~/.cache/enoto/datasets``), e.g. ``hopper-medium-v5-demo``.
+``~/.cache/enoto/datasets``), e.g. ``hopper-medium-v5-demo``, or ``minari:<dataset_id>`` for a
+Minari dataset on disk (the ``minari`` extra).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from enoto.data import minari_source
 from enoto.data.d4rl import from_arrays, read_hdf5, write_hdf5
 from enoto.data.dataset import TRANSITION_KEYS, Dataset
 from enoto.envs import EnvSpec, normalized_score, reference_scores
@@ -52,7 +54,10 @@ def resolve(path_or_name: str | os.PathLike) -> Path:
 
 
 def load(path_or_name: str | os.PathLike, max_episode_steps: int = 1000) -> Dataset:
-    """Load a dataset (see the module docstring). Raises :class:`EnotoError` on bad input."""
+    """Load a dataset (see the module docstring); ``minari:<dataset_id>`` reads a Minari dataset.
+    Raises :class:`EnotoError` on bad input."""
+    if str(path_or_name).startswith(minari_source.PREFIX):
+        return minari_source.load_minari(str(path_or_name)[len(minari_source.PREFIX):])
     return read_hdf5(resolve(path_or_name), max_episode_steps=max_episode_steps)
 
 
@@ -80,6 +85,7 @@ def summary(dataset: Dataset, env_id: str | None = None) -> dict[str, Any]:
     returns = dataset.episode_returns
     env_id = env_id or str(dataset.metadata.get("env_id", dataset.metadata.get("task", "")))
     card: dict[str, Any] = {
+        "env_id": env_id or None,
         "source": dataset.source,
         "transitions": len(dataset),
         "episodes": dataset.num_episodes,
@@ -92,12 +98,15 @@ def summary(dataset: Dataset, env_id: str | None = None) -> dict[str, Any]:
         "return_min": float(returns.min()),
         "return_max": float(returns.max()),
         "length_mean": float(dataset.episode_lengths.mean()),
+        "length_min": int(dataset.episode_lengths.min()),
+        "length_max": int(dataset.episode_lengths.max()),
         "action_min": float(dataset.actions.min()),
         "action_max": float(dataset.actions.max()),
     }
     ref = reference_scores(env_id, dataset.metadata) if env_id else None
     if ref is not None:
-        card["normalized_return_mean"] = float(normalized_score(env_id, float(returns.mean()), dataset.metadata))
+        for stat in ("mean", "min", "max"):
+            card[f"normalized_return_{stat}"] = float(normalized_score(env_id, float(getattr(returns, stat)()), dataset.metadata))
         card["reference"] = ref[2]
     card["metadata"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in dataset.metadata.items()}
     return card

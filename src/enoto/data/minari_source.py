@@ -1,0 +1,88 @@
+"""Minari datasets on disk (``--dataset minari:<dataset_id>``), read through the ``minari``
+package (the optional ``minari`` extra), which makes no network call for a local dataset.
+
+Each episode holds T + 1 observations and T actions, rewards, terminations and truncations.
+Terminations map to ``terminals``; truncations, and the last step of an episode that has
+neither (a cut recording), map to ``timeouts`` and bootstrap. Dict observations are flattened:
+goal-conditioned ones (AntMaze: ``observation``, ``achieved_goal``, ``desired_goal``) the way
+D4RL's AntMaze observation is, the ant's (x, y) followed by the rest, without the goal; other
+dicts by concatenating their entries in key order. ``ref_min_score``/``ref_max_score`` from the
+dataset's metadata become the normalisation reference.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from enoto.data.d4rl import from_arrays
+from enoto.data.dataset import Dataset
+from enoto.errors import EnotoError
+
+PREFIX = "minari:"
+
+
+def datasets_root() -> str:
+    return os.environ.get("MINARI_DATASETS_PATH", os.path.join(os.path.expanduser("~"), ".minari", "datasets"))
+
+
+def flatten_observation(obs: Any) -> np.ndarray:
+    """(T, d) float32 from an array or a dict of arrays (see the module docstring)."""
+    if isinstance(obs, dict):
+        if {"observation", "achieved_goal"} <= set(obs):
+            return np.concatenate([np.asarray(obs["achieved_goal"]), np.asarray(obs["observation"])], axis=-1).astype(np.float32)
+        parts = [flatten_observation(obs[k]) for k in sorted(obs)]
+        return np.concatenate([p.reshape(p.shape[0], -1) for p in parts], axis=-1)
+    return np.asarray(obs, np.float32)
+
+
+def load_minari(dataset_id: str) -> Dataset:
+    source = PREFIX + dataset_id
+    try:
+        import minari
+    except ImportError:
+        raise EnotoError(f"dataset '{source}' needs the minari extra: pip install 'enoto[minari]'") from None
+    try:
+        ds = minari.load_dataset(dataset_id, download=False)
+    except Exception as e:  # minari raises several types for a missing or malformed dataset
+        raise EnotoError(f"dataset '{source}' not found or unreadable under {datasets_root()} "
+                         f"({e.__class__.__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+                         "expected <root>/<namespace>/<name>-v<k>/data/main_data.hdf5") from None
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in ("observations", "actions", "rewards", "next_observations",
+                                                         "terminals", "timeouts")}
+    for episode in ds.iterate_episodes():
+        obs = flatten_observation(episode.observations)  # (T + 1, d)
+        steps = len(episode.actions)
+        term = np.asarray(episode.terminations, bool).reshape(steps)
+        trunc = np.asarray(episode.truncations, bool).reshape(steps)
+        trunc[-1] |= not term[-1]
+        rows["observations"].append(obs[:-1])
+        rows["next_observations"].append(obs[1:])
+        rows["actions"].append(np.asarray(episode.actions, np.float32).reshape(steps, -1))
+        rows["rewards"].append(np.asarray(episode.rewards, np.float32).reshape(steps))
+        rows["terminals"].append(term)
+        rows["timeouts"].append(trunc & ~term)
+    if not rows["rewards"]:
+        raise EnotoError(f"dataset '{source}' holds no episodes")
+    metadata = _metadata(ds)
+    return from_arrays({k: np.concatenate(v) for k, v in rows.items()}, metadata=metadata, source=source)
+
+
+def _metadata(ds) -> dict[str, Any]:
+    raw = dict(getattr(ds.storage, "metadata", {}) or {})
+    meta: dict[str, Any] = {"minari_dataset_id": raw.get("dataset_id", "")}
+    for key in ("ref_min_score", "ref_max_score"):
+        if raw.get(key) is not None:
+            meta[key] = float(raw[key])
+    spec = raw.get("env_spec")
+    if isinstance(spec, str):
+        try:
+            spec = json.loads(spec)
+        except json.JSONDecodeError:
+            spec = None
+    if isinstance(spec, dict) and spec.get("id"):
+        meta["env_id"] = spec["id"]
+    return meta
