@@ -135,3 +135,52 @@ def test_bad_configs_are_refused():
         sacn.create_agent(jax.random.PRNGKey(0), 3, 1, sacn.SACNConfig(num_critics=1, target_rule="weighted_min_pair"))
     with pytest.raises(ValueError, match="target_rule"):
         sacn.SACNConfig(target_rule="median").validate()
+
+
+def test_bootstrap_masks_restrict_each_member_to_its_samples():
+    q = jnp.asarray(np.random.default_rng(0).normal(size=(3, 4)), jnp.float32)
+    y, w = jnp.zeros(4), jnp.ones(4)
+    masks = jnp.asarray([[1, 0, 0], [1, 1, 0], [0, 0, 1], [1, 0, 1]], jnp.float32)  # (B, N)
+    brute = sum(float(np.mean([masks[b, i] * float(q[i, b]) ** 2 for b in range(4)])) for i in range(3))
+    np.testing.assert_allclose(sacn.td_loss(q, y, w, masks), brute, rtol=1e-5)
+    # a member whose samples are all masked out gets no gradient from the TD loss
+    g = jax.grad(lambda qq: sacn.td_loss(qq, y, w, masks.at[:, 1].set(0.0)))(q)
+    assert np.all(np.asarray(g[1]) == 0) and np.any(np.asarray(g[0]) != 0)
+
+
+@pytest.mark.parametrize("mode", ["bootstrapped-dqn", "oac", "ucb", "none"])
+def test_every_exploration_acts_inside_the_action_space(mode):
+    cfg = dataclasses.replace(SMALL, exploration=mode)
+    state = _agent(cfg)
+    for head in range(cfg.num_critics):
+        a = sacn.explore_action(state, np.ones(5, np.float32), jax.random.PRNGKey(head), cfg, head)
+        assert a.shape == (2,) and np.all(np.abs(a) <= 1)
+
+
+def test_bootstrapped_dqn_acts_with_the_argmax_of_its_head():
+    cfg = dataclasses.replace(SMALL, exploration="bootstrapped-dqn", num_candidates=6)
+    state = _agent(cfg)
+    obs, key = jnp.ones(5), jax.random.PRNGKey(4)
+    mean, log_std = state.actor.apply_fn(state.actor.params, obs)
+    from enoto.networks import tanh_gaussian_sample
+
+    cands, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, (6, 2)), jnp.broadcast_to(log_std, (6, 2)))
+    q = state.critic.apply_fn(state.critic.params, jnp.broadcast_to(obs, (6, 5)), cands)  # (N, K)
+    for head in range(cfg.num_critics):
+        np.testing.assert_allclose(sacn.head_action(state, obs, key, 6, jnp.asarray(head)), cands[int(jnp.argmax(q[head]))])
+
+
+def test_oac_moves_the_mean_along_the_upper_bound_gradient():
+    cfg = dataclasses.replace(SMALL, exploration="oac")
+    state = _agent(cfg)
+    obs = jnp.ones(5)
+    mean, log_std = state.actor.apply_fn(state.actor.params, obs)
+
+    def q_ub(u):
+        q = state.critic.apply_fn(state.critic.params, obs[None], jnp.tanh(u)[None])[:, 0]
+        return jnp.mean(q) + cfg.oac_beta_ub * jnp.std(q)
+
+    from enoto import exploration
+
+    shifted = exploration.oac_shift(mean, log_std, jax.grad(q_ub)(mean), cfg.oac_delta)
+    assert float(q_ub(shifted)) > float(q_ub(mean))

@@ -156,3 +156,14 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file)
     assert len(csv_rows) == sum(1 for r in resumed if r["kind"] == "eval")
     other = enoto(*args, "--resume", "--seed", 1, check=False)
     assert other.returncode == 2 and "used other settings (seed)" in other.stderr
+
+
+def test_online_switches_reach_the_config(tmp_path):
+    out = tmp_path / "switches"
+    enoto("run", "--method", "scratch", "--env", "Hopper-v5", "--out", out, "--preset", "smoke", "--no-progress",
+          "--exploration", "oac", "--sunrise-weighting", "batch", "--target-rule", "rem",
+          "--set", "online.bootstrap_masks=true", "online_steps=150")
+    online = json.loads((out / "config.json").read_text())["run"]["online"]
+    assert (online["exploration"], online["sunrise_weighting"], online["target_rule"], online["bootstrap_masks"]) == \
+        ("oac", "batch", "rem", True)
+    assert any(r["phase"] == "online" and r["kind"] == "eval" for r in read_metrics(out / "metrics.jsonl"))

@@ -102,3 +102,21 @@ def test_offline_phase_counts_steps_and_checkpoints(tmp_path, hopper_file):
     final, _, meta = checkpoints.load(tmp_path / "offline_final.ckpt")
     assert meta["extra"]["step"] == 30 and checkpoints.params_equal(jax.device_get(new), final)
     assert checkpoints.load(tmp_path / "offline_latest.ckpt")[2]["extra"]["step"] == 30
+
+
+def test_bootstrap_masks_travel_with_the_stored_transitions(monkeypatch):
+    import enoto.training as training
+
+    run = build_run_config("scratch", "Hopper-v5", None, preset="smoke",
+                           overrides={"online_steps": 130, "learning_starts": 100, "online.num_critics": 3,
+                                      "online.bootstrap_masks": "true", "online.exploration": "bootstrapped-dqn"})
+    buffers, batches = [], []
+    real_buffer, real_update = training.ReplayBuffer, sacn.update_jit
+    monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
+    monkeypatch.setattr(sacn, "update_jit", lambda s, b, k, c: batches.append(b) or real_update(s, b, k, c))
+    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
+    finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
+                                                                              progress=False))
+    masks = buffers[0].arrays["masks"][:130]
+    assert masks.shape == (130, 3) and np.all(masks.sum(1) >= 1) and 0 < masks.mean() < 1
+    assert all(b["masks"].shape == (run.online.batch_size, 3) for b in batches) and len(batches) == 30

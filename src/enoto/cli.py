@@ -16,11 +16,21 @@ from enoto.errors import EnotoError
 Overrides = Annotated[tuple[str, ...], tyro.conf.arg(name="set", help="KEY=VALUE settings, e.g. online.ucb_lambda=0 eval_episodes=3")]
 
 
-def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides):
+Exploration = Literal["none", "ucb", "bootstrapped-dqn", "oac"]
+Weighting = Literal["none", "sample", "batch"]
+TargetRule = Literal["min", "mean", "rem", "random_min_pair", "weighted_min_pair"]
+
+
+def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides, exploration=None,
+           sunrise_weighting=None, target_rule=None):
     from enoto.methods import build_run_config, parse_overrides
 
+    settings = parse_overrides(overrides)
+    for name, value in (("exploration", exploration), ("sunrise_weighting", sunrise_weighting), ("target_rule", target_rule)):
+        if value is not None:
+            settings[f"online.{name}"] = value
     return build_run_config(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
-                            online_steps=online_steps, overrides=parse_overrides(overrides))
+                            online_steps=online_steps, overrides=settings)
 
 
 def _report(summary: dict) -> None:
@@ -37,6 +47,9 @@ def run(
     offline_steps: int | None = None,
     online_steps: int | None = None,
     overrides: Overrides = (),
+    exploration: Exploration | None = None,
+    sunrise_weighting: Weighting | None = None,
+    target_rule: TargetRule | None = None,
     resume: bool = False,
     tensorboard: bool = False,
     progress: bool = True,
@@ -52,13 +65,17 @@ def run(
         preset: paper (GPU), cpu (this machine) or smoke (tests).
         offline_steps: Offline gradient steps (default: the preset's).
         online_steps: Online environment steps (default: the preset's).
+        exploration: Online action selection (default: the method's).
+        sunrise_weighting: Online SUNRISE weighted backup (default: the method's).
+        target_rule: Online ensemble target rule (default: the method's).
         resume: Continue the run already in --out from its last checkpoint.
         tensorboard: Also write TensorBoard event files.
         progress: Show progress bars.
     """
     from enoto.experiment import run_experiment
 
-    config = _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides)
+    config = _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides, exploration,
+                    sunrise_weighting, target_rule)
     _report(run_experiment(config, out, resume=resume, tensorboard=tensorboard, progress=progress))
 
 
@@ -107,6 +124,9 @@ def finetune(
     preset: str = "cpu",
     online_steps: int | None = None,
     overrides: Overrides = (),
+    exploration: Exploration | None = None,
+    sunrise_weighting: Weighting | None = None,
+    target_rule: TargetRule | None = None,
     resume: bool = False,
     tensorboard: bool = False,
     progress: bool = True,
@@ -122,13 +142,17 @@ def finetune(
         seed: Random seed.
         preset: paper, cpu or smoke.
         online_steps: Online environment steps (default: the preset's).
+        exploration: Online action selection (default: the method's).
+        sunrise_weighting: Online SUNRISE weighted backup (default: the method's).
+        target_rule: Online ensemble target rule (default: the method's).
         resume: Continue the run already in --out.
         tensorboard: Also write TensorBoard event files.
         progress: Show progress bars.
     """
     from enoto.experiment import run_experiment
 
-    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides)
+    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, exploration,
+                    sunrise_weighting, target_rule)
     if dataset is None:
         import dataclasses
 

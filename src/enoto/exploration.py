@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 SUNRISE_WEIGHTINGS = ("none", "sample", "batch")
 
@@ -39,3 +40,30 @@ def ucb_scores(q: jax.Array, ucb_lambda: float) -> jax.Array:
 def ucb_select(candidates: jax.Array, q: jax.Array, ucb_lambda: float) -> jax.Array:
     """The candidate with the highest UCB score. candidates: (K, act), q: (N, K) -> (act,)."""
     return candidates[jnp.argmax(ucb_scores(q, ucb_lambda))]
+
+
+EXPLORATIONS = ("none", "ucb", "bootstrapped-dqn", "oac")
+
+
+def head_select(candidates: jax.Array, q: jax.Array, head: jax.Array) -> jax.Array:
+    """Bootstrapped DQN adapted to continuous actions: the candidate that member ``head`` rates
+    highest. candidates: (K, act), q: (N, K), head: () int -> (act,)."""
+    return candidates[jnp.argmax(q[head])]
+
+
+def bootstrap_masks(rng: np.random.Generator, batch: int, num_members: int, probability: float = 0.5) -> np.ndarray:
+    """SUNRISE's bootstrap masks, drawn on the host when transitions are stored: Bernoulli(p) per
+    transition and member, at least one member on per transition (an all-off row gets one member
+    chosen uniformly). Returns (B, N) float32."""
+    masks = rng.random((batch, num_members)) < probability
+    empty = ~masks.any(axis=1)
+    masks[np.flatnonzero(empty), rng.integers(0, num_members, int(empty.sum()))] = True
+    return masks.astype(np.float32)
+
+
+def oac_shift(mean: jax.Array, log_std: jax.Array, grad: jax.Array, delta: float) -> jax.Array:
+    """OAC's optimistic shift of the pre-tanh mean: μ_E = μ + √(2δ) · Σ g / ‖g‖_Σ with
+    Σ = diag(σ²) and ‖g‖_Σ = √(gᵀ Σ g); g = ∇_u Q_UB(s, tanh u) at u = μ. Shapes (..., act)."""
+    var = jnp.exp(2.0 * log_std)
+    norm = jnp.sqrt(jnp.sum(var * grad**2, axis=-1, keepdims=True))
+    return mean + jnp.sqrt(2.0 * delta) * var * grad / jnp.maximum(norm, 1e-8)

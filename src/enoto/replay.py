@@ -6,12 +6,14 @@ from __future__ import annotations
 import numpy as np
 
 from enoto.data.dataset import TRANSITION_KEYS
+from enoto.exploration import bootstrap_masks
 
 
 class ReplayBuffer:
     """Ring buffer of (s, a, r, s', d). Oldest transitions are overwritten once full."""
 
-    def __init__(self, capacity: int, observation_dim: int, action_dim: int):
+    def __init__(self, capacity: int, observation_dim: int, action_dim: int, num_masks: int = 0):
+        """``num_masks`` > 0 stores a bootstrap mask (N,) with every transition (key ``masks``)."""
         self.capacity = int(capacity)
         self.arrays = {
             "observations": np.zeros((capacity, observation_dim), np.float32),
@@ -20,15 +22,23 @@ class ReplayBuffer:
             "next_observations": np.zeros((capacity, observation_dim), np.float32),
             "terminals": np.zeros((capacity,), np.float32),
         }
+        if num_masks:
+            self.arrays["masks"] = np.ones((capacity, num_masks), np.float32)
         self.size = 0
         self.cursor = 0
 
     def __len__(self) -> int:
         return self.size
 
-    def add(self, observation, action, reward, next_observation, terminal) -> None:
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return tuple(self.arrays)
+
+    def add(self, observation, action, reward, next_observation, terminal, mask=None) -> None:
         i = self.cursor
         a = self.arrays
+        if mask is not None:
+            a["masks"][i] = mask
         a["observations"][i] = observation
         a["actions"][i] = action
         a["rewards"][i] = reward
@@ -44,7 +54,7 @@ class ReplayBuffer:
             transitions = {k: v[-self.capacity :] for k, v in transitions.items()}
             n = self.capacity
         idx = (self.cursor + np.arange(n)) % self.capacity
-        for k in TRANSITION_KEYS:
+        for k in self.keys:
             self.arrays[k][idx] = transitions[k]
         self.cursor = int((self.cursor + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
@@ -59,7 +69,7 @@ class ReplayBuffer:
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         size = int(state["size"])
-        for k in TRANSITION_KEYS:
+        for k in self.keys:
             self.arrays[k][:size] = state[k][:size]
         self.size, self.cursor = size, int(state["cursor"])
 
@@ -77,7 +87,9 @@ def sample_mixed(
     n_off = int(round(offline_ratio * batch_size))
     idx = rng.integers(0, len(offline["rewards"]), size=n_off)
     off = {k: offline[k][idx] for k in TRANSITION_KEYS}
+    if "masks" in online.arrays:  # offline samples get fresh bootstrap masks
+        off["masks"] = bootstrap_masks(rng, n_off, online.arrays["masks"].shape[1])
     if n_off >= batch_size:
         return off
     on = online.sample(rng, batch_size - n_off)
-    return {k: np.concatenate([off[k], on[k]]) for k in TRANSITION_KEYS}
+    return {k: np.concatenate([off[k], on[k]]) for k in online.keys}

@@ -28,6 +28,7 @@ from enoto.agents import sacn
 from enoto.data import Dataset
 from enoto.errors import DivergedError
 from enoto.evaluation import evaluate
+from enoto.exploration import bootstrap_masks
 from enoto.logger import MetricsLogger
 from enoto.methods import RunConfig
 from enoto.replay import ReplayBuffer, sample_mixed
@@ -118,15 +119,20 @@ def finetune(
     """Online phase: ``run.online_steps`` environment steps, updating after ``learning_starts``."""
     run, dataset = ctx.run, ctx.dataset
     obs_dim, act_dim = state.observation_dim, state.action_dim
+    num_masks = config.num_critics if config.bootstrap_masks else 0
+    rng = np.random.default_rng([run.seed, 2, start_step])
     if buffer is None:
-        buffer = ReplayBuffer(run.buffer_capacity, obs_dim, act_dim)
+        buffer = ReplayBuffer(run.buffer_capacity, obs_dim, act_dim, num_masks)
         if run.online_buffer == "offline" and dataset is not None:
-            buffer.extend(dataset.transitions())
+            seed_data = dataset.transitions()
+            if num_masks:
+                seed_data["masks"] = bootstrap_masks(rng, len(dataset), num_masks)
+            buffer.extend(seed_data)
     offline_data = dataset.transitions() if (dataset is not None and run.offline_ratio > 0) else None
     probe = _fixed_dataset_batch(dataset, run.seed)
-    rng = np.random.default_rng([run.seed, 2, start_step])
     base_key = jax.random.fold_in(jax.random.PRNGKey(run.seed), 2)
     obs, _ = env.reset(seed=run.seed + start_step)
+    head = int(rng.integers(config.num_critics))  # the member Bootstrapped DQN follows this episode
     episode_return, episode_len, last_return = 0.0, 0, None
     infos: list[dict] = []
     bar = tqdm(total=run.online_steps, initial=start_step, desc="online", unit="step", disable=not ctx.progress,
@@ -139,15 +145,17 @@ def finetune(
         if step <= run.random_steps:
             action = rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
         else:
-            action = sacn.explore_action(state, obs, key, config)
+            action = sacn.explore_action(state, obs, key, config, head)
         next_obs, reward, terminated, truncated, _ = env.step(action)
-        buffer.add(obs, action, reward, next_obs, terminated)  # truncation bootstraps: d = 0
+        mask = bootstrap_masks(rng, 1, num_masks)[0] if num_masks else None
+        buffer.add(obs, action, reward, next_obs, terminated, mask)  # truncation bootstraps: d = 0
         episode_return += float(reward)
         episode_len += 1
         obs = next_obs
         if terminated or truncated:
             last_return, episode_return, episode_len = episode_return, 0.0, 0
             obs, _ = env.reset()
+            head = int(rng.integers(config.num_critics))
         if step > run.learning_starts:
             for u in range(run.utd_ratio):
                 batch = sample_mixed(rng, buffer, offline_data, config.batch_size, run.offline_ratio)
@@ -190,9 +198,10 @@ def _save_buffer(path: Path, buffer: ReplayBuffer) -> None:
 
 
 def load_buffer(path: Path, capacity: int, obs_dim: int, act_dim: int) -> ReplayBuffer:
-    buffer = ReplayBuffer(capacity, obs_dim, act_dim)
     with np.load(path) as f:
-        buffer.load_state_dict(dict(f))
+        state = dict(f)
+    buffer = ReplayBuffer(capacity, obs_dim, act_dim, state["masks"].shape[1] if "masks" in state else 0)
+    buffer.load_state_dict(state)
     return buffer
 
 

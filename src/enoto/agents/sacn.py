@@ -80,12 +80,22 @@ class SACNConfig:
     """SUNRISE weighted Bellman backup: per transition, one scalar per batch, or off."""
     sunrise_temperature: float = 10.0
     """T_w of the SUNRISE weight (reference code 10; SUNRISE's own code 20)."""
-    exploration: Literal["none", "ucb"] = "none"
-    """Action selection while collecting data: sample from π, or SUNRISE's UCB over candidates."""
+    exploration: Literal["none", "ucb", "bootstrapped-dqn", "oac"] = "none"
+    """Action selection while collecting data (SPEC §3): sample from π; SUNRISE's UCB over K
+    candidates; Bootstrapped DQN (one member per episode picks among K candidates); or OAC's
+    optimistic shift of π's mean."""
     ucb_lambda: float = 10.0
     """λ of the UCB score mean + λ·std (reference code 10; SUNRISE's default 0)."""
-    ucb_num_candidates: int | None = None
-    """K candidate actions drawn from π for UCB; None means K = num_critics (reference code)."""
+    num_candidates: int | None = None
+    """K candidate actions drawn from π for UCB and Bootstrapped DQN; None means K = num_critics
+    (reference code)."""
+    oac_beta_ub: float = 4.66
+    """OAC's β_UB of the upper bound Q_UB = mean_i Q_i + β_UB std_i Q_i (OAC's published value)."""
+    oac_delta: float = 23.53
+    """OAC's δ, the KL radius of the optimistic shift (OAC's published value)."""
+    bootstrap_masks: bool = False
+    """SUNRISE's bootstrap masks: each stored transition carries a Bernoulli(0.5) mask per member
+    (at least one on) and member i learns only from its masked-in samples."""
     compute_dtype: Literal["float32", "bfloat16"] = "float32"
     """Dtype of the matrix multiplies. bfloat16 is faster on CPUs with AMX and on GPUs;
     parameters, losses and optimiser states stay float32."""
@@ -100,8 +110,8 @@ class SACNConfig:
             raise ValueError(f"target_rule {self.target_rule!r} needs num_critics >= 2, got {self.num_critics}")
         if self.sunrise_weighting not in exploration.SUNRISE_WEIGHTINGS:
             raise ValueError(f"sunrise_weighting {self.sunrise_weighting!r}: expected one of {exploration.SUNRISE_WEIGHTINGS}")
-        if self.exploration not in ("none", "ucb"):
-            raise ValueError(f"exploration {self.exploration!r}: expected 'none' or 'ucb'")
+        if self.exploration not in exploration.EXPLORATIONS:
+            raise ValueError(f"exploration {self.exploration!r}: expected one of {exploration.EXPLORATIONS}")
         if self.actor_q_reduction not in ("min", "mean"):
             raise ValueError(f"actor_q_reduction {self.actor_q_reduction!r}: expected 'min' or 'mean'")
         if self.compute_dtype not in ("float32", "bfloat16"):
@@ -157,9 +167,12 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
 # Losses: module-level pure functions with explicit arguments.
 
 
-def td_loss(q_pred: jax.Array, target: jax.Array, weights: jax.Array) -> jax.Array:
-    """Σ_i mean_b w_b (Q_i(s_b, a_b) − y_b)². q_pred: (N, B); target, weights: (B,) -> ()."""
-    return jnp.sum(jnp.mean(weights[None, :] * (q_pred - target[None, :]) ** 2, axis=1))
+def td_loss(q_pred: jax.Array, target: jax.Array, weights: jax.Array, masks: jax.Array | None = None) -> jax.Array:
+    """Σ_i mean_b m_ib w_b (Q_i(s_b, a_b) − y_b)², m = bootstrap masks (all ones without them;
+    the mean over the whole batch, as SUNRISE's code). q_pred: (N, B); target, weights: (B,);
+    masks: (B, N) or None -> ()."""
+    w = weights[None, :] if masks is None else weights[None, :] * masks.T  # (1 or N, B)
+    return jnp.sum(jnp.mean(w * (q_pred - target[None, :]) ** 2, axis=1))
 
 
 def conservative_penalty(
@@ -256,7 +269,7 @@ def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) 
         else:
             q_pred = state.critic.apply_fn(critic_params, obs, actions)  # (N, B)
             penalty = jnp.zeros((config.num_critics,))
-        td = td_loss(q_pred, y, weights)
+        td = td_loss(q_pred, y, weights, batch.get("masks"))
         loss = td + config.conservative_weight * jnp.sum(penalty)
         return loss, (td, jnp.mean(penalty), q_pred)
 
@@ -357,12 +370,42 @@ def ucb_action(state: AgentState, observation: jax.Array, key: jax.Array, num_ca
     return exploration.ucb_select(candidates, q, ucb_lambda)
 
 
-def explore_action(state: AgentState, observation: np.ndarray, key: jax.Array, config: SACNConfig) -> np.ndarray:
-    """The data-collecting action the config asks for (``exploration``)."""
+@functools.partial(jax.jit, static_argnames="num_candidates")
+def head_action(state: AgentState, observation: jax.Array, key: jax.Array, num_candidates: int, head: jax.Array):
+    """Bootstrapped DQN: K candidates from π(·|s), act with argmax_a Q_head(s, a). (obs,) -> (act,)."""
+    mean, log_std = state.actor.apply_fn(state.actor.params, observation)
+    shape = (num_candidates, mean.shape[-1])
+    candidates, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, shape), jnp.broadcast_to(log_std, shape))
+    obs = jnp.broadcast_to(observation, (num_candidates, observation.shape[-1]))
+    return exploration.head_select(candidates, state.critic.apply_fn(state.critic.params, obs, candidates), head)
+
+
+@functools.partial(jax.jit, static_argnames=("beta_ub", "delta"))
+def oac_action(state: AgentState, observation: jax.Array, key: jax.Array, beta_ub: float, delta: float):
+    """OAC: shift π's pre-tanh mean along ∇_u Q_UB(s, tanh u) (``exploration.oac_shift``), then
+    sample from N(μ_E, Σ) and squash. (obs,) -> (act,)."""
+    mean, log_std = state.actor.apply_fn(state.actor.params, observation)
+
+    def q_upper(u):
+        q = state.critic.apply_fn(state.critic.params, observation[None], jnp.tanh(u)[None])[:, 0]  # (N,)
+        return jnp.mean(q) + beta_ub * jnp.std(q)
+
+    shifted = exploration.oac_shift(mean, log_std, jax.grad(q_upper)(mean), delta)
+    return tanh_gaussian_sample(key, shifted, log_std)[0]
+
+
+def explore_action(state: AgentState, observation: np.ndarray, key: jax.Array, config: SACNConfig,
+                   head: int = 0) -> np.ndarray:
+    """The data-collecting action the config asks for (``exploration``); ``head`` is the member
+    Bootstrapped DQN follows in this episode."""
     obs = jnp.asarray(observation, jnp.float32)
+    k = config.num_candidates or config.num_critics
     if config.exploration == "ucb":
-        k = config.ucb_num_candidates or config.num_critics
         return np.asarray(ucb_action(state, obs, key, k, float(config.ucb_lambda)))
+    if config.exploration == "bootstrapped-dqn":
+        return np.asarray(head_action(state, obs, key, k, jnp.asarray(head)))
+    if config.exploration == "oac":
+        return np.asarray(oac_action(state, obs, key, float(config.oac_beta_ub), float(config.oac_delta)))
     return np.asarray(sample_action(state, obs, key))
 
 
