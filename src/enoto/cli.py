@@ -291,7 +291,66 @@ def data_list() -> None:
             print(f"{label:8} {path.stem:32} {path}")
 
 
-COMMANDS = {"run": run, "pretrain": pretrain, "finetune": finetune, "demo": demo, "bench": bench}
+def sweep(
+    file: tyro.conf.Positional[Path | None] = None,
+    out: Path = Path("sweep"),
+    methods: str | None = None,
+    datasets: str | None = None,
+    seeds: int = 3,
+    preset: str = "cpu",
+    offline_steps: int | None = None,
+    online_steps: int | None = None,
+    workers: int = 1,
+    ray: bool = False,
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> None:
+    """Run a grid of methods × datasets × seeds; rerunning skips finished runs and resumes the rest.
+
+    Args:
+        file: Sweep YAML (datasets, seeds, preset, variants); or use --methods/--datasets/--seeds.
+        out: Sweep folder (pretrained/, runs/, summary.json).
+        methods: Short form: comma-separated methods (each its own label).
+        datasets: Short form: comma-separated datasets (names or paths; env inferred from the name).
+        seeds: Short form: seeds 0..K-1.
+        preset: Short form: paper, cpu or smoke.
+        offline_steps: Short form: offline gradient steps (default: the preset's).
+        online_steps: Short form: online environment steps (default: the preset's).
+        workers: Local worker processes.
+        ray: Run the runs as Ray tasks (the ray extra); `--ray ADDRESS` joins a cluster.
+        ray_address: Address of the Ray cluster (default: a local instance).
+        progress: Show progress bars.
+    """
+    from enoto import sweep as sweeps
+
+    if file is not None:
+        spec = sweeps.load_spec(file)
+    elif methods and datasets:
+        spec = sweeps.spec_from_flags(methods, datasets, seeds, preset, offline_steps, online_steps)
+    else:
+        raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
+    summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
+                               ray_address=ray_address, progress=progress)
+    counts: dict[str, int] = {}
+    for r in summary["runs"]:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
+
+
+def plot(sweep_dir: tyro.conf.Positional[Path], out: Path | None = None) -> None:
+    """Paper-style figures and the table of final and best normalised scores for a sweep folder.
+
+    Args:
+        sweep_dir: The --out folder of `enoto sweep`.
+        out: Where to write the PNGs, scores.md and scores.csv (default: SWEEP_DIR/plots).
+    """
+    from enoto.plotting import plot_sweep
+
+    result = plot_sweep(sweep_dir, out)
+    print(json.dumps({"files": result["files"]}))
+
+
+COMMANDS = {"run": run, "sweep": sweep, "plot": plot, "pretrain": pretrain, "finetune": finetune, "demo": demo, "bench": bench}
 DATA_COMMANDS = {"info": data_info, "make": data_make, "list": data_list}
 
 
@@ -302,6 +361,10 @@ def main(argv: list[str] | None = None) -> None:
         if argv[:1] == ["data"]:
             tyro.extras.subcommand_cli_from_dict(DATA_COMMANDS, prog="enoto data", args=argv[1:])
         else:
+            if argv[:1] == ["sweep"] and "--ray" in argv:  # `--ray ADDRESS`: the address is optional
+                i = argv.index("--ray")
+                if i + 1 < len(argv) and not argv[i + 1].startswith("-"):
+                    argv[i : i + 2] = ["--ray", "--ray-address", argv[i + 1]]
             tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="enoto", args=argv,
                                                  description="Offline-to-online RL with Q-ensembles (ENOTO). "
                                                              "Also: `enoto data {info,make,list}`.")

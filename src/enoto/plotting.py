@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -64,3 +65,159 @@ def plot_returns_histogram(dataset, path: str | Path, env_id: str | None = None)
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
+
+
+# ---------------------------------------------------------------------------------------------
+# Sweeps: the paper's figures (curves mean ± std across seeds, aggregated over datasets, dataset
+# Q during fine-tuning, policy-to-dataset action distances) and the table of scores.
+
+
+def _eval_curve(run_dir: Path, pretrained: str | None) -> list[tuple[int, float]]:
+    pts = []
+    if pretrained and (Path(pretrained) / "metrics.jsonl").exists():
+        pts += [(r.get("total_step", r["step"]), r["normalized_score"]) for r in read_metrics(Path(pretrained) / "metrics.jsonl")
+                if r["kind"] == "eval" and r["phase"] == "offline"]
+    if (run_dir / "metrics.jsonl").exists():
+        pts += [(r["step"], r["normalized_score"]) for r in read_metrics(run_dir / "metrics.jsonl")
+                if r["kind"] == "eval" and r["phase"] == "online"]
+    return sorted(p for p in pts if p[1] is not None)
+
+
+def _train_curve(run_dir: Path, key: str) -> list[tuple[int, float]]:
+    if not (run_dir / "metrics.jsonl").exists():
+        return []
+    return [(r["step"], r[key]) for r in read_metrics(run_dir / "metrics.jsonl")
+            if r["kind"] == "train" and r["phase"] == "online" and key in r]
+
+
+def _mean_std(curves: list[list[tuple[int, float]]]):
+    import numpy as np
+
+    steps = sorted(set.intersection(*[{s for s, _ in c} for c in curves])) if curves else []
+    if not steps:
+        return np.array([]), np.array([]), np.array([])
+    table = np.array([[dict(c)[s] for s in steps] for c in curves])  # (seeds, steps)
+    return np.array(steps), table.mean(0), table.std(0)
+
+
+def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
+    """Draw every figure and write scores.md / scores.csv into ``out`` (default DIR/plots)."""
+    import csv
+    import json
+
+    import numpy as np
+
+    sweep_dir = Path(sweep_dir)
+    summary_path = sweep_dir / "summary.json"
+    if not summary_path.exists():
+        from enoto.errors import EnotoError
+
+        raise EnotoError(f"'{sweep_dir}' holds no summary.json; expected the --out folder of `enoto sweep`")
+    runs = json.loads(summary_path.read_text())["runs"]
+    out = Path(out) if out else sweep_dir / "plots"
+    out.mkdir(parents=True, exist_ok=True)
+    datasets = list(dict.fromkeys(r["dataset"] for r in runs))
+    labels = list(dict.fromkeys(r["label"] for r in runs))
+    colors = {label: plt.get_cmap("tab10")(i % 10) for i, label in enumerate(labels)}
+    files, rows = [], []
+    per_label_dataset: dict[tuple[str, str], list] = {}
+    for r in runs:
+        per_label_dataset.setdefault((r["label"], r["dataset"]), []).append(r)
+
+    def band(ax, steps, mean, std, label):
+        ax.plot(steps, mean, color=colors[label], label=label, lw=1.6)
+        ax.fill_between(steps, mean - std, mean + std, color=colors[label], alpha=0.18)
+
+    def finish(ax, fig, title, ylabel, name, switch=True):
+        if switch:
+            ax.axvline(0, color="k", ls="--", lw=1)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("environment steps (offline gradient steps < 0)" if switch else "environment steps")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        fig.savefig(out / name)
+        plt.close(fig)
+        files.append(str(out / name))
+
+    aggregate: dict[str, list] = {}
+    for dataset in datasets:
+        stem = Path(dataset).stem
+        fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+        fig_q, ax_q = plt.subplots(figsize=(7, 4), dpi=110)
+        fig_d, ax_d = plt.subplots(figsize=(7, 4), dpi=110)
+        for label in labels:
+            group = per_label_dataset.get((label, dataset), [])
+            curves = [c for c in (_eval_curve(Path(r["out"]), r["pretrained"]) for r in group) if c]
+            steps, mean, std = _mean_std(curves)
+            if len(steps):
+                band(ax, steps, mean, std, label)
+                aggregate.setdefault(label, []).append(dict(zip(steps, [list(col) for col in
+                                                                         np.array([[dict(c)[s] for s in steps] for c in curves]).T])))
+                online = [[v for s, v in c if s > 0] for c in curves]
+                finals = [o[-1] for o in online if o]
+                bests = [max(o) for o in online if o]
+                rows.append({"label": label, "dataset": stem, "seeds": len(finals),
+                             "final_mean": float(np.mean(finals)) if finals else None,
+                             "final_std": float(np.std(finals)) if finals else None,
+                             "best_mean": float(np.mean(bests)) if bests else None,
+                             "best_std": float(np.std(bests)) if bests else None})
+            q_steps, q_mean, q_std = _mean_std([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in group) if c])
+            if len(q_steps):
+                band(ax_q, q_steps, q_mean, q_std, label)
+            distances = np.concatenate([_action_distances(r) for r in group] or [np.zeros(0)])
+            if distances.size:
+                ax_d.hist(distances, bins=40, alpha=0.45, color=colors[label], label=label, density=True)
+        finish(ax, fig, f"{stem}: normalised return (mean ± std over seeds)", "normalised return", f"curves-{stem}.png")
+        finish(ax_q, fig_q, f"{stem}: Q(s, a) over dataset samples during fine-tuning", "average Q", f"q-{stem}.png",
+               switch=False)
+        ax_d.set_xlabel("‖π(s) − a‖ on dataset samples, final policy")
+        ax_d.set_ylabel("density")
+        ax_d.set_title(f"{stem}: distance between policy and dataset actions", fontsize=10)
+        ax_d.grid(alpha=0.3)
+        if ax_d.has_data():
+            ax_d.legend(fontsize=7)
+        fig_d.tight_layout()
+        fig_d.savefig(out / f"action-distance-{stem}.png")
+        plt.close(fig_d)
+        files.append(str(out / f"action-distance-{stem}.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for label, per_dataset in aggregate.items():
+        steps = sorted(set.intersection(*[set(d) for d in per_dataset]))
+        if steps:
+            # per seed: the mean over datasets; then mean ± std over seeds
+            seeds = min(len(per_dataset[0][steps[0]]), *[len(d[steps[0]]) for d in per_dataset])
+            values = np.array([[np.mean([d[s][k] for d in per_dataset]) for s in steps] for k in range(seeds)])
+            band(ax, np.array(steps), values.mean(0), values.std(0), label)
+    finish(ax, fig, f"aggregated over {len(datasets)} dataset(s)", "normalised return", "curves-aggregate.png")
+
+    fields = ["label", "dataset", "seeds", "final_mean", "final_std", "best_mean", "best_std"]
+    with open(out / "scores.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    fmt = lambda m, s: "—" if m is None else f"{m:.1f} ± {s:.1f}"  # noqa: E731
+    lines = ["| label | dataset | seeds | final | best |", "|---|---|---|---|---|"]
+    lines += [f"| {r['label']} | {r['dataset']} | {r['seeds']} | {fmt(r['final_mean'], r['final_std'])} | "
+              f"{fmt(r['best_mean'], r['best_std'])} |" for r in rows]
+    (out / "scores.md").write_text("\n".join(lines) + "\n")
+    return {"files": files + [str(out / "scores.csv"), str(out / "scores.md")], "rows": rows}
+
+
+def _action_distances(row: dict):
+    """Per-sample ‖tanh μ(s) − a‖ of the run's final policy on up to 2,000 dataset transitions."""
+    import numpy as np
+
+    ckpt = Path(row["out"]) / "checkpoints" / "online_final.ckpt"
+    if not ckpt.exists():
+        return np.zeros(0)
+    from enoto import checkpoints, data
+    from enoto.agents import sacn
+
+    state = checkpoints.load(ckpt)[0]
+    dataset = data.load(row["dataset"])
+    idx = np.random.default_rng(0).choice(len(dataset), size=min(2000, len(dataset)), replace=False)
+    actions = np.asarray(sacn.eval_action(state, dataset.observations[idx]))
+    return np.linalg.norm(actions - dataset.actions[idx], axis=-1)

@@ -1,0 +1,234 @@
+"""Experiment grids: datasets × seeds × variants, pre-trained once per offline configuration,
+resumable and idempotent, run by a local process pool or as Ray tasks.
+
+A sweep file (YAML)::
+
+    preset: cpu
+    seeds: [0, 1, 2]
+    datasets:
+      - {dataset: hopper-medium-v5, env: Hopper-v5}
+    online_steps: 20000          # optional, also offline_steps
+    variants:
+      - {label: ENOTO, method: enoto-cql}
+      - {label: MinQ, method: cqln-sacn}
+      - {label: REM, method: cqln-sacn, set: {online.target_rule: rem}}
+
+Layout of ``DIR``::
+
+    pretrained/<key>/     one ``enoto pretrain`` folder per (offline config, dataset, seed)
+    runs/<label>/<dataset>/seed<k>/   one fine-tuning folder per run
+    summary.json          every run: method, label, dataset, seed, status, pretrained, final score
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from enoto.errors import EnotoError
+from enoto.methods import RunConfig, build_run_config, run_config_from_json
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    label: str
+    method: str
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    preset: str
+    seeds: tuple[int, ...]
+    datasets: tuple[tuple[str, str], ...]  # (dataset, env_id)
+    variants: tuple[Variant, ...]
+    offline_steps: int | None = None
+    online_steps: int | None = None
+
+
+@dataclasses.dataclass
+class Task:
+    """One unit of work, picklable: a pre-training or a fine-tuning run."""
+
+    kind: str  # "pretrain" or "finetune"
+    run: dict
+    out: str
+    checkpoint: str | None = None
+
+
+def load_spec(path: str | os.PathLike) -> SweepSpec:
+    import yaml
+
+    try:
+        raw = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise EnotoError(f"sweep file '{path}' cannot be read ({e.__class__.__name__}); expected a YAML mapping") from None
+    if not isinstance(raw, dict):
+        raise EnotoError(f"sweep file '{path}': expected a YAML mapping with preset, seeds, datasets, variants")
+    for key in ("seeds", "datasets", "variants"):
+        if key not in raw:
+            raise EnotoError(f"sweep file '{path}': missing key '{key}'")
+    seeds = raw["seeds"]
+    seeds = tuple(range(seeds)) if isinstance(seeds, int) else tuple(int(s) for s in seeds)
+    datasets = []
+    for d in raw["datasets"]:
+        if isinstance(d, str):
+            datasets.append((d, infer_env(d)))
+        else:
+            datasets.append((str(d["dataset"]), str(d.get("env") or infer_env(d["dataset"]))))
+    variants = []
+    for v in raw["variants"]:
+        if "method" not in v:
+            raise EnotoError(f"sweep file '{path}': variant {v} has no 'method'")
+        variants.append(Variant(str(v.get("label", v["method"])), str(v["method"]),
+                                tuple(sorted((str(k), val) for k, val in (v.get("set") or {}).items()))))
+    return SweepSpec(str(raw.get("preset", "cpu")), seeds, tuple(datasets), tuple(variants),
+                     raw.get("offline_steps"), raw.get("online_steps"))
+
+
+def spec_from_flags(methods: str, datasets: str, seeds: int, preset: str, offline_steps=None, online_steps=None) -> SweepSpec:
+    return SweepSpec(preset, tuple(range(seeds)), tuple((d, infer_env(d)) for d in datasets.split(",") if d),
+                     tuple(Variant(m, m) for m in methods.split(",") if m), offline_steps, online_steps)
+
+
+def infer_env(dataset: str) -> str:
+    from enoto.data.generate import TASKS
+
+    name = Path(str(dataset)).name.lower()
+    for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):
+        if name.startswith(task):
+            return env_id
+    raise EnotoError(f"cannot tell the environment of dataset '{dataset}'; give it as {{dataset: ..., env: ...}}")
+
+
+def _offline_key(run: RunConfig) -> str:
+    fields = {k: getattr(run, k) for k in ("offline", "dataset", "env_id", "seed", "offline_steps",
+                                           "offline_eval_interval", "eval_episodes", "log_interval", "preset")}
+    blob = json.dumps({k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in fields.items()},
+                      sort_keys=True)
+    return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[dict]]:
+    """(pre-training tasks, fine-tuning tasks, summary rows) for the whole grid."""
+    pretrains: dict[str, Task] = {}
+    finetunes, rows = [], []
+    labels: dict[str, str] = {}
+    for variant in spec.variants:
+        if labels.setdefault(variant.label, variant.method) != variant.method:
+            raise EnotoError(f"label '{variant.label}' is used by two variants; labels must be unique")
+    for dataset, env_id in spec.datasets:
+        for seed in spec.seeds:
+            for variant in spec.variants:
+                run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
+                                       offline_steps=spec.offline_steps, online_steps=spec.online_steps,
+                                       overrides=dict(variant.overrides))
+                run_dir = out_dir / "runs" / variant.label / Path(dataset).stem / f"seed{seed}"
+                checkpoint = None
+                pre_dir = None
+                if run.pretrained:
+                    key = _offline_key(run)
+                    pre_dir = out_dir / "pretrained" / f"{Path(dataset).stem}-seed{seed}-{key}"
+                    pretrains.setdefault(key, Task("pretrain", run.to_json(), str(pre_dir)))
+                    checkpoint = str(pre_dir / "checkpoints" / "offline_final.ckpt")
+                finetunes.append(Task("finetune", run.to_json(), str(run_dir), checkpoint))
+                rows.append({"label": variant.label, "method": variant.method, "dataset": dataset, "env_id": env_id,
+                             "seed": seed, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None})
+    return list(pretrains.values()), finetunes, rows
+
+
+def status_of(task: Task) -> str:
+    """done, partial (resumable) or new; raises when the folder holds another configuration."""
+    out = Path(task.out)
+    final = "offline_final.ckpt" if task.kind == "pretrain" else "online_final.ckpt"
+    config = out / "config.json"
+    if not config.exists():
+        return "new"
+    previous = run_config_from_json(json.loads(config.read_text())["run"])
+    wanted = run_config_from_json(task.run)
+    if task.kind == "pretrain":
+        same = all(getattr(previous, k) == getattr(wanted, k) for k in ("offline", "dataset", "env_id", "seed", "offline_steps"))
+    else:
+        same = previous == wanted
+    if not same:
+        raise EnotoError(f"'{out}' holds a run of another configuration; a label must not mix configurations "
+                         "(rename the label or choose another --out)")
+    return "done" if (out / "checkpoints" / final).exists() else "partial"
+
+
+def execute(task: Task) -> dict:
+    """Run one task in this process (what each worker calls)."""
+    from enoto.experiment import run_experiment
+
+    status = status_of(task)
+    if status == "done":
+        return {"out": task.out, "status": "skipped"}
+    run = run_config_from_json(task.run)
+    phases = ("offline",) if task.kind == "pretrain" else ("online",)
+    summary = run_experiment(run, task.out, phases=phases, checkpoint=task.checkpoint, resume=status == "partial",
+                             progress=False)
+    return {"out": task.out, "status": "resumed" if status == "partial" else "ran", "summary": summary}
+
+
+def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_address: str | None = None,
+              use_ray: bool = False, progress: bool = True) -> dict:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pretrains, finetunes, rows = plan(spec, out_dir)
+    for task in [*pretrains, *finetunes]:
+        status_of(task)  # refuse mixed configurations before any work
+    results: dict[str, dict] = {}
+    for stage in (pretrains, finetunes):
+        for result in _map(stage, workers, use_ray, ray_address, progress):
+            results[result["out"]] = result
+    summary = {"spec": json.loads(json.dumps(dataclasses.asdict(spec), default=str)), "runs": []}
+    from enoto.experiment import summarize
+
+    for row in rows:
+        final = summarize(row["out"]).get("online", {})
+        summary["runs"].append({**row, "status": results.get(row["out"], {}).get("status", "?"),
+                                "final_normalized_score": final.get("normalized_score"),
+                                "final_return": final.get("return")})
+    tmp = out_dir / "summary.json.partial"
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(out_dir / "summary.json")
+    return summary
+
+
+def _map(tasks: list[Task], workers: int, use_ray: bool, ray_address: str | None, progress: bool):
+    if not tasks:
+        return []
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(tasks), desc=f"{tasks[0].kind} runs", disable=not progress, dynamic_ncols=True)
+    out = []
+    if use_ray:
+        try:
+            import ray
+        except ImportError:
+            raise EnotoError("--ray needs the ray extra: pip install 'enoto[ray]'") from None
+        if not ray.is_initialized():
+            ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(num_cpus=1)(execute)
+        pending = [remote.remote(t) for t in tasks]
+        while pending:
+            ready, pending = ray.wait(pending)
+            out.extend(ray.get(ready))
+            bar.update(len(ready))
+    elif workers <= 1:
+        for t in tasks:
+            out.append(execute(t))
+            bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            for result in pool.map(execute, tasks):
+                out.append(result)
+                bar.update(1)
+    bar.close()
+    return out

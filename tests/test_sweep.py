@@ -1,0 +1,101 @@
+"""enoto sweep and enoto plot on a two-variant, two-seed smoke grid."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from pathlib import Path
+
+from enoto.logger import read_metrics
+
+
+def enoto(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "enoto.cli", *map(str, args)], capture_output=True, text=True, timeout=900)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def _spec(path, dataset, extra_variant=""):
+    path.write_text(f"""
+preset: smoke
+seeds: 2
+online_steps: 200
+datasets:
+  - {{dataset: {dataset}, env: Hopper-v5}}
+variants:
+  - {{label: ENOTO, method: enoto-cql}}
+  - {{label: REM, method: cqln-sacn, set: {{online.target_rule: rem}}}}
+{extra_variant}""")
+    return path
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory, hopper_file):
+    root = tmp_path_factory.mktemp("sweep")
+    spec = _spec(root / "grid.yaml", hopper_file)
+    out = root / "out"
+    first = json.loads(enoto("sweep", spec, "--out", out, "--no-progress").stdout.strip().splitlines()[-1])
+    return spec, out, first
+
+
+def test_grid_runs_every_run_and_shares_pretraining(grid):
+    spec, out, first = grid
+    assert first["runs"] == 4 and first["status"] == {"ran": 4}
+    assert len(list((out / "pretrained").iterdir())) == 2  # both variants share CQL-N per seed
+    summary = json.loads((out / "summary.json").read_text())
+    for row in summary["runs"]:
+        assert {"method", "label", "dataset", "seed", "status", "pretrained", "final_normalized_score"} <= set(row)
+        assert row["final_normalized_score"] is not None
+        config = json.loads((Path(row["out"]) / "config.json").read_text())["run"]
+        assert config["online"]["target_rule"] == ("rem" if row["label"] == "REM" else "weighted_min_pair")
+
+
+def test_rerun_does_nothing_and_an_interrupted_run_resumes(grid):
+    spec, out, _ = grid
+    again = json.loads(enoto("sweep", spec, "--out", out, "--no-progress").stdout.strip().splitlines()[-1])
+    assert again["status"] == {"skipped": 4}
+    run_dir = out / "runs" / "REM" / next((out / "runs" / "REM").iterdir()).name / "seed1"
+    (run_dir / "checkpoints" / "online_final.ckpt").unlink()  # interrupted after its step-150 checkpoint
+    kept = [r for r in read_metrics(run_dir / "metrics.jsonl") if r["step"] <= 150]
+    (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in kept))
+    resumed = json.loads(enoto("sweep", spec, "--out", out, "--no-progress").stdout.strip().splitlines()[-1])
+    assert resumed["status"] == {"skipped": 3, "resumed": 1}
+    steps = [r["step"] for r in read_metrics(run_dir / "metrics.jsonl") if r["kind"] == "eval"]
+    assert steps == sorted(set(steps)) and steps[-1] == 200
+
+
+def test_a_label_never_mixes_configurations(grid, tmp_path):
+    spec, out, _ = grid
+    changed = tmp_path / "changed.yaml"
+    changed.write_text(spec.read_text().replace("online.target_rule: rem", "online.target_rule: mean"))
+    proc = enoto("sweep", changed, "--out", out, "--no-progress", check=False)
+    assert proc.returncode == 2 and "another configuration" in proc.stderr
+
+
+def test_plot_draws_the_figures_and_the_table(grid, tmp_path):
+    _, out, _ = grid
+    files = json.loads(enoto("plot", out, "--out", tmp_path / "plots").stdout)["files"]
+    names = {Path(f).name for f in files}
+    stem = Path(str(next((out / "runs" / "ENOTO").iterdir()))).name
+    assert {f"curves-{stem}.png", "curves-aggregate.png", f"q-{stem}.png", f"action-distance-{stem}.png",
+            "scores.md", "scores.csv"} <= names
+    table = (tmp_path / "plots" / "scores.md").read_text()
+    assert "| ENOTO |" in table and "| REM |" in table and " ± " in table
+
+
+def test_ray_path_on_a_local_instance(tmp_path, hopper_file):
+    pytest.importorskip("ray", reason="the ray extra is not installed")
+    spec = tmp_path / "one.yaml"
+    spec.write_text(f"""
+preset: smoke
+seeds: 1
+online_steps: 120
+datasets:
+  - {{dataset: {hopper_file}, env: Hopper-v5}}
+variants:
+  - {{label: SAC, method: sac}}
+""")
+    result = json.loads(enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "--no-progress").stdout.strip().splitlines()[-1])
+    assert result["status"] == {"ran": 1}
