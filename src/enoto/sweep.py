@@ -107,6 +107,11 @@ def infer_env(dataset: str) -> str:
     raise EnotoError(f"cannot tell the environment of dataset '{dataset}'; give it as {{dataset: ..., env: ...}}")
 
 
+def _slug(label: str) -> str:
+    """A folder name for a label: letters, digits, '.', '_' and '-' kept, the rest '_'."""
+    return "".join(c if c.isascii() and (c.isalnum() or c in "._-") else "_" for c in label).strip("_") or "label"
+
+
 def _offline_key(run: RunConfig) -> str:
     fields = {k: getattr(run, k) for k in ("offline", "dataset", "env_id", "seed", "offline_steps",
                                            "offline_eval_interval", "eval_episodes", "log_interval", "preset")}
@@ -129,7 +134,7 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                 run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
                                        offline_steps=spec.offline_steps, online_steps=spec.online_steps,
                                        overrides=dict(variant.overrides))
-                run_dir = out_dir / "runs" / variant.label / Path(dataset).stem / f"seed{seed}"
+                run_dir = out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
                 checkpoint = None
                 pre_dir = None
                 if run.pretrained:
