@@ -1,0 +1,33 @@
+# The paper's grid at CPU scale (issue 4). NOT RUN YET: the figures and the report
+# (docs/results/cpu-reproduction.md) come from
+#   enoto data make hopper-medium-v5 --preset cpu; enoto data make hopper-medium-replay-v5 --preset cpu
+#   enoto sweep docs/results/cpu-reproduction.yaml --out runs/cpu-reproduction
+#   enoto plot runs/cpu-reproduction --out docs/results/cpu-reproduction
+# Estimated from the update rates measured on the 2-core machine (CQL-N 2x128 ~8 upd/s,
+# SAC-10 2x128 ~110-130 upd/s): about 5.5 h at the cpu preset's 5,000 offline / 20,000 online
+# steps, hence the reduced step counts below (about 4 h); to be confirmed by the first run.
+preset: cpu
+seeds: 3
+offline_steps: 3000
+online_steps: 15000
+datasets:
+  - {dataset: hopper-medium-v5, env: Hopper-v5}
+  - {dataset: hopper-medium-replay-v5, env: Hopper-v5}
+variants:
+  # Q-ensembles (paper Fig. 1)
+  - {label: CQL-CQL, method: cql-cql}
+  - {label: CQL-SAC, method: cql-sac}
+  - {label: CQLN-SACN, method: cqln-sacn}
+  - {label: ENOTO, method: enoto-cql}
+  # target rules on SAC-N after CQL-N (Fig. 3); MinQ is CQLN-SACN above
+  - {label: MeanQ, method: cqln-sacn, set: {online.target_rule: mean}}
+  - {label: REM, method: cqln-sacn, set: {online.target_rule: rem}}
+  - {label: RandomMinPair, method: cqln-sacn, set: {online.target_rule: random_min_pair}}
+  - {label: WeightedMinPair, method: cqln-sacn, set: {online.target_rule: weighted_min_pair}}
+  # exploration on SAC-N + WeightedMinPair (Fig. 4); "none" is WeightedMinPair above, SUNRISE is ENOTO
+  - {label: BootstrappedDQN, method: cqln-sacn, set: {online.target_rule: weighted_min_pair, online.exploration: bootstrapped-dqn}}
+  - {label: OAC, method: cqln-sacn, set: {online.target_rule: weighted_min_pair, online.exploration: oac}}
+  # baselines and the offline-data ablation (Fig. 5)
+  - {label: Scratch, method: scratch}
+  - {label: SAC, method: sac}
+  - {label: ENOTO-buffer, method: enoto-cql, set: {online_buffer: offline}}
