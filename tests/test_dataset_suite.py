@@ -168,3 +168,21 @@ def test_data_info_plot_and_json(hopper_file, tmp_path):
     card = json.loads(_cli("data", "info", hopper_file, "--json", "--plot", plot).stdout)
     assert plot.stat().st_size > 1000 and card["env_id"] == "Hopper-v5"
     assert {"length_min", "length_max", "normalized_return_min", "action_min", "reference"} <= set(card)
+
+
+def test_an_interrupted_make_leaves_no_file_and_restarts(tmp_path, monkeypatch):
+    monkeypatch.setenv("ENOTO_DATA_DIR", str(tmp_path))
+    real_rollout = generate.rollout
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(generate, "rollout", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        generate.make("hopper-expert-v5", preset="smoke", progress=False)
+    assert not list(tmp_path.glob("*.hdf5")) and not list(tmp_path.rglob("*.partial*"))
+    assert (tmp_path / "behaviour" / "hopper-seed0-smoke" / "run.json").exists()  # the behaviour run is kept
+    monkeypatch.setattr(generate, "rollout", real_rollout)
+    monkeypatch.setattr(generate, "train_behaviour", lambda *a, **k: pytest.fail("the cached behaviour run must be reused"))
+    path = generate.make("hopper-expert-v5", preset="smoke", progress=False)
+    assert path.exists() and data.load(path).num_episodes >= 1
