@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -90,14 +91,31 @@ def _train_curve(run_dir: Path, key: str) -> list[tuple[int, float]]:
             if r["kind"] == "train" and r["phase"] == "online" and key in r]
 
 
-def _mean_std(curves: list[list[tuple[int, float]]]):
+def _table(curves: list[list[tuple[int, float]]]):
+    """(steps, values (seeds, steps)) on the steps every curve has."""
     import numpy as np
 
     steps = sorted(set.intersection(*[{s for s, _ in c} for c in curves])) if curves else []
-    if not steps:
-        return np.array([]), np.array([]), np.array([])
-    table = np.array([[dict(c)[s] for s in steps] for c in curves])  # (seeds, steps)
-    return np.array(steps), table.mean(0), table.std(0)
+    return np.array(steps), np.array([[dict(c)[s] for s in steps] for c in curves]).reshape(len(curves), len(steps))
+
+
+def _mean_over_datasets(per_dataset: list[list[list[tuple[int, float]]]]) -> list[list[tuple[int, float]]]:
+    """Seed k's curve averaged over datasets, on the steps all of them have (paper's aggregate)."""
+    import numpy as np
+
+    out = []
+    for k in range(min(len(curves) for curves in per_dataset)):
+        seed_curves = [dict(curves[k]) for curves in per_dataset]
+        steps = sorted(set.intersection(*[set(c) for c in seed_curves]))
+        out.append([(s, float(np.mean([c[s] for c in seed_curves]))) for s in steps])
+    return out
+
+
+def _mean_std(curves: list[list[tuple[int, float]]]):
+    steps, table = _table(curves)
+    if not len(steps):
+        return steps, steps, steps
+    return steps, table.mean(0), table.std(0)
 
 
 def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
@@ -150,11 +168,10 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
         for label in labels:
             group = per_label_dataset.get((label, dataset), [])
             curves = [c for c in (_eval_curve(Path(r["out"]), r["pretrained"]) for r in group) if c]
-            steps, mean, std = _mean_std(curves)
+            steps, table = _table(curves)
             if len(steps):
-                band(ax, steps, mean, std, label)
-                aggregate.setdefault(label, []).append(dict(zip(steps, [list(col) for col in
-                                                                         np.array([[dict(c)[s] for s in steps] for c in curves]).T])))
+                band(ax, steps, table.mean(0), table.std(0), label)
+                aggregate.setdefault(label, []).append(curves)
                 online = [[v for s, v in c if s > 0] for c in curves]
                 finals = [o[-1] for o in online if o]
                 bests = [max(o) for o in online if o]
@@ -185,12 +202,9 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
 
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for label, per_dataset in aggregate.items():
-        steps = sorted(set.intersection(*[set(d) for d in per_dataset]))
-        if steps:
-            # per seed: the mean over datasets; then mean ± std over seeds
-            seeds = min(len(per_dataset[0][steps[0]]), *[len(d[steps[0]]) for d in per_dataset])
-            values = np.array([[np.mean([d[s][k] for d in per_dataset]) for s in steps] for k in range(seeds)])
-            band(ax, np.array(steps), values.mean(0), values.std(0), label)
+        steps, per_seed = _table(_mean_over_datasets(per_dataset))
+        if len(steps):
+            band(ax, steps, per_seed.mean(0), per_seed.std(0), label)
     finish(ax, fig, f"aggregated over {len(datasets)} dataset(s)", "normalised return", "curves-aggregate.png")
 
     fields = ["label", "dataset", "seeds", "final_mean", "final_std", "best_mean", "best_std"]
@@ -206,6 +220,13 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
     return {"files": files + [str(out / "scores.csv"), str(out / "scores.md")], "rows": rows}
 
 
+@functools.lru_cache(maxsize=4)
+def _load_dataset(name: str):
+    from enoto import data
+
+    return data.load(name)
+
+
 def _action_distances(row: dict):
     """Per-sample ‖tanh μ(s) − a‖ of the run's final policy on up to 2,000 dataset transitions."""
     import numpy as np
@@ -213,11 +234,11 @@ def _action_distances(row: dict):
     ckpt = Path(row["out"]) / "checkpoints" / "online_final.ckpt"
     if not ckpt.exists():
         return np.zeros(0)
-    from enoto import checkpoints, data
+    from enoto import checkpoints
     from enoto.agents import sacn
 
     state = checkpoints.load(ckpt)[0]
-    dataset = data.load(row["dataset"])
+    dataset = _load_dataset(row["dataset"])
     idx = np.random.default_rng(0).choice(len(dataset), size=min(2000, len(dataset)), replace=False)
     actions = np.asarray(sacn.eval_action(state, dataset.observations[idx]))
     return np.linalg.norm(actions - dataset.actions[idx], axis=-1)
