@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from enoto.logger import read_metrics
@@ -167,3 +168,21 @@ def test_online_switches_reach_the_config(tmp_path):
     assert (online["exploration"], online["sunrise_weighting"], online["target_rule"], online["bootstrap_masks"]) == \
         ("oac", "batch", "rem", True)
     assert any(r["phase"] == "online" and r["kind"] == "eval" for r in read_metrics(out / "metrics.jsonl"))
+
+
+def test_several_seeds_in_one_process_match_separate_runs(smoke_run, tmp_path, hopper_file):
+    out = tmp_path / "seeds"
+    proc = enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
+                 "--preset", "smoke", "--no-progress", "--seeds", "0,1")
+    assert len(proc.stdout.strip().splitlines()) == 2
+    for k in (0, 1):
+        assert json.loads((out / f"seed{k}" / "config.json").read_text())["run"]["seed"] == k
+        assert (out / f"seed{k}" / "checkpoints" / "online_final.ckpt").exists()
+
+    def evals(d):
+        return [(r["phase"], r["step"], r["return"]) for r in read_metrics(d / "metrics.jsonl") if r["kind"] == "eval"]
+
+    together, alone = evals(out / "seed0"), evals(smoke_run)
+    assert [e[:2] for e in together] == [e[:2] for e in alone]
+    np.testing.assert_allclose([e[2] for e in together], [e[2] for e in alone], rtol=1e-4)
+    assert evals(out / "seed1") != together  # the seeds differ

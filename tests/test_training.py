@@ -15,14 +15,14 @@ from enoto.training import PhaseContext, finetune, pretrain
 
 def _count_updates(monkeypatch):
     calls = {"n": 0, "batches": []}
-    real = sacn.update_jit
+    real = sacn.update_seeds
 
-    def counting(state, batch, key, config):
-        calls["n"] += 1
-        calls["batches"].append(len(batch["rewards"]))
-        return real(state, batch, key, config)
+    def counting(states, batch, keys, config):
+        calls["n"] += batch["rewards"].shape[0]  # one update per seed
+        calls["batches"].append(batch["rewards"].shape[1])
+        return real(states, batch, keys, config)
 
-    monkeypatch.setattr(sacn, "update_jit", counting)
+    monkeypatch.setattr(sacn, "update_seeds", counting)
     return calls
 
 
@@ -111,12 +111,12 @@ def test_bootstrap_masks_travel_with_the_stored_transitions(monkeypatch):
                            overrides={"online_steps": 130, "learning_starts": 100, "online.num_critics": 3,
                                       "online.bootstrap_masks": "true", "online.exploration": "bootstrapped-dqn"})
     buffers, batches = [], []
-    real_buffer, real_update = training.ReplayBuffer, sacn.update_jit
+    real_buffer, real_update = training.ReplayBuffer, sacn.update_seeds
     monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
-    monkeypatch.setattr(sacn, "update_jit", lambda s, b, k, c: batches.append(b) or real_update(s, b, k, c))
+    monkeypatch.setattr(sacn, "update_seeds", lambda s, b, k, c: batches.append(b) or real_update(s, b, k, c))
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
     finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
                                                                               progress=False))
     masks = buffers[0].arrays["masks"][:130]
     assert masks.shape == (130, 3) and np.all(masks.sum(1) >= 1) and 0 < masks.mean() < 1
-    assert all(b["masks"].shape == (run.online.batch_size, 3) for b in batches) and len(batches) == 30
+    assert all(b["masks"].shape == (1, run.online.batch_size, 3) for b in batches) and len(batches) == 30

@@ -50,6 +50,7 @@ def run(
     exploration: Exploration | None = None,
     sunrise_weighting: Weighting | None = None,
     target_rule: TargetRule | None = None,
+    seeds: str | None = None,
     resume: bool = False,
     tensorboard: bool = False,
     progress: bool = True,
@@ -68,6 +69,7 @@ def run(
         exploration: Online action selection (default: the method's).
         sunrise_weighting: Online SUNRISE weighted backup (default: the method's).
         target_rule: Online ensemble target rule (default: the method's).
+        seeds: Several seeds trained together in this process (vmapped), e.g. 0,1,2; writes OUT/seed<k>/.
         resume: Continue the run already in --out from its last checkpoint.
         tensorboard: Also write TensorBoard event files.
         progress: Show progress bars.
@@ -76,7 +78,21 @@ def run(
 
     config = _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides, exploration,
                     sunrise_weighting, target_rule)
-    _report(run_experiment(config, out, resume=resume, tensorboard=tensorboard, progress=progress))
+    if seeds is None:
+        _report(run_experiment(config, out, resume=resume, tensorboard=tensorboard, progress=progress))
+        return
+    import dataclasses
+
+    from enoto.experiment import run_experiments
+
+    try:
+        seed_list = [int(x) for x in seeds.split(",") if x.strip()]
+    except ValueError:
+        raise EnotoError(f"--seeds '{seeds}': expected comma-separated integers such as 0,1,2") from None
+    runs = [dataclasses.replace(config, seed=k) for k in seed_list]
+    for summary in run_experiments(runs, [out / f"seed{k}" for k in seed_list], resume=resume, tensorboard=tensorboard,
+                                   progress=progress):
+        _report(summary)
 
 
 def pretrain(

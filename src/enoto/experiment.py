@@ -29,7 +29,7 @@ from enoto.errors import EnotoError
 from enoto.logger import EVAL_CSV_COLUMNS, MetricsLogger, read_metrics
 from enoto.methods import RunConfig, run_config_from_json
 from enoto.plotting import plot_run
-from enoto.training import PhaseContext, finetune, load_buffer, pretrain
+from enoto.training import PhaseContext, finetune_seeds, load_buffer, pretrain_seeds
 
 PHASES = ("offline", "online")
 
@@ -60,39 +60,64 @@ def run_experiment(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Run the phases asked for into ``out_dir``; returns the last evaluation of each phase."""
-    out_dir = Path(out_dir)
+    return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress)[0]
+
+
+def run_experiments(
+    runs: Sequence[RunConfig],
+    out_dirs: Sequence[str | Path],
+    phases: Sequence[str] = PHASES,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
+    tensorboard: bool = False,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Several seeds of one configuration trained together (vmapped over seeds), one output
+    folder each. ``runs`` may differ in ``seed`` only."""
+    run = runs[0]
+    for other in runs[1:]:
+        if dataclasses.replace(other, seed=run.seed) != run:
+            raise EnotoError("runs trained together must differ in their seed only")
+    if len({r.seed for r in runs}) != len(runs):
+        raise EnotoError(f"--seeds: every seed must be distinct, got {[r.seed for r in runs]}")
+    out_dirs = [Path(d) for d in out_dirs]
     phases = [p for p in PHASES if p in phases and (p != "offline" or run.pretrained)]
     dataset = data.load(run.dataset) if run.dataset else None
-    env = make_env(run.env_id, seed=run.seed)
-    eval_env = make_env(run.env_id)
-    spec = env_spec(env)
+    envs = [make_env(r.env_id, seed=r.seed) for r in runs]
+    eval_envs = [make_env(r.env_id) for r in runs]
+    spec = env_spec(envs[0])
     if dataset is not None:
         data.check_compatible(dataset, spec)
-    start_state = None
-    if checkpoint is not None:
-        start_state = _load_pretrained(checkpoint, run, spec)
-    _prepare_out_dir(out_dir, run, resume, dataset)
-    ckpt_dir = out_dir / "checkpoints"
-    resume_points = _resume_points(ckpt_dir) if resume else {}
-    if resume:
-        _truncate_metrics(out_dir / "metrics.jsonl", resume_points)
-    logger = MetricsLogger(out_dir, tensorboard=tensorboard, append=resume)
-    ctx = PhaseContext(run, logger, ckpt_dir, eval_env, dataset, progress,
-                       dataset_metadata=dataset.metadata if dataset is not None else None)
+    start_state = _load_pretrained(checkpoint, run, spec) if checkpoint is not None else None
+    ctxs, points = [], []
+    for r, out_dir, eval_env in zip(runs, out_dirs, eval_envs):
+        _prepare_out_dir(out_dir, r, resume, dataset)
+        ckpt_dir = out_dir / "checkpoints"
+        points.append(_resume_points(ckpt_dir) if resume else {})
+        if resume:
+            _truncate_metrics(out_dir / "metrics.jsonl", points[-1])
+        logger = MetricsLogger(out_dir, tensorboard=tensorboard, append=resume)
+        ctxs.append(PhaseContext(r, logger, ckpt_dir, eval_env, dataset, progress,
+                                 dataset_metadata=dataset.metadata if dataset is not None else None))
+    if any(p != points[0] for p in points):
+        raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
+    resume_points = points[0]
     try:
-        state = start_state
+        states = None if start_state is None else sacn.stack([start_state] * len(runs))
         if "offline" in phases:
-            state = _offline_phase(run, ctx, spec, resume_points)
+            states = _offline_phase(runs, ctxs, spec, resume_points)
         if "online" in phases:
-            if state is None and run.pretrained:
-                state, _, _ = checkpoints.load(ckpt_dir / "offline_final.ckpt")
-            _online_phase(run, ctx, env, spec, state, resume_points)
+            if states is None and run.pretrained:
+                states = _load_each(ctxs, "offline_final")
+            _online_phase(runs, ctxs, envs, spec, states, resume_points)
     finally:
-        logger.close()
-        env.close()
-        eval_env.close()
-    plot_run(out_dir)
-    return summarize(out_dir)
+        for ctx, env in zip(ctxs, envs):
+            ctx.logger.close()
+            ctx.eval_env.close()
+            env.close()
+    for out_dir in out_dirs:
+        plot_run(out_dir)
+    return [summarize(out_dir) for out_dir in out_dirs]
 
 
 def summarize(out_dir: str | Path) -> dict[str, Any]:
@@ -105,29 +130,39 @@ def summarize(out_dir: str | Path) -> dict[str, Any]:
     return out
 
 
-def _offline_phase(run: RunConfig, ctx: PhaseContext, spec, resume_points: dict) -> sacn.AgentState:
+def _load_each(ctxs: list[PhaseContext], name: str) -> sacn.AgentState:
+    return sacn.stack([checkpoints.load(c.checkpoint_dir / f"{name}.ckpt")[0] for c in ctxs])
+
+
+def _fresh(runs: Sequence[RunConfig], spec, config: sacn.SACNConfig) -> sacn.AgentState:
+    return sacn.stack([sacn.create_agent(jax.random.PRNGKey(r.seed), spec.observation_dim, spec.action_dim, config)
+                       for r in runs])
+
+
+def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict) -> sacn.AgentState:
+    config = runs[0].offline
     if "offline_final" in resume_points:
-        return checkpoints.load(ctx.checkpoint_dir / "offline_final.ckpt")[0]
+        return _load_each(ctxs, "offline_final")
     if "offline_latest" in resume_points:
-        state, _, meta = checkpoints.load(ctx.checkpoint_dir / "offline_latest.ckpt")
-        return pretrain(state, run.offline, ctx, start_step=meta["extra"]["step"])
-    state = sacn.create_agent(jax.random.PRNGKey(run.seed), spec.observation_dim, spec.action_dim, run.offline)
-    return pretrain(state, run.offline, ctx)
+        return pretrain_seeds(_load_each(ctxs, "offline_latest"), config, ctxs, start_step=resume_points["offline_latest"])
+    return pretrain_seeds(_fresh(runs, spec, config), config, ctxs)
 
 
-def _online_phase(run: RunConfig, ctx: PhaseContext, env, spec, state, resume_points: dict) -> None:
+def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_points: dict) -> None:
+    run = runs[0]
     if "online_final" in resume_points:
         return
-    if "online_latest" in resume_points and (ctx.checkpoint_dir / "online_buffer.npz").exists():
-        state, _, meta = checkpoints.load(ctx.checkpoint_dir / "online_latest.ckpt")
-        buffer = load_buffer(ctx.checkpoint_dir / "online_buffer.npz", run.buffer_capacity, spec.observation_dim, spec.action_dim)
-        finetune(state, run.online, env, ctx, start_step=meta["extra"]["step"], buffer=buffer)
+    if "online_latest" in resume_points and all((c.checkpoint_dir / "online_buffer.npz").exists() for c in ctxs):
+        buffers = [load_buffer(c.checkpoint_dir / "online_buffer.npz", run.buffer_capacity, spec.observation_dim,
+                               spec.action_dim) for c in ctxs]
+        finetune_seeds(_load_each(ctxs, "online_latest"), run.online, envs, ctxs,
+                       start_step=resume_points["online_latest"], buffers=buffers)
         return
-    if state is None:  # from scratch
-        state = sacn.create_agent(jax.random.PRNGKey(run.seed), spec.observation_dim, spec.action_dim, run.online)
+    if states is None:  # from scratch
+        states = _fresh(runs, spec, run.online)
     else:
-        state = switch_to_online(state, run.online)
-    finetune(state, run.online, env, ctx)
+        states = sacn.stack([switch_to_online(sacn.unstack(states, k), run.online) for k in range(len(runs))])
+    finetune_seeds(states, run.online, envs, ctxs)
 
 
 def _load_pretrained(path: str | Path, run: RunConfig, spec) -> sacn.AgentState:

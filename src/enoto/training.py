@@ -74,121 +74,185 @@ def _fixed_dataset_batch(dataset: Dataset | None, seed: int, size: int = 1024) -
 
 
 def pretrain(state: sacn.AgentState, config: sacn.SACNConfig, ctx: PhaseContext, start_step: int = 0) -> sacn.AgentState:
-    """Offline phase: ``run.offline_steps`` gradient steps on ``ctx.dataset``."""
-    run, dataset = ctx.run, ctx.dataset
+    """Offline phase of one seed (:func:`pretrain_seeds` with K = 1)."""
+    return sacn.unstack(pretrain_seeds(sacn.stack([state]), config, [ctx], start_step), 0)
+
+
+def finetune(state: sacn.AgentState, config: sacn.SACNConfig, env: gym.Env, ctx: PhaseContext, start_step: int = 0,
+             buffer: ReplayBuffer | None = None) -> sacn.AgentState:
+    """Online phase of one seed (:func:`finetune_seeds` with K = 1)."""
+    buffers = None if buffer is None else [buffer]
+    return sacn.unstack(finetune_seeds(sacn.stack([state]), config, [env], [ctx], start_step, buffers), 0)
+
+
+def _seed_keys(ctxs: list[PhaseContext], phase: int) -> jax.Array:
+    return jnp.stack([jax.random.fold_in(jax.random.PRNGKey(c.run.seed), phase) for c in ctxs])  # (K, 2)
+
+
+_fold_in_seeds = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
+
+
+def _per_seed(values: dict, k: int) -> dict:
+    return {name: float(np.asarray(v)[k]) for name, v in values.items()}
+
+
+def pretrain_seeds(states: sacn.AgentState, config: sacn.SACNConfig, ctxs: list[PhaseContext],
+                   start_step: int = 0) -> sacn.AgentState:
+    """Offline phase: ``run.offline_steps`` gradient steps on the dataset, for K seeds stacked
+    along the state's leading axis (one context each; the loop settings are shared)."""
+    run, dataset = ctxs[0].run, ctxs[0].dataset
     data = {k: jnp.asarray(v) for k, v in dataset.transitions().items()}
-    probe = _fixed_dataset_batch(dataset, run.seed)
-    base_key = jax.random.fold_in(jax.random.PRNGKey(run.seed), 1)
+    probes = sacn.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs])
+    base_keys = _seed_keys(ctxs, 1)
     total = run.offline_steps
     step = start_step
-    bar = tqdm(total=total, initial=step, desc="offline", unit="upd", disable=not ctx.progress, dynamic_ncols=True)
+    bar = tqdm(total=total, initial=step, desc=_desc("offline", ctxs), unit="upd", disable=not ctxs[0].progress,
+               dynamic_ncols=True)
     t0, steps0 = time.perf_counter(), step
     while step < total:
         next_eval = (step // run.offline_eval_interval + 1) * run.offline_eval_interval
         chunk = min(run.log_interval, total - step, next_eval - step)
-        state, info = sacn.update_many(state, data, jax.random.fold_in(base_key, step), config, chunk)
+        states, info = sacn.update_many_seeds(states, data, _fold_in_seeds(base_keys, step), config, chunk)
         step += chunk
         info = jax.device_get(info)
-        if not bool(info.pop("finite")):
+        finite = np.asarray(info.pop("finite"))
+        if not finite.all():
             bar.close()
-            raise _diverged("offline", step, ctx)
+            raise _diverged("offline", step, ctxs[int(np.argmin(finite))])
         bar.update(chunk)
         if step % run.log_interval == 0 or step == total:
-            values = {**info, **jax.device_get(sacn.diagnostics(state, probe)),
-                      "updates_per_sec": (step - steps0) / max(time.perf_counter() - t0, 1e-9)}
-            bar.set_postfix(critic=f"{values['critic_loss']:.3g}", q=f"{values['dataset_q']:.3g}")
-            if ctx.logger:
-                ctx.logger.log("train", "offline", step, values, total_step=step - total)
+            info.update(jax.device_get(sacn.diagnostics_seeds(states, probes)))
+            rate = (step - steps0) / max(time.perf_counter() - t0, 1e-9)
+            for k, ctx in enumerate(ctxs):
+                values = {**_per_seed(info, k), "updates_per_sec": rate}
+                if k == 0:
+                    bar.set_postfix(critic=f"{values['critic_loss']:.3g}", q=f"{values['dataset_q']:.3g}")
+                if ctx.logger:
+                    ctx.logger.log("train", "offline", step, values, total_step=step - total)
         if step % run.offline_eval_interval == 0 or step == total:
-            result = ctx.evaluate(state, "offline", step, step - total)
+            for k, ctx in enumerate(ctxs):
+                state = sacn.unstack(states, k)
+                result = ctx.evaluate(state, "offline", step, step - total)
+                ctx.save("offline_latest", state, config, {"phase": "offline", "step": step})
             bar.set_postfix(score=_fmt(result["normalized_score"]), ret=f"{result['return']:.0f}")
-            ctx.save("offline_latest", state, config, {"phase": "offline", "step": step})
     bar.close()
-    ctx.save("offline_final", state, config, {"phase": "offline", "step": step})
-    return state
+    for k, ctx in enumerate(ctxs):
+        ctx.save("offline_final", sacn.unstack(states, k), config, {"phase": "offline", "step": step})
+    return states
 
 
-def finetune(
-    state: sacn.AgentState,
+@dataclasses.dataclass
+class _Stream:
+    """One seed's side of the online loop: its environment, buffer, RNG and episode in flight."""
+
+    ctx: PhaseContext
+    env: gym.Env
+    buffer: ReplayBuffer
+    rng: np.random.Generator
+    obs: np.ndarray
+    head: int
+    episode_return: float = 0.0
+    last_return: float | None = None
+
+
+def finetune_seeds(
+    states: sacn.AgentState,
     config: sacn.SACNConfig,
-    env: gym.Env,
-    ctx: PhaseContext,
+    envs: list[gym.Env],
+    ctxs: list[PhaseContext],
     start_step: int = 0,
-    buffer: ReplayBuffer | None = None,
+    buffers: list[ReplayBuffer] | None = None,
 ) -> sacn.AgentState:
-    """Online phase: ``run.online_steps`` environment steps, updating after ``learning_starts``."""
-    run, dataset = ctx.run, ctx.dataset
-    obs_dim, act_dim = state.observation_dim, state.action_dim
+    """Online phase: ``run.online_steps`` environment steps, updating after ``learning_starts``,
+    for K seeds stacked along the state's leading axis, each with its own environment, replay
+    buffer and context; acting and updating are one vmapped call for all seeds."""
+    run, dataset = ctxs[0].run, ctxs[0].dataset
+    obs_dim, act_dim = states.observation_dim, states.action_dim
     num_masks = config.num_critics if config.bootstrap_masks else 0
-    rng = np.random.default_rng([run.seed, 2, start_step])
-    if buffer is None:
-        buffer = ReplayBuffer(run.buffer_capacity, obs_dim, act_dim, num_masks)
-        if run.online_buffer == "offline" and dataset is not None:
+    offline_data = dataset.transitions() if (dataset is not None and run.offline_ratio > 0) else None
+    probes = sacn.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs]) if dataset is not None else None
+    streams = []
+    for k, (ctx, env) in enumerate(zip(ctxs, envs)):
+        rng = np.random.default_rng([ctx.run.seed, 2, start_step])
+        buffer = buffers[k] if buffers is not None else ReplayBuffer(run.buffer_capacity, obs_dim, act_dim, num_masks)
+        if buffers is None and run.online_buffer == "offline" and dataset is not None:
             seed_data = dataset.transitions()
             if num_masks:
                 seed_data["masks"] = bootstrap_masks(rng, len(dataset), num_masks)
             buffer.extend(seed_data)
-    offline_data = dataset.transitions() if (dataset is not None and run.offline_ratio > 0) else None
-    probe = _fixed_dataset_batch(dataset, run.seed)
-    base_key = jax.random.fold_in(jax.random.PRNGKey(run.seed), 2)
-    obs, _ = env.reset(seed=run.seed + start_step)
-    head = int(rng.integers(config.num_critics))  # the member Bootstrapped DQN follows this episode
-    episode_return, episode_len, last_return = 0.0, 0, None
+        obs, _ = env.reset(seed=ctx.run.seed + start_step)
+        # head: the member Bootstrapped DQN follows in the current episode
+        streams.append(_Stream(ctx, env, buffer, rng, obs, int(rng.integers(config.num_critics))))
+    base_keys = _seed_keys(ctxs, 2)
     infos: list[dict] = []
-    bar = tqdm(total=run.online_steps, initial=start_step, desc="online", unit="step", disable=not ctx.progress,
-               dynamic_ncols=True)
+    bar = tqdm(total=run.online_steps, initial=start_step, desc=_desc("online", ctxs), unit="step",
+               disable=not ctxs[0].progress, dynamic_ncols=True)
     if start_step == 0 and not run.pretrained:
-        ctx.evaluate(state, "online", 0, 0)
+        for k, st in enumerate(streams):
+            st.ctx.evaluate(sacn.unstack(states, k), "online", 0, 0)
     t0, step0, updates = time.perf_counter(), start_step, 0
     for step in range(start_step + 1, run.online_steps + 1):
-        key = jax.random.fold_in(base_key, step)
+        keys = _fold_in_seeds(base_keys, step)
         if step <= run.random_steps:
-            action = rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32)
+            actions = np.stack([st.rng.uniform(-1.0, 1.0, size=act_dim).astype(np.float32) for st in streams])
         else:
-            action = sacn.explore_action(state, obs, key, config, head)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        mask = bootstrap_masks(rng, 1, num_masks)[0] if num_masks else None
-        buffer.add(obs, action, reward, next_obs, terminated, mask)  # truncation bootstraps: d = 0
-        episode_return += float(reward)
-        episode_len += 1
-        obs = next_obs
-        if terminated or truncated:
-            last_return, episode_return, episode_len = episode_return, 0.0, 0
-            obs, _ = env.reset()
-            head = int(rng.integers(config.num_critics))
+            actions = np.asarray(sacn.explore_actions(states, jnp.asarray(np.stack([st.obs for st in streams]), jnp.float32),
+                                                      keys, jnp.asarray([st.head for st in streams]), config))
+        for st, action in zip(streams, actions):
+            next_obs, reward, terminated, truncated, _ = st.env.step(action)
+            mask = bootstrap_masks(st.rng, 1, num_masks)[0] if num_masks else None
+            st.buffer.add(st.obs, action, reward, next_obs, terminated, mask)  # truncation bootstraps: d = 0
+            st.episode_return += float(reward)
+            st.obs = next_obs
+            if terminated or truncated:
+                st.last_return, st.episode_return = st.episode_return, 0.0
+                st.obs, _ = st.env.reset()
+                st.head = int(st.rng.integers(config.num_critics))
         if step > run.learning_starts:
             for u in range(run.utd_ratio):
-                batch = sample_mixed(rng, buffer, offline_data, config.batch_size, run.offline_ratio)
-                state, info = sacn.update_jit(state, batch, jax.random.fold_in(key, 1000 + u), config)
-                if not bool(info["finite"]):
+                batches = [sample_mixed(st.rng, st.buffer, offline_data, config.batch_size, run.offline_ratio)
+                           for st in streams]
+                batch = {key: np.stack([b[key] for b in batches]) for key in batches[0]}
+                states, info = sacn.update_seeds(states, batch, _fold_in_seeds(keys, 1000 + u), config)
+                finite = np.asarray(info["finite"])
+                if not finite.all():
                     bar.close()
-                    raise _diverged("online", step, ctx)
+                    raise _diverged("online", step, ctxs[int(np.argmin(finite))])
                 infos.append(info)
                 updates += 1
         bar.update(1)
         if step % run.log_interval == 0 or step == run.online_steps:
-            values = {"updates": updates, "buffer_size": len(buffer),
-                      "env_steps_per_sec": (step - step0) / max(time.perf_counter() - t0, 1e-9)}
-            if last_return is not None:
-                values["train_return"] = last_return
+            rate = (step - step0) / max(time.perf_counter() - t0, 1e-9)
+            means = {}
             if infos:
                 stacked = jax.device_get(infos)
-                values.update({k: float(np.mean([i[k] for i in stacked])) for k in stacked[0] if k != "finite"})
+                means = {name: np.mean([i[name] for i in stacked], axis=0) for name in stacked[0] if name != "finite"}
                 infos = []
-            if probe is not None:
-                values.update(jax.device_get(sacn.diagnostics(state, probe)))
-            if ctx.logger:
-                ctx.logger.log("train", "online", step, values, total_step=step)
+            if probes is not None:
+                means.update(jax.device_get(sacn.diagnostics_seeds(states, probes)))
+            for k, st in enumerate(streams):
+                values = {"updates": updates, "buffer_size": len(st.buffer), "env_steps_per_sec": rate, **_per_seed(means, k)}
+                if st.last_return is not None:
+                    values["train_return"] = st.last_return
+                if st.ctx.logger:
+                    st.ctx.logger.log("train", "online", step, values, total_step=step)
         if step % run.online_eval_interval == 0 or step == run.online_steps:
-            result = ctx.evaluate(state, "online", step, step)
+            for k, st in enumerate(streams):
+                state = sacn.unstack(states, k)
+                result = st.ctx.evaluate(state, "online", step, step)
+                if step < run.online_steps:
+                    st.ctx.save("online_latest", state, config, {"phase": "online", "step": step})
+                    if st.ctx.checkpoint_dir is not None:
+                        _save_buffer(st.ctx.checkpoint_dir / "online_buffer.npz", st.buffer)
             bar.set_postfix(score=_fmt(result["normalized_score"]), ret=f"{result['return']:.0f}")
-            if step < run.online_steps:
-                ctx.save("online_latest", state, config, {"phase": "online", "step": step})
-                if ctx.checkpoint_dir is not None:
-                    _save_buffer(ctx.checkpoint_dir / "online_buffer.npz", buffer)
     bar.close()
-    ctx.save("online_final", state, config, {"phase": "online", "step": run.online_steps})
-    return state
+    for k, ctx in enumerate(ctxs):
+        ctx.save("online_final", sacn.unstack(states, k), config, {"phase": "online", "step": run.online_steps})
+    return states
+
+
+def _desc(phase: str, ctxs: list[PhaseContext]) -> str:
+    return phase if len(ctxs) == 1 else f"{phase} ×{len(ctxs)} seeds"
 
 
 def _save_buffer(path: Path, buffer: ReplayBuffer) -> None:

@@ -394,19 +394,60 @@ def oac_action(state: AgentState, observation: jax.Array, key: jax.Array, beta_u
     return tanh_gaussian_sample(key, shifted, log_std)[0]
 
 
+def _explore(state: AgentState, observation: jax.Array, key: jax.Array, head: jax.Array, config: SACNConfig):
+    k = config.num_candidates or config.num_critics
+    if config.exploration == "ucb":
+        return ucb_action(state, observation, key, k, float(config.ucb_lambda))
+    if config.exploration == "bootstrapped-dqn":
+        return head_action(state, observation, key, k, head)
+    if config.exploration == "oac":
+        return oac_action(state, observation, key, float(config.oac_beta_ub), float(config.oac_delta))
+    return sample_action(state, observation, key)
+
+
+_explore_jit = jax.jit(_explore, static_argnames="config")
+
+
 def explore_action(state: AgentState, observation: np.ndarray, key: jax.Array, config: SACNConfig,
                    head: int = 0) -> np.ndarray:
     """The data-collecting action the config asks for (``exploration``); ``head`` is the member
-    Bootstrapped DQN follows in this episode."""
-    obs = jnp.asarray(observation, jnp.float32)
-    k = config.num_candidates or config.num_critics
-    if config.exploration == "ucb":
-        return np.asarray(ucb_action(state, obs, key, k, float(config.ucb_lambda)))
-    if config.exploration == "bootstrapped-dqn":
-        return np.asarray(head_action(state, obs, key, k, jnp.asarray(head)))
-    if config.exploration == "oac":
-        return np.asarray(oac_action(state, obs, key, float(config.oac_beta_ub), float(config.oac_delta)))
-    return np.asarray(sample_action(state, obs, key))
+    Bootstrapped DQN follows in this episode. observation (obs,) -> (act,)."""
+    return np.asarray(_explore_jit(state, jnp.asarray(observation, jnp.float32), key, jnp.asarray(head), config))
+
+
+# ---------------------------------------------------------------------------------------------
+# Several seeds in one process: the same pure functions vmapped over a leading seed axis of the
+# agent state (see ``stack`` / ``unstack``). Used by every training loop (one seed is K = 1).
+
+
+def stack(states: list[AgentState]) -> AgentState:
+    """K agent states -> one state whose arrays have a leading axis K (the first state's static
+    parts, apply functions and optimisers, which equal configs make interchangeable)."""
+    leaves, treedef = jax.tree_util.tree_flatten(states[0])
+    per_state = [jax.tree_util.tree_leaves(s) for s in states]
+    return jax.tree_util.tree_unflatten(treedef, [jnp.stack(xs) for xs in zip(*per_state)])
+
+
+def unstack(states: AgentState, index: int) -> AgentState:
+    return jax.tree_util.tree_map(lambda x: x[index], states)
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def update_seeds(states: AgentState, batches: Batch, keys: jax.Array, config: SACNConfig):
+    """:func:`update` for K seeds at once: states, batches and keys carry a leading axis K."""
+    return jax.vmap(lambda s, b, k: update(s, b, k, config))(states, batches, keys)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "num_steps"))
+def update_many_seeds(states: AgentState, data: Batch, keys: jax.Array, config: SACNConfig, num_steps: int):
+    """:func:`update_many` for K seeds sharing one dataset."""
+    return jax.vmap(lambda s, k: update_many(s, data, k, config, num_steps))(states, keys)
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def explore_actions(states: AgentState, observations: jax.Array, keys: jax.Array, heads: jax.Array, config: SACNConfig):
+    """Exploration actions for K seeds: observations (K, obs), keys (K,), heads (K,) -> (K, act)."""
+    return jax.vmap(lambda s, o, k, h: _explore(s, o, k, h, config))(states, observations, keys, heads)
 
 
 @jax.jit
@@ -419,3 +460,7 @@ def diagnostics(state: AgentState, batch: Batch) -> dict:
     mean, _ = state.actor.apply_fn(state.actor.params, obs)
     distance = jnp.linalg.norm(deterministic_action(mean) - actions, axis=-1)  # (B,)
     return {"dataset_q": jnp.mean(q), "q_std": jnp.mean(jnp.std(q, axis=0)), "action_distance": jnp.mean(distance)}
+
+
+diagnostics_seeds = jax.jit(jax.vmap(diagnostics))
+""":func:`diagnostics` for K stacked seeds, each on its own (stacked) dataset batch."""
