@@ -184,3 +184,22 @@ def test_oac_moves_the_mean_along_the_upper_bound_gradient():
 
     shifted = exploration.oac_shift(mean, log_std, jax.grad(q_ub)(mean), cfg.oac_delta)
     assert float(q_ub(shifted)) > float(q_ub(mean))
+
+
+def test_checkpoints_written_before_a_field_rename_still_load(tmp_path):
+    import json
+
+    import flax.serialization
+
+    path = checkpoints.save(tmp_path / "old.ckpt", _agent(), SMALL, {"step": 0})
+    payload = flax.serialization.msgpack_restore(path.read_bytes())
+    meta = json.loads(payload["meta"])
+    meta["config"]["ucb_num_candidates"] = meta["config"].pop("num_candidates")
+    payload["meta"] = json.dumps(meta)
+    path.write_bytes(flax.serialization.msgpack_serialize(payload))
+    assert checkpoints.load(path)[1] == SMALL
+    meta["config"]["no_such_field"] = 1
+    payload["meta"] = json.dumps(meta)
+    path.write_bytes(flax.serialization.msgpack_serialize(payload))
+    with pytest.raises(Exception, match="unknown learner setting"):
+        checkpoints.load(path)

@@ -34,6 +34,20 @@ def save(path: str | os.PathLike, state: sacn.AgentState, config: sacn.SACNConfi
     return path
 
 
+RENAMED_FIELDS = {"ucb_num_candidates": "num_candidates"}
+"""Config fields renamed since checkpoints were first written: old name -> new name."""
+
+
+def config_from_dict(cfg: dict[str, Any], source: str = "config") -> sacn.SACNConfig:
+    """SACNConfig from its saved dict, reading renamed fields under their new names."""
+    cfg = {RENAMED_FIELDS.get(k, k): v for k, v in cfg.items()}
+    known = {f.name for f in dataclasses.fields(sacn.SACNConfig)}
+    unknown = sorted(set(cfg) - known)
+    if unknown:
+        raise EnotoError(f"{source}: unknown learner setting(s) {', '.join(unknown)}; written by a newer enoto?")
+    return sacn.SACNConfig(**{**cfg, "hidden_dims": tuple(cfg["hidden_dims"])})
+
+
 def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     return _read(path)[0]
 
@@ -41,8 +55,7 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
 def load(path: str | os.PathLike) -> tuple[sacn.AgentState, sacn.SACNConfig, dict[str, Any]]:
     """(state, config, meta) of a checkpoint written by :func:`save`."""
     meta, agent = _read(path)
-    cfg = meta["config"]
-    config = sacn.SACNConfig(**{**cfg, "hidden_dims": tuple(cfg["hidden_dims"])})
+    config = config_from_dict(meta["config"], source=str(path))
     template = sacn.create_agent(jax.random.PRNGKey(0), meta["observation_dim"], meta["action_dim"], config)
     state = flax.serialization.from_state_dict(template, agent)
     return state, config, meta

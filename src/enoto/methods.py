@@ -191,9 +191,11 @@ def build_run_config(
 
 def run_config_from_json(d: dict[str, Any]) -> RunConfig:
     d = dict(d)
+    from enoto.checkpoints import config_from_dict
+
     for k in ("offline", "online"):
         if d.get(k) is not None:
-            d[k] = SACNConfig(**{**d[k], "hidden_dims": tuple(d[k]["hidden_dims"])})
+            d[k] = config_from_dict(d[k], source=f"config.json '{k}'")
     return RunConfig(**d)
 
 
