@@ -112,9 +112,13 @@ def _slug(label: str) -> str:
     return "".join(c if c.isascii() and (c.isalnum() or c in "._-") else "_" for c in label).strip("_") or "label"
 
 
+OFFLINE_FIELDS = ("offline", "dataset", "env_id", "seed", "offline_steps", "offline_eval_interval", "eval_episodes",
+                  "log_interval", "preset")
+"""The RunConfig fields a pre-training depends on: runs equal in these share one."""
+
+
 def _offline_key(run: RunConfig) -> str:
-    fields = {k: getattr(run, k) for k in ("offline", "dataset", "env_id", "seed", "offline_steps",
-                                           "offline_eval_interval", "eval_episodes", "log_interval", "preset")}
+    fields = {k: getattr(run, k) for k in OFFLINE_FIELDS}
     blob = json.dumps({k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in fields.items()},
                       sort_keys=True)
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
@@ -158,7 +162,7 @@ def status_of(task: Task) -> str:
     previous = run_config_from_json(json.loads(config.read_text())["run"])
     wanted = run_config_from_json(task.run)
     if task.kind == "pretrain":
-        same = all(getattr(previous, k) == getattr(wanted, k) for k in ("offline", "dataset", "env_id", "seed", "offline_steps"))
+        same = all(getattr(previous, k) == getattr(wanted, k) for k in OFFLINE_FIELDS)
     else:
         same = previous == wanted
     if not same:
