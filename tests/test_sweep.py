@@ -99,3 +99,14 @@ variants:
 """)
     result = json.loads(enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "--no-progress").stdout.strip().splitlines()[-1])
     assert result["status"] == {"ran": 1}
+
+
+def test_the_seeds_of_one_variant_and_dataset_are_one_task(tmp_path, hopper_file):
+    from enoto.sweep import load_spec, plan
+
+    pretrains, finetunes, rows = plan(load_spec(_spec(tmp_path / "g.yaml", hopper_file)), tmp_path / "out")
+    assert [len(t.outs) for t in pretrains] == [2]  # CQL-N, shared by both variants
+    assert [len(t.outs) for t in finetunes] == [2, 2] and len(rows) == 4
+    for task in finetunes:
+        assert [r["seed"] for r in task.runs] == [0, 1]
+        assert task.checkpoints == [str(Path(o) / "checkpoints" / "offline_final.ckpt") for o in pretrains[0].outs]

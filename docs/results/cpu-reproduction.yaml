@@ -8,8 +8,8 @@
 # steps, hence the reduced step counts below (about 4 h); to be confirmed by the first run.
 preset: cpu
 seeds: 3
-offline_steps: 3000
-online_steps: 15000
+offline_steps: 2000
+online_steps: 8000
 datasets:
   - {dataset: hopper-medium-v5, env: Hopper-v5}
   - {dataset: hopper-medium-replay-v5, env: Hopper-v5}

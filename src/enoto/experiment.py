@@ -67,13 +67,14 @@ def run_experiments(
     runs: Sequence[RunConfig],
     out_dirs: Sequence[str | Path],
     phases: Sequence[str] = PHASES,
-    checkpoint: str | Path | None = None,
+    checkpoint: str | Path | Sequence[str | Path | None] | None = None,
     resume: bool = False,
     tensorboard: bool = False,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Several seeds of one configuration trained together (vmapped over seeds), one output
-    folder each. ``runs`` may differ in ``seed`` only."""
+    folder each. ``runs`` may differ in ``seed`` only; ``checkpoint`` is one pre-trained
+    checkpoint for every seed, or one per seed."""
     run = runs[0]
     for other in runs[1:]:
         if dataclasses.replace(other, seed=run.seed) != run:
@@ -88,12 +89,14 @@ def run_experiments(
     spec = env_spec(envs[0])
     if dataset is not None:
         data.check_compatible(dataset, spec)
-    start_state = _load_pretrained(checkpoint, run, spec) if checkpoint is not None else None
+    starts = [checkpoint] * len(runs) if checkpoint is None or isinstance(checkpoint, (str, Path)) else list(checkpoint)
+    if len(starts) != len(runs) or (None in starts and any(c is not None for c in starts)):
+        raise EnotoError("give one pre-trained checkpoint for every seed, or one for all")
     ctxs, points = [], []
     for r, out_dir, eval_env in zip(runs, out_dirs, eval_envs):
         _prepare_out_dir(out_dir, r, resume, dataset)
         ckpt_dir = out_dir / "checkpoints"
-        points.append(_resume_points(ckpt_dir) if resume else {})
+        points.append(resume_points(ckpt_dir) if resume else {})
         if resume:
             _truncate_metrics(out_dir / "metrics.jsonl", points[-1])
         logger = MetricsLogger(out_dir, tensorboard=tensorboard, append=resume)
@@ -101,15 +104,15 @@ def run_experiments(
                                  dataset_metadata=dataset.metadata if dataset is not None else None))
     if any(p != points[0] for p in points):
         raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
-    resume_points = points[0]
+    start_points = points[0]
     try:
-        states = None if start_state is None else sacn.stack([start_state] * len(runs))
+        states = None if starts[0] is None else sacn.stack([_load_pretrained(c, run, spec) for c in starts])
         if "offline" in phases:
-            states = _offline_phase(runs, ctxs, spec, resume_points)
+            states = _offline_phase(runs, ctxs, spec, start_points)
         if "online" in phases:
             if states is None and run.pretrained:
                 states = _load_each(ctxs, "offline_final")
-            _online_phase(runs, ctxs, envs, spec, states, resume_points)
+            _online_phase(runs, ctxs, envs, spec, states, start_points)
     finally:
         for ctx, env in zip(ctxs, envs):
             ctx.logger.close()
@@ -200,7 +203,8 @@ def _prepare_out_dir(out_dir: Path, run: RunConfig, resume: bool, dataset) -> No
     config_path.write_text(json.dumps(config, indent=2))
 
 
-def _resume_points(ckpt_dir: Path) -> dict[str, int]:
+def resume_points(ckpt_dir: Path) -> dict[str, int]:
+    """The step of every checkpoint in ``ckpt_dir``: where a resumed run picks up."""
     points = {}
     for name in ("offline_latest", "offline_final", "online_latest", "online_final"):
         path = ckpt_dir / f"{name}.ckpt"

@@ -1,5 +1,7 @@
 """Experiment grids: datasets × seeds × variants, pre-trained once per offline configuration,
-resumable and idempotent, run by a local process pool or as Ray tasks.
+resumable and idempotent, run by a local process pool or as Ray tasks. The seeds of one
+variant on one dataset are one task: they train together in one process, vmapped over seeds
+(as ``enoto run --seeds``), which pays compilation once and shares the per-step overhead.
 
 A sweep file (YAML)::
 
@@ -54,12 +56,13 @@ class SweepSpec:
 
 @dataclasses.dataclass
 class Task:
-    """One unit of work, picklable: a pre-training or a fine-tuning run."""
+    """One unit of work, picklable: the seeds of one pre-training or one fine-tuning, trained
+    together in one process (vmapped over seeds, as ``enoto run --seeds``), one folder each."""
 
     kind: str  # "pretrain" or "finetune"
-    run: dict
-    out: str
-    checkpoint: str | None = None
+    runs: list[dict]
+    outs: list[str]
+    checkpoints: list[str | None]
 
 
 def load_spec(path: str | os.PathLike) -> SweepSpec:
@@ -125,16 +128,18 @@ def _offline_key(run: RunConfig) -> str:
 
 
 def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[dict]]:
-    """(pre-training tasks, fine-tuning tasks, summary rows) for the whole grid."""
-    pretrains: dict[str, Task] = {}
-    finetunes, rows = [], []
+    """(pre-training tasks, fine-tuning tasks, summary rows) for the whole grid; a task holds the
+    seeds of one configuration on one dataset."""
+    pretrains: dict[tuple, Task] = {}
+    finetunes: dict[tuple, Task] = {}
+    rows, seen = [], set()
     labels: dict[str, str] = {}
     for variant in spec.variants:
         if labels.setdefault(variant.label, variant.method) != variant.method:
             raise EnotoError(f"label '{variant.label}' is used by two variants; labels must be unique")
     for dataset, env_id in spec.datasets:
-        for seed in spec.seeds:
-            for variant in spec.variants:
+        for variant in spec.variants:
+            for seed in spec.seeds:
                 run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
                                        offline_steps=spec.offline_steps, online_steps=spec.online_steps,
                                        overrides=dict(variant.overrides))
@@ -144,24 +149,33 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                 if run.pretrained:
                     key = _offline_key(run)
                     pre_dir = out_dir / "pretrained" / f"{Path(dataset).stem}-seed{seed}-{key}"
-                    pretrains.setdefault(key, Task("pretrain", run.to_json(), str(pre_dir)))
+                    if key not in seen:
+                        seen.add(key)
+                        group = pretrains.setdefault((dataset, _offline_key(dataclasses.replace(run, seed=0))),
+                                                     Task("pretrain", [], [], []))
+                        group.runs.append(run.to_json())
+                        group.outs.append(str(pre_dir))
+                        group.checkpoints.append(None)
                     checkpoint = str(pre_dir / "checkpoints" / "offline_final.ckpt")
-                finetunes.append(Task("finetune", run.to_json(), str(run_dir), checkpoint))
+                group = finetunes.setdefault((dataset, variant.label), Task("finetune", [], [], []))
+                group.runs.append(run.to_json())
+                group.outs.append(str(run_dir))
+                group.checkpoints.append(checkpoint)
                 rows.append({"label": variant.label, "method": variant.method, "dataset": dataset, "env_id": env_id,
                              "seed": seed, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None})
-    return list(pretrains.values()), finetunes, rows
+    return list(pretrains.values()), list(finetunes.values()), rows
 
 
-def status_of(task: Task) -> str:
+def status_of(kind: str, run_json: dict, out: str | Path) -> str:
     """done, partial (resumable) or new; raises when the folder holds another configuration."""
-    out = Path(task.out)
-    final = "offline_final.ckpt" if task.kind == "pretrain" else "online_final.ckpt"
+    out = Path(out)
+    final = "offline_final.ckpt" if kind == "pretrain" else "online_final.ckpt"
     config = out / "config.json"
     if not config.exists():
         return "new"
     previous = run_config_from_json(json.loads(config.read_text())["run"])
-    wanted = run_config_from_json(task.run)
-    if task.kind == "pretrain":
+    wanted = run_config_from_json(run_json)
+    if kind == "pretrain":
         same = all(getattr(previous, k) == getattr(wanted, k) for k in OFFLINE_FIELDS)
     else:
         same = previous == wanted
@@ -171,18 +185,29 @@ def status_of(task: Task) -> str:
     return "done" if (out / "checkpoints" / final).exists() else "partial"
 
 
-def execute(task: Task) -> dict:
-    """Run one task in this process (what each worker calls)."""
-    from enoto.experiment import run_experiment
+def execute(task: Task) -> list[dict]:
+    """Run one task in this process (what each worker calls): its new seeds together, its
+    interrupted seeds together where they stopped at the same step, its finished seeds not at all."""
+    from enoto.experiment import resume_points, run_experiments
 
-    status = status_of(task)
-    if status == "done":
-        return {"out": task.out, "status": "skipped"}
-    run = run_config_from_json(task.run)
+    statuses = [status_of(task.kind, run, out) for run, out in zip(task.runs, task.outs)]
+    batches: dict[Any, list[int]] = {}
+    for i, status in enumerate(statuses):
+        if status == "new":
+            batches.setdefault("new", []).append(i)
+        elif status == "partial":
+            point = tuple(sorted(resume_points(Path(task.outs[i]) / "checkpoints").items()))
+            batches.setdefault(point, []).append(i)
     phases = ("offline",) if task.kind == "pretrain" else ("online",)
-    summary = run_experiment(run, task.out, phases=phases, checkpoint=task.checkpoint, resume=status == "partial",
-                             progress=False)
-    return {"out": task.out, "status": "resumed" if status == "partial" else "ran", "summary": summary}
+    results = [{"out": out, "status": "skipped"} for out in task.outs]
+    for key, members in batches.items():
+        resume = key != "new"
+        summaries = run_experiments([run_config_from_json(task.runs[i]) for i in members],
+                                    [task.outs[i] for i in members], phases=phases,
+                                    checkpoint=[task.checkpoints[i] for i in members], resume=resume, progress=False)
+        for i, summary in zip(members, summaries):
+            results[i] = {"out": task.outs[i], "status": "resumed" if resume else "ran", "summary": summary}
+    return results
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_address: str | None = None,
@@ -191,11 +216,13 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
     out_dir.mkdir(parents=True, exist_ok=True)
     pretrains, finetunes, rows = plan(spec, out_dir)
     for task in [*pretrains, *finetunes]:
-        status_of(task)  # refuse mixed configurations before any work
+        for run, out in zip(task.runs, task.outs):
+            status_of(task.kind, run, out)  # refuse mixed configurations before any work
     results: dict[str, dict] = {}
     for stage in (pretrains, finetunes):
-        for result in _map(stage, workers, use_ray, ray_address, progress):
-            results[result["out"]] = result
+        for task_results in _map(stage, workers, use_ray, ray_address, progress):
+            for result in task_results:
+                results[result["out"]] = result
     summary = {"spec": json.loads(json.dumps(dataclasses.asdict(spec), default=str)), "runs": []}
     from enoto.experiment import summarize
 
