@@ -110,3 +110,13 @@ def test_the_seeds_of_one_variant_and_dataset_are_one_task(tmp_path, hopper_file
     for task in finetunes:
         assert [r["seed"] for r in task.runs] == [0, 1]
         assert task.checkpoints == [str(Path(o) / "checkpoints" / "offline_final.ckpt") for o in pretrains[0].outs]
+
+
+def test_a_top_level_set_applies_to_every_variant_and_a_variant_set_wins(tmp_path, hopper_file):
+    from enoto.sweep import load_spec
+
+    path = _spec(tmp_path / "g.yaml", hopper_file)
+    path.write_text(path.read_text().replace("variants:", "set: {online_eval_interval: 50, online.target_rule: mean}\nvariants:"))
+    enoto_v, rem_v = load_spec(path).variants
+    assert dict(enoto_v.overrides) == {"online_eval_interval": 50, "online.target_rule": "mean"}
+    assert dict(rem_v.overrides) == {"online_eval_interval": 50, "online.target_rule": "rem"}

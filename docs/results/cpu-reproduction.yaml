@@ -10,6 +10,7 @@ preset: cpu
 seeds: 3
 offline_steps: 2000
 online_steps: 8000
+set: {online_eval_interval: 1000}   # the switch is resolved to 1,000 environment steps
 datasets:
   - {dataset: hopper-medium-v5, env: Hopper-v5}
   - {dataset: hopper-medium-replay-v5, env: Hopper-v5}

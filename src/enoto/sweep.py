@@ -10,6 +10,7 @@ A sweep file (YAML)::
     datasets:
       - {dataset: hopper-medium-v5, env: Hopper-v5}
     online_steps: 20000          # optional, also offline_steps
+    set: {eval_episodes: 5}      # optional, settings for every variant (a variant's own set wins)
     variants:
       - {label: ENOTO, method: enoto-cql}
       - {label: MinQ, method: cqln-sacn}
@@ -85,12 +86,16 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
             datasets.append((d, infer_env(d)))
         else:
             datasets.append((str(d["dataset"]), str(d.get("env") or infer_env(d["dataset"]))))
+    common = raw.get("set") or {}
+    if not isinstance(common, dict):
+        raise EnotoError(f"sweep file '{path}': 'set' must map settings to values, e.g. {{online_eval_interval: 1000}}")
     variants = []
     for v in raw["variants"]:
-        if "method" not in v:
+        if not isinstance(v, dict) or "method" not in v:
             raise EnotoError(f"sweep file '{path}': variant {v} has no 'method'")
+        overrides = {**common, **(v.get("set") or {})}
         variants.append(Variant(str(v.get("label", v["method"])), str(v["method"]),
-                                tuple(sorted((str(k), val) for k, val in (v.get("set") or {}).items()))))
+                                tuple(sorted((str(k), val) for k, val in overrides.items()))))
     return SweepSpec(str(raw.get("preset", "cpu")), seeds, tuple(datasets), tuple(variants),
                      raw.get("offline_steps"), raw.get("online_steps"))
 
