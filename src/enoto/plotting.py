@@ -111,6 +111,43 @@ def _mean_over_datasets(per_dataset: list[list[list[tuple[int, float]]]]) -> lis
     return out
 
 
+SCORE_COLUMNS = {
+    "offline": "end of offline",
+    "early_min": "lowest in first 25 % online",
+    "final": "final",
+    "best": "best online",
+}
+"""The table's scores per seed: the last offline evaluation, the lowest online evaluation in the
+first quarter of the online steps (the paper's drop at the switch), the last and the best."""
+
+
+def _seed_scores(curves: list[list[tuple[int, float]]]) -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {key: [] for key in SCORE_COLUMNS}
+    for curve in curves:
+        offline = [v for s, v in curve if s <= 0]
+        online = [(s, v) for s, v in curve if s > 0]
+        if not online:
+            continue
+        horizon = online[-1][0] / 4
+        out["offline"].append(offline[-1] if offline else float("nan"))
+        out["early_min"].append(min([online[0][1]] + [v for s, v in online if s <= horizon]))
+        out["final"].append(online[-1][1])
+        out["best"].append(max(v for _, v in online))
+    return out
+
+
+def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]]) -> dict[str, Any]:
+    import numpy as np
+
+    row: dict[str, Any] = {"label": label, "dataset": dataset, "seeds": len(per_seed["final"])}
+    for key in SCORE_COLUMNS:
+        values = np.asarray(per_seed[key], dtype=float)
+        ok = values.size and not np.isnan(values).any()
+        row[f"{key}_mean"] = float(values.mean()) if ok else None
+        row[f"{key}_std"] = float(values.std()) if ok else None
+    return row
+
+
 def _mean_std(curves: list[list[tuple[int, float]]]):
     steps, table = _table(curves)
     if not len(steps):
@@ -160,6 +197,7 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
         files.append(str(out / name))
 
     aggregate: dict[str, list] = {}
+    per_label_scores: dict[str, list] = {}
     for dataset in datasets:
         stem = Path(dataset).stem
         fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
@@ -172,14 +210,9 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
             if len(steps):
                 band(ax, steps, table.mean(0), table.std(0), label)
                 aggregate.setdefault(label, []).append(curves)
-                online = [[v for s, v in c if s > 0] for c in curves]
-                finals = [o[-1] for o in online if o]
-                bests = [max(o) for o in online if o]
-                rows.append({"label": label, "dataset": stem, "seeds": len(finals),
-                             "final_mean": float(np.mean(finals)) if finals else None,
-                             "final_std": float(np.std(finals)) if finals else None,
-                             "best_mean": float(np.mean(bests)) if bests else None,
-                             "best_std": float(np.std(bests)) if bests else None})
+                per_seed = _seed_scores(curves)
+                per_label_scores.setdefault(label, []).append(per_seed)
+                rows.append(_score_row(label, stem, per_seed))
             q_steps, q_mean, q_std = _mean_std([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in group) if c])
             if len(q_steps):
                 band(ax_q, q_steps, q_mean, q_std, label)
@@ -207,15 +240,22 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
             band(ax, steps, per_seed.mean(0), per_seed.std(0), label)
     finish(ax, fig, f"aggregated over {len(datasets)} dataset(s)", "normalised return", "curves-aggregate.png")
 
-    fields = ["label", "dataset", "seeds", "final_mean", "final_std", "best_mean", "best_std"]
+    if len(datasets) > 1:  # each seed's scores averaged over datasets, then mean ± std over seeds
+        for label, per_dataset in per_label_scores.items():
+            if len(per_dataset) == len(datasets):
+                k = min(len(d["final"]) for d in per_dataset)
+                rows.append(_score_row(label, "mean over datasets",
+                                       {key: np.mean([d[key][:k] for d in per_dataset], axis=0) for key in SCORE_COLUMNS}))
+    fields = ["label", "dataset", "seeds", *(f"{c}_{m}" for c in SCORE_COLUMNS for m in ("mean", "std"))]
     with open(out / "scores.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
     fmt = lambda m, s: "—" if m is None else f"{m:.1f} ± {s:.1f}"  # noqa: E731
-    lines = ["| label | dataset | seeds | final | best |", "|---|---|---|---|---|"]
-    lines += [f"| {r['label']} | {r['dataset']} | {r['seeds']} | {fmt(r['final_mean'], r['final_std'])} | "
-              f"{fmt(r['best_mean'], r['best_std'])} |" for r in rows]
+    lines = ["| label | dataset | seeds | " + " | ".join(SCORE_COLUMNS.values()) + " |",
+             "|---|---|---|" + "---|" * len(SCORE_COLUMNS)]
+    lines += [f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
+              + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"]) for c in SCORE_COLUMNS) + " |" for r in rows]
     (out / "scores.md").write_text("\n".join(lines) + "\n")
     return {"files": files + [str(out / "scores.csv"), str(out / "scores.md")], "rows": rows}
 

@@ -1,0 +1,20 @@
+"""The score table's per-seed scores, against hand-made learning curves."""
+
+import math
+
+from enoto.plotting import _score_row, _seed_scores
+
+
+def test_seed_scores_read_the_switch_the_end_and_the_best():
+    pretrained = [(-1000, 10.0), (0, 20.0), (1000, 5.0), (2000, 8.0), (3000, 12.0), (4000, 30.0), (5000, 25.0)]
+    scratch = [(1000, 3.0), (2000, 1.0), (3000, 0.5), (8000, 9.0)]
+    scores = _seed_scores([pretrained, scratch])
+    assert scores["offline"][0] == 20.0 and math.isnan(scores["offline"][1])
+    assert scores["early_min"] == [5.0, 1.0]  # first quarter: steps ≤ 1250, and ≤ 2000
+    assert scores["final"] == [25.0, 9.0] and scores["best"] == [30.0, 9.0]
+
+
+def test_score_row_is_mean_and_std_over_seeds_and_blank_without_an_offline_phase():
+    row = _score_row("X", "d", _seed_scores([[(1000, 2.0), (2000, 4.0)], [(1000, 6.0), (2000, 8.0)]]))
+    assert row["seeds"] == 2 and row["final_mean"] == 6.0 and row["final_std"] == 2.0
+    assert row["offline_mean"] is None and row["early_min_mean"] == 4.0
