@@ -191,27 +191,25 @@ def status_of(kind: str, run_json: dict, out: str | Path) -> str:
 
 
 def execute(task: Task) -> list[dict]:
-    """Run one task in this process (what each worker calls): its new seeds together, its
-    interrupted seeds together where they stopped at the same step, its finished seeds not at all."""
+    """Run one task in this process (what each worker calls): its seeds that stopped at the same
+    step (new ones and ones without a checkpoint alike) together, its finished seeds not at all."""
     from enoto.experiment import resume_points, run_experiments
 
     statuses = [status_of(task.kind, run, out) for run, out in zip(task.runs, task.outs)]
-    batches: dict[Any, list[int]] = {}
+    batches: dict[tuple, list[int]] = {}
     for i, status in enumerate(statuses):
-        if status == "new":
-            batches.setdefault("new", []).append(i)
-        elif status == "partial":
+        if status != "done":
             point = tuple(sorted(resume_points(Path(task.outs[i]) / "checkpoints").items()))
             batches.setdefault(point, []).append(i)
     phases = ("offline",) if task.kind == "pretrain" else ("online",)
     results = [{"out": out, "status": "skipped"} for out in task.outs]
-    for key, members in batches.items():
-        resume = key != "new"
+    for members in batches.values():
         summaries = run_experiments([run_config_from_json(task.runs[i]) for i in members],
                                     [task.outs[i] for i in members], phases=phases,
-                                    checkpoint=[task.checkpoints[i] for i in members], resume=resume, progress=False)
+                                    checkpoint=[task.checkpoints[i] for i in members], resume=True, progress=False)
         for i, summary in zip(members, summaries):
-            results[i] = {"out": task.outs[i], "status": "resumed" if resume else "ran", "summary": summary}
+            results[i] = {"out": task.outs[i], "status": "resumed" if statuses[i] == "partial" else "ran",
+                          "summary": summary}
     return results
 
 
