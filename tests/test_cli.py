@@ -101,7 +101,22 @@ def test_data_info_json(hopper_file):
 
 def test_bench_prints_updates_per_sec():
     proc = enoto("bench", "--algo", "cql-n", "--num-critics", 2, "--steps", 2, "--hidden-dims", 16, 16, "--batch-size", 16)
-    assert json.loads(proc.stdout)["updates_per_sec"] > 0
+    result = json.loads(proc.stdout)
+    assert result["updates_per_sec"] > 0 and result["gflop_per_update"] > 0 and result["mbytes_per_update"] > 0
+
+
+def test_xla_cost_of_an_update_grows_with_the_batch():
+    import jax
+
+    from enoto.agents import sacn
+    from enoto.bench import bench_config, synthetic_data, update_cost
+
+    flops = []
+    for batch_size in (64, 128):
+        config = bench_config("cql-n", 3, batch_size, (64, 64), "float32")
+        state = sacn.create_agent(jax.random.PRNGKey(0), 17, 6, config)
+        flops.append(update_cost(state, synthetic_data(batch_size, 17, 6), config)["gflop_per_update"])
+    assert 1.8 < flops[1] / flops[0] < 2.2  # every matrix multiply is linear in the batch
 
 
 @pytest.mark.parametrize("case", ["missing_dataset", "unreadable_dataset", "unknown_method", "unknown_env",

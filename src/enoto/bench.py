@@ -32,6 +32,15 @@ def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int =
     }
 
 
+def update_cost(state: sacn.AgentState, batch: dict, config: sacn.SACNConfig) -> dict:
+    """XLA's own count of one compiled update: floating-point operations and bytes accessed.
+    Hardware-independent, so ``flops × updates_per_sec`` tells how close a machine runs to its peak."""
+    analysis = sacn.update_jit.lower(state, batch, jax.random.PRNGKey(0), config).compile().cost_analysis()
+    analysis = analysis[0] if isinstance(analysis, (list, tuple)) else (analysis or {})
+    return {"gflop_per_update": float(analysis.get("flops", float("nan"))) / 1e9,
+            "mbytes_per_update": float(analysis.get("bytes accessed", float("nan"))) / 1e6}
+
+
 def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256, hidden_dims=(256, 256, 256),
                   observation_dim: int = 17, action_dim: int = 6, compute_dtype: str = "float32",
                   fused: int = 1) -> dict:
@@ -67,6 +76,7 @@ def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256
         jax.block_until_ready(state)
         done = steps
     elapsed = time.perf_counter() - start
-    return {"algo": algo, "num_critics": num_critics, "steps": done, "batch_size": batch_size,
+    cost = update_cost(state, {k: v[:batch_size] for k, v in data.items()}, config)
+    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done / elapsed,"algo": algo, "num_critics": num_critics, "steps": done, "batch_size": batch_size,
             "hidden_dims": list(hidden_dims), "compute_dtype": compute_dtype, "fused": fused,
             "seconds": elapsed, "updates_per_sec": done / elapsed, "backend": jax.default_backend()}

@@ -216,7 +216,8 @@ def bench(
     compute_dtype: Literal["float32", "bfloat16"] = "float32",
     fused: int = 1,
 ) -> None:
-    """Time ``steps`` updates on synthetic data after compiling; prints one JSON line.
+    """Time ``steps`` updates on synthetic data after compiling; prints one JSON line, with XLA's
+    count of floating-point operations and bytes per update.
 
     Args:
         algo: sac-n (WeightedMinPair + SUNRISE, the online learner) or cql-n (the offline learner).
