@@ -8,7 +8,7 @@
 # steps, hence the reduced step counts below (about 4 h); to be confirmed by the first run.
 preset: cpu
 seeds: 3
-offline_steps: 2000
+offline_steps: 3000
 online_steps: 8000
 set: {online_eval_interval: 1000}   # the switch is resolved to 1,000 environment steps
 datasets:

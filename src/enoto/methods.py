@@ -114,7 +114,10 @@ PRESETS: dict[str, dict[str, Any]] = {
                      online_eval_interval=5000, eval_episodes=10, log_interval=1000, buffer_capacity=1_000_000),
     },
     "cpu": {
-        "agent": dict(hidden_dims=(128, 128)),
+        # actor_lr: at a few thousand offline steps the paper's 3e-5 leaves the actor near its
+        # initialisation (CQL-N on hopper-medium-v5, 2,000 steps: normalised 5.3 / 4.1 / 14.9 over
+        # three seeds); 1e-4 reaches the data's level (28.5 at 3,000 steps, the data's mean 29.2).
+        "agent": dict(hidden_dims=(128, 128), actor_lr=1e-4),
         "loop": dict(offline_steps=5000, online_steps=20_000, learning_starts=1000, offline_eval_interval=1000,
                      online_eval_interval=2000, eval_episodes=5, log_interval=500, buffer_capacity=200_000),
     },
