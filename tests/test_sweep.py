@@ -120,3 +120,13 @@ def test_a_top_level_set_applies_to_every_variant_and_a_variant_set_wins(tmp_pat
     enoto_v, rem_v = load_spec(path).variants
     assert dict(enoto_v.overrides) == {"online_eval_interval": 50, "online.target_rule": "mean"}
     assert dict(rem_v.overrides) == {"online_eval_interval": 50, "online.target_rule": "rem"}
+
+
+def test_the_longest_task_is_scheduled_first(tmp_path, hopper_file):
+    from enoto.sweep import _work, load_spec, plan
+
+    path = _spec(tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}\n  - {label: CQL-CQL, method: cql-cql}")
+    pretrains, finetunes, _ = plan(load_spec(path), tmp_path / "out")
+    by_label = {Path(t.outs[0]).parts[-3]: _work(t) for t in finetunes}  # runs/<label>/<dataset>/seed<k>
+    assert by_label["CQL-CQL"] > by_label["REM"] > by_label["SAC"]  # CQL penalty; 10 critics against 2
+    assert max(pretrains, key=_work).runs[0]["offline"]["num_critics"] == 10

@@ -223,6 +223,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
             status_of(task.kind, run, out)  # refuse mixed configurations before any work
     results: dict[str, dict] = {}
     for stage in (pretrains, finetunes):
+        stage = sorted(stage, key=_work, reverse=True)  # longest first, so that no worker ends the stage alone
         for task_results in _map(stage, workers, use_ray, ray_address, progress):
             for result in task_results:
                 results[result["out"]] = result
@@ -238,6 +239,14 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
     tmp.write_text(json.dumps(summary, indent=2))
     tmp.replace(out_dir / "summary.json")
     return summary
+
+
+def _work(task: Task) -> float:
+    """A rough relative cost: seeds × steps × critics, times the batch the CQL penalty adds."""
+    run = run_config_from_json(task.runs[0])
+    learner, steps = (run.offline, run.offline_steps) if task.kind == "pretrain" else (run.online, run.online_steps)
+    penalty = 1 + 3 * learner.cql_num_samples if learner.conservative_weight > 0 else 1
+    return len(task.runs) * steps * learner.num_critics * penalty
 
 
 def _map(tasks: list[Task], workers: int, use_ray: bool, ray_address: str | None, progress: bool):
