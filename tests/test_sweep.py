@@ -27,7 +27,10 @@ datasets:
 variants:
   - {{label: ENOTO, method: enoto-cql}}
   - {{label: REM, method: cqln-sacn, set: {{online.target_rule: rem}}}}
-{extra_variant}""")
+{extra_variant}
+figures:
+  rules: [REM]
+""")
     return path
 
 
@@ -80,7 +83,7 @@ def test_plot_draws_the_figures_and_the_table(grid, tmp_path):
     names = {Path(f).name for f in files}
     stem = Path(str(next((out / "runs" / "ENOTO").iterdir()))).name
     assert {f"curves-{stem}.png", "curves-aggregate.png", f"q-{stem}.png", f"action-distance-{stem}.png",
-            "scores.md", "scores.csv"} <= names
+            "scores.md", "scores.csv", f"curves-rules-{stem}.png", "curves-rules-aggregate.png"} <= names
     table = (tmp_path / "plots" / "scores.md").read_text()
     assert "| ENOTO |" in table and "| REM |" in table and " ± " in table
 
@@ -130,3 +133,10 @@ def test_the_longest_task_is_scheduled_first(tmp_path, hopper_file):
     by_label = {Path(t.outs[0]).parts[-3]: _work(t) for t in finetunes}  # runs/<label>/<dataset>/seed<k>
     assert by_label["CQL-CQL"] > by_label["REM"] > by_label["SAC"]  # CQL penalty; 10 critics against 2
     assert max(pretrains, key=_work).runs[0]["offline"]["num_critics"] == 10
+
+
+def test_a_figure_of_unknown_labels_is_refused(tmp_path, hopper_file):
+    path = _spec(tmp_path / "g.yaml", hopper_file)
+    path.write_text(path.read_text().replace("rules: [REM]", "rules: [REM, MinQ]"))
+    proc = enoto("sweep", path, "--out", tmp_path / "out", "--no-progress", check=False)
+    assert proc.returncode == 2 and "MinQ" in proc.stderr and "Traceback" not in proc.stderr

@@ -32,3 +32,9 @@ variants:
   - {label: Scratch, method: scratch}
   - {label: SAC, method: sac}
   - {label: ENOTO-buffer, method: enoto-cql, set: {online_buffer: offline}}
+# one figure per claim of the report (enoto plot draws each group on figures of its own)
+figures:
+  q-ensembles: [CQL-CQL, CQL-SAC, CQLN-SACN, ENOTO]
+  target-rules: [CQLN-SACN, MeanQ, REM, RandomMinPair, WeightedMinPair]
+  exploration: [WeightedMinPair, BootstrappedDQN, OAC, ENOTO]
+  baselines: [ENOTO, ENOTO-buffer, Scratch, SAC, CQL-CQL]

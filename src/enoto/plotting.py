@@ -156,7 +156,8 @@ def _mean_std(curves: list[list[tuple[int, float]]]):
 
 
 def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
-    """Draw every figure and write scores.md / scores.csv into ``out`` (default DIR/plots)."""
+    """Draw every figure and write scores.md / scores.csv into ``out`` (default DIR/plots): the
+    curves of every label, and those of each group of labels the sweep file's ``figures`` names."""
     import csv
     import json
 
@@ -168,7 +169,9 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
         from enoto.errors import EnotoError
 
         raise EnotoError(f"'{sweep_dir}' holds no summary.json; expected the --out folder of `enoto sweep`")
-    runs = json.loads(summary_path.read_text())["runs"]
+    summary = json.loads(summary_path.read_text())
+    runs = summary["runs"]
+    figures = {str(k): list(v) for k, v in dict(summary.get("spec", {}).get("figures") or {}).items()}
     out = Path(out) if out else sweep_dir / "plots"
     out.mkdir(parents=True, exist_ok=True)
     datasets = list(dict.fromkeys(r["dataset"] for r in runs))
@@ -197,10 +200,10 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
         files.append(str(out / name))
 
     aggregate: dict[str, list] = {}
+    curves_of: dict[tuple[str, str], list] = {}
     per_label_scores: dict[str, list] = {}
     for dataset in datasets:
         stem = Path(dataset).stem
-        fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
         fig_q, ax_q = plt.subplots(figsize=(7, 4), dpi=110)
         fig_d, ax_d = plt.subplots(figsize=(7, 4), dpi=110)
         for label in labels:
@@ -208,7 +211,7 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
             curves = [c for c in (_eval_curve(Path(r["out"]), r["pretrained"]) for r in group) if c]
             steps, table = _table(curves)
             if len(steps):
-                band(ax, steps, table.mean(0), table.std(0), label)
+                curves_of[(label, dataset)] = curves
                 aggregate.setdefault(label, []).append(curves)
                 per_seed = _seed_scores(curves)
                 per_label_scores.setdefault(label, []).append(per_seed)
@@ -219,7 +222,6 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
             distances = np.concatenate([_action_distances(r) for r in group] or [np.zeros(0)])
             if distances.size:
                 ax_d.hist(distances, bins=40, alpha=0.45, color=colors[label], label=label, density=True)
-        finish(ax, fig, f"{stem}: normalised return (mean ± std over seeds)", "normalised return", f"curves-{stem}.png")
         finish(ax_q, fig_q, f"{stem}: Q(s, a) over dataset samples during fine-tuning", "average Q", f"q-{stem}.png",
                switch=False)
         ax_d.set_xlabel("‖π(s) − a‖ on dataset samples, final policy")
@@ -233,12 +235,27 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
         plt.close(fig_d)
         files.append(str(out / f"action-distance-{stem}.png"))
 
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    for label, per_dataset in aggregate.items():
-        steps, per_seed = _table(_mean_over_datasets(per_dataset))
-        if len(steps):
-            band(ax, steps, per_seed.mean(0), per_seed.std(0), label)
-    finish(ax, fig, f"aggregated over {len(datasets)} dataset(s)", "normalised return", "curves-aggregate.png")
+    def curve_figures(group: list[str], prefix: str, what: str) -> None:
+        """Per dataset and aggregated over datasets: normalised return, mean ± std over seeds."""
+        for dataset in datasets:
+            fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+            for label in group:
+                if (label, dataset) in curves_of:
+                    steps, table = _table(curves_of[(label, dataset)])
+                    band(ax, steps, table.mean(0), table.std(0), label)
+            finish(ax, fig, f"{Path(dataset).stem}{what}: normalised return (mean ± std over seeds)",
+                   "normalised return", f"{prefix}{Path(dataset).stem}.png")
+        fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+        for label in group:
+            if label in aggregate:
+                steps, per_seed = _table(_mean_over_datasets(aggregate[label]))
+                if len(steps):
+                    band(ax, steps, per_seed.mean(0), per_seed.std(0), label)
+        finish(ax, fig, f"aggregated over {len(datasets)} dataset(s){what}", "normalised return", f"{prefix}aggregate.png")
+
+    curve_figures(labels, "curves-", "")
+    for name, group in figures.items():
+        curve_figures([label for label in group if label in labels], f"curves-{name}-", f" ({name})")
 
     if len(datasets) > 1:  # each seed's scores averaged over datasets, then mean ± std over seeds
         for label, per_dataset in per_label_scores.items():

@@ -11,6 +11,7 @@ A sweep file (YAML)::
       - {dataset: hopper-medium-v5, env: Hopper-v5}
     online_steps: 20000          # optional, also offline_steps
     set: {eval_episodes: 5}      # optional, settings for every variant (a variant's own set wins)
+    figures: {rules: [MinQ, REM]}  # optional, groups of labels that ``enoto plot`` also draws alone
     variants:
       - {label: ENOTO, method: enoto-cql}
       - {label: MinQ, method: cqln-sacn}
@@ -53,6 +54,8 @@ class SweepSpec:
     variants: tuple[Variant, ...]
     offline_steps: int | None = None
     online_steps: int | None = None
+    figures: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    """Named groups of labels that ``enoto plot`` draws on figures of their own."""
 
 
 @dataclasses.dataclass
@@ -96,8 +99,15 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
         overrides = {**common, **(v.get("set") or {})}
         variants.append(Variant(str(v.get("label", v["method"])), str(v["method"]),
                                 tuple(sorted((str(k), val) for k, val in overrides.items()))))
+    figures = []
+    for name, group in (raw.get("figures") or {}).items():
+        unknown = [label for label in group or [] if label not in {v.label for v in variants}]
+        if unknown or not group:
+            raise EnotoError(f"sweep file '{path}': figure '{name}' names unknown labels {unknown or '(none)'}; "
+                             f"expected labels of the variants")
+        figures.append((_slug(str(name)), tuple(str(label) for label in group)))
     return SweepSpec(str(raw.get("preset", "cpu")), seeds, tuple(datasets), tuple(variants),
-                     raw.get("offline_steps"), raw.get("online_steps"))
+                     raw.get("offline_steps"), raw.get("online_steps"), tuple(figures))
 
 
 def spec_from_flags(methods: str, datasets: str, seeds: int, preset: str, offline_steps=None, online_steps=None) -> SweepSpec:
