@@ -39,7 +39,8 @@ def grid(tmp_path_factory, hopper_file):
     root = tmp_path_factory.mktemp("sweep")
     spec = _spec(root / "grid.yaml", hopper_file)
     out = root / "out"
-    first = json.loads(enoto("sweep", spec, "--out", out, "--no-progress").stdout.strip().splitlines()[-1])
+    # two workers: the process pool, fine-tunings submitted as their pre-trainings finish
+    first = json.loads(enoto("sweep", spec, "--out", out, "--workers", 2, "--no-progress").stdout.strip().splitlines()[-1])
     return spec, out, first
 
 

@@ -30,7 +30,7 @@ import dataclasses
 import hashlib
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -232,11 +232,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
         for run, out in zip(task.runs, task.outs):
             status_of(task.kind, run, out)  # refuse mixed configurations before any work
     results: dict[str, dict] = {}
-    for stage in (pretrains, finetunes):
-        stage = sorted(stage, key=_work, reverse=True)  # longest first, so that no worker ends the stage alone
-        for task_results in _map(stage, workers, use_ray, ray_address, progress):
-            for result in task_results:
-                results[result["out"]] = result
+    for task_results in _schedule(pretrains, finetunes, workers, use_ray, ray_address, progress):
+        for result in task_results:
+            results[result["out"]] = result
     summary = {"spec": json.loads(json.dumps(dataclasses.asdict(spec), default=str)), "runs": []}
     from enoto.experiment import summarize
 
@@ -259,13 +257,23 @@ def _work(task: Task) -> float:
     return len(task.runs) * steps * learner.num_critics * penalty
 
 
-def _map(tasks: list[Task], workers: int, use_ray: bool, ray_address: str | None, progress: bool):
-    if not tasks:
-        return []
+def _execute_after(task: Task, *_pretrainings) -> list[dict]:
+    """A Ray task that starts once the pre-trainings passed to it (object refs) are done."""
+    return execute(task)
+
+
+def _schedule(pretrains: list[Task], finetunes: list[Task], workers: int, use_ray: bool, ray_address: str | None,
+              progress: bool):
+    """Yield each task's results. Longest tasks go first, and a fine-tuning starts as soon as the
+    pre-trainings it loads are done, so no worker waits for a stage to end."""
+    pretrains = sorted(pretrains, key=_work, reverse=True)
+    finetunes = sorted(finetunes, key=_work, reverse=True)
+    owner = {out: i for i, task in enumerate(pretrains) for out in task.outs}
+    needs = [{owner[str(Path(c).parent.parent)] for c in task.checkpoints if c} for task in finetunes]
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(tasks), desc=f"{tasks[0].kind} runs", disable=not progress, dynamic_ncols=True)
-    out = []
+    bar = tqdm(total=len(pretrains) + len(finetunes), desc="tasks (seeds of one run together)",
+               disable=not progress, dynamic_ncols=True)
     if use_ray:
         try:
             import ray
@@ -273,20 +281,37 @@ def _map(tasks: list[Task], workers: int, use_ray: bool, ray_address: str | None
             raise EnotoError("--ray needs the ray extra: pip install 'enoto[ray]'") from None
         if not ray.is_initialized():
             ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
-        remote = ray.remote(num_cpus=1)(execute)
-        pending = [remote.remote(t) for t in tasks]
+        pre_refs = [ray.remote(num_cpus=1)(execute).remote(t) for t in pretrains]
+        after = ray.remote(num_cpus=1)(_execute_after)
+        pending = pre_refs + [after.remote(t, *[pre_refs[i] for i in sorted(need)]) for t, need in zip(finetunes, needs)]
         while pending:
             ready, pending = ray.wait(pending)
-            out.extend(ray.get(ready))
-            bar.update(len(ready))
+            for ref in ready:
+                yield ray.get(ref)
+                bar.update(1)
     elif workers <= 1:
-        for t in tasks:
-            out.append(execute(t))
+        for task in [*pretrains, *finetunes]:
+            yield execute(task)
             bar.update(1)
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            for result in pool.map(execute, tasks):
-                out.append(result)
-                bar.update(1)
+            futures = {pool.submit(execute, t): i for i, t in enumerate(pretrains)}
+            done_pretrains: set[int] = set()
+            waiting = list(range(len(finetunes)))
+
+            def submit_ready():
+                for j in [j for j in waiting if needs[j] <= done_pretrains]:
+                    waiting.remove(j)
+                    futures[pool.submit(execute, finetunes[j])] = None
+
+            submit_ready()
+            while futures:
+                finished, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    index = futures.pop(future)
+                    yield future.result()
+                    bar.update(1)
+                    if index is not None:
+                        done_pretrains.add(index)
+                        submit_ready()
     bar.close()
-    return out
