@@ -114,25 +114,30 @@ def _mean_over_datasets(per_dataset: list[list[list[tuple[int, float]]]]) -> lis
 SCORE_COLUMNS = {
     "offline": "end of offline",
     "early_min": "lowest in first 25 % online",
+    "late_mean": "mean of 2nd half online",
     "final": "final",
-    "best": "best online",
+    "best": "best after updates start",
 }
-"""The table's scores per seed: the last offline evaluation, the lowest online evaluation in the
-first quarter of the online steps (the paper's drop at the switch), the last and the best."""
+"""The table's scores per seed: the last offline evaluation; the lowest online evaluation in the
+first quarter of the online steps (the paper's drop at the switch); the mean of the online
+evaluations in the second half (steadier than the last one alone); the last; and the best
+evaluation after online updates start (before that the policy is the pre-trained one)."""
 
 
-def _seed_scores(curves: list[list[tuple[int, float]]]) -> dict[str, list[float]]:
+def _seed_scores(curves: list[list[tuple[int, float]]], learning_starts: int = 0) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {key: [] for key in SCORE_COLUMNS}
     for curve in curves:
         offline = [v for s, v in curve if s <= 0]
         online = [(s, v) for s, v in curve if s > 0]
         if not online:
             continue
-        horizon = online[-1][0] / 4
+        end = online[-1][0]
         out["offline"].append(offline[-1] if offline else float("nan"))
-        out["early_min"].append(min([online[0][1]] + [v for s, v in online if s <= horizon]))
+        out["early_min"].append(min([online[0][1]] + [v for s, v in online if s <= end / 4]))
+        late = [v for s, v in online if s >= end / 2]
+        out["late_mean"].append(sum(late) / len(late))
         out["final"].append(online[-1][1])
-        out["best"].append(max(v for _, v in online))
+        out["best"].append(max([v for s, v in online if s > learning_starts] or [online[-1][1]]))
     return out
 
 
@@ -213,7 +218,7 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
             if len(steps):
                 curves_of[(label, dataset)] = curves
                 aggregate.setdefault(label, []).append(curves)
-                per_seed = _seed_scores(curves)
+                per_seed = _seed_scores(curves, _learning_starts(group[0]))
                 per_label_scores.setdefault(label, []).append(per_seed)
                 rows.append(_score_row(label, stem, per_seed))
             q_steps, q_mean, q_std = _mean_std([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in group) if c])
@@ -275,6 +280,13 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
               + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"]) for c in SCORE_COLUMNS) + " |" for r in rows]
     (out / "scores.md").write_text("\n".join(lines) + "\n")
     return {"files": files + [str(out / "scores.csv"), str(out / "scores.md")], "rows": rows}
+
+
+def _learning_starts(row: dict) -> int:
+    import json
+
+    config = Path(row["out"]) / "config.json"
+    return int(json.loads(config.read_text())["run"]["learning_starts"]) if config.exists() else 0
 
 
 @functools.lru_cache(maxsize=4)
