@@ -9,6 +9,7 @@ def test_seed_scores_read_the_switch_the_end_and_the_best():
     pretrained = [(-1000, 10.0), (0, 20.0), (1000, 5.0), (2000, 8.0), (3000, 12.0), (4000, 30.0), (5000, 25.0)]
     scratch = [(1000, 3.0), (2000, 1.0), (3000, 0.5), (8000, 9.0)]
     scores = _seed_scores([pretrained, scratch], learning_starts=1000)
+    assert math.isnan(_seed_scores([[(0, 2.0), *scratch]], pretrained=False)["offline"][0])  # step 0: untrained
     assert scores["offline"][0] == 20.0 and math.isnan(scores["offline"][1])
     assert scores["early_min"] == [5.0, 1.0]  # first quarter: steps ≤ 1250, and ≤ 2000
     assert scores["late_mean"] == [(12.0 + 30.0 + 25.0) / 3, 9.0]  # steps ≥ 2500, and ≥ 4000

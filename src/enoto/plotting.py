@@ -124,10 +124,12 @@ evaluations in the second half (steadier than the last one alone); the last; and
 evaluation after online updates start (before that the policy is the pre-trained one)."""
 
 
-def _seed_scores(curves: list[list[tuple[int, float]]], learning_starts: int = 0) -> dict[str, list[float]]:
+def _seed_scores(curves: list[list[tuple[int, float]]], learning_starts: int = 0,
+                 pretrained: bool = True) -> dict[str, list[float]]:
+    """Per seed; steps ≤ 0 are offline when ``pretrained`` (else step 0 is the untrained policy)."""
     out: dict[str, list[float]] = {key: [] for key in SCORE_COLUMNS}
     for curve in curves:
-        offline = [v for s, v in curve if s <= 0]
+        offline = [v for s, v in curve if s <= 0] if pretrained else []
         online = [(s, v) for s, v in curve if s > 0]
         if not online:
             continue
@@ -218,7 +220,7 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
             if len(steps):
                 curves_of[(label, dataset)] = curves
                 aggregate.setdefault(label, []).append(curves)
-                per_seed = _seed_scores(curves, _learning_starts(group[0]))
+                per_seed = _seed_scores(curves, _learning_starts(group[0]), pretrained=bool(group[0]["pretrained"]))
                 per_label_scores.setdefault(label, []).append(per_seed)
                 rows.append(_score_row(label, stem, per_seed))
             q_steps, q_mean, q_std = _mean_std([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in group) if c])
