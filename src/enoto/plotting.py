@@ -184,13 +184,14 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
     datasets = list(dict.fromkeys(r["dataset"] for r in runs))
     labels = list(dict.fromkeys(r["label"] for r in runs))
     colors = {label: plt.get_cmap("tab10")(i % 10) for i, label in enumerate(labels)}
+    dashes = {label: ("-", "--", ":")[i // 10 % 3] for i, label in enumerate(labels)}  # past ten labels
     files, rows = [], []
     per_label_dataset: dict[tuple[str, str], list] = {}
     for r in runs:
         per_label_dataset.setdefault((r["label"], r["dataset"]), []).append(r)
 
     def band(ax, steps, mean, std, label):
-        ax.plot(steps, mean, color=colors[label], label=label, lw=1.6)
+        ax.plot(steps, mean, color=colors[label], ls=dashes[label], label=label, lw=1.6)
         ax.fill_between(steps, mean - std, mean + std, color=colors[label], alpha=0.18)
 
     def finish(ax, fig, title, ylabel, name, switch=True):
@@ -228,7 +229,8 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
                 band(ax_q, q_steps, q_mean, q_std, label)
             distances = np.concatenate([_action_distances(r) for r in group] or [np.zeros(0)])
             if distances.size:
-                ax_d.hist(distances, bins=40, alpha=0.45, color=colors[label], label=label, density=True)
+                ax_d.hist(distances, bins=40, histtype="step", lw=1.4, color=colors[label], ls=dashes[label],
+                          label=label, density=True)
         finish(ax_q, fig_q, f"{stem}: Q(s, a) over dataset samples during fine-tuning", "average Q", f"q-{stem}.png",
                switch=False)
         ax_d.set_xlabel("‖π(s) − a‖ on dataset samples, final policy")
