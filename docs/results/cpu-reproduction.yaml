@@ -1,11 +1,10 @@
-# The paper's grid at CPU scale (issue 4). NOT RUN YET: the figures and the report
-# (docs/results/cpu-reproduction.md) come from
+# The paper's grid at CPU scale (issue 4); the report is docs/results/cpu-reproduction.md.
 #   enoto data make hopper-medium-v5 --preset cpu; enoto data make hopper-medium-replay-v5 --preset cpu
-#   enoto sweep docs/results/cpu-reproduction.yaml --out runs/cpu-reproduction
+#   enoto sweep docs/results/cpu-reproduction.yaml --out runs/cpu-reproduction --workers 2
 #   enoto plot runs/cpu-reproduction --out docs/results/cpu-reproduction
-# Estimated from the update rates measured on the 2-core machine (CQL-N 2x128 ~8 upd/s,
-# SAC-10 2x128 ~110-130 upd/s): about 5.5 h at the cpu preset's 5,000 offline / 20,000 online
-# steps, hence the reduced step counts below (about 4 h); to be confirmed by the first run.
+# Measured on the 2-core machine: 26.5 min of pre-training and 65 min of fine-tuning (1 h 40 min
+# in all) at the step counts below; the cpu preset's 5,000 offline / 20,000 online steps would
+# need about 3.7 h (extrapolated, not run).
 preset: cpu
 seeds: 3
 offline_steps: 3000
