@@ -11,3 +11,13 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     assert scope["action"].shape == (3,)
     assert scope["online_result"]["normalized_score"] is not None
     assert (tmp_path / "agent.ckpt").exists()
+
+
+def test_relative_links_in_the_docs_point_to_files():
+    root = Path(__file__).parents[1]
+    broken = []
+    for doc in [root / "README.md", *sorted((root / "docs").rglob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)\)", doc.read_text()):
+            if "://" not in target and not (doc.parent / target).exists():
+                broken.append(f"{doc.relative_to(root)} -> {target}")
+    assert not broken, broken
