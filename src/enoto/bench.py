@@ -77,6 +77,6 @@ def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256
         done = steps
     elapsed = time.perf_counter() - start
     cost = update_cost(state, {k: v[:batch_size] for k, v in data.items()}, config)
-    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done / elapsed,"algo": algo, "num_critics": num_critics, "steps": done, "batch_size": batch_size,
-            "hidden_dims": list(hidden_dims), "compute_dtype": compute_dtype, "fused": fused,
+    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done / elapsed, "algo": algo,
+            "num_critics": num_critics, "steps": done, "batch_size": batch_size, "hidden_dims": list(hidden_dims), "compute_dtype": compute_dtype, "fused": fused,
             "seconds": elapsed, "updates_per_sec": done / elapsed, "backend": jax.default_backend()}

@@ -3,6 +3,7 @@ what was expected; a diverged run with exit code 3."""
 
 from __future__ import annotations
 
+import collections
 import json
 import os
 import sys
@@ -348,9 +349,7 @@ def sweep(
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
     summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
                                ray_address=ray_address, progress=progress)
-    counts: dict[str, int] = {}
-    for r in summary["runs"]:
-        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    counts = collections.Counter(r["status"] for r in summary["runs"])
     print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
 
 

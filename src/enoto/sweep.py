@@ -145,7 +145,7 @@ def _offline_key(run: RunConfig) -> str:
 def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[dict]]:
     """(pre-training tasks, fine-tuning tasks, summary rows) for the whole grid; a task holds the
     seeds of one configuration on one dataset."""
-    pretrains: dict[tuple, Task] = {}
+    pretrains: dict[str, Task] = {}  # by offline key without the seed
     finetunes: dict[tuple, Task] = {}
     rows, seen = [], set()
     labels: dict[str, str] = {}
@@ -166,7 +166,7 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                     pre_dir = out_dir / "pretrained" / f"{Path(dataset).stem}-seed{seed}-{key}"
                     if key not in seen:
                         seen.add(key)
-                        group = pretrains.setdefault((dataset, _offline_key(dataclasses.replace(run, seed=0))),
+                        group = pretrains.setdefault(_offline_key(dataclasses.replace(run, seed=0)),
                                                      Task("pretrain", [], [], []))
                         group.runs.append(run.to_json())
                         group.outs.append(str(pre_dir))

@@ -423,7 +423,7 @@ def explore_action(state: AgentState, observation: np.ndarray, key: jax.Array, c
 def stack(states: list[AgentState]) -> AgentState:
     """K agent states -> one state whose arrays have a leading axis K (the first state's static
     parts, apply functions and optimisers, which equal configs make interchangeable)."""
-    leaves, treedef = jax.tree_util.tree_flatten(states[0])
+    treedef = jax.tree_util.tree_structure(states[0])
     per_state = [jax.tree_util.tree_leaves(s) for s in states]
     return jax.tree_util.tree_unflatten(treedef, [jnp.stack(xs) for xs in zip(*per_state)])
 

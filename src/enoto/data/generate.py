@@ -108,7 +108,7 @@ class _Recorder:
     def arrays(self) -> dict[str, np.ndarray]:
         out = {k: np.asarray(v) for k, v in self.rows.items()}
         if len(out["timeouts"]):
-            out["timeouts"][-1] |= ~out["terminals"][-1]  # the cut ends the last episode: a truncation
+            _cut_ends_episode(out)
         for k, v in out.items():
             if v.dtype == np.float64:
                 out[k] = v.astype(np.float32)
@@ -226,9 +226,7 @@ class BehaviourRun:
 
     def replay(self, end: int) -> dict[str, np.ndarray]:
         """The behaviour run's record up to environment step ``end``, the cut ending an episode."""
-        arrays = {k: v[:end].copy() for k, v in _load_npz(self.folder / "buffer.npz").items()}
-        arrays["timeouts"][-1] |= ~arrays["terminals"][-1]
-        return arrays
+        return _cut_ends_episode({k: v[:end].copy() for k, v in _load_npz(self.folder / "buffer.npz").items()})
 
 
 def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True) -> Path:
@@ -270,6 +268,12 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
     meta["mean_normalized_return"] = float(score) if score is not None else float("nan")
     write_hdf5(out, arrays, meta)
     return out
+
+
+def _cut_ends_episode(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The cut ends the last episode: unless it terminated there, its last step is a timeout."""
+    arrays["timeouts"][-1] |= ~arrays["terminals"][-1]
+    return arrays
 
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
