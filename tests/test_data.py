@@ -113,3 +113,19 @@ def test_unknown_names_say_how_to_make_them(tmp_path, monkeypatch):
     monkeypatch.setenv("ENOTO_DATA_DIR", str(tmp_path))
     with pytest.raises(EnotoError, match="enoto data make walker2d-medium-v5"):
         data.load("walker2d-medium-v5")
+
+
+def test_slice_keeps_whole_episodes_every_key_and_the_metadata(tmp_path, hopper_file):
+    import h5py
+
+    from enoto.data import slice_episodes
+
+    out = tmp_path / "slice.hdf5"
+    n = slice_episodes(hopper_file, out, 150)
+    full, part = data.load(hopper_file), data.load(out)
+    ends = np.flatnonzero(full.terminals.astype(bool) | full.timeouts.astype(bool)) + 1
+    assert n == ends[ends <= 150].max() and part.num_episodes == int((ends <= 150).sum())
+    with h5py.File(hopper_file) as src, h5py.File(out) as dst:
+        for key in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts"):
+            np.testing.assert_array_equal(dst[key][:], src[key][:n])
+    assert part.metadata["sliced_from"] == hopper_file.name and part.metadata["env_id"] == "Hopper-v5"

@@ -28,7 +28,7 @@ def test_ucb_picks_the_candidate_with_the_highest_score():
     candidates = rng.uniform(-1, 1, (8, 3)).astype(np.float32)
     for lam in (0.0, 1.0, 10.0):
         scores = [q[:, k].mean() + lam * q[:, k].std() for k in range(8)]
-        chosen = exploration.ucb_select(jnp.asarray(candidates), jnp.asarray(q), lam)
+        chosen = exploration.ucb_select(jnp.asarray(candidates), jnp.asarray(q), lam, ddof=0)
         np.testing.assert_array_equal(chosen, candidates[int(np.argmax(scores))])
 
 

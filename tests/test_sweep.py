@@ -141,3 +141,36 @@ def test_a_figure_of_unknown_labels_is_refused(tmp_path, hopper_file):
     path.write_text(path.read_text().replace("rules: [REM]", "rules: [REM, MinQ]"))
     proc = enoto("sweep", path, "--out", tmp_path / "out", "--no-progress", check=False)
     assert proc.returncode == 2 and "MinQ" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_runs_that_do_not_read_the_dataset_run_once_per_environment(tmp_path, hopper_file):
+    import shutil
+
+    from enoto.sweep import load_spec, plan
+
+    other = tmp_path / "hopper-other.hdf5"
+    shutil.copy(hopper_file, other)
+    path = _spec(tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}\n"
+                 "  - {label: SAC-mixed, method: sac, set: {offline_ratio: 0.5}}")
+    path.write_text(path.read_text().replace("datasets:\n", f"datasets:\n  - {{dataset: {other}, env: Hopper-v5}}\n"))
+    _, finetunes, rows = plan(load_spec(path), tmp_path / "out")
+    outs = {label: {r["out"] for r in rows if r["label"] == label} for label in ("ENOTO", "SAC", "SAC-mixed")}
+    assert len(outs["ENOTO"]) == 4 and len(outs["SAC-mixed"]) == 4  # 2 datasets × 2 seeds
+    assert len(outs["SAC"]) == 2 and len([r for r in rows if r["label"] == "SAC"]) == 4  # listed under both datasets
+    sac_tasks = [t for t in finetunes if Path(t.outs[0]).parts[-3] == "SAC"]
+    assert len(sac_tasks) == 1 and len(sac_tasks[0].outs) == 2 and sac_tasks[0].runs[0]["dataset"] is None
+
+
+def test_short_form_takes_env_for_a_file_whose_name_says_nothing(tmp_path, hopper_file):
+    import shutil
+
+    from enoto.sweep import plan, spec_from_flags
+
+    data = tmp_path / "mydata.hdf5"
+    shutil.copy(hopper_file, data)
+    proc = enoto("sweep", "--methods", "sac", "--datasets", data, "--out", tmp_path / "bad", "--no-progress", check=False)
+    assert proc.returncode == 2 and "--env" in proc.stderr and "Traceback" not in proc.stderr
+    spec = spec_from_flags("enoto-cql", str(data), 1, "smoke", env="Hopper-v5")
+    assert spec.datasets == ((str(data), "Hopper-v5"),)
+    _, _, rows = plan(spec, tmp_path / "out")
+    assert rows[0]["env_id"] == "Hopper-v5"

@@ -1,10 +1,9 @@
-# The paper's grid at CPU scale (issue 4); the report is docs/results/cpu-reproduction.md.
-#   enoto data make hopper-medium-v5 --preset cpu; enoto data make hopper-medium-replay-v5 --preset cpu
-#   enoto sweep docs/results/cpu-reproduction.yaml --out runs/cpu-reproduction --workers 2
-#   enoto plot runs/cpu-reproduction --out docs/results/cpu-reproduction
-# Measured on the 2-core machine: 26.5 min of pre-training and 65 min of fine-tuning (1 h 40 min
-# in all) at the step counts below; the cpu preset's 5,000 offline / 20,000 online steps would
-# need about 3.7 h (extrapolated, not run).
+# The paper's grid at CPU scale; the report is docs/results/cpu-reproduction.md.
+#   cp ../shared/data/hopper-medium-v5.hdf5 ../shared/data/hopper-medium-replay-v5.hdf5 "$ENOTO_DATA_DIR"/
+#   (or: enoto data make hopper-medium-v5 --preset cpu; enoto data make hopper-medium-replay-v5 --preset cpu)
+#   enoto sweep docs/results/cpu-reproduction.yaml --out ~/runs/cpu-reproduction-v2 --workers 2
+#   enoto plot ~/runs/cpu-reproduction-v2 --out docs/results/cpu-reproduction
+# Scratch and SAC do not read the dataset: the sweep runs them once for Hopper-v5.
 preset: cpu
 seeds: 3
 offline_steps: 3000

@@ -66,7 +66,7 @@ class Agent:
     def fit_online(self, steps: int | None = None, out: str | Path | None = None, progress: bool = False) -> dict:
         """Online phase in a fresh environment; the first call after :meth:`fit` makes the switch."""
         if self.phase == "offline":
-            self.state = switch_to_online(self.state, self.run.online)
+            self.state = switch_to_online(self.state, self.run.online, self.run.switch_optimizers)
             self.phase = "online"
         env = make_env(self.env_id, seed=self.seed)
         ctx = self._context(out, progress, self.dataset, online_steps=steps or self.run.online_steps)
@@ -88,7 +88,7 @@ class Agent:
         env = make_env(self.env_id)
         try:
             meta = self.dataset.metadata if self.dataset is not None else None
-            return evaluate(self.state, env, episodes, seed=10_000 + self.seed, env_id=self.env_id, metadata=meta)
+            return evaluate(self.state, env, episodes, seed=self.run.eval_seed, env_id=self.env_id, metadata=meta)
         finally:
             env.close()
 

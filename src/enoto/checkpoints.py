@@ -39,8 +39,9 @@ RENAMED_FIELDS = {"ucb_num_candidates": "num_candidates"}
 
 
 def config_from_dict(cfg: dict[str, Any], source: str = "config") -> sacn.SACNConfig:
-    """SACNConfig from its saved dict, reading renamed fields under their new names."""
-    cfg = {RENAMED_FIELDS.get(k, k): v for k, v in cfg.items()}
+    """SACNConfig from its saved dict, reading renamed fields under their new names and fields
+    added since it was written as the behaviour it was made with (``sacn.LEGACY_DEFAULTS``)."""
+    cfg = {**sacn.LEGACY_DEFAULTS, **{RENAMED_FIELDS.get(k, k): v for k, v in cfg.items()}}
     known = {f.name for f in dataclasses.fields(sacn.SACNConfig)}
     unknown = sorted(set(cfg) - known)
     if unknown:

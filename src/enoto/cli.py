@@ -178,32 +178,41 @@ def finetune(
                            tensorboard=tensorboard, progress=progress))
 
 
-def demo(out: Path = Path("demo-run"), progress: bool = True) -> None:
-    """ENOTO-CQL on the small Hopper-v5 dataset shipped with enoto (about 5 minutes on 2 cores).
+def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_steps: int | None = None,
+         progress: bool = True) -> None:
+    """ENOTO-CQL on the small Hopper-v5 dataset shipped with enoto (about 5 minutes on 2 cores):
+    CQL-N pre-training, the switch, SAC-N + WeightedMinPair + SUNRISE fine-tuning.
 
     Args:
         out: Output folder (replaced if it holds an earlier demo).
+        offline_steps: Offline gradient steps (default 2,500).
+        online_steps: Online environment steps (default 8,000).
         progress: Show progress bars.
     """
     import shutil
 
     from enoto.experiment import run_experiment
+    from enoto.logger import read_metrics
     from enoto.methods import build_run_config
 
     if (out / "config.json").exists():
         shutil.rmtree(out)
     config = build_run_config("enoto-cql", "Hopper-v5", "hopper-medium-v5-demo", seed=0, preset="cpu",
-                              offline_steps=DEMO_OFFLINE_STEPS, online_steps=DEMO_ONLINE_STEPS,
-                              overrides=DEMO_OVERRIDES)
+                              offline_steps=offline_steps or DEMO_OFFLINE_STEPS,
+                              online_steps=online_steps or DEMO_ONLINE_STEPS, overrides=DEMO_OVERRIDES)
     summary = run_experiment(config, out, progress=progress)
-    print(f"demo finished: metrics, checkpoint and curve in {out}/ "
-          f"(final normalised score {summary['online']['normalized_score']:.1f})")
+    online = [r["normalized_score"] for r in read_metrics(out / "metrics.jsonl")
+              if r.get("kind") == "eval" and r["phase"] == "online"]
+    print(f"demo finished: metrics, checkpoints and curve.png in {out}/\n"
+          f"  normalised score at the end of pre-training: {summary['offline']['normalized_score']:.1f}\n"
+          f"  lowest online:                               {min(online):.1f}\n"
+          f"  final online:                                {online[-1]:.1f}")
     _report(summary)
 
 
-DEMO_OFFLINE_STEPS = 1500
+DEMO_OFFLINE_STEPS = 2500
 DEMO_ONLINE_STEPS = 8000
-DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 2000, "log_interval": 250}
+DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 1000, "log_interval": 250}
 
 
 def bench(
@@ -300,6 +309,22 @@ def data_make(name: tyro.conf.Positional[str], preset: str = "cpu", out: Path | 
     print(json.dumps({"path": str(path)}))
 
 
+def data_slice(source: tyro.conf.Positional[str], out: Path, transitions: int = 40_000) -> None:
+    """Write the first whole episodes of a dataset (at most TRANSITIONS steps) to a new file in
+    the same layout, keeping its metadata (how the shipped demo data was cut from the cpu data).
+
+    Args:
+        source: D4RL-layout HDF5 file or dataset name.
+        out: Output file.
+        transitions: Most steps to keep; the cut falls at the end of an episode.
+    """
+    from enoto import data
+
+    data.load(source)  # a bad file is a one-line error here, as in every command
+    n = data.slice_episodes(data.resolve(source), out, transitions)
+    print(json.dumps({"path": str(out), "transitions": n}))
+
+
 def data_list() -> None:
     """List the datasets shipped with enoto and those cached in $ENOTO_DATA_DIR."""
     from enoto import data
@@ -318,6 +343,7 @@ def sweep(
     preset: str = "cpu",
     offline_steps: int | None = None,
     online_steps: int | None = None,
+    env: str | None = None,
     workers: int = 1,
     ray: bool = False,
     ray_address: str | None = None,
@@ -334,6 +360,7 @@ def sweep(
         preset: Short form: paper, cpu or smoke.
         offline_steps: Short form: offline gradient steps (default: the preset's).
         online_steps: Short form: online environment steps (default: the preset's).
+        env: Short form: the Gymnasium environment of every dataset (default: inferred from each name).
         workers: Local worker processes.
         ray: Run the runs as Ray tasks (the ray extra); `--ray ADDRESS` joins a cluster.
         ray_address: Address of the Ray cluster (default: a local instance).
@@ -344,7 +371,7 @@ def sweep(
     if file is not None:
         spec = sweeps.load_spec(file)
     elif methods and datasets:
-        spec = sweeps.spec_from_flags(methods, datasets, seeds, preset, offline_steps, online_steps)
+        spec = sweeps.spec_from_flags(methods, datasets, seeds, preset, offline_steps, online_steps, env)
     else:
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
     summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
@@ -367,7 +394,7 @@ def plot(sweep_dir: tyro.conf.Positional[Path], out: Path | None = None) -> None
 
 
 COMMANDS = {"run": run, "sweep": sweep, "plot": plot, "pretrain": pretrain, "finetune": finetune, "demo": demo, "bench": bench}
-DATA_COMMANDS = {"info": data_info, "make": data_make, "list": data_list}
+DATA_COMMANDS = {"info": data_info, "make": data_make, "slice": data_slice, "list": data_list}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -383,7 +410,7 @@ def main(argv: list[str] | None = None) -> None:
                     argv[i : i + 2] = ["--ray", "--ray-address", argv[i + 1]]
             tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="enoto", args=argv,
                                                  description="Offline-to-online RL with Q-ensembles (ENOTO). "
-                                                             "Also: `enoto data {info,make,list}`.")
+                                                             "Also: `enoto data {info,make,slice,list}`.")
     except EnotoError as e:
         print(f"enoto: error: {e}", file=sys.stderr)
         sys.exit(e.exit_code)

@@ -34,19 +34,28 @@ from enoto.training import PhaseContext, finetune_seeds, load_buffer, pretrain_s
 PHASES = ("offline", "online")
 
 
-def switch_to_online(state: sacn.AgentState, online: sacn.SACNConfig) -> sacn.AgentState:
-    """Algorithm 1's switch: keep actor, critics, target critics and temperature; the online
-    learner's config then drops the conservative term and sets the target rule and exploration.
+def switch_to_online(state: sacn.AgentState, online: sacn.SACNConfig, optimizers: str = "restore") -> sacn.AgentState:
+    """Algorithm 1's switch (docs/algorithms.md, "The switch"): keep actor, critics, target
+    critics and temperature; the online learner's config then drops the conservative term and
+    sets the backup, the target rule and the exploration.
 
-    Optimiser states start fresh with the online learning rates (the reference code restores
-    d3rlpy's optimisers instead; with Adam the difference fades within a few hundred steps).
+    ``optimizers="restore"`` keeps the pre-trained Adam states (moments and step counts), as the
+    reference code does (d3rlpy's ``load_model``); ``"reset"`` starts them fresh. Either way the
+    online config's learning rates apply from here on.
     """
+    if optimizers not in ("restore", "reset"):
+        raise ValueError(f"optimizers {optimizers!r}: expected 'restore' or 'reset'")
     fresh = sacn.create_agent(jax.random.PRNGKey(0), state.observation_dim, state.action_dim, online)
+
+    def carry(new, old):
+        kept = new.replace(params=old.params)
+        return kept.replace(step=old.step, opt_state=old.opt_state) if optimizers == "restore" else kept
+
     return fresh.replace(
-        actor=fresh.actor.replace(params=state.actor.params),
-        critic=fresh.critic.replace(params=state.critic.params),
+        actor=carry(fresh.actor, state.actor),
+        critic=carry(fresh.critic, state.critic),
         target_critic_params=state.target_critic_params,
-        temperature=fresh.temperature.replace(params=state.temperature.params),
+        temperature=carry(fresh.temperature, state.temperature),
     )
 
 
@@ -164,7 +173,8 @@ def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_poi
     if states is None:  # from scratch
         states = _fresh(runs, spec, run.online)
     else:
-        states = sacn.stack([switch_to_online(sacn.unstack(states, k), run.online) for k in range(len(runs))])
+        states = sacn.stack([switch_to_online(sacn.unstack(states, k), run.online, run.switch_optimizers)
+                             for k in range(len(runs))])
     finetune_seeds(states, run.online, envs, ctxs)
 
 

@@ -1,5 +1,6 @@
-"""Uncertainty-driven pieces of SUNRISE (SPEC §3): weighted Bellman backups and UCB action
-selection. Pure functions with explicit arguments.
+"""Uncertainty-driven pieces of SUNRISE, Bootstrapped DQN and OAC (docs/algorithms.md,
+"Exploration"): weighted Bellman backups and UCB action selection. Pure functions with explicit
+arguments.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ SUNRISE_WEIGHTINGS = ("none", "sample", "batch")
 def sunrise_weights(q_next: jax.Array, temperature: float, mode: str) -> jax.Array:
     """Weights of the TD errors, ``w = sigmoid(−std · T_w) + 0.5`` ∈ (0.5, 1], stop-gradient.
 
-    q_next: (N, B), target critics at (s', a') with a' ~ π(·|s'). Returns (B,).
+    q_next: (N, B), target critics at (s', a'), a' the backup's next action. Returns (B,).
+    The std is the population std (ddof = 0), as the reference code's ``np.std``.
     - ``sample`` (default, SUNRISE as the paper describes it): std over members per transition.
     - ``batch`` (the reference code): one scalar for the whole batch, the std across members of
       each member's batch-mean target value.
@@ -32,14 +34,15 @@ def sunrise_weights(q_next: jax.Array, temperature: float, mode: str) -> jax.Arr
     return jax.nn.sigmoid(-std * temperature) + 0.5
 
 
-def ucb_scores(q: jax.Array, ucb_lambda: float) -> jax.Array:
-    """UCB score mean_i Q_i + λ std_i Q_i. q: (N, K) -> (K,)."""
-    return jnp.mean(q, axis=0) + ucb_lambda * jnp.std(q, axis=0)
+def ucb_scores(q: jax.Array, ucb_lambda: float, ddof: int = 1) -> jax.Array:
+    """UCB score mean_i Q_i + λ std_i Q_i, the std with ``ddof`` (1: the reference's
+    ``torch.std``, the sample std). q: (N, K) -> (K,)."""
+    return jnp.mean(q, axis=0) + ucb_lambda * jnp.std(q, axis=0, ddof=ddof)
 
 
-def ucb_select(candidates: jax.Array, q: jax.Array, ucb_lambda: float) -> jax.Array:
+def ucb_select(candidates: jax.Array, q: jax.Array, ucb_lambda: float, ddof: int = 1) -> jax.Array:
     """The candidate with the highest UCB score. candidates: (K, act), q: (N, K) -> (act,)."""
-    return candidates[jnp.argmax(ucb_scores(q, ucb_lambda))]
+    return candidates[jnp.argmax(ucb_scores(q, ucb_lambda, ddof))]
 
 
 EXPLORATIONS = ("none", "ucb", "bootstrapped-dqn", "oac")

@@ -1,4 +1,4 @@
-"""Named methods (SPEC §1) and presets, resolved into one :class:`RunConfig`.
+"""Named methods (docs/algorithms.md, "Methods") and presets, resolved into one :class:`RunConfig`.
 
 Every method is a preset of the same code path: an optional offline learner config, an online
 learner config, and the loop settings. Presets size the networks and the loops:
@@ -41,7 +41,12 @@ class RunConfig:
     learning_starts: int = 1000
     """Online updates start after this many environment steps."""
     random_steps: int = 0
-    """Uniform random actions for the first online steps (only for runs without pre-training)."""
+    """Uniform random actions for the first online steps. 0 for pre-trained runs, whose first
+    steps are the pre-trained policy's (d3rlpy's ``fit_online``); learning_starts for the methods
+    without pre-training (SAC's usual warm-up)."""
+    switch_optimizers: Literal["restore", "reset"] = "restore"
+    """At the offline → online switch: keep the pre-trained optimiser states (the reference code,
+    d3rlpy's ``load_model``) or start them fresh ("reset", enoto before this field existed)."""
     utd_ratio: int = 1
     """Gradient updates per online environment step."""
     online_buffer: Literal["empty", "offline"] = "empty"
@@ -56,12 +61,21 @@ class RunConfig:
     """Evaluate every this many online environment steps (and at the end of the phase)."""
     eval_episodes: int = 10
     """Episodes per evaluation, deterministic policy."""
+    eval_seed_stride: int = 1000
+    """Evaluation episode e of training seed s resets with seed 10,000 + s · stride + e, so that
+    the seeds' evaluation episodes do not overlap while eval_episodes <= stride (1 before this
+    field existed: seeds 0, 1, 2 then shared most start states)."""
     log_interval: int = 1000
     """Log training metrics every this many steps (offline updates are fused in chunks of it)."""
 
     @property
     def pretrained(self) -> bool:
         return self.offline is not None
+
+    @property
+    def eval_seed(self) -> int:
+        """Reset seed of this run's first evaluation episode (episode e uses eval_seed + e)."""
+        return 10_000 + self.seed * self.eval_seed_stride
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -85,6 +99,11 @@ class RunConfig:
             raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
         if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
             raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
+        if self.switch_optimizers not in ("restore", "reset"):
+            raise EnotoError(f"switch_optimizers {self.switch_optimizers!r}: expected 'restore' or 'reset'")
+        if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
+            raise EnotoError(f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
+                             f"({self.eval_episodes}), or the seeds' evaluation episodes overlap")
         if self.offline_steps < 0 or self.online_steps < 0:
             raise EnotoError("offline_steps and online_steps must be non-negative")
 
@@ -92,20 +111,22 @@ class RunConfig:
 # ---------------------------------------------------------------------------------------------
 # Methods: (offline learner, online learner, loop overrides), before the preset's sizes.
 
-CQL_N = dict(num_critics=10, target_rule="min", conservative_weight=5.0)
+CQL = dict(target_rule="min", conservative_weight=5.0, backup="deterministic")
+"""CQL as the reference code runs it: β = 5, the penalty averaged over members (the field's
+default), the deterministic backup."""
+CQL_N = dict(CQL, num_critics=10)
 ENOTO_ONLINE = dict(num_critics=10, target_rule="weighted_min_pair", sunrise_weighting="sample", exploration="ucb")
 
 METHODS: dict[str, dict[str, Any]] = {
     "enoto-cql": {"offline": CQL_N, "online": ENOTO_ONLINE},
     "cqln-sacn": {"offline": CQL_N, "online": dict(num_critics=10, target_rule="min")},
-    "cql-sac": {"offline": dict(num_critics=2, target_rule="min", conservative_weight=5.0),
-                "online": dict(num_critics=2, target_rule="min")},
-    "cql-cql": {"offline": dict(num_critics=2, target_rule="min", conservative_weight=5.0),
-                "online": dict(num_critics=2, target_rule="min", conservative_weight=5.0)},
+    "cql-sac": {"offline": dict(CQL, num_critics=2), "online": dict(num_critics=2, target_rule="min")},
+    "cql-cql": {"offline": dict(CQL, num_critics=2), "online": dict(CQL, num_critics=2)},
     "scratch": {"offline": None, "online": ENOTO_ONLINE, "loop": {"random_steps": None}},
     "sac": {"offline": None, "online": dict(num_critics=2, target_rule="min"), "loop": {"random_steps": None}},
 }
-"""``random_steps: None`` means "as many as learning_starts" (SAC's usual warm-up)."""
+"""``random_steps: None`` means "as many as learning_starts" (SAC's usual warm-up); the other
+methods keep RunConfig's default, 0: a pre-trained agent acts with its own policy from step 1."""
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
@@ -181,7 +202,7 @@ def build_run_config(
             raise EnotoError(f"unknown setting '{key}'; expected a learner field ({', '.join(agent_names)}), "
                              f"optionally prefixed offline./online., or a run field "
                              f"({', '.join(n for n in run_names if n not in NOT_OVERRIDABLE)})")
-    if loop.get("random_steps") is None:
+    if "random_steps" in loop and loop["random_steps"] is None:
         loop["random_steps"] = loop["learning_starts"]
     run = RunConfig(
         method=method, preset=preset, env_id=env_id, dataset=dataset if spec["offline"] is not None or dataset else None,
@@ -192,8 +213,13 @@ def build_run_config(
     return run
 
 
+LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1}
+"""RunConfig fields added after config.json files were first written, read as the behaviour
+such a file was made with (``random_steps`` was always written, so its warm-up is kept too)."""
+
+
 def run_config_from_json(d: dict[str, Any]) -> RunConfig:
-    d = dict(d)
+    d = {**LEGACY_RUN_DEFAULTS, **d}
     from enoto.checkpoints import config_from_dict
 
     for k in ("offline", "online"):

@@ -21,6 +21,7 @@ Layout of ``DIR``::
 
     pretrained/<key>/     one ``enoto pretrain`` folder per (offline config, dataset, seed)
     runs/<label>/<dataset>/seed<k>/   one fine-tuning folder per run
+    runs/<label>/<env>/seed<k>/       a run that does not read the dataset: one per environment
     summary.json          every run: method, label, dataset, seed, status, pretrained, final score
 """
 
@@ -110,8 +111,11 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
                      raw.get("offline_steps"), raw.get("online_steps"), tuple(figures))
 
 
-def spec_from_flags(methods: str, datasets: str, seeds: int, preset: str, offline_steps=None, online_steps=None) -> SweepSpec:
-    return SweepSpec(preset, tuple(range(seeds)), tuple((d, infer_env(d)) for d in datasets.split(",") if d),
+def spec_from_flags(methods: str, datasets: str, seeds: int, preset: str, offline_steps=None, online_steps=None,
+                    env: str | None = None) -> SweepSpec:
+    """The short form: ``env`` names the environment of every dataset (inferred from each
+    dataset's name when None)."""
+    return SweepSpec(preset, tuple(range(seeds)), tuple((d, env or infer_env(d)) for d in datasets.split(",") if d),
                      tuple(Variant(m, m) for m in methods.split(",") if m), offline_steps, online_steps)
 
 
@@ -122,7 +126,8 @@ def infer_env(dataset: str) -> str:
     for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):
         if name.startswith(task):
             return env_id
-    raise EnotoError(f"cannot tell the environment of dataset '{dataset}'; give it as {{dataset: ..., env: ...}}")
+    raise EnotoError(f"cannot tell the environment of dataset '{dataset}'; give it as {{dataset: ..., env: ...}} "
+                     "in a sweep file, or pass --env")
 
 
 def _slug(label: str) -> str:
@@ -142,6 +147,13 @@ def _offline_key(run: RunConfig) -> str:
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
+def uses_dataset(run: RunConfig) -> bool:
+    """Whether training reads the dataset: pre-training, a seeded buffer or mixed batches. A run
+    that does not (``scratch``, ``sac``) gives the same result on every dataset of its
+    environment, so a sweep runs it once per environment."""
+    return run.pretrained or run.online_buffer == "offline" or run.offline_ratio > 0
+
+
 def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[dict]]:
     """(pre-training tasks, fine-tuning tasks, summary rows) for the whole grid; a task holds the
     seeds of one configuration on one dataset."""
@@ -159,6 +171,9 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                                        offline_steps=spec.offline_steps, online_steps=spec.online_steps,
                                        overrides=dict(variant.overrides))
                 run_dir = out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
+                if not uses_dataset(run):  # one run per environment, listed under every dataset
+                    run = dataclasses.replace(run, dataset=None)
+                    run_dir = out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}"
                 checkpoint = None
                 pre_dir = None
                 if run.pretrained:
@@ -172,10 +187,11 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                         group.outs.append(str(pre_dir))
                         group.checkpoints.append(None)
                     checkpoint = str(pre_dir / "checkpoints" / "offline_final.ckpt")
-                group = finetunes.setdefault((dataset, variant.label), Task("finetune", [], [], []))
-                group.runs.append(run.to_json())
-                group.outs.append(str(run_dir))
-                group.checkpoints.append(checkpoint)
+                group = finetunes.setdefault((run.dataset or env_id, variant.label), Task("finetune", [], [], []))
+                if str(run_dir) not in group.outs:
+                    group.runs.append(run.to_json())
+                    group.outs.append(str(run_dir))
+                    group.checkpoints.append(checkpoint)
                 rows.append({"label": variant.label, "method": variant.method, "dataset": dataset, "env_id": env_id,
                              "seed": seed, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None})
     return list(pretrains.values()), list(finetunes.values()), rows

@@ -1,4 +1,4 @@
-"""Ensemble target rules T({Q̄_i(s', a')}_i) (SPEC §2).
+"""Ensemble target rules T({Q̄_i(s', a')}_i) (docs/algorithms.md, "Target rules").
 
 Every rule is a pure function ``rule(q, key) -> (batch,)`` taking the target critics' values
 ``q`` of shape (N, batch) and a PRNG key (ignored by the deterministic rules). Random rules draw

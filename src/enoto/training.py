@@ -48,7 +48,7 @@ class PhaseContext:
     """The latest evaluation of either loop (each phase ends with one)."""
 
     def evaluate(self, state: sacn.AgentState, phase: str, step: int, total_step: int) -> dict:
-        result = evaluate(state, self.eval_env, self.run.eval_episodes, seed=10_000 + self.run.seed,
+        result = evaluate(state, self.eval_env, self.run.eval_episodes, seed=self.run.eval_seed,
                           env_id=self.run.env_id, metadata=self.dataset_metadata)
         self.last_eval = result
         if self.logger is not None:

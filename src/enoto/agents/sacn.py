@@ -1,16 +1,21 @@
 """SAC-N and CQL-N: soft actor-critic with an N-member critic ensemble, and its conservative
-offline variant (SPEC §1). One code path: CQL-N is SAC-N with ``conservative_weight`` β > 0.
+offline variant (docs/algorithms.md, "SAC-N" and "CQL-N"). One code path: CQL-N is SAC-N with
+``conservative_weight`` β > 0.
 
-Critic target, with a' ~ π(·|s'):
-    y = r + γ (1 − d) (T({Q̄_i(s', a')}_i) − α log π(a'|s'))
+Critic target (``backup``):
+    soft (SAC):               y = r + γ (1 − d) (T({Q̄_i(s', a')}_i) − α log π(a'|s')), a' ~ π(·|s')
+    deterministic (CQL's):    y = r + γ (1 − d) T({Q̄_i(s', tanh μ(s'))}_i)
 Critic loss:
-    Σ_i mean_batch w · (Q_i(s, a) − y)²  +  β Σ_i mean_batch[ logsumexp_k {…} − Q_i(s, a) ]
+    Σ_i mean_batch w · (Q_i(s, a) − y)²  +  β · R_i { mean_batch[ logsumexp_k {…} − Q_i(s, a) ] }
 where T is a target rule (``enoto.targets``), w the SUNRISE weight (``enoto.exploration``;
-w = 1 without SUNRISE) and the second term is CQL's conservative penalty (only when β > 0).
+w = 1 without SUNRISE), and the second term is CQL's conservative penalty (only when β > 0),
+reduced over members by R = mean (``conservative_reduction``, the reference code: each member's
+penalty weighs β/N) or sum (each member's weighs β).
 Actor loss: mean_batch[α log π(a|s) − min_i Q_i(s, a)], a ~ π(·|s) reparameterised.
 Temperature loss: α · mean_batch[−log π(a|s) − H̄], target entropy H̄ = −|A|.
 
-Departures from the reference code (E2O, a d3rlpy 1.x fork), each deliberate:
+Departures from the reference code (E2O, a d3rlpy 1.x fork), each deliberate and listed in
+docs/algorithms.md:
 - The CQL Lagrange multiplier is not represented at all: the reference code keeps it fixed
   (learning rate 0, value 1), so the penalty is multiplied by the constant β.
 - ``sunrise_weighting="sample"`` (SUNRISE as the paper describes it) is the default online;
@@ -39,6 +44,13 @@ from flax.training.train_state import TrainState
 from enoto import exploration, targets
 from enoto.networks import EnsembleCritic, TanhGaussianActor, Temperature, deterministic_action, tanh_gaussian_sample
 
+CONSERVATIVE_REDUCTIONS = ("mean", "sum")
+BACKUPS = ("soft", "deterministic")
+
+LEGACY_DEFAULTS = {"conservative_reduction": "sum", "backup": "soft", "ucb_std_ddof": 0}
+"""Values of fields added after configs were first saved, for a config written without them: the
+behaviour it was made with (a resumed or reloaded run never changes its loss silently)."""
+
 Batch = dict[str, jax.Array]
 """Keys ``observations`` (B, obs), ``actions`` (B, act), ``rewards`` (B,),
 ``next_observations`` (B, obs), ``terminals`` (B,) with 1.0 for true terminations."""
@@ -46,7 +58,8 @@ Batch = dict[str, jax.Array]
 
 @dataclasses.dataclass(frozen=True)
 class SACNConfig:
-    """Hyperparameters of SAC-N / CQL-N. Defaults are the paper's (SPEC §4)."""
+    """Hyperparameters of SAC-N / CQL-N. Defaults are the paper's and the reference code's
+    (docs/algorithms.md, "Hyperparameters"); the CQL methods set ``backup="deterministic"``."""
 
     num_critics: int = 10
     """N, the number of Q-networks in the ensemble."""
@@ -69,23 +82,34 @@ class SACNConfig:
     target_entropy: float | None = None
     """H̄ of the temperature loss; None means −|A|."""
     target_rule: Literal["min", "mean", "rem", "random_min_pair", "weighted_min_pair"] = "min"
-    """Ensemble target rule T of the Bellman target (SPEC §2)."""
+    """Ensemble target rule T of the Bellman target (docs/algorithms.md, "Target rules")."""
     actor_q_reduction: Literal["min", "mean"] = "min"
     """How the actor loss reduces the ensemble: min (reference code) or mean (REDQ, RLPD)."""
     conservative_weight: float = 0.0
     """CQL's β. 0 gives SAC-N; the paper's CQL-N uses 5."""
     cql_num_samples: int = 10
     """n, the action samples per kind (uniform, π(·|s), π(·|s')) in CQL's logsumexp."""
+    conservative_reduction: Literal["mean", "sum"] = "mean"
+    """How CQL's penalty is reduced over the N members: mean (the reference code, d3rlpy 1.x:
+    each member's penalty weighs β/N while its TD term weighs 1) or sum (each weighs β; d3rlpy
+    2.x, and enoto before this field existed)."""
+    backup: Literal["soft", "deterministic"] = "soft"
+    """Bellman backup of the critic target: soft (SAC's, with a' ~ π(·|s') and the entropy term)
+    or deterministic (CQL's ``soft_q_backup=False``: a' = tanh μ(s'), no entropy term). SAC-N
+    uses soft; the CQL methods set deterministic, offline and wherever CQL is kept online."""
     sunrise_weighting: Literal["none", "sample", "batch"] = "none"
     """SUNRISE weighted Bellman backup: per transition, one scalar per batch, or off."""
     sunrise_temperature: float = 10.0
     """T_w of the SUNRISE weight (reference code 10; SUNRISE's own code 20)."""
     exploration: Literal["none", "ucb", "bootstrapped-dqn", "oac"] = "none"
-    """Action selection while collecting data (SPEC §3): sample from π; SUNRISE's UCB over K
+    """Action selection while collecting data (docs/algorithms.md, "Exploration"): sample from π; SUNRISE's UCB over K
     candidates; Bootstrapped DQN (one member per episode picks among K candidates); or OAC's
     optimistic shift of π's mean."""
     ucb_lambda: float = 10.0
     """λ of the UCB score mean + λ·std (reference code 10; SUNRISE's default 0)."""
+    ucb_std_ddof: int = 1
+    """Delta degrees of freedom of UCB's std over members: 1, the reference's ``torch.std``
+    (0 before this field existed). The SUNRISE weight's std always uses 0 (``np.std``)."""
     num_candidates: int | None = None
     """K candidate actions drawn from π for UCB and Bootstrapped DQN; None means K = num_critics
     (reference code)."""
@@ -114,6 +138,13 @@ class SACNConfig:
             raise ValueError(f"exploration {self.exploration!r}: expected one of {exploration.EXPLORATIONS}")
         if self.actor_q_reduction not in ("min", "mean"):
             raise ValueError(f"actor_q_reduction {self.actor_q_reduction!r}: expected 'min' or 'mean'")
+        if self.conservative_reduction not in CONSERVATIVE_REDUCTIONS:
+            raise ValueError(f"conservative_reduction {self.conservative_reduction!r}: expected one of {CONSERVATIVE_REDUCTIONS}")
+        if self.backup not in BACKUPS:
+            raise ValueError(f"backup {self.backup!r}: expected one of {BACKUPS}")
+        if self.ucb_std_ddof not in (0, 1) or (self.ucb_std_ddof == 1 and self.exploration == "ucb"
+                                              and self.num_critics < 2):
+            raise ValueError(f"ucb_std_ddof must be 0 or 1 (and 1 needs num_critics >= 2), got {self.ucb_std_ddof}")
         if self.compute_dtype not in ("float32", "bfloat16"):
             raise ValueError(f"compute_dtype {self.compute_dtype!r}: expected 'float32' or 'bfloat16'")
         if not 0 < self.tau <= 1 or not 0 <= self.discount <= 1 or self.batch_size < 1:
@@ -198,6 +229,12 @@ def conservative_penalty(
     return jnp.mean(jax.nn.logsumexp(stacked, axis=1) - q_data, axis=1)
 
 
+def reduce_penalty(penalty: jax.Array, reduction: str) -> jax.Array:
+    """CQL's penalty over members, (N,) -> (): mean (the reference code, d3rlpy 1.x's
+    ``logsumexp.mean(dim=0).mean() - data_values.mean(dim=0).mean()``) or sum."""
+    return jnp.mean(penalty) if reduction == "mean" else jnp.sum(penalty)
+
+
 def actor_loss(q: jax.Array, log_prob: jax.Array, alpha: jax.Array, reduction: str) -> jax.Array:
     """mean_b[α log π(a|s) − reduce_i Q_i(s, a)]. q: (N, B); log_prob: (B,) -> ()."""
     q_reduced = jnp.min(q, axis=0) if reduction == "min" else jnp.mean(q, axis=0)
@@ -232,11 +269,16 @@ def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) 
     alpha = state.temperature.apply_fn(state.temperature.params)
     target_entropy = -float(action_dim) if config.target_entropy is None else config.target_entropy
 
-    # Bellman target, with a' ~ π(·|s').
+    # Bellman target: soft with a' ~ π(·|s'), or deterministic with a' = tanh μ(s').
     next_mean, next_log_std = state.actor.apply_fn(state.actor.params, next_obs)
-    next_actions, next_log_prob = tanh_gaussian_sample(k_next, next_mean, next_log_std)
+    if config.backup == "deterministic":
+        next_actions = deterministic_action(next_mean)
+    else:
+        next_actions, next_log_prob = tanh_gaussian_sample(k_next, next_mean, next_log_std)
     q_next = state.critic.apply_fn(state.target_critic_params, next_obs, next_actions)  # (N, B)
-    target_values = targets.get_target_rule(config.target_rule)(q_next, k_rule) - alpha * next_log_prob  # (B,)
+    target_values = targets.get_target_rule(config.target_rule)(q_next, k_rule)  # (B,)
+    if config.backup == "soft":
+        target_values = target_values - alpha * next_log_prob
     y = jax.lax.stop_gradient(batch["rewards"] + config.discount * (1.0 - batch["terminals"]) * target_values)
     weights = exploration.sunrise_weights(q_next, config.sunrise_temperature, config.sunrise_weighting)  # (B,)
 
@@ -270,7 +312,7 @@ def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) 
             q_pred = state.critic.apply_fn(critic_params, obs, actions)  # (N, B)
             penalty = jnp.zeros((config.num_critics,))
         td = td_loss(q_pred, y, weights, batch.get("masks"))
-        loss = td + config.conservative_weight * jnp.sum(penalty)
+        loss = td + config.conservative_weight * reduce_penalty(penalty, config.conservative_reduction)
         return loss, (td, jnp.mean(penalty), q_pred)
 
     (_, (td, penalty, q_pred)), critic_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(state.critic.params)
@@ -356,9 +398,11 @@ def sample_action(state: AgentState, observation: jax.Array, key: jax.Array) -> 
     return tanh_gaussian_sample(key, mean, log_std)[0]
 
 
-@functools.partial(jax.jit, static_argnames=("num_candidates", "ucb_lambda"))
-def ucb_action(state: AgentState, observation: jax.Array, key: jax.Array, num_candidates: int, ucb_lambda: float):
-    """SUNRISE's UCB: draw K candidates from π(·|s), act with argmax of mean + λ·std over members.
+@functools.partial(jax.jit, static_argnames=("num_candidates", "ucb_lambda", "ddof"))
+def ucb_action(state: AgentState, observation: jax.Array, key: jax.Array, num_candidates: int, ucb_lambda: float,
+               ddof: int = 1):
+    """SUNRISE's UCB: draw K candidates from π(·|s), act with argmax of mean + λ·std over members
+    (std with ``ddof``, 1 as the reference's ``torch.std``).
 
     observation: (obs,) -> (act,).
     """
@@ -367,7 +411,7 @@ def ucb_action(state: AgentState, observation: jax.Array, key: jax.Array, num_ca
     candidates, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, shape), jnp.broadcast_to(log_std, shape))  # (K, act)
     obs = jnp.broadcast_to(observation, (num_candidates, observation.shape[-1]))
     q = state.critic.apply_fn(state.critic.params, obs, candidates)  # (N, K)
-    return exploration.ucb_select(candidates, q, ucb_lambda)
+    return exploration.ucb_select(candidates, q, ucb_lambda, ddof)
 
 
 @functools.partial(jax.jit, static_argnames="num_candidates")
@@ -397,7 +441,7 @@ def oac_action(state: AgentState, observation: jax.Array, key: jax.Array, beta_u
 def _explore(state: AgentState, observation: jax.Array, key: jax.Array, head: jax.Array, config: SACNConfig):
     k = config.num_candidates or config.num_critics
     if config.exploration == "ucb":
-        return ucb_action(state, observation, key, k, float(config.ucb_lambda))
+        return ucb_action(state, observation, key, k, float(config.ucb_lambda), int(config.ucb_std_ddof))
     if config.exploration == "bootstrapped-dqn":
         return head_action(state, observation, key, k, head)
     if config.exploration == "oac":

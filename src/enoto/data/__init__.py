@@ -16,13 +16,13 @@ from typing import Any
 import numpy as np
 
 from enoto.data import minari_source
-from enoto.data.d4rl import from_arrays, read_hdf5, write_hdf5
+from enoto.data.d4rl import from_arrays, read_hdf5, slice_episodes, write_hdf5
 from enoto.data.dataset import TRANSITION_KEYS, Dataset
 from enoto.envs import EnvSpec, normalized_score, reference_scores
 from enoto.errors import EnotoError
 
 __all__ = ["Dataset", "TRANSITION_KEYS", "load", "resolve", "check_compatible", "summary", "from_arrays",
-           "read_hdf5", "write_hdf5", "cache_dir", "shipped_dir"]
+           "read_hdf5", "write_hdf5", "slice_episodes", "cache_dir", "shipped_dir"]
 
 
 def cache_dir() -> Path:

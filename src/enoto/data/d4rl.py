@@ -1,4 +1,4 @@
-"""D4RL HDF5 files: reading any D4RL-layout file (SPEC §5) and writing enoto's own datasets in
+"""D4RL HDF5 files: reading any D4RL-layout file (docs/algorithms.md, "Datasets") and writing enoto's own datasets in
 the same layout, so that anything that reads D4RL reads ours.
 
 Semantics (as d4rl's ``qlearning_dataset``, made exact where the file allows):
@@ -169,3 +169,28 @@ def _infer_timeouts(terminals: np.ndarray, max_episode_steps: int) -> np.ndarray
             timeouts[i] = True
             step = 0
     return timeouts
+
+
+def slice_episodes(source: str | os.PathLike, out: str | os.PathLike, transitions: int) -> int:
+    """Write the first whole episodes of a D4RL-layout file, at most ``transitions`` steps, to
+    ``out`` in the same layout (every per-step key, ``infos/*`` included), with the source's
+    metadata plus ``sliced_from`` and ``slice_transitions``. Returns the steps written.
+
+    An episode ends at a terminal or a timeout; a file's unfinished last episode counts as one.
+    """
+    with h5py.File(source, "r") as f:
+        ends = np.flatnonzero(np.asarray(f["terminals"]).reshape(-1).astype(bool)
+                              | np.asarray(f["timeouts"]).reshape(-1).astype(bool)) + 1
+        n = int(ends[ends <= transitions].max()) if np.any(ends <= transitions) else 0
+        if n == 0:
+            raise EnotoError(f"'{source}': its first episode is longer than {transitions} steps; ask for more")
+        arrays: dict[str, np.ndarray] = {}
+        f.visititems(lambda key, item: arrays.__setitem__(key, np.asarray(item[:n]))
+                     if isinstance(item, h5py.Dataset) and not key.startswith("metadata/") and item.shape
+                     and item.shape[0] == f["rewards"].shape[0] else None)
+        metadata = _read_metadata(f)
+    for key in ("mean_return", "mean_normalized_return"):  # the whole file's, not the slice's
+        metadata.pop(key, None)
+    metadata.update(sliced_from=Path(source).name, slice_transitions=n)
+    write_hdf5(out, arrays, metadata)
+    return n

@@ -1,4 +1,4 @@
-"""D4RL-style datasets generated on Gymnasium v5 tasks, by D4RL's own recipe (SPEC §5).
+"""D4RL-style datasets generated on Gymnasium v5 tasks, by D4RL's own recipe (docs/algorithms.md, "Datasets").
 
 One SAC behaviour-training run per task and seed keeps policy snapshots (each with its
 evaluated return) and its replay buffer; from it:

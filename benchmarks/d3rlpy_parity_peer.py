@@ -1,0 +1,118 @@
+"""The peer side of ``benchmarks/parity_d3rlpy.py``: d3rlpy 2.8.1 trained at enoto's settings.
+
+    PEER_PYTHON benchmarks/d3rlpy_parity_peer.py cql --dataset FILE --env Hopper-v5 --num-critics 10 \
+        --steps 5000 --seed 0 [--conservative-weight 0.5] [--eval-interval 1000]
+    PEER_PYTHON benchmarks/d3rlpy_parity_peer.py sac --env Hopper-v5 --steps 20000 --seed 0
+
+Prints one JSON line: the settings, the versions, and every evaluation (step, mean return over
+``--eval-episodes`` deterministic episodes whose reset seeds are ``--eval-seed + e``, the same
+seeds enoto uses). Run it with a Python that has the ``bench`` extra (torch, d3rlpy 2.8.1,
+which pins gymnasium 1.0.0) plus ``gymnasium[mujoco]`` and h5py.
+"""
+
+import argparse
+import json
+
+import numpy as np
+
+
+def evaluate(algo, env_id: str, episodes: int, first_seed: int) -> float:
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    returns = []
+    for e in range(episodes):
+        obs, _ = env.reset(seed=first_seed + e)
+        done, total = False, 0.0
+        while not done:
+            action = algo.predict(np.asarray(obs, np.float32)[None])[0]
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return float(np.mean(returns))
+
+
+def load_d4rl(path: str):
+    """A D4RL-layout file as d3rlpy's MDPDataset: episodes end at terminals and timeouts, and
+    d3rlpy drops the last step of a timed-out episode (D4RL's ``qlearning_dataset`` does too)."""
+    import d3rlpy
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        arrays = {k: np.asarray(f[k]) for k in ("observations", "actions", "rewards", "terminals", "timeouts")}
+    timeouts = arrays["timeouts"].reshape(-1).astype(bool)
+    timeouts[-1] = timeouts[-1] or not bool(arrays["terminals"].reshape(-1)[-1])  # the file's last episode ends
+    return d3rlpy.dataset.MDPDataset(
+        observations=arrays["observations"].astype(np.float32), actions=arrays["actions"].astype(np.float32),
+        rewards=arrays["rewards"].reshape(-1, 1).astype(np.float32),
+        terminals=arrays["terminals"].reshape(-1).astype(np.float32), timeouts=timeouts,
+        action_space=d3rlpy.constants.ActionSpace.CONTINUOUS)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("algo", choices=["cql", "sac"])
+    p.add_argument("--dataset")
+    p.add_argument("--env", default="Hopper-v5")
+    p.add_argument("--num-critics", type=int, default=2)
+    p.add_argument("--hidden-dims", default="128,128")
+    p.add_argument("--actor-lr", type=float, default=1e-4)
+    p.add_argument("--critic-lr", type=float, default=3e-4)
+    p.add_argument("--temperature-lr", type=float, default=1e-4)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--conservative-weight", type=float, default=5.0, help="d3rlpy's, which sums over members")
+    p.add_argument("--num-samples", type=int, default=10)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--learning-starts", type=int, default=1000)
+    p.add_argument("--buffer-capacity", type=int, default=200_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--eval-interval", type=int, default=1000)
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--eval-seed", type=int, default=10_000)
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args()
+
+    import d3rlpy
+    import gymnasium
+    import mujoco
+    import torch
+    from d3rlpy.logging import NoopAdapterFactory
+    from d3rlpy.models.encoders import VectorEncoderFactory
+
+    torch.set_num_threads(a.threads)
+    d3rlpy.seed(a.seed)
+    encoder = VectorEncoderFactory([int(x) for x in a.hidden_dims.split(",")])
+    common = dict(batch_size=a.batch_size, n_critics=a.num_critics, actor_encoder_factory=encoder,
+                  critic_encoder_factory=encoder, actor_learning_rate=a.actor_lr, critic_learning_rate=a.critic_lr,
+                  temp_learning_rate=a.temperature_lr, gamma=0.99, tau=0.005, initial_temperature=1.0)
+    evaluations = []
+
+    def callback(algo, epoch, total_step):
+        if total_step % a.eval_interval == 0 or total_step == a.steps:
+            evaluations.append({"step": total_step, "return": evaluate(algo, a.env, a.eval_episodes, a.eval_seed)})
+
+    if a.algo == "cql":
+        # alpha_learning_rate 0 and initial_alpha 1: the fixed Lagrange multiplier of the reference code.
+        cfg = d3rlpy.algos.CQLConfig(conservative_weight=a.conservative_weight, n_action_samples=a.num_samples,
+                                     alpha_learning_rate=0.0, initial_alpha=1.0, soft_q_backup=False, **common)
+        algo = cfg.create(device="cpu:0")
+        algo.fit(load_d4rl(a.dataset), n_steps=a.steps, n_steps_per_epoch=min(1000, a.steps), save_interval=10**9,
+                 logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
+    else:
+        algo = d3rlpy.algos.SACConfig(**common).create(device="cpu:0")
+        env = gymnasium.make(a.env)
+        env.reset(seed=a.seed)
+        env.action_space.seed(a.seed)
+        buffer = d3rlpy.dataset.create_fifo_replay_buffer(limit=a.buffer_capacity, env=env)
+        algo.fit_online(env, buffer=buffer, n_steps=a.steps, n_steps_per_epoch=min(1000, a.steps), update_interval=1,
+                        update_start_step=a.learning_starts, random_steps=a.learning_starts, save_interval=10**9,
+                        logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
+    print(json.dumps({"peer": f"d3rlpy {d3rlpy.__version__}", "torch": torch.__version__,
+                      "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__, "settings": vars(a),
+                      "evaluations": evaluations}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

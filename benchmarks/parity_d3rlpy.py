@@ -1,0 +1,193 @@
+"""Parity of enoto's learners with d3rlpy 2.8.1 at equal settings and seeds (not part of CI).
+
+    python benchmarks/parity_d3rlpy.py --peer-python PATH --dataset ../shared/data/hopper-medium-v5.hdf5 \
+        --out parity/ [--side both|enoto|peer] [--cases cql-2,cql-10,sac] [--seeds 0,1,2]
+    python benchmarks/parity_d3rlpy.py --out parity/ --report     # table + figure from what has run
+
+Cases, all at the ``cpu`` preset's sizes (2 × 128 networks, actor lr 1e-4, critic lr 3e-4,
+temperature lr 1e-4, batch 256):
+- ``cql-2`` / ``cql-10``: CQL with N = 2 / 10 critics, offline on ``--dataset`` for
+  ``--offline-steps`` gradient steps, β = 5 averaged over members (enoto's default, the reference
+  code's), the deterministic backup, n = 10. d3rlpy 2.8.1 sums the penalty over members, so it
+  gets ``conservative_weight`` β/N, the same loss.
+- ``sac``: SAC from scratch, N = 2, ``--online-steps`` steps on ``--env``; 1,000 uniform random
+  steps, updates from step 1,000 (enoto's ``sac`` method; d3rlpy's ``random_steps`` and
+  ``update_start_step``).
+Both sides evaluate the deterministic policy on the same episode seeds (enoto's: 10,000 +
+1,000 · seed + e). Every (case, side, seed) is one line of ``OUT/results.jsonl``; lines already
+there are skipped, so an interrupted comparison resumes. The peer runs with one torch thread.
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CASES = {"cql-2": ("cql-sac", 2), "cql-10": ("cqln-sacn", 10), "sac": ("sac", 2)}
+"""case -> (enoto method, number of critics)."""
+
+
+def done(results: Path) -> set[tuple]:
+    if not results.exists():
+        return set()
+    return {(r["case"], r["side"], r["seed"]) for r in map(json.loads, results.read_text().splitlines())}
+
+
+def run_peer(a, case: str, seed: int) -> dict:
+    from enoto.methods import build_run_config
+
+    method, n = CASES[case]
+    run = build_run_config(method, a.env, a.dataset, seed=seed, preset="cpu")
+    learner = run.offline if run.pretrained else run.online
+    common = ["--env", a.env, "--num-critics", str(n), "--seed", str(seed), "--eval-seed", str(run.eval_seed),
+              "--eval-episodes", str(a.eval_episodes), "--hidden-dims", ",".join(map(str, learner.hidden_dims)),
+              "--actor-lr", str(learner.actor_lr), "--critic-lr", str(learner.critic_lr),
+              "--temperature-lr", str(learner.temperature_lr), "--batch-size", str(learner.batch_size)]
+    if case == "sac":
+        extra = ["sac", "--steps", str(a.online_steps), "--eval-interval", str(a.online_eval_interval),
+                 "--learning-starts", str(run.learning_starts), "--buffer-capacity", str(run.buffer_capacity)]
+    else:
+        weight = learner.conservative_weight / n if learner.conservative_reduction == "mean" else learner.conservative_weight
+        extra = ["cql", "--dataset", a.dataset, "--steps", str(a.offline_steps), "--eval-interval",
+                 str(a.offline_eval_interval), "--conservative-weight", str(weight),
+                 "--num-samples", str(learner.cql_num_samples)]
+    out = subprocess.run([a.peer_python, str(HERE / "d3rlpy_parity_peer.py"), *extra, *common],
+                         capture_output=True, text=True, check=True).stdout
+    peer = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
+    return {"versions": {k: peer[k] for k in ("peer", "torch", "gymnasium", "mujoco")},
+            "evaluations": peer["evaluations"]}
+
+
+def run_enoto(a, case: str, seeds: list[int]) -> dict[int, dict]:
+    """The seeds of one case trained together (vmapped), as ``enoto run --seeds`` does."""
+    import dataclasses
+    import importlib.metadata
+
+    from enoto.experiment import run_experiments
+    from enoto.logger import read_metrics
+    from enoto.methods import build_run_config
+
+    method, _ = CASES[case]
+    overrides = {"eval_episodes": a.eval_episodes, "offline_eval_interval": a.offline_eval_interval,
+                 "online_eval_interval": a.online_eval_interval}
+    base = build_run_config(method, a.env, a.dataset if case != "sac" else None, preset="cpu",
+                            offline_steps=a.offline_steps, online_steps=a.online_steps, overrides=overrides)
+    runs = [dataclasses.replace(base, seed=s) for s in seeds]
+    outs = [Path(a.out) / "enoto" / case / f"seed{s}" for s in seeds]
+    phases = ("online",) if case == "sac" else ("offline",)
+    run_experiments(runs, outs, phases=phases, resume=True, progress=False)
+    import gymnasium
+    import mujoco
+
+    versions = {"enoto": importlib.metadata.version("enoto"), "jax": importlib.metadata.version("jax"),
+                "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__}
+    results = {}
+    for seed, out in zip(seeds, outs):
+        evals = [r for r in read_metrics(out / "metrics.jsonl") if r["kind"] == "eval" and r["phase"] == phases[0]]
+        results[seed] = {"versions": versions, "evaluations": [{"step": r["step"], "return": r["return"]} for r in evals]}
+    return results
+
+
+def normalised(env_id: str, ret: float) -> float:
+    from enoto.envs import normalized_score
+
+    return float(normalized_score(env_id, ret, None))
+
+
+def report(out: Path) -> None:
+    """A table per case (final normalised score per seed, means, the done-means check) and a
+    figure of both sides' curves, mean ± std over seeds."""
+    import numpy as np
+
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    lines = []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = [c for c in CASES if any(r["case"] == c for r in rows)]
+    fig, axes = plt.subplots(1, len(cases), figsize=(4.5 * len(cases), 3.4), squeeze=False)
+    for ax, case in zip(axes[0], cases):
+        finals = {}
+        for side, color in (("enoto", "C0"), ("d3rlpy", "C1")):
+            mine = sorted((r for r in rows if r["case"] == case and r["side"] == side), key=lambda r: r["seed"])
+            if not mine:
+                continue
+            steps = [e["step"] for e in mine[0]["evaluations"]]
+            curves = np.array([[normalised(r["env"], e["return"]) for e in r["evaluations"]][: len(steps)] for r in mine])
+            m, s = curves.mean(0), curves.std(0)
+            ax.plot(steps, m, color=color, label=f"{side} ({len(mine)} seeds)")
+            ax.fill_between(steps, m - s, m + s, color=color, alpha=0.2)
+            finals[side] = {r["seed"]: normalised(r["env"], r["evaluations"][-1]["return"]) for r in mine}
+            versions = mine[0]["versions"]
+            lines.append(f"<!-- {case} {side}: {json.dumps(versions)} -->")
+        ax.set_title(case)
+        ax.set_xlabel("gradient steps" if case != "sac" else "environment steps")
+        ax.set_ylabel("normalised return")
+        ax.legend()
+        seeds = sorted(set().union(*[set(v) for v in finals.values()]))
+        lines.append(f"\n**{case}**\n\n| seed | enoto | d3rlpy 2.8.1 |\n|---|---|---|")
+        for seed in seeds:
+            cells = [f"{finals[s][seed]:.1f}" if seed in finals.get(s, {}) else "—" for s in ("enoto", "d3rlpy")]
+            lines.append(f"| {seed} | {cells[0]} | {cells[1]} |")
+        if len(finals) == 2:
+            e, d = np.array(list(finals["enoto"].values())), np.array(list(finals["d3rlpy"].values()))
+            margin = max(3.0, float(d.std()))
+            verdict = "holds" if e.mean() >= d.mean() - margin else "FAILS"
+            lines.append(f"| mean ± std | {e.mean():.1f} ± {e.std():.1f} | {d.mean():.1f} ± {d.std():.1f} |")
+            lines.append(f"\nenoto's mean no lower than d3rlpy's by more than max(3, peer std = {d.std():.1f}): **{verdict}**")
+    fig.tight_layout()
+    fig.savefig(out / "parity.png", dpi=110)
+    (out / "parity.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--peer-python", default=sys.executable)
+    p.add_argument("--dataset", default=str(HERE.parent.parent / "shared" / "data" / "hopper-medium-v5.hdf5"))
+    p.add_argument("--env", default="Hopper-v5")
+    p.add_argument("--out", default="parity")
+    p.add_argument("--side", choices=["both", "enoto", "peer"], default="both")
+    p.add_argument("--cases", default="cql-2,cql-10,sac")
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--offline-steps", type=int, default=5000)
+    p.add_argument("--online-steps", type=int, default=20_000)
+    p.add_argument("--offline-eval-interval", type=int, default=1000)
+    p.add_argument("--online-eval-interval", type=int, default=2000)
+    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--report", action="store_true", help="only write OUT/parity.md and OUT/parity.png")
+    a = p.parse_args()
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if a.report:
+        report(out)
+        return
+    results = out / "results.jsonl"
+    seeds = [int(s) for s in a.seeds.split(",")]
+    for case in a.cases.split(","):
+        if a.side in ("both", "enoto"):
+            todo = [s for s in seeds if (case, "enoto", s) not in done(results)]
+            if todo:
+                for seed, res in run_enoto(a, case, todo).items():
+                    with open(results, "a") as f:
+                        f.write(json.dumps({"case": case, "side": "enoto", "seed": seed, "env": a.env, **res}) + "\n")
+                    print(json.dumps({"case": case, "side": "enoto", "seed": seed,
+                                      "final": normalised(a.env, res["evaluations"][-1]["return"])}), flush=True)
+        if a.side in ("both", "peer"):
+            for seed in seeds:
+                if (case, "d3rlpy", seed) in done(results):
+                    continue
+                res = run_peer(a, case, seed)
+                with open(results, "a") as f:
+                    f.write(json.dumps({"case": case, "side": "d3rlpy", "seed": seed, "env": a.env, **res}) + "\n")
+                print(json.dumps({"case": case, "side": "d3rlpy", "seed": seed,
+                                  "final": normalised(a.env, res["evaluations"][-1]["return"])}), flush=True)
+    report(out)
+
+
+if __name__ == "__main__":
+    main()

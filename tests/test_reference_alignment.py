@@ -1,0 +1,227 @@
+"""The learner as the reference code computes it (docs/algorithms.md): the online warm-up, CQL's
+penalty reduction and backup, the switch's optimiser states, UCB's std, evaluation seeds, and
+configs written before these fields existed."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from enoto import checkpoints, exploration, methods
+from enoto.agents import sacn
+from enoto.bench import synthetic_data
+from enoto.envs import make_env
+from enoto.experiment import switch_to_online
+from enoto.methods import RunConfig, build_run_config, run_config_from_json
+from enoto.training import PhaseContext, finetune
+
+SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(32, 32), batch_size=64, cql_num_samples=4)
+
+
+def _agent(config=SMALL, seed=0):
+    return sacn.create_agent(jax.random.PRNGKey(seed), 5, 2, config)
+
+
+def _batch(seed=0, n=64):
+    return {k: jnp.asarray(v) for k, v in synthetic_data(n, 5, 2, seed).items()}
+
+
+# --- the online warm-up ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", list(methods.METHODS))
+def test_only_methods_without_pretraining_get_a_random_warm_up(method):
+    run = build_run_config(method, "Hopper-v5", "data.hdf5", preset="cpu")
+    assert run.random_steps == (0 if run.pretrained else run.learning_starts)
+
+
+@pytest.mark.parametrize("method,random_steps", [("cql-sac", 0), ("sac", 100)])
+def test_first_online_transitions_are_the_policys_actions(monkeypatch, method, random_steps):
+    """A pre-trained run's first stored actions are what the policy chose; only a run from
+    scratch starts with uniform actions (the bug: every run began with 1,000 uniform steps)."""
+    import enoto.training as training
+
+    run = build_run_config(method, "Hopper-v5", "data.hdf5" if method != "sac" else None, preset="smoke",
+                           overrides={"online_steps": 110, "learning_starts": 100})
+    assert run.random_steps == random_steps
+    chosen, buffers = [], []
+    real_explore, real_buffer = sacn.explore_actions, training.ReplayBuffer
+    monkeypatch.setattr(sacn, "explore_actions", lambda *a: chosen.append(np.asarray(real_explore(*a))) or chosen[-1])
+    monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
+    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
+    finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
+                                                                              progress=False))
+    assert len(chosen) == 110 - random_steps
+    stored = buffers[0].arrays["actions"][:110]
+    np.testing.assert_array_equal(stored[random_steps:], np.concatenate(chosen)[:, :])
+
+
+# --- CQL's penalty and backup ---------------------------------------------------------------
+
+
+def test_reduce_penalty_mean_and_sum():
+    p = jnp.asarray([1.0, 2.0, 6.0])
+    assert float(sacn.reduce_penalty(p, "mean")) == pytest.approx(3.0)
+    assert float(sacn.reduce_penalty(p, "sum")) == pytest.approx(9.0)
+
+
+def test_penalty_averaged_over_members_weighs_each_member_beta_over_n():
+    """The mean reduction with β is the sum reduction with β/N: the same critic gradient."""
+    n = SMALL.num_critics
+    mean_cfg = dataclasses.replace(SMALL, conservative_weight=5.0, conservative_reduction="mean")
+    sum_cfg = dataclasses.replace(SMALL, conservative_weight=5.0 / n, conservative_reduction="sum")
+    summed_full = dataclasses.replace(SMALL, conservative_weight=5.0, conservative_reduction="sum")
+    state, batch, key = _agent(mean_cfg), _batch(), jax.random.PRNGKey(3)
+    a, _ = sacn.update_jit(state, batch, key, mean_cfg)
+    b, _ = sacn.update_jit(state, batch, key, sum_cfg)
+    c, _ = sacn.update_jit(state, batch, key, summed_full)
+    for x, y in zip(jax.tree_util.tree_leaves(a.critic.params), jax.tree_util.tree_leaves(b.critic.params)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    assert not checkpoints.params_equal(a.critic.params, c.critic.params)
+
+
+def _target_by_hand(state, batch, config, next_actions, entropy):
+    q_next = np.asarray(state.critic.apply_fn(state.target_critic_params, batch["next_observations"], next_actions))
+    t = q_next.min(axis=0) - entropy
+    return np.asarray(batch["rewards"]) + config.discount * (1 - np.asarray(batch["terminals"])) * t
+
+
+def test_deterministic_backup_is_min_of_target_critics_at_the_mean_action_without_entropy():
+    cfg = dataclasses.replace(SMALL, conservative_weight=5.0, backup="deterministic")
+    state, batch = _agent(cfg), _batch()
+    mean, _ = state.actor.apply_fn(state.actor.params, batch["next_observations"])
+    expected = _target_by_hand(state, batch, cfg, jnp.tanh(mean), 0.0)
+    for key in (0, 1):
+        _, info = sacn.update_jit(state, batch, jax.random.PRNGKey(key), cfg)
+        np.testing.assert_allclose(float(info["target_q"]), expected.mean(), rtol=1e-5)
+
+
+def test_soft_backup_samples_the_next_action_and_subtracts_the_entropy_term():
+    from enoto.networks import tanh_gaussian_sample
+
+    cfg = dataclasses.replace(SMALL, backup="soft")
+    state, batch, key = _agent(cfg), _batch(), jax.random.PRNGKey(5)
+    k_next = jax.random.split(key, 4)[0]  # the update's first key draws a'
+    mean, log_std = state.actor.apply_fn(state.actor.params, batch["next_observations"])
+    actions, log_prob = tanh_gaussian_sample(k_next, mean, log_std)
+    alpha = float(state.temperature.apply_fn(state.temperature.params))
+    expected = _target_by_hand(state, batch, cfg, actions, alpha * np.asarray(log_prob))
+    _, info = sacn.update_jit(state, batch, key, cfg)
+    np.testing.assert_allclose(float(info["target_q"]), expected.mean(), rtol=1e-5)
+
+
+def test_cql_methods_use_the_reference_definitions():
+    for method in ("enoto-cql", "cqln-sacn", "cql-sac", "cql-cql"):
+        run = build_run_config(method, "Hopper-v5", "data.hdf5", preset="cpu")
+        assert (run.offline.backup, run.offline.conservative_reduction, run.offline.conservative_weight) == (
+            "deterministic", "mean", 5.0)
+        # CQL kept online (cql-cql) keeps its backup; SAC-N online is soft
+        assert run.online.backup == ("deterministic" if method == "cql-cql" else "soft")
+    assert build_run_config("sac", "Hopper-v5", None).online.backup == "soft"
+
+
+def test_defaults_are_the_reference_codes():
+    cfg, run = sacn.SACNConfig(), RunConfig("m", "cpu", "Hopper-v5", None, 0, None, sacn.SACNConfig(), 0, 0)
+    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof) == ("mean", "soft", 1)
+    assert (run.switch_optimizers, run.eval_seed_stride, run.random_steps) == ("restore", 1000, 0)
+
+
+# --- the switch ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ["restore", "reset"])
+def test_switch_restores_or_resets_the_optimiser_states(mode):
+    offline = dataclasses.replace(SMALL, conservative_weight=5.0, backup="deterministic")
+    online = dataclasses.replace(SMALL, target_rule="weighted_min_pair", exploration="ucb")
+    state, _ = sacn.update_many(_agent(offline), _batch(0, 256), jax.random.PRNGKey(0), offline, 3)
+    switched = switch_to_online(state, online, mode)
+    fresh = sacn.create_agent(jax.random.PRNGKey(0), 5, 2, online)
+    for name in ("actor", "critic", "temperature"):
+        assert checkpoints.params_equal(getattr(state, name).params, getattr(switched, name).params)
+        expected = getattr(state if mode == "restore" else fresh, name).opt_state
+        assert checkpoints.params_equal(expected, getattr(switched, name).opt_state)
+    assert not checkpoints.params_equal(state.critic.opt_state, fresh.critic.opt_state)
+
+
+# --- UCB's std and evaluation seeds ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("ddof", [0, 1])
+def test_ucb_std_uses_its_ddof(ddof):
+    q = np.random.default_rng(1).normal(size=(5, 7)).astype(np.float32)
+    expected = q.mean(0) + 10.0 * q.std(0, ddof=ddof)
+    np.testing.assert_allclose(exploration.ucb_scores(jnp.asarray(q), 10.0, ddof), expected, rtol=1e-5)
+
+
+@pytest.mark.parametrize("ddof", [0, 1])
+def test_ucb_action_scores_candidates_with_the_configs_ddof(ddof):
+    from enoto.networks import tanh_gaussian_sample
+
+    cfg = dataclasses.replace(SMALL, exploration="ucb", ucb_std_ddof=ddof, ucb_lambda=10.0)
+    state, obs, key = _agent(cfg), jnp.ones(5), jax.random.PRNGKey(4)
+    k = cfg.num_critics
+    mean, log_std = state.actor.apply_fn(state.actor.params, obs)
+    cands, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, (k, 2)), jnp.broadcast_to(log_std, (k, 2)))
+    q = np.asarray(state.critic.apply_fn(state.critic.params, jnp.broadcast_to(obs, (k, 5)), cands))  # (N, K)
+    best = int(np.argmax(q.mean(0) + 10.0 * q.std(0, ddof=ddof)))
+    np.testing.assert_allclose(sacn._explore(state, obs, key, jnp.asarray(0), cfg), cands[best])
+
+
+def test_evaluation_episodes_of_different_seeds_do_not_overlap(monkeypatch):
+    import enoto.training as training
+
+    first = {}
+
+    def recording(state, env, episodes, seed, **kwargs):
+        first[len(first)] = set(range(seed, seed + episodes))
+        return {"normalized_score": None}
+
+    monkeypatch.setattr(training, "evaluate", recording)
+    for seed in (0, 1, 2):
+        run = build_run_config("sac", "Hopper-v5", None, seed=seed, preset="paper")
+        PhaseContext(run, None, None, None, None, progress=False).evaluate(None, "online", 0, 0)
+    assert all(len(first[i]) == 10 for i in range(3))
+    assert not (first[0] & first[1]) and not (first[1] & first[2]) and not (first[0] & first[2])
+    with pytest.raises(Exception, match="eval_seed_stride"):
+        build_run_config("sac", "Hopper-v5", None, overrides={"eval_episodes": 20, "eval_seed_stride": 10})
+
+
+# --- configs written before these fields existed --------------------------------------------
+
+
+def test_old_learner_configs_keep_the_behaviour_they_were_made_with():
+    old = {k: v for k, v in dataclasses.asdict(SMALL).items() if k not in sacn.LEGACY_DEFAULTS}
+    cfg = checkpoints.config_from_dict(old)
+    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof) == ("sum", "soft", 0)
+
+
+def test_old_run_configs_keep_their_switch_eval_seeds_and_warm_up():
+    run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
+    saved = run.to_json()
+    for k in methods.LEGACY_RUN_DEFAULTS:
+        saved.pop(k)
+    for side in ("offline", "online"):
+        for k in sacn.LEGACY_DEFAULTS:
+            saved[side].pop(k)
+    saved["random_steps"] = saved["learning_starts"]  # what build_run_config wrote before the fix
+    old = run_config_from_json(json.loads(json.dumps(saved)))
+    assert (old.switch_optimizers, old.eval_seed_stride, old.random_steps) == ("reset", 1, run.learning_starts)
+    assert (old.offline.conservative_reduction, old.offline.backup) == ("sum", "soft")
+    assert old != run  # so a resume or a sweep with today's settings refuses that folder
+
+
+def test_resuming_an_old_folder_with_new_settings_is_refused(tmp_path):
+    from enoto.errors import EnotoError
+    from enoto.experiment import _prepare_out_dir
+
+    run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
+    saved = run.to_json()
+    for side in ("offline", "online"):
+        for k in sacn.LEGACY_DEFAULTS:
+            saved[side].pop(k)
+    (tmp_path / "config.json").write_text(json.dumps({"run": saved}))
+    with pytest.raises(EnotoError, match="other settings"):
+        _prepare_out_dir(tmp_path, run, resume=True, dataset=None)
