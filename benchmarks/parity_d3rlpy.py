@@ -111,7 +111,7 @@ def report(out: Path) -> None:
     cases = [c for c in CASES if any(r["case"] == c for r in rows)]
     fig, axes = plt.subplots(1, len(cases), figsize=(4.5 * len(cases), 3.4), squeeze=False)
     for ax, case in zip(axes[0], cases):
-        finals = {}
+        finals, late = {}, {}
         for side, color in (("enoto", "C0"), ("d3rlpy", "C1")):
             mine = sorted((r for r in rows if r["case"] == case and r["side"] == side), key=lambda r: r["seed"])
             if not mine:
@@ -121,24 +121,31 @@ def report(out: Path) -> None:
             m, s = curves.mean(0), curves.std(0)
             ax.plot(steps, m, color=color, label=f"{side} ({len(mine)} seeds)")
             ax.fill_between(steps, m - s, m + s, color=color, alpha=0.2)
+            half = max(steps) / 2
             finals[side] = {r["seed"]: normalised(r["env"], r["evaluations"][-1]["return"]) for r in mine}
-            versions = mine[0]["versions"]
-            lines.append(f"<!-- {case} {side}: {json.dumps(versions)} -->")
+            late[side] = {r["seed"]: float(np.mean([normalised(r["env"], e["return"]) for e in r["evaluations"]
+                                                    if e["step"] > half])) for r in mine}
+            lines.append(f"<!-- {case} {side}: {json.dumps(mine[0]['versions'])} -->")
         ax.set_title(case)
         ax.set_xlabel("gradient steps" if case != "sac" else "environment steps")
         ax.set_ylabel("normalised return")
         ax.legend()
         seeds = sorted(set().union(*[set(v) for v in finals.values()]))
-        lines.append(f"\n**{case}**\n\n| seed | enoto | d3rlpy 2.8.1 |\n|---|---|---|")
+        lines.append(f"\n**{case}** (final evaluation; in brackets the mean of the evaluations in the second half)\n\n"
+                     "| seed | enoto | d3rlpy 2.8.1 |\n|---|---|---|")
         for seed in seeds:
-            cells = [f"{finals[s][seed]:.1f}" if seed in finals.get(s, {}) else "—" for s in ("enoto", "d3rlpy")]
+            cells = [f"{finals[s][seed]:.1f} ({late[s][seed]:.1f})" if seed in finals.get(s, {}) else "—"
+                     for s in ("enoto", "d3rlpy")]
             lines.append(f"| {seed} | {cells[0]} | {cells[1]} |")
         if len(finals) == 2:
             e, d = np.array(list(finals["enoto"].values())), np.array(list(finals["d3rlpy"].values()))
+            el, dl = np.array(list(late["enoto"].values())), np.array(list(late["d3rlpy"].values()))
             margin = max(3.0, float(d.std()))
             verdict = "holds" if e.mean() >= d.mean() - margin else "FAILS"
-            lines.append(f"| mean ± std | {e.mean():.1f} ± {e.std():.1f} | {d.mean():.1f} ± {d.std():.1f} |")
-            lines.append(f"\nenoto's mean no lower than d3rlpy's by more than max(3, peer std = {d.std():.1f}): **{verdict}**")
+            lines.append(f"| mean ± std | {e.mean():.1f} ± {e.std():.1f} ({el.mean():.1f} ± {el.std():.1f}) "
+                         f"| {d.mean():.1f} ± {d.std():.1f} ({dl.mean():.1f} ± {dl.std():.1f}) |")
+            lines.append(f"\nenoto's final mean no lower than d3rlpy's by more than max(3, peer std = {d.std():.1f}): "
+                         f"**{verdict}**")
     fig.tight_layout()
     fig.savefig(out / "parity.png", dpi=110)
     (out / "parity.md").write_text("\n".join(lines) + "\n")
