@@ -179,6 +179,9 @@ def slice_episodes(source: str | os.PathLike, out: str | os.PathLike, transition
     An episode ends at a terminal or a timeout; a file's unfinished last episode counts as one.
     """
     with h5py.File(source, "r") as f:
+        missing = [k for k in ("rewards", "terminals", "timeouts") if k not in f]
+        if missing:
+            raise EnotoError(f"'{source}': no key '{missing[0]}'; slicing needs a D4RL v1/v2 layout with timeouts")
         ends = np.flatnonzero(np.asarray(f["terminals"]).reshape(-1).astype(bool)
                               | np.asarray(f["timeouts"]).reshape(-1).astype(bool)) + 1
         n = int(ends[ends <= transitions].max()) if np.any(ends <= transitions) else 0
