@@ -157,17 +157,14 @@ def test_ucb_std_uses_its_ddof(ddof):
 
 
 @pytest.mark.parametrize("ddof", [0, 1])
-def test_ucb_action_scores_candidates_with_the_configs_ddof(ddof):
-    from enoto.networks import tanh_gaussian_sample
-
-    cfg = dataclasses.replace(SMALL, exploration="ucb", ucb_std_ddof=ddof, ucb_lambda=10.0)
-    state, obs, key = _agent(cfg), jnp.ones(5), jax.random.PRNGKey(4)
-    k = cfg.num_critics
-    mean, log_std = state.actor.apply_fn(state.actor.params, obs)
-    cands, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, (k, 2)), jnp.broadcast_to(log_std, (k, 2)))
-    q = np.asarray(state.critic.apply_fn(state.critic.params, jnp.broadcast_to(obs, (k, 5)), cands))  # (N, K)
-    best = int(np.argmax(q.mean(0) + 10.0 * q.std(0, ddof=ddof)))
-    np.testing.assert_allclose(sacn._explore(state, obs, key, jnp.asarray(0), cfg), cands[best])
+def test_ucb_exploration_scores_with_the_configs_ddof(monkeypatch, ddof):
+    seen = []
+    real = exploration.ucb_select
+    monkeypatch.setattr(exploration, "ucb_select", lambda c, q, lam, d: seen.append(d) or real(c, q, lam, d))
+    cfg = dataclasses.replace(SMALL, exploration="ucb", ucb_std_ddof=ddof)
+    with jax.disable_jit():  # trace afresh, so the patched selection is the one called
+        sacn._explore(_agent(cfg), jnp.ones(5), jax.random.PRNGKey(0), jnp.asarray(0), cfg)
+    assert seen == [ddof]
 
 
 def test_evaluation_episodes_of_different_seeds_do_not_overlap(monkeypatch):
@@ -200,13 +197,9 @@ def test_old_learner_configs_keep_the_behaviour_they_were_made_with():
 
 def test_old_run_configs_keep_their_switch_eval_seeds_and_warm_up():
     run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
-    saved = run.to_json()
-    for k in methods.LEGACY_RUN_DEFAULTS:
-        saved.pop(k)
-    for side in ("offline", "online"):
-        for k in sacn.LEGACY_DEFAULTS:
-            saved[side].pop(k)
-    saved["random_steps"] = saved["learning_starts"]  # what build_run_config wrote before the fix
+    saved = methods.as_written_before_new_fields(run.to_json())
+    assert not set(methods.LEGACY_RUN_DEFAULTS) & set(saved)
+    assert not set(sacn.LEGACY_DEFAULTS) & (set(saved["offline"]) | set(saved["online"]))
     old = run_config_from_json(json.loads(json.dumps(saved)))
     assert (old.switch_optimizers, old.eval_seed_stride, old.random_steps) == ("reset", 1, run.learning_starts)
     assert (old.offline.conservative_reduction, old.offline.backup) == ("sum", "soft")
@@ -218,10 +211,26 @@ def test_resuming_an_old_folder_with_new_settings_is_refused(tmp_path):
     from enoto.experiment import _prepare_out_dir
 
     run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
-    saved = run.to_json()
-    for side in ("offline", "online"):
-        for k in sacn.LEGACY_DEFAULTS:
-            saved[side].pop(k)
+    saved = methods.as_written_before_new_fields(run.to_json())
     (tmp_path / "config.json").write_text(json.dumps({"run": saved}))
     with pytest.raises(EnotoError, match="other settings"):
         _prepare_out_dir(tmp_path, run, resume=True, dataset=None)
+
+
+def test_an_api_agent_reloads_with_its_own_settings_and_an_old_one_with_its_old_behaviour(tmp_path):
+    import flax.serialization
+
+    import enoto
+
+    agent = enoto.Agent("cql-sac", env_id="Hopper-v5", preset="smoke", seed=1, switch_optimizers="reset")
+    path = agent.save(tmp_path / "a.ckpt")
+    assert enoto.Agent.load(path).run == agent.run
+    payload = flax.serialization.msgpack_restore(path.read_bytes())  # as saved before the run was stored
+    meta = json.loads(payload["meta"])
+    meta["extra"].pop("run")
+    meta["config"] = {k: v for k, v in meta["config"].items() if k not in sacn.LEGACY_DEFAULTS}
+    payload["meta"] = json.dumps(meta)
+    path.write_bytes(flax.serialization.msgpack_serialize(payload))
+    old = enoto.Agent.load(path).run
+    assert (old.offline.conservative_reduction, old.offline.backup, old.switch_optimizers, old.random_steps) == (
+        "sum", "soft", "reset", old.learning_starts)

@@ -158,7 +158,9 @@ def test_runs_that_do_not_read_the_dataset_run_once_per_environment(tmp_path, ho
     assert len(outs["ENOTO"]) == 4 and len(outs["SAC-mixed"]) == 4  # 2 datasets × 2 seeds
     assert len(outs["SAC"]) == 2 and len([r for r in rows if r["label"] == "SAC"]) == 4  # listed under both datasets
     sac_tasks = [t for t in finetunes if Path(t.outs[0]).parts[-3] == "SAC"]
-    assert len(sac_tasks) == 1 and len(sac_tasks[0].outs) == 2 and sac_tasks[0].runs[0]["dataset"] is None
+    assert len(sac_tasks) == 1 and len(sac_tasks[0].outs) == 2
+    assert sac_tasks[0].runs[0]["dataset"] == str(other)  # the environment's first dataset: reference, diagnostics
+    assert {r["run_dataset"] for r in rows if r["label"] == "SAC"} == {str(other)}
 
 
 def test_short_form_takes_env_for_a_file_whose_name_says_nothing(tmp_path, hopper_file):

@@ -22,7 +22,7 @@ from enoto.envs import env_spec, make_env
 from enoto.evaluation import evaluate
 from enoto.experiment import switch_to_online
 from enoto.logger import MetricsLogger
-from enoto.methods import build_run_config
+from enoto.methods import as_written_before_new_fields, build_run_config, run_config_from_json
 from enoto.training import PhaseContext, finetune, pretrain
 
 
@@ -100,14 +100,23 @@ class Agent:
         config = self.run.offline if self.phase == "offline" else self.run.online
         return checkpoints.save(path, self.state, config, {"phase": self.phase, "method": self.method,
                                                             "env_id": self.env_id, "preset": self.preset,
-                                                            "seed": self.seed, "overrides": self.overrides})
+                                                            "seed": self.seed, "overrides": self.overrides,
+                                                            "run": self.run.to_json()})
 
     @classmethod
     def load(cls, path: str | Path) -> "Agent":
-        """Restore an agent saved with :meth:`save` (same method, preset and phase)."""
-        state, _, meta = checkpoints.load(path)
+        """Restore an agent saved with :meth:`save`: the same method, preset, phase and settings.
+        A file saved before the run was stored keeps its saved learner config, read as the
+        behaviour it was made with (docs/algorithms.md, "Configurations written before a field
+        existed")."""
+        state, config, meta = checkpoints.load(path)
         extra = meta["extra"]
         agent = cls(extra["method"], extra["env_id"], extra["preset"], extra["seed"],
                     **{k.replace(".", "__"): v for k, v in extra.get("overrides", {}).items()})
+        if "run" in extra:
+            agent.run = run_config_from_json(extra["run"])
+        else:
+            old = as_written_before_new_fields(agent.run.to_json())
+            agent.run = run_config_from_json({**old, extra["phase"]: dataclasses.asdict(config)})
         agent.state, agent.phase = state, extra["phase"]
         return agent

@@ -8,13 +8,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from enoto import methods
 from enoto.agents import sacn
 
 
 def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, compute_dtype: str) -> sacn.SACNConfig:
     """sac-n: the ENOTO online learner (WeightedMinPair, per-sample SUNRISE); cql-n: CQL-N (β = 5, n = 10)."""
     if algo == "cql-n":
-        extra = dict(target_rule="min", conservative_weight=5.0)
+        extra = dict(methods.CQL)  # CQL as the methods run it
     else:
         extra = dict(target_rule="weighted_min_pair" if num_critics >= 2 else "min", sunrise_weighting="sample")
     return sacn.SACNConfig(num_critics=num_critics, batch_size=batch_size, hidden_dims=tuple(hidden_dims),

@@ -198,8 +198,9 @@ def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_
     if (out / "config.json").exists():
         shutil.rmtree(out)
     config = build_run_config("enoto-cql", "Hopper-v5", "hopper-medium-v5-demo", seed=0, preset="cpu",
-                              offline_steps=offline_steps or DEMO_OFFLINE_STEPS,
-                              online_steps=online_steps or DEMO_ONLINE_STEPS, overrides=DEMO_OVERRIDES)
+                              offline_steps=DEMO_OFFLINE_STEPS if offline_steps is None else offline_steps,
+                              online_steps=DEMO_ONLINE_STEPS if online_steps is None else online_steps,
+                              overrides=DEMO_OVERRIDES)
     summary = run_experiment(config, out, progress=progress)
     online = [r["normalized_score"] for r in read_metrics(out / "metrics.jsonl")
               if r.get("kind") == "eval" and r["phase"] == "online"]
@@ -368,6 +369,8 @@ def sweep(
     """
     from enoto import sweep as sweeps
 
+    if file is not None and (methods or datasets or env):
+        raise EnotoError("enoto sweep: give a sweep FILE or the short form (--methods, --datasets, --env), not both")
     if file is not None:
         spec = sweeps.load_spec(file)
     elif methods and datasets:

@@ -52,6 +52,7 @@ def switch_to_online(state: sacn.AgentState, online: sacn.SACNConfig, optimizers
         return kept.replace(step=old.step, opt_state=old.opt_state) if optimizers == "restore" else kept
 
     return fresh.replace(
+        step=state.step if optimizers == "restore" else fresh.step,
         actor=carry(fresh.actor, state.actor),
         critic=carry(fresh.critic, state.critic),
         target_critic_params=state.target_critic_params,

@@ -218,6 +218,20 @@ LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1}
 such a file was made with (``random_steps`` was always written, so its warm-up is kept too)."""
 
 
+def as_written_before_new_fields(d: dict[str, Any]) -> dict[str, Any]:
+    """A RunConfig dict as enoto wrote it before the fields of ``LEGACY_RUN_DEFAULTS`` and
+    ``sacn.LEGACY_DEFAULTS`` existed, warm-up included (``random_steps = learning_starts`` for
+    every method): for files that hold no run of their own, and for tests of the legacy path."""
+    from enoto.agents.sacn import LEGACY_DEFAULTS
+
+    d = {k: v for k, v in d.items() if k not in LEGACY_RUN_DEFAULTS}
+    d["random_steps"] = d["learning_starts"]
+    for side in ("offline", "online"):
+        if d.get(side) is not None:
+            d[side] = {k: v for k, v in d[side].items() if k not in LEGACY_DEFAULTS}
+    return d
+
+
 def run_config_from_json(d: dict[str, Any]) -> RunConfig:
     d = {**LEGACY_RUN_DEFAULTS, **d}
     from enoto.checkpoints import config_from_dict

@@ -224,7 +224,9 @@ def plot_sweep(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str
                 per_seed = _seed_scores(curves, _learning_starts(group[0]), pretrained=bool(group[0]["pretrained"]))
                 per_label_scores.setdefault(label, []).append(per_seed)
                 rows.append(_score_row(label, stem, per_seed))
-            q_steps, q_mean, q_std = _mean_std([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in group) if c])
+            # a run shared by the datasets of its environment logged Q on its own dataset's samples only
+            own = [r for r in group if r.get("run_dataset", r["dataset"]) == r["dataset"]]
+            q_steps, q_mean, q_std = _mean_std([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in own) if c])
             if len(q_steps):
                 band(ax_q, q_steps, q_mean, q_std, label)
             distances = np.concatenate([_action_distances(r) for r in group] or [np.zeros(0)])

@@ -136,7 +136,7 @@ def _slug(label: str) -> str:
 
 
 OFFLINE_FIELDS = ("offline", "dataset", "env_id", "seed", "offline_steps", "offline_eval_interval", "eval_episodes",
-                  "log_interval", "preset")
+                  "eval_seed_stride", "log_interval", "preset")
 """The RunConfig fields a pre-training depends on: runs equal in these share one."""
 
 
@@ -161,6 +161,9 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
     finetunes: dict[tuple, Task] = {}
     rows, seen = [], set()
     labels: dict[str, str] = {}
+    first_dataset: dict[str, str] = {}
+    for dataset, env_id in spec.datasets:
+        first_dataset.setdefault(env_id, dataset)
     for variant in spec.variants:
         if labels.setdefault(variant.label, variant.method) != variant.method:
             raise EnotoError(f"label '{variant.label}' is used by two variants; labels must be unique")
@@ -172,7 +175,9 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                                        overrides=dict(variant.overrides))
                 run_dir = out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
                 if not uses_dataset(run):  # one run per environment, listed under every dataset
-                    run = dataclasses.replace(run, dataset=None)
+                    # the environment's first dataset still gives the run its score reference and
+                    # its diagnostics (Q and action distance on dataset samples)
+                    run = dataclasses.replace(run, dataset=first_dataset[env_id])
                     run_dir = out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}"
                 checkpoint = None
                 pre_dir = None
@@ -187,13 +192,14 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                         group.outs.append(str(pre_dir))
                         group.checkpoints.append(None)
                     checkpoint = str(pre_dir / "checkpoints" / "offline_final.ckpt")
-                group = finetunes.setdefault((run.dataset or env_id, variant.label), Task("finetune", [], [], []))
+                group = finetunes.setdefault((str(run_dir.parent), variant.label), Task("finetune", [], [], []))
                 if str(run_dir) not in group.outs:
                     group.runs.append(run.to_json())
                     group.outs.append(str(run_dir))
                     group.checkpoints.append(checkpoint)
                 rows.append({"label": variant.label, "method": variant.method, "dataset": dataset, "env_id": env_id,
-                             "seed": seed, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None})
+                             "seed": seed, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None,
+                             "run_dataset": run.dataset})
     return list(pretrains.values()), list(finetunes.values()), rows
 
 

@@ -184,6 +184,7 @@ def slice_episodes(source: str | os.PathLike, out: str | os.PathLike, transition
             raise EnotoError(f"'{source}': no key '{missing[0]}'; slicing needs a D4RL v1/v2 layout with timeouts")
         ends = np.flatnonzero(np.asarray(f["terminals"]).reshape(-1).astype(bool)
                               | np.asarray(f["timeouts"]).reshape(-1).astype(bool)) + 1
+        ends = np.union1d(ends, [f["rewards"].shape[0]])  # the file's last episode ends with it
         n = int(ends[ends <= transitions].max()) if np.any(ends <= transitions) else 0
         if n == 0:
             raise EnotoError(f"'{source}': its first episode is longer than {transitions} steps; ask for more")
