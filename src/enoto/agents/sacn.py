@@ -102,9 +102,9 @@ class SACNConfig:
     sunrise_temperature: float = 10.0
     """T_w of the SUNRISE weight (reference code 10; SUNRISE's own code 20)."""
     exploration: Literal["none", "ucb", "bootstrapped-dqn", "oac"] = "none"
-    """Action selection while collecting data (docs/algorithms.md, "Exploration"): sample from π; SUNRISE's UCB over K
-    candidates; Bootstrapped DQN (one member per episode picks among K candidates); or OAC's
-    optimistic shift of π's mean."""
+    """Action selection while collecting data (docs/algorithms.md, "Exploration"): sample from
+    π; SUNRISE's UCB over K candidates; Bootstrapped DQN (one member per episode picks among K
+    candidates); or OAC's optimistic shift of π's mean."""
     ucb_lambda: float = 10.0
     """λ of the UCB score mean + λ·std (reference code 10; SUNRISE's default 0)."""
     ucb_std_ddof: int = 1
