@@ -185,7 +185,7 @@ def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_
 
     Args:
         out: Output folder (replaced if it holds an earlier demo).
-        offline_steps: Offline gradient steps (default 2,500).
+        offline_steps: Offline gradient steps (default 1,500).
         online_steps: Online environment steps (default 8,000).
         progress: Show progress bars.
     """
@@ -211,7 +211,7 @@ def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_
     _report(summary)
 
 
-DEMO_OFFLINE_STEPS = 2500
+DEMO_OFFLINE_STEPS = 1500
 DEMO_ONLINE_STEPS = 8000
 DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 1000, "log_interval": 250}
 
