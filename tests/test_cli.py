@@ -201,3 +201,10 @@ def test_several_seeds_in_one_process_match_separate_runs(smoke_run, tmp_path, h
     assert [e[:2] for e in together] == [e[:2] for e in alone]
     np.testing.assert_allclose([e[2] for e in together], [e[2] for e in alone], rtol=1e-4)
     assert evals(out / "seed1") != together  # the seeds differ
+
+
+def test_demo_prints_its_offline_lowest_and_final_scores(tmp_path):
+    proc = enoto("demo", "--out", tmp_path / "demo", "--offline-steps", 20, "--online-steps", 200, "--no-progress")
+    assert "end of pre-training" in proc.stdout and "lowest online" in proc.stdout and "final online" in proc.stdout
+    config = json.loads((tmp_path / "demo" / "config.json").read_text())["run"]
+    assert config["dataset"] == "hopper-medium-v5-demo" and config["random_steps"] == 0
