@@ -18,7 +18,7 @@ import numpy as np
 
 from enoto import checkpoints, data
 from enoto.agents import learner as learners
-from enoto.envs import env_spec, make_env
+from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.evaluation import evaluate
 from enoto.experiment import prepare_run, switch_to_online
 from enoto.logger import MetricsLogger
@@ -46,11 +46,15 @@ class Agent:
         self.phase = "offline" if self.run.pretrained else "online"
         self.dataset: data.Dataset | None = None
 
+    def _make_env(self, seed: int | None = None):
+        """The environment; after :meth:`fit`, the task of the dataset's evaluation (a maze's fixed goal)."""
+        return make_env(self.env_id, seed=seed, kwargs=task_kwargs(self.dataset.metadata) if self.dataset is not None else None)
+
     def _context(self, out: str | Path | None, progress: bool, dataset: data.Dataset | None, **run_changes):
         run = dataclasses.replace(self.run, **run_changes)
         out = Path(out) if out else None
         logger = MetricsLogger(out, append=True) if out else None
-        return PhaseContext(run, logger, RunFolder(out) if out else None, make_env(self.env_id), dataset, progress,
+        return PhaseContext(run, logger, RunFolder(out) if out else None, self._make_env(), dataset, progress,
                             dataset_metadata=dataset.metadata if dataset is not None else None)
 
     def fit(self, dataset: data.Dataset | str, steps: int | None = None, out: str | Path | None = None,
@@ -70,7 +74,7 @@ class Agent:
         if self.phase == "offline":
             self.state = switch_to_online(self.state, self.run.online, self.run.switch_optimizers)
             self.phase = "online"
-        env = make_env(self.env_id, seed=self.seed)
+        env = self._make_env(seed=self.seed)
         ctx = self._context(out, progress, self.dataset, online_steps=steps or self.run.online_steps)
         try:
             self.state = finetune(self.state, prepare_run(self.run, self.dataset).online, env, ctx)
@@ -87,7 +91,7 @@ class Agent:
 
     def evaluate(self, episodes: int = 10) -> dict:
         """Mean return and normalised score of the deterministic policy."""
-        env = make_env(self.env_id)
+        env = self._make_env()
         try:
             meta = self.dataset.metadata if self.dataset is not None else None
             return evaluate(self.state, env, episodes, seed=self.run.eval_seed, env_id=self.env_id, metadata=meta)

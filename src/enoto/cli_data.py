@@ -46,10 +46,12 @@ def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro
 
 
 def data_make(name: tyro.conf.Positional[str], preset: str = "cpu", out: Path | None = None, seed: int = 0, progress: bool = True) -> None:
-    """Generate a D4RL-style dataset on a Gymnasium v5 task (SAC behaviour run, D4RL recipe).
+    """Generate a D4RL-style dataset: on a Gymnasium v5 task (SAC behaviour run, D4RL's recipe),
+    or on a PointMaze (waypoint planner and PD controller, D4RL's maze2d recipe).
 
     Args:
-        name: {hopper,halfcheetah,walker2d,ant}-{random,medium,medium-replay,expert,medium-expert}-v5.
+        name: {hopper,halfcheetah,walker2d,ant}-{random,medium,medium-replay,expert,medium-expert}-v5,
+            or pointmaze-{umaze,medium,large}-v3.
         preset: smoke (seconds), demo, cpu or paper (D4RL's sizes).
         out: Output file (default: $ENOTO_DATA_DIR/NAME.hdf5).
         seed: Seed of the behaviour run and the samples.

@@ -5,7 +5,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import io
+import json
 import re
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -57,10 +59,12 @@ TASKS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5", "walker2d": "Wa
 """Dataset task names (as in D4RL's file names) -> the Gymnasium environment they were made on."""
 
 
-def make_env(env_id: str, seed: int | None = None) -> gym.Env:
-    """Create a Gymnasium environment; an unknown id is an :class:`EnotoError`. A maze
-    (PointMaze_*, AntMaze_*) ends its episodes at the goal and has its observation flattened
+def make_env(env_id: str, seed: int | None = None, kwargs: dict[str, Any] | None = None) -> gym.Env:
+    """Create a Gymnasium environment; an unknown id is an :class:`EnotoError`. ``kwargs`` go to
+    ``gym.make`` (a dataset's evaluation task, :func:`task_kwargs`). A maze (PointMaze_*,
+    AntMaze_*) ends its episodes at the goal and has its observation flattened
     (:class:`GoalObservation`)."""
+    kwargs = dict(kwargs or {})
     maze = task_family(env_id) in MAZES
     if maze:
         try:
@@ -70,9 +74,11 @@ def make_env(env_id: str, seed: int | None = None) -> gym.Env:
             raise EnotoError(f"environment '{env_id}' needs gymnasium-robotics: pip install 'enoto[maze]'") from None
         gym.register_envs(gymnasium_robotics)
     try:
-        env = GoalObservation(gym.make(env_id, continuing_task=False)) if maze else gym.make(env_id)
+        env = GoalObservation(gym.make(env_id, **{**kwargs, "continuing_task": False})) if maze else gym.make(env_id, **kwargs)
     except gym.error.Error as e:
         raise EnotoError(f"unknown environment '{env_id}' ({e.__class__.__name__}); expected a Gymnasium id such as Hopper-v5") from None
+    except (TypeError, ValueError) as e:
+        raise EnotoError(f"environment '{env_id}' rejects the dataset's evaluation settings {sorted(kwargs)}: {e}") from None
     if not isinstance(env.action_space, gym.spaces.Box) or not isinstance(env.observation_space, gym.spaces.Box):
         env.close()
         raise EnotoError(f"environment '{env_id}' needs Box observations and actions for enoto's learners")
@@ -80,6 +86,26 @@ def make_env(env_id: str, seed: int | None = None) -> gym.Env:
         env.reset(seed=seed)
         env.action_space.seed(seed)
     return env
+
+
+TASK_KWARGS_DROPPED = ("continuing_task", "reset_target", "render_mode")
+"""Keys of a dataset's evaluation settings that enoto sets itself (a maze episode ends at the goal)."""
+
+
+def task_kwargs(metadata: dict[str, Any] | None) -> dict[str, Any]:
+    """The task a dataset's evaluation uses: its metadata's ``eval_env_kwargs`` (Minari's
+    ``eval_env_spec`` kwargs; enoto's generated mazes), such as a maze map with a fixed goal
+    cell ``"g"``; {} when it names none. Online training uses the same task, so the rewards it
+    collects are those the dataset's were labelled with."""
+    raw = (metadata or {}).get("eval_env_kwargs") or {}
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except json.JSONDecodeError:
+            raise EnotoError(f"dataset metadata 'eval_env_kwargs' is not JSON: {raw[:60]!r}") from None
+    if not isinstance(raw, dict):
+        raise EnotoError(f"dataset metadata 'eval_env_kwargs': expected a dict of gym.make keywords, got {type(raw).__name__}")
+    return {k: v for k, v in raw.items() if k not in TASK_KWARGS_DROPPED}
 
 
 def env_spec(env: gym.Env) -> EnvSpec:

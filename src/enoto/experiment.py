@@ -13,7 +13,7 @@ import jax
 import enoto
 from enoto import checkpoints, data
 from enoto.agents import learner as learners
-from enoto.envs import env_spec, make_env
+from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.errors import EnotoError
 from enoto.logger import MetricsLogger
 from enoto.methods import SHAPE_FIELDS, RunConfig
@@ -61,8 +61,9 @@ def run_experiments(
     folders = [RunFolder(d) for d in out_dirs]
     phases = [p for p in PHASES if p in phases and (p != "offline" or run.pretrained)]
     dataset = data.load(run.dataset) if run.dataset else None
-    envs = [make_env(r.env_id, seed=r.seed) for r in runs]
-    eval_envs = [make_env(r.env_id) for r in runs]
+    task = task_kwargs(dataset.metadata) if dataset is not None else {}  # e.g. a maze's fixed goal
+    envs = [make_env(r.env_id, seed=r.seed, kwargs=task) for r in runs]
+    eval_envs = [make_env(r.env_id, kwargs=task) for r in runs]
     spec = env_spec(envs[0])
     if dataset is not None:
         data.check_compatible(dataset, spec)

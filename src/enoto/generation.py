@@ -71,7 +71,8 @@ def parse_name(name: str) -> tuple[str, str, str]:
     """'hopper-medium-replay-v5' -> ('hopper', 'medium-replay', 'Hopper-v5')."""
     m = re.fullmatch(r"([a-z0-9]+)-(random|medium|medium-replay|expert|medium-expert)-v5", name)
     if not m or m.group(1) not in TASKS:
-        raise EnotoError(f"unknown dataset name '{name}'; expected {{{','.join(TASKS)}}}-{{{','.join(KINDS)}}}-v5")
+        raise EnotoError(f"unknown dataset name '{name}'; expected {{{','.join(TASKS)}}}-{{{','.join(KINDS)}}}-v5 "
+                         "or pointmaze-{umaze,medium,large}-v3")
     return m.group(1), m.group(2), TASKS[m.group(1)]
 
 
@@ -229,18 +230,23 @@ class BehaviourRun:
 
 
 def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True) -> Path:
-    """Generate dataset ``name`` (e.g. 'hopper-medium-v5') and write it; returns the path.
+    """Generate dataset ``name`` (e.g. 'hopper-medium-v5'; 'pointmaze-umaze-v3' by
+    :mod:`enoto.maze_generation`) and write it; returns the path.
 
     The behaviour run of (task, seed, preset) is trained once and reused by every kind."""
     from enoto.data import cache_dir
 
+    if name.startswith("pointmaze-"):
+        from enoto import maze_generation
+
+        return maze_generation.make(name, preset=preset, out=out, seed=seed, progress=progress)
     task, kind, env_id = parse_name(name)
     if preset not in GENERATION_PRESETS:
         raise EnotoError(f"unknown preset '{preset}'; expected one of {', '.join(GENERATION_PRESETS)}")
     cfg = GENERATION_PRESETS[preset]
     out = Path(out) if out else cache_dir() / f"{name}.hdf5"
     meta: dict[str, Any] = {"task": env_id, "env_id": env_id, "kind": kind, "seed": seed, "preset": preset,
-                            "generation_config": dataclasses.asdict(cfg), "versions": _versions(),
+                            "generation_config": dataclasses.asdict(cfg), "versions": versions(),
                             "recipe": "D4RL: SAC behaviour run; medium = snapshot nearest 1/3 of the expert's return"}
     if kind == "random":
         arrays = rollout(env_id, None, cfg.transitions, seed, progress, "random policy")
@@ -294,7 +300,8 @@ def _episode_returns(arrays: dict[str, np.ndarray]) -> np.ndarray:
     return from_arrays(arrays).episode_returns
 
 
-def _versions() -> dict[str, str]:
+def versions() -> dict[str, str]:
+    """Versions of the packages a dataset's content depends on (its ``metadata/versions``)."""
     out = {}
     for pkg in ("enoto", "gymnasium", "mujoco", "jax", "flax", "numpy"):
         try:

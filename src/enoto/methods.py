@@ -13,6 +13,7 @@ import typing
 from typing import Any, Literal
 
 from enoto.agents import learner as learners
+from enoto.envs import task_family
 from enoto.errors import EnotoError
 
 
@@ -148,6 +149,20 @@ LAPO_N_ONLINE = dict(num_critics=10, target_rule="weighted_min_pair", sunrise_we
 """ENOTO-LAPO online: LAPO-N's losses with WeightedMinPair inside V's λ-mix, SUNRISE's weights,
 UCB over candidates decoded from the latent policy."""
 
+SPARSE_GOAL_IQL = dict(reward_normalization="none", reward_shift=-1.0, expectile=0.9, advantage_temperature=10.0)
+"""IQL's and PEX's official AntMaze settings: rewards r − 1, τ = 0.9, β = 10."""
+
+TASK_SETTINGS: dict[str, dict[str, dict[str, Any]]] = {
+    "antmaze": {"iql": SPARSE_GOAL_IQL, "pex": SPARSE_GOAL_IQL,
+                "lapo": dict(reward_normalization="antmaze", value_lambda=0.7)},
+    "pointmaze": {"iql": SPARSE_GOAL_IQL, "pex": SPARSE_GOAL_IQL, "lapo": dict(kl_weight=0.3)},
+}
+"""Per task family (``enoto.envs.task_family``) and learner, the settings each method's official
+code uses there, applied over the method's and under ``--set``. AntMaze: IQL's and PEX's
+configs, LAPO's AntMaze script (rewards × 100 with V in [0, 100], λ = 0.7). PointMaze: LAPO's
+maze2d script (KL weight 0.3, λ = 1, rewards / max r); IQL and PEX never ran maze2d, so they get
+their AntMaze settings, the other sparse goal task (an enoto choice, docs/algorithms.md)."""
+
 METHODS: dict[str, dict[str, Any]] = {
     "enoto-cql": {"offline": CQL_N, "online": ENOTO_ONLINE},
     "cqln-sacn": {"offline": CQL_N, "online": dict(num_critics=10, target_rule="min")},
@@ -224,8 +239,9 @@ def build_run_config(
     spec, sizes = METHODS[method], PRESETS[preset]
     learner = learners.get(spec.get("learner", "sacn"))
     preset_fields = {**sizes["agent"], **sizes.get(learner.name, {})}
-    offline_fields = {**preset_fields, **spec["offline"]} if spec["offline"] is not None else None
-    online_fields = {**preset_fields, **spec["online"]}
+    task = TASK_SETTINGS.get(task_family(env_id), {}).get(learner.name, {})
+    offline_fields = {**preset_fields, **spec["offline"], **task} if spec["offline"] is not None else None
+    online_fields = {**preset_fields, **spec["online"], **task}
     loop = dict(sizes["loop"])
     loop.update(spec.get("loop", {}))
     if spec["offline"] is None:

@@ -7,7 +7,10 @@ neither (a cut recording), map to ``timeouts`` and bootstrap. Dict observations 
 goal-conditioned ones (AntMaze: ``observation``, ``achieved_goal``, ``desired_goal``) the way
 D4RL's AntMaze observation is, the ant's (x, y) followed by the rest, without the goal; other
 dicts by concatenating their entries in key order. ``ref_min_score``/``ref_max_score`` from the
-dataset's metadata become the normalisation reference.
+dataset's metadata become the normalisation reference. The dataset's ``eval_env_spec`` (when it
+names the dataset's own environment) becomes ``eval_env_kwargs``, the task enoto evaluates and
+fine-tunes on (:func:`enoto.envs.task_kwargs`): for D4RL's mazes, the maze map with its fixed
+goal cell.
 """
 
 from __future__ import annotations
@@ -77,12 +80,22 @@ def _metadata(ds) -> dict[str, Any]:
     for key in ("ref_min_score", "ref_max_score"):
         if raw.get(key) is not None:
             meta[key] = float(raw[key])
-    spec = raw.get("env_spec")
-    if isinstance(spec, str):
-        try:
-            spec = json.loads(spec)
-        except json.JSONDecodeError:
-            spec = None
-    if isinstance(spec, dict) and spec.get("id"):
+    spec, eval_spec = _spec(raw.get("env_spec")), _spec(raw.get("eval_env_spec"))
+    if spec.get("id"):
         meta["env_id"] = spec["id"]
+    if eval_spec.get("id") and eval_spec["id"] == meta.get("env_id"):  # another id would be another task: not ours
+        kwargs = dict(eval_spec.get("kwargs") or {})
+        if eval_spec.get("max_episode_steps"):
+            kwargs["max_episode_steps"] = int(eval_spec["max_episode_steps"])
+        meta["eval_env_kwargs"] = kwargs
     return meta
+
+
+def _spec(value: Any) -> dict[str, Any]:
+    """A gymnasium EnvSpec as Minari stores it (a JSON string) -> dict; {} when absent or unreadable."""
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError:
+            return {}
+    return value if isinstance(value, dict) else {}

@@ -1,0 +1,211 @@
+"""PointMaze datasets made by D4RL's maze2d recipe on gymnasium-robotics' PointMaze
+(docs/algorithms.md, "Datasets": "PointMaze").
+
+D4RL made ``maze2d-{umaze,medium,large}`` without any learning: a planner over the maze's cells
+gives waypoints, a PD controller drives the point mass towards them with Gaussian noise on its
+actions, a new random goal is drawn each time the current one is reached, and the one long
+stream is cut into episodes by a time limit; the rewards are then relabelled against the maze's
+single evaluation goal. The same here:
+
+- **planner**: breadth-first step counts over the free cells to the goal's cell (on a grid of
+  unit moves, the shortest paths D4RL's Q-iteration finds); the waypoint is the centre of the
+  neighbouring cell one step nearer the goal, the goal itself once in the goal's cell;
+- **controller**: a = clip(p (w − x) + d ẋ, −1, 1) with D4RL's gains p = 10, d = −1, then
+  a + N(0, 0.5²) clipped to [−1, 1] (D4RL's and Minari's ``noisy`` data);
+- **goals while collecting**: the environment's own (``continuing_task=True``,
+  ``reset_target=True``: a new random goal cell when the current goal is reached);
+- **relabelling**: r = 1 where the next position lies within 0.45 (the environment's success
+  threshold) of the evaluation goal's cell centre, else 0; such a step is also **terminal**,
+  because enoto's maze episodes end at the goal (``enoto.envs.make_env``); D4RL's maze2d
+  episodes did not end there, its evaluation summed the steps spent at the goal;
+- **episodes**: a timeout every ``max_episode_steps`` steps (the environment's limit: 300, 600,
+  800) and a new episode after each terminal; the point is never reset, as in D4RL;
+- **steps at the goal are left out**: a step that starts within 0.45 of the evaluation goal
+  (the point lingers there until the controller's own goal moves it on) is not recorded, since
+  the task's episodes end on arriving and never hold such a state; the file still holds the
+  transitions asked for, and ``metadata/steps_skipped_at_goal`` counts the steps left out.
+
+The evaluation goal cells are those of the evaluation maps of Minari's ``D4RL/pointmaze``
+datasets; the file's ``metadata/eval_env_kwargs`` carries that map, so evaluation and online
+training use the task the rewards were labelled for (``enoto.envs.task_kwargs``). The
+environment adds up to ±0.25 of noise to the goal's position at each evaluation reset; the
+relabelling uses the cell's centre.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import io
+import re
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+from enoto.data.d4rl import from_arrays, write_hdf5
+from enoto.errors import EnotoError
+
+MAZES = {"umaze": "PointMaze_UMaze-v3", "medium": "PointMaze_Medium-v3", "large": "PointMaze_Large-v3"}
+"""Dataset maze name -> the gymnasium-robotics environment."""
+
+D4RL_TRANSITIONS = {"umaze": 1_000_000, "medium": 2_000_000, "large": 4_000_000}
+"""The sizes of D4RL's maze2d-*-v1 files (the ``paper`` preset)."""
+
+PRESET_FRACTION = {"smoke": None, "demo": 0.02, "cpu": 0.2, "paper": 1.0}
+"""Share of D4RL's size per preset; ``smoke`` is 2,000 transitions on every maze."""
+
+EVAL_GOAL_CELLS = {"umaze": (1, 1), "medium": (6, 6), "large": (7, 9)}
+"""(row, column) of the fixed goal in the evaluation maps of Minari's D4RL/pointmaze datasets."""
+
+P_GAIN, D_GAIN, ACTION_NOISE, SUCCESS_DISTANCE = 10.0, -1.0, 0.5, 0.45
+
+
+def parse_name(name: str) -> tuple[str, str]:
+    """'pointmaze-umaze-v3' -> ('umaze', 'PointMaze_UMaze-v3')."""
+    m = re.fullmatch(r"pointmaze-(umaze|medium|large)-v3", name)
+    if not m:
+        raise EnotoError(f"unknown dataset name '{name}'; expected pointmaze-{{{','.join(MAZES)}}}-v3")
+    return m.group(1), MAZES[m.group(1)]
+
+
+def transitions_for(maze: str, preset: str) -> int:
+    if preset not in PRESET_FRACTION:
+        raise EnotoError(f"unknown preset '{preset}'; expected one of {', '.join(PRESET_FRACTION)}")
+    fraction = PRESET_FRACTION[preset]
+    return 2000 if fraction is None else int(D4RL_TRANSITIONS[maze] * fraction)
+
+
+def eval_maze_map(maze_map: list[list[int]], goal_cell: tuple[int, int]) -> list[list[Any]]:
+    """The maze with its one goal cell marked "g" (gymnasium-robotics' notation)."""
+    out = [list(row) for row in maze_map]
+    row, col = goal_cell
+    if out[row][col] != 0:
+        raise EnotoError(f"evaluation goal cell {goal_cell} is a wall")
+    out[row][col] = "g"
+    return out
+
+
+def steps_to_goal(maze_map: list[list[Any]], goal: tuple[int, int]) -> np.ndarray:
+    """Breadth-first step counts from every free cell to ``goal`` (−1 for walls and cut-off cells)."""
+    free = np.array([[cell != 1 for cell in row] for row in maze_map])
+    dist = np.full(free.shape, -1, np.int64)
+    dist[goal] = 0
+    queue = collections.deque([goal])
+    while queue:
+        r, c = queue.popleft()
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < free.shape[0] and 0 <= nc < free.shape[1] and free[nr, nc] and dist[nr, nc] < 0:
+                dist[nr, nc] = dist[r, c] + 1
+                queue.append((nr, nc))
+    return dist
+
+
+class WaypointController:
+    """D4RL's maze2d expert: PD control towards the next cell on a shortest path to the goal."""
+
+    def __init__(self, maze, p_gain: float = P_GAIN, d_gain: float = D_GAIN):
+        self.maze, self.p_gain, self.d_gain = maze, p_gain, d_gain
+        self._plans: dict[tuple[int, int], np.ndarray] = {}
+
+    def waypoint(self, position: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        goal_cell = tuple(int(x) for x in self.maze.cell_xy_to_rowcol(goal))
+        cell = tuple(int(x) for x in self.maze.cell_xy_to_rowcol(position))
+        if cell == goal_cell:
+            return goal
+        if goal_cell not in self._plans:
+            self._plans[goal_cell] = steps_to_goal(self.maze.maze_map, goal_cell)
+        dist = self._plans[goal_cell]
+        here = dist[cell] if dist[cell] >= 0 else np.iinfo(np.int64).max
+        best = None
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):  # fixed order: ties break the same way every time
+            nr, nc = cell[0] + dr, cell[1] + dc
+            if 0 <= nr < dist.shape[0] and 0 <= nc < dist.shape[1] and 0 <= dist[nr, nc] < here:
+                best, here = (nr, nc), dist[nr, nc]
+        return goal if best is None else np.asarray(self.maze.cell_rowcol_to_xy(np.array(best)), np.float64)
+
+    def action(self, position: np.ndarray, velocity: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        a = self.p_gain * (self.waypoint(position, goal) - position) + self.d_gain * velocity
+        return np.clip(a, -1.0, 1.0)
+
+
+def collect(env_id: str, transitions: int, goal_xy: np.ndarray, max_episode_steps: int, seed: int,
+            progress: bool = True) -> dict[str, np.ndarray]:
+    """One noisy controller stream of ``transitions`` steps, relabelled against ``goal_xy``, in
+    the D4RL layout with ``next_observations`` (observations as ``enoto.envs.GoalObservation``)."""
+    env = gym.make(env_id, continuing_task=True, reset_target=True, max_episode_steps=transitions + 1)
+    controller = WaypointController(env.unwrapped.maze)
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    rows = {k: np.zeros((transitions, d), np.float32) for k, d in (("observations", 6), ("next_observations", 6), ("actions", 2))}
+    flags = {k: np.zeros(transitions, bool) for k in ("terminals", "timeouts")}
+    rewards = np.zeros(transitions, np.float32)
+    since_start, t, skipped = 0, 0, 0
+    bar = tqdm(total=transitions, desc=f"{env_id} controller", disable=not progress, mininterval=1.0)
+    while t < transitions:
+        pos, vel = obs["observation"][:2], obs["observation"][2:]
+        action = controller.action(pos, vel, obs["desired_goal"])
+        action = np.clip(action + ACTION_NOISE * rng.standard_normal(2), -1.0, 1.0)
+        next_obs, _, _, _, _ = env.step(action)
+        at_goal = float(np.linalg.norm(obs["achieved_goal"] - goal_xy)) <= SUCCESS_DISTANCE
+        if at_goal:  # a state the task never holds: its episodes end on arriving
+            skipped += 1
+            obs = next_obs
+            continue
+        rows["observations"][t] = np.concatenate([obs["achieved_goal"], obs["observation"]])
+        rows["next_observations"][t] = np.concatenate([next_obs["achieved_goal"], next_obs["observation"]])
+        rows["actions"][t] = action
+        success = float(np.linalg.norm(next_obs["achieved_goal"] - goal_xy)) <= SUCCESS_DISTANCE
+        rewards[t] = float(success)
+        since_start += 1
+        flags["terminals"][t] = success
+        flags["timeouts"][t] = not success and (since_start >= max_episode_steps or t == transitions - 1)
+        if success or flags["timeouts"][t]:
+            since_start = 0
+        obs = next_obs
+        t += 1
+        bar.update()
+    bar.close()
+    env.close()
+    return {**rows, "rewards": rewards, **flags, "skipped_at_goal": np.asarray(skipped)}
+
+
+def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True) -> Path:
+    """Generate ``pointmaze-{umaze,medium,large}-v3`` and write it; returns the path."""
+    from enoto.data import cache_dir
+    from enoto.envs import make_env
+    from enoto.generation import versions
+
+    maze, env_id = parse_name(name)
+    transitions = transitions_for(maze, preset)
+    out = Path(out) if out else cache_dir() / f"{name}.hdf5"
+    probe = make_env(env_id)  # registers gymnasium-robotics, or says to install it
+    maze_map = [list(row) for row in probe.unwrapped.maze.maze_map]
+    goal_cell = EVAL_GOAL_CELLS[maze]
+    goal_xy = np.asarray(probe.unwrapped.maze.cell_rowcol_to_xy(np.array(goal_cell)), np.float64)
+    max_steps = int(probe.spec.max_episode_steps)
+    probe.close()
+    with contextlib.redirect_stderr(io.StringIO()):
+        arrays = collect(env_id, transitions, goal_xy, max_steps, seed, progress)
+    skipped = int(arrays.pop("skipped_at_goal"))
+    dataset = from_arrays(arrays)
+    returns = dataset.episode_returns
+    meta: dict[str, Any] = {
+        "task": env_id, "env_id": env_id, "kind": "maze2d", "seed": seed, "preset": preset, "versions": versions(),
+        "recipe": ("D4RL maze2d: BFS waypoints + PD controller (p 10, d -1), action noise N(0, 0.5^2), "
+                   "random goals while collecting, rewards relabelled to the evaluation goal (terminal there)"),
+        "p_gain": P_GAIN, "d_gain": D_GAIN, "action_noise": ACTION_NOISE, "success_distance": SUCCESS_DISTANCE,
+        "eval_goal_cell": list(goal_cell), "eval_goal_xy": [float(x) for x in goal_xy],
+        "eval_env_kwargs": {"maze_map": eval_maze_map(maze_map, goal_cell), "reward_type": "sparse",
+                            "max_episode_steps": max_steps},
+        "normalized_return_reference": "success",
+        "mean_return": float(np.mean(returns)),
+        "mean_normalized_return": 100.0 * float(np.mean(returns)),
+        "goal_arrivals": int(arrays["terminals"].sum()),
+        "steps_skipped_at_goal": skipped,
+    }
+    write_hdf5(out, arrays, meta)
+    return out
