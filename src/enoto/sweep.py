@@ -121,12 +121,21 @@ def spec_from_flags(methods: str, datasets: str, seeds: int, preset: str, offlin
 
 
 def infer_env(dataset: str) -> str:
+    """The environment of a dataset: the task its D4RL-style name starts with, else the one its
+    file's metadata names (enoto's maze files, Minari datasets)."""
+    from enoto import data
     from enoto.envs import TASKS
 
     name = Path(str(dataset)).name.lower()
     for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):
         if name.startswith(task):
             return env_id
+    try:
+        guessed = data.guess_env(str(dataset), data.load(dataset))
+    except EnotoError:
+        guessed = None
+    if guessed:
+        return guessed
     raise EnotoError(f"cannot tell the environment of dataset '{dataset}'; give it as {{dataset: ..., env: ...}} "
                      "in a sweep file, or pass --env")
 
