@@ -68,3 +68,37 @@ def test_enoto_lapo_runs_on_a_maze_and_reports_success_rates(pointmaze_dataset, 
     assert json.loads((out / "config.json").read_text())["run"]["env_id"] == "PointMaze_UMaze-v3"
     for e in evals:
         assert 0.0 <= e["success_rate"] <= 1.0 and e["normalized_score"] == pytest.approx(100 * e["return"])
+
+
+def test_enoto_lapo_on_a_minari_antmaze_dataset_takes_its_env_task_and_settings(tmp_path, monkeypatch):
+    """The issue's command, ``enoto run --method enoto-lapo --dataset minari:<antmaze>``, on a
+    dataset the real AntMaze_UMaze-v4 wrote through minari's DataCollector: the environment comes
+    from the dataset's spec, the fixed goal from its eval_env_spec, LAPO's AntMaze settings apply."""
+    import gymnasium as gym
+
+    from enoto.maze_generation import eval_maze_map
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    make_env("AntMaze_UMaze-v4").close()  # registers gymnasium-robotics
+    env = minari.DataCollector(gym.make("AntMaze_UMaze-v4", max_episode_steps=30))
+    for ep in range(2):
+        env.reset(seed=ep)
+        env.action_space.seed(ep)
+        while not any(env.step(env.action_space.sample())[2:4]):
+            pass
+    goal_map = eval_maze_map(env.unwrapped.maze.maze_map, (1, 1))
+    evaluation = gym.make("AntMaze_UMaze-v4", maze_map=goal_map, continuing_task=True, reset_target=False,
+                          max_episode_steps=40)
+    with pytest.warns(UserWarning):  # minari's notes on the missing author and permalink
+        env.create_dataset("test/antmaze-tiny-v0", eval_env=evaluation, algorithm_name="random")
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", "enoto-lapo", "--dataset",
+                           "minari:test/antmaze-tiny-v0", "--out", str(out), "--preset", "smoke", "--no-progress"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    run = json.loads((out / "config.json").read_text())["run"]
+    assert run["env_id"] == "AntMaze_UMaze-v4"
+    assert (run["offline"]["value_lambda"], run["online"]["reward_normalization"]) == (0.7, "antmaze")
+    evals = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if '"eval"' in line]
+    assert {e["phase"] for e in evals} == {"offline", "online"}
+    assert all(0.0 <= e["success_rate"] <= 1.0 and e["episode_length"] <= 40 for e in evals)  # the eval spec's limit
