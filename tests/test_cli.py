@@ -106,6 +106,15 @@ def test_bench_prints_updates_per_sec():
     assert result["updates_per_sec"] > 0 and result["gflop_per_update"] > 0 and result["mbytes_per_update"] > 0
 
 
+@pytest.mark.parametrize("algo", ["iql", "lapo-n"])
+def test_bench_times_k_seeds_of_other_learners(algo):
+    proc = enoto("bench", "--algo", algo, "--num-critics", 2, "--steps", 4, "--fused", 2, "--seeds", 3,
+                 "--hidden-dims", 16, 16, "--batch-size", 16)
+    result = json.loads(proc.stdout)
+    assert result["seeds"] == 3 and result["steps"] == 4
+    assert result["seed_updates_per_sec"] == pytest.approx(3 * result["updates_per_sec"])
+
+
 def test_xla_cost_of_an_update_grows_with_the_batch():
     import jax
 
@@ -116,7 +125,7 @@ def test_xla_cost_of_an_update_grows_with_the_batch():
     for batch_size in (64, 128):
         config = bench_config("cql-n", 3, batch_size, (64, 64), "float32")
         state = sacn.create_agent(jax.random.PRNGKey(0), 17, 6, config)
-        flops.append(update_cost(state, synthetic_data(batch_size, 17, 6), config)["gflop_per_update"])
+        flops.append(update_cost(sacn.LEARNER, state, synthetic_data(batch_size, 17, 6), config)["gflop_per_update"])
     assert 1.8 < flops[1] / flops[0] < 2.2  # every matrix multiply is linear in the batch
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -13,14 +14,31 @@ from enoto.agents import learner as learners
 from enoto.agents import sacn
 
 
-def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, compute_dtype: str) -> sacn.SACNConfig:
-    """sac-n: the ENOTO online learner (WeightedMinPair, per-sample SUNRISE); cql-n: CQL-N (β = 5, n = 10)."""
+ALGOS = ("sac-n", "cql-n", "iql", "awac", "lapo-n", "calql")
+"""What ``enoto bench`` times: SAC-N (ENOTO's online learner), CQL-N (its offline learner), and
+the other learners at their methods' settings (``lapo-n`` is ENOTO-LAPO's offline learner)."""
+
+
+def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, compute_dtype: str) -> Any:
+    """sac-n: WeightedMinPair + per-sample SUNRISE; cql-n: CQL-N (β = 5, n = 10); iql, awac,
+    lapo-n, calql: their methods' settings (``enoto.methods``) on synthetic data, so without the
+    dataset-dependent reward scalings and z-scoring."""
+    common = dict(batch_size=batch_size, hidden_dims=tuple(hidden_dims), compute_dtype=compute_dtype)
     if algo == "cql-n":
-        extra = dict(methods.CQL)  # CQL as the methods run it
-    else:
-        extra = dict(target_rule="weighted_min_pair" if num_critics >= 2 else "min", sunrise_weighting="sample")
-    return sacn.SACNConfig(num_critics=num_critics, batch_size=batch_size, hidden_dims=tuple(hidden_dims),
-                           compute_dtype=compute_dtype, **extra)
+        return sacn.SACNConfig(num_critics=num_critics, **common, **methods.CQL)  # CQL as the methods run it
+    if algo == "sac-n":
+        rule = "weighted_min_pair" if num_critics >= 2 else "min"
+        return sacn.SACNConfig(num_critics=num_critics, target_rule=rule, sunrise_weighting="sample", **common)
+    if algo == "calql":
+        return sacn.SACNConfig(**{**methods.CAL_QL, "num_critics": num_critics, "cql_lower_bound": "none"}, **common)
+    if algo == "iql":
+        return learners.get("iql").config_type(num_critics=num_critics, **common)
+    if algo == "awac":
+        return learners.get("awac").config_type(num_critics=num_critics, **common)
+    if algo == "lapo-n":
+        return learners.get("lapo").config_type(num_critics=num_critics, normalize=False, reward_normalization="none",
+                                                **common)
+    raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
 
 
 def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int = 0) -> dict[str, np.ndarray]:
@@ -34,10 +52,11 @@ def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int =
     }
 
 
-def update_cost(state: sacn.AgentState, batch: dict, config: sacn.SACNConfig) -> dict:
+def update_cost(learner, state: Any, batch: dict, config: Any) -> dict:
     """XLA's own count of one compiled update: floating-point operations and bytes accessed.
     Hardware-independent, so ``flops × updates_per_sec`` tells how close a machine runs to its peak."""
-    analysis = sacn.update_jit.lower(state, batch, jax.random.PRNGKey(0), config).compile().cost_analysis()
+    update = jax.jit(learner.update, static_argnames="config")
+    analysis = update.lower(state, batch, jax.random.PRNGKey(0), config=config).compile().cost_analysis()
     analysis = analysis[0] if isinstance(analysis, (list, tuple)) else (analysis or {})
     return {"gflop_per_update": float(analysis.get("flops", float("nan"))) / 1e9,
             "mbytes_per_update": float(analysis.get("bytes accessed", float("nan"))) / 1e6}
@@ -45,40 +64,44 @@ def update_cost(state: sacn.AgentState, batch: dict, config: sacn.SACNConfig) ->
 
 def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256, hidden_dims=(256, 256, 256),
                   observation_dim: int = 17, action_dim: int = 6, compute_dtype: str = "float32",
-                  fused: int = 1) -> dict:
-    """Updates per second after compilation. ``fused = 1`` times one jitted call per update with a
-    host batch (the online loop's path); ``fused > 1`` times lax.scan chunks sampling on device
-    (the offline loop's path)."""
+                  fused: int = 1, seeds: int = 1) -> dict:
+    """Updates per second after compilation, for ``seeds`` seeds vmapped in one process (the
+    sweep's and ``--seeds``' path). ``fused = 1`` times one jitted call per update with host
+    batches (the online loop's path); ``fused > 1`` times lax.scan chunks sampling on device
+    (the offline loop's path). ``seed_updates_per_sec`` = seeds × updates_per_sec."""
     config = bench_config(algo, num_critics, batch_size, hidden_dims, compute_dtype)
-    state = sacn.create_agent(jax.random.PRNGKey(0), observation_dim, action_dim, config)
+    learner = learners.learner_for(config)
+    states = learners.stack([learner.create(jax.random.PRNGKey(k), observation_dim, action_dim, config)
+                             for k in range(seeds)])
     data = synthetic_data(100_000, observation_dim, action_dim)
-    key = jax.random.PRNGKey(1)
+    keys = jax.random.split(jax.random.PRNGKey(1), seeds)
     if fused > 1:
         dev = {k: jnp.asarray(v) for k, v in data.items()}
         calls = max(1, steps // fused)
-        state, _ = learners.update_many(sacn.LEARNER, state, dev, key, config, fused)
-        jax.block_until_ready(state)
-        start = time.perf_counter()
-        for i in range(calls):
-            state, _ = learners.update_many(sacn.LEARNER, state, dev, jax.random.fold_in(key, i), config, fused)
-        jax.block_until_ready(state)
+
+        def call(states, i):
+            step_keys = jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
+            return learners.update_many_seeds(learner, states, dev, step_keys, config, fused)[0]
         done = calls * fused
     else:
         rng = np.random.default_rng(0)
 
-        def batch():
-            idx = rng.integers(0, 100_000, batch_size)
-            return {k: v[idx] for k, v in data.items()}
-
-        state, _ = sacn.update_jit(state, batch(), key, config)
-        jax.block_until_ready(state)
-        start = time.perf_counter()
-        for i in range(steps):
-            state, _ = sacn.update_jit(state, batch(), jax.random.fold_in(key, i), config)
-        jax.block_until_ready(state)
-        done = steps
+        def call(states, i):
+            idx = rng.integers(0, 100_000, (seeds, batch_size))
+            batch = {k: v[idx] for k, v in data.items()}
+            step_keys = jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
+            return learners.update_seeds(learner, states, batch, step_keys, config)[0]
+        calls = done = steps
+    states = call(states, 10**6)  # compile (a key index the timed calls do not use)
+    jax.block_until_ready(states)
+    start = time.perf_counter()
+    for i in range(calls):
+        states = call(states, i)
+    jax.block_until_ready(states)
     elapsed = time.perf_counter() - start
-    cost = update_cost(state, {k: v[:batch_size] for k, v in data.items()}, config)
-    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done / elapsed, "algo": algo,
-            "num_critics": num_critics, "steps": done, "batch_size": batch_size, "hidden_dims": list(hidden_dims), "compute_dtype": compute_dtype, "fused": fused,
-            "seconds": elapsed, "updates_per_sec": done / elapsed, "backend": jax.default_backend()}
+    cost = update_cost(learner, learners.unstack(states, 0), {k: v[:batch_size] for k, v in data.items()}, config)
+    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done * seeds / elapsed, "algo": algo,
+            "num_critics": num_critics, "steps": done, "seeds": seeds, "batch_size": batch_size,
+            "hidden_dims": list(hidden_dims), "compute_dtype": compute_dtype, "fused": fused, "seconds": elapsed,
+            "updates_per_sec": done / elapsed, "seed_updates_per_sec": seeds * done / elapsed,
+            "backend": jax.default_backend()}

@@ -220,7 +220,7 @@ DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 1000, "l
 
 
 def bench(
-    algo: Literal["sac-n", "cql-n"] = "sac-n",
+    algo: Literal["sac-n", "cql-n", "iql", "awac", "lapo-n", "calql"] = "sac-n",
     num_critics: int = 10,
     steps: int = 100,
     batch_size: int = 256,
@@ -229,12 +229,14 @@ def bench(
     action_dim: int = 6,
     compute_dtype: Literal["float32", "bfloat16"] = "float32",
     fused: int = 1,
+    seeds: int = 1,
 ) -> None:
     """Time ``steps`` updates on synthetic data after compiling; prints one JSON line, with XLA's
     count of floating-point operations and bytes per update.
 
     Args:
-        algo: sac-n (WeightedMinPair + SUNRISE, the online learner) or cql-n (the offline learner).
+        algo: sac-n (WeightedMinPair + SUNRISE, the online learner), cql-n (the offline learner), or
+            iql, awac, lapo-n, calql at their methods' settings.
         num_critics: N.
         steps: Timed updates.
         batch_size: Batch size.
@@ -243,11 +245,12 @@ def bench(
         action_dim: Action dimension of the synthetic data.
         compute_dtype: float32 or bfloat16 matrix multiplies.
         fused: Updates fused per jitted call with lax.scan (1: one call per update, as online).
+        seeds: Seeds vmapped in one process; the JSON line's seed_updates_per_sec is seeds × updates/s.
     """
     from enoto.bench import bench_updates
 
     print(json.dumps(bench_updates(algo, num_critics, steps, batch_size, hidden_dims, observation_dim, action_dim,
-                                   compute_dtype, fused)))
+                                   compute_dtype, fused, seeds)))
 
 
 def sweep(
