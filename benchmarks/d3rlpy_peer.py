@@ -19,6 +19,8 @@ def main():
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--observation-dim", type=int, default=17)
     p.add_argument("--action-dim", type=int, default=6)
+    p.add_argument("--hidden-dims", type=int, nargs="+", default=[256, 256, 256])
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     a = p.parse_args()
 
     import d3rlpy
@@ -27,7 +29,9 @@ def main():
     from d3rlpy.models.encoders import VectorEncoderFactory
 
     torch.manual_seed(0)
-    enc = VectorEncoderFactory([256, 256, 256])
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    enc = VectorEncoderFactory(list(a.hidden_dims))
     common = dict(batch_size=a.batch_size, n_critics=a.num_critics, actor_encoder_factory=enc, critic_encoder_factory=enc,
                   actor_learning_rate=3e-5, critic_learning_rate=3e-4, temp_learning_rate=1e-4)
     if a.algo == "cql-n":

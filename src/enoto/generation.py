@@ -303,7 +303,7 @@ def _episode_returns(arrays: dict[str, np.ndarray]) -> np.ndarray:
 def versions() -> dict[str, str]:
     """Versions of the packages a dataset's content depends on (its ``metadata/versions``)."""
     out = {}
-    for pkg in ("enoto", "gymnasium", "mujoco", "jax", "flax", "numpy"):
+    for pkg in ("enoto", "gymnasium", "gymnasium-robotics", "mujoco", "jax", "flax", "numpy"):
         try:
             out[pkg] = importlib_metadata.version(pkg)
         except importlib_metadata.PackageNotFoundError:

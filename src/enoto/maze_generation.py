@@ -8,12 +8,16 @@ stream is cut into episodes by a time limit; the rewards are then relabelled aga
 single evaluation goal. The same here:
 
 - **planner**: breadth-first step counts over the free cells to the goal's cell (on a grid of
-  unit moves, the shortest paths D4RL's Q-iteration finds); the waypoint is the centre of the
-  neighbouring cell one step nearer the goal, the goal itself once in the goal's cell;
-- **controller**: a = clip(p (w − x) + d ẋ, −1, 1) with D4RL's gains p = 10, d = −1, then
-  a + N(0, 0.5²) clipped to [−1, 1] (D4RL's and Minari's ``noisy`` data);
+  unit moves, the shortest paths D4RL's Q-iteration finds); the waypoints are the centres of
+  the cells on that path after the point's own, then the goal itself;
+- **controller** (:class:`WaypointController`, D4RL's): a = clip(p (w − x) + d ẋ, −1, 1) with
+  D4RL's gains p = 10, d = −1 towards the current waypoint w, which advances once the point is
+  within 0.1 of it and moved less than 0.1 in the last step; then a + N(0, 0.5²) clipped to
+  [−1, 1] (D4RL's and Minari's ``noisy`` data);
 - **goals while collecting**: the environment's own (``continuing_task=True``,
-  ``reset_target=True``: a new random goal cell when the current goal is reached);
+  ``reset_target=True``: a new random goal cell once the point is within 0.45 of the goal, as
+  Minari's recreation of these datasets does); D4RL's script drew a new goal when its
+  controller reached the goal (within 0.1, slowly) and at every time limit;
 - **relabelling**: r = 1 where the next position lies within 0.45 (the environment's success
   threshold) of the evaluation goal's cell centre, else 0; such a step is also **terminal**,
   because enoto's maze episodes end at the goal (``enoto.envs.make_env``); D4RL's maze2d
@@ -105,38 +109,62 @@ def steps_to_goal(maze_map: list[list[Any]], goal: tuple[int, int]) -> np.ndarra
 
 
 class WaypointController:
-    """D4RL's maze2d expert: PD control towards the next cell on a shortest path to the goal."""
+    """D4RL's maze2d expert (``d4rl/pointmaze/waypoint_controller.py``, rewritten): on a new
+    target, the cell centres of a shortest path from the point's cell, then the target itself;
+    PD control a = clip(p (w − x) + d ẋ, ±1) towards the current waypoint w, which advances once
+    the point is within ``solve_distance`` of it and moved less than ``slow`` in the last step
+    (D4RL's ``solve_thresh`` and ``vel_thresh``, both 0.1)."""
 
-    def __init__(self, maze, p_gain: float = P_GAIN, d_gain: float = D_GAIN):
+    def __init__(self, maze, p_gain: float = P_GAIN, d_gain: float = D_GAIN, solve_distance: float = 0.1,
+                 slow: float = 0.1):
         self.maze, self.p_gain, self.d_gain = maze, p_gain, d_gain
+        self.solve_distance, self.slow = solve_distance, slow
         self._plans: dict[tuple[int, int], np.ndarray] = {}
+        self._target: np.ndarray | None = None
+        self._waypoints: list[np.ndarray] = []
+        self._index = 0
+        self._previous: np.ndarray | None = None
 
-    def waypoint(self, position: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        goal_cell = tuple(int(x) for x in self.maze.cell_xy_to_rowcol(goal))
-        cell = tuple(int(x) for x in self.maze.cell_xy_to_rowcol(position))
-        if cell == goal_cell:
-            return goal
+    def _cell(self, xy: np.ndarray) -> tuple[int, int]:
+        return tuple(int(v) for v in self.maze.cell_xy_to_rowcol(xy))
+
+    def plan(self, position: np.ndarray, target: np.ndarray) -> list[np.ndarray]:
+        """Waypoints from ``position`` to ``target``: the centres of the cells on a shortest path
+        after the point's own cell, the target's cell replaced by the target itself."""
+        goal_cell, cell = self._cell(target), self._cell(position)
         if goal_cell not in self._plans:
             self._plans[goal_cell] = steps_to_goal(self.maze.maze_map, goal_cell)
         dist = self._plans[goal_cell]
-        here = dist[cell] if dist[cell] >= 0 else np.iinfo(np.int64).max
-        best = None
-        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):  # fixed order: ties break the same way every time
-            nr, nc = cell[0] + dr, cell[1] + dc
-            if 0 <= nr < dist.shape[0] and 0 <= nc < dist.shape[1] and 0 <= dist[nr, nc] < here:
-                best, here = (nr, nc), dist[nr, nc]
-        return goal if best is None else np.asarray(self.maze.cell_rowcol_to_xy(np.array(best)), np.float64)
+        path = []
+        while cell != goal_cell and dist[cell] > 0:
+            for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):  # fixed order: ties break the same way every time
+                nxt = (cell[0] + dr, cell[1] + dc)
+                if 0 <= nxt[0] < dist.shape[0] and 0 <= nxt[1] < dist.shape[1] and dist[nxt] == dist[cell] - 1:
+                    cell = nxt
+                    break
+            path.append(np.asarray(self.maze.cell_rowcol_to_xy(np.array(cell)), np.float64))
+        return path[:-1] + [np.asarray(target, np.float64)]
 
-    def action(self, position: np.ndarray, velocity: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        a = self.p_gain * (self.waypoint(position, goal) - position) + self.d_gain * velocity
-        return np.clip(a, -1.0, 1.0)
+    def action(self, position: np.ndarray, velocity: np.ndarray, target: np.ndarray) -> np.ndarray:
+        if self._target is None or np.linalg.norm(target - self._target) > 1e-3:  # a new target: plan again
+            self._target, self._index = np.array(target, np.float64), 0
+            self._waypoints = self.plan(position, target)
+            self._previous = np.array(position, np.float64)
+        speed = float(np.linalg.norm(self._previous - position))
+        solved = float(np.linalg.norm(position - target)) < self.solve_distance and speed < self.slow
+        waypoint = self._target if solved else self._waypoints[self._index]
+        if (not solved and float(np.linalg.norm(position - waypoint)) < self.solve_distance and speed < self.slow
+                and self._index < len(self._waypoints) - 1):
+            self._index += 1
+        self._previous = np.array(position, np.float64)
+        return np.clip(self.p_gain * (waypoint - position) + self.d_gain * velocity, -1.0, 1.0)
 
 
 def collect(env_id: str, transitions: int, goal_xy: np.ndarray, max_episode_steps: int, seed: int,
             progress: bool = True) -> dict[str, np.ndarray]:
     """One noisy controller stream of ``transitions`` steps, relabelled against ``goal_xy``, in
     the D4RL layout with ``next_observations`` (observations as ``enoto.envs.GoalObservation``)."""
-    env = gym.make(env_id, continuing_task=True, reset_target=True, max_episode_steps=transitions + 1)
+    env = gym.make(env_id, continuing_task=True, reset_target=True, max_episode_steps=10**12)  # never cut: the stream is cut into episodes here
     controller = WaypointController(env.unwrapped.maze)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
