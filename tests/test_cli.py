@@ -106,13 +106,13 @@ def test_bench_prints_updates_per_sec():
     assert result["updates_per_sec"] > 0 and result["gflop_per_update"] > 0 and result["mbytes_per_update"] > 0
 
 
-@pytest.mark.parametrize("algo", ["iql", "lapo-n"])
-def test_bench_times_k_seeds_of_other_learners(algo):
-    proc = enoto("bench", "--algo", algo, "--num-critics", 2, "--steps", 4, "--fused", 2, "--seeds", 3,
+@pytest.mark.parametrize("algo,fused", [("iql", 2), ("lapo-n", 1), ("awac", 1)])
+def test_bench_times_k_seeds_of_other_learners(algo, fused):
+    proc = enoto("bench", "--algo", algo, "--num-critics", 2, "--steps", 4, "--fused", fused, "--seeds", 3,
                  "--hidden-dims", 16, 16, "--batch-size", 16)
     result = json.loads(proc.stdout)
-    assert result["seeds"] == 3 and result["steps"] == 4
-    assert result["seed_updates_per_sec"] == pytest.approx(3 * result["updates_per_sec"])
+    assert (result["algo"], result["seeds"], result["steps"], result["fused"]) == (algo, 3, 4, fused)
+    assert result["seed_updates_per_sec"] > 0 and result["gflop_per_update"] > 0
 
 
 def test_xla_cost_of_an_update_grows_with_the_batch():

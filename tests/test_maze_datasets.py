@@ -102,22 +102,54 @@ def test_task_kwargs_reads_json_and_rejects_other_types():
         task_kwargs({"eval_env_kwargs": [1, 2]})
 
 
-def test_a_minari_datasets_eval_env_spec_becomes_its_task(tmp_path, monkeypatch):
+def test_a_minari_maze_dataset_takes_its_eval_task_and_is_relabelled_to_its_goal(tmp_path, monkeypatch):
     minari = pytest.importorskip("minari", reason="the minari extra is not installed")
     import gymnasium as gym
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    make_env("PointMaze_UMaze-v3")  # registers gymnasium-robotics
-    env = minari.DataCollector(gym.make("PointMaze_UMaze-v3", max_episode_steps=20))
-    env.reset(seed=0)
-    for _ in range(20):
-        env.step(env.action_space.sample())
+    make_env("PointMaze_UMaze-v3").close()  # registers gymnasium-robotics
+    collecting = [list(row) for row in UMAZE]
+    collecting[1][1], collecting[3][1] = "g", "r"  # recorded rewards are against (1, 1); the point starts in (3, 1)
+    env = minari.DataCollector(gym.make("PointMaze_UMaze-v3", maze_map=collecting, max_episode_steps=10))
+    for ep in range(3):
+        env.reset(seed=ep)
+        for _ in range(10):
+            env.step(np.zeros(2))
     goal_map = maze_generation.eval_maze_map(UMAZE, (3, 1))
     evaluation = gym.make("PointMaze_UMaze-v3", maze_map=goal_map, continuing_task=True, reset_target=False)
     with pytest.warns(UserWarning):  # minari's notes on the missing author and permalink
         env.create_dataset("test/pointmaze-eval-v0", eval_env=evaluation, algorithm_name="random")
-    kwargs = task_kwargs(data.load("minari:test/pointmaze-eval-v0").metadata)
+    recorded = minari.load_dataset("test/pointmaze-eval-v0")
+    ds = data.load("minari:test/pointmaze-eval-v0")
+    kwargs = task_kwargs(ds.metadata)
     assert kwargs["maze_map"] == goal_map and kwargs["max_episode_steps"] == 300 and "continuing_task" not in kwargs
+    goal = np.asarray(ds.metadata["rewards_relabelled_to"][0])
+    near = np.linalg.norm(ds.next_observations[:, :2] - goal, axis=1) <= 0.45
+    assert near.any() and sum(float(np.sum(e.rewards)) for e in recorded.iterate_episodes()) == 0.0
+    np.testing.assert_array_equal(ds.rewards, near.astype(np.float32))
+    np.testing.assert_array_equal(ds.terminals.astype(bool), near)
+    assert ds.num_episodes >= 3  # the recorded episodes' ends stay episode ends
+    with pytest.raises(EnotoError, match="defined on PointMaze_UMaze-v3, not on --env PointMaze_Large-v3"):
+        task_kwargs(ds.metadata, "PointMaze_Large-v3")
+
+
+def test_online_training_and_evaluation_both_run_the_datasets_task(umaze_file, tmp_path, monkeypatch):
+    from enoto import experiment
+
+    made = []
+    real = experiment.make_env
+
+    def recording(env_id, seed=None, kwargs=None):
+        made.append(kwargs)
+        return real(env_id, seed=seed, kwargs=kwargs)
+
+    monkeypatch.setattr(experiment, "make_env", recording)
+    run = build_run_config("lapo", "PointMaze_UMaze-v3", str(umaze_file), preset="smoke", offline_steps=2,
+                           online_steps=4, overrides={"offline_eval_interval": 2, "online_eval_interval": 4})
+    experiment.run_experiment(run, tmp_path / "run", progress=False)
+    expected = task_kwargs(data.load(umaze_file).metadata)
+    assert len(made) == 2 and all(k == expected for k in made)  # the online environment and the evaluation one
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["dataset_card"]["task_kwargs"] == expected
 
 
 def test_maze_tasks_get_each_methods_official_settings():

@@ -45,10 +45,13 @@ class Agent:
                                                          self.spec.action_dim, first)
         self.phase = "offline" if self.run.pretrained else "online"
         self.dataset: data.Dataset | None = None
+        self.task: dict[str, Any] = {}
+        """``gym.make`` settings of the dataset's evaluation task (:func:`enoto.envs.task_kwargs`)."""
 
     def _make_env(self, seed: int | None = None):
-        """The environment; after :meth:`fit`, the task of the dataset's evaluation (a maze's fixed goal)."""
-        return make_env(self.env_id, seed=seed, kwargs=task_kwargs(self.dataset.metadata) if self.dataset is not None else None)
+        """The environment; after :meth:`fit`, the task of the dataset's evaluation (a maze's fixed
+        goal), which :meth:`save` keeps."""
+        return make_env(self.env_id, seed=seed, kwargs=self.task)
 
     def _context(self, out: str | Path | None, progress: bool, dataset: data.Dataset | None, **run_changes):
         run = dataclasses.replace(self.run, **run_changes)
@@ -64,7 +67,7 @@ class Agent:
             raise ValueError(f"method '{self.method}' has no offline phase")
         dataset = data.load(dataset) if isinstance(dataset, (str, Path)) else dataset
         data.check_compatible(dataset, self.spec)
-        self.dataset = dataset
+        self.dataset, self.task = dataset, task_kwargs(dataset.metadata, self.env_id)
         ctx = self._context(out, progress, dataset, offline_steps=steps or self.run.offline_steps)
         self.state = pretrain(self.state, prepare_run(self.run, dataset).offline, ctx)
         return self._close(ctx)
@@ -107,7 +110,7 @@ class Agent:
         return checkpoints.save(path, self.state, config, {"phase": self.phase, "method": self.method,
                                                             "env_id": self.env_id, "preset": self.preset,
                                                             "seed": self.seed, "overrides": self.overrides,
-                                                            "run": self.run.to_json()})
+                                                            "run": self.run.to_json(), "task": self.task})
 
     @classmethod
     def load(cls, path: str | Path) -> "Agent":
@@ -124,5 +127,5 @@ class Agent:
         else:
             old = as_written_before_new_fields(agent.run.to_json())
             agent.run = run_config_from_json({**old, extra["phase"]: dataclasses.asdict(config)})
-        agent.state, agent.phase = state, extra["phase"]
+        agent.state, agent.phase, agent.task = state, extra["phase"], dict(extra.get("task") or {})
         return agent

@@ -16,13 +16,15 @@ from enoto.agents import sacn
 
 ALGOS = ("sac-n", "cql-n", "iql", "awac", "lapo-n", "calql")
 """What ``enoto bench`` times: SAC-N (ENOTO's online learner), CQL-N (its offline learner), and
-the other learners at their methods' settings (``lapo-n`` is ENOTO-LAPO's offline learner)."""
+the other learners (``lapo-n`` is ENOTO-LAPO's offline learner); see :func:`bench_config`."""
 
 
 def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, compute_dtype: str) -> Any:
-    """sac-n: WeightedMinPair + per-sample SUNRISE; cql-n: CQL-N (β = 5, n = 10); iql, awac,
-    lapo-n, calql: their methods' settings (``enoto.methods``) on synthetic data, so without the
-    dataset-dependent reward scalings and z-scoring."""
+    """sac-n: WeightedMinPair + per-sample SUNRISE; cql-n: CQL-N (β = 5, n = 10); calql: Cal-QL's
+    losses (``enoto.methods.CAL_QL``) without the returns-to-go bound; iql, awac, lapo-n: their
+    learners' defaults. N, batch size, layers and dtype are the arguments' for every learner (so
+    not each method's own: IQL and Cal-QL run N = 2, AWAC a batch of 1024, LAPO 512), and
+    synthetic data needs none of the dataset-dependent reward scalings and z-scoring."""
     common = dict(batch_size=batch_size, hidden_dims=tuple(hidden_dims), compute_dtype=compute_dtype)
     if algo == "cql-n":
         return sacn.SACNConfig(num_critics=num_critics, **common, **methods.CQL)  # CQL as the methods run it

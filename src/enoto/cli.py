@@ -236,7 +236,7 @@ def bench(
 
     Args:
         algo: sac-n (WeightedMinPair + SUNRISE, the online learner), cql-n (the offline learner), or
-            iql, awac, lapo-n, calql at their methods' settings.
+            iql, awac, lapo-n, calql (their learners with this command's N, batch and layers).
         num_critics: N.
         steps: Timed updates.
         batch_size: Batch size.

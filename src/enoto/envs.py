@@ -29,6 +29,9 @@ return 1 (``continuing_task=False``), so the normalised score is the success rat
 MAZES = ("pointmaze", "antmaze")
 """Task families from gymnasium-robotics (the ``maze`` extra), whose observations are dicts."""
 
+MAZE_SUCCESS_DISTANCE = 0.45
+"""gymnasium-robotics' mazes reach their goal (sparse reward 1) within this distance of it."""
+
 
 class GoalObservation(gym.ObservationWrapper):
     """A maze's dict observation as one vector: ``achieved_goal`` (x, y) followed by
@@ -77,8 +80,11 @@ def make_env(env_id: str, seed: int | None = None, kwargs: dict[str, Any] | None
         env = GoalObservation(gym.make(env_id, **{**kwargs, "continuing_task": False})) if maze else gym.make(env_id, **kwargs)
     except gym.error.Error as e:
         raise EnotoError(f"unknown environment '{env_id}' ({e.__class__.__name__}); expected a Gymnasium id such as Hopper-v5") from None
-    except (TypeError, ValueError) as e:
-        raise EnotoError(f"environment '{env_id}' rejects the dataset's evaluation settings {sorted(kwargs)}: {e}") from None
+    except (TypeError, ValueError, AssertionError, IndexError) as e:
+        if not kwargs:
+            raise
+        raise EnotoError(f"environment '{env_id}' rejects the dataset's evaluation settings {sorted(kwargs)}: "
+                         f"{e.__class__.__name__}: {e}") from None
     if not isinstance(env.action_space, gym.spaces.Box) or not isinstance(env.observation_space, gym.spaces.Box):
         env.close()
         raise EnotoError(f"environment '{env_id}' needs Box observations and actions for enoto's learners")
@@ -92,12 +98,17 @@ TASK_KWARGS_DROPPED = ("continuing_task", "reset_target", "render_mode")
 """Keys of a dataset's evaluation settings that enoto sets itself (a maze episode ends at the goal)."""
 
 
-def task_kwargs(metadata: dict[str, Any] | None) -> dict[str, Any]:
+def task_kwargs(metadata: dict[str, Any] | None, env_id: str | None = None) -> dict[str, Any]:
     """The task a dataset's evaluation uses: its metadata's ``eval_env_kwargs`` (Minari's
     ``eval_env_spec`` kwargs; enoto's generated mazes), such as a maze map with a fixed goal
     cell ``"g"``; {} when it names none. Online training uses the same task, so the rewards it
-    collects are those the dataset's were labelled with."""
+    collects are those the dataset's were labelled with. With ``env_id``, settings made for
+    another environment than the dataset's are an :class:`EnotoError`."""
     raw = (metadata or {}).get("eval_env_kwargs") or {}
+    made_on = str((metadata or {}).get("env_id") or "")
+    if raw and env_id and made_on and made_on != env_id:
+        raise EnotoError(f"the dataset's evaluation task is defined on {made_on}, not on --env {env_id}; "
+                         f"leave --env out or give --env {made_on}")
     if isinstance(raw, str):
         try:
             raw = json.loads(raw)
@@ -106,6 +117,20 @@ def task_kwargs(metadata: dict[str, Any] | None) -> dict[str, Any]:
     if not isinstance(raw, dict):
         raise EnotoError(f"dataset metadata 'eval_env_kwargs': expected a dict of gym.make keywords, got {type(raw).__name__}")
     return {k: v for k, v in raw.items() if k not in TASK_KWARGS_DROPPED}
+
+
+def goal_positions(env_id: str, kwargs: dict[str, Any]) -> np.ndarray | None:
+    """(G, 2) centres of the goal cells ``"g"`` of a maze's map in ``kwargs``; None when the map
+    marks none (the environment then draws its goal over every free cell)."""
+    rows = kwargs.get("maze_map") or []
+    cells = [(r, c) for r, row in enumerate(rows) for c, cell in enumerate(row) if str(cell).lower() == "g"]
+    if not cells or task_family(env_id) not in MAZES:
+        return None
+    env = make_env(env_id, kwargs=kwargs)
+    try:
+        return np.stack([np.asarray(env.unwrapped.maze.cell_rowcol_to_xy(np.array(cell)), np.float64) for cell in cells])
+    finally:
+        env.close()
 
 
 def env_spec(env: gym.Env) -> EnvSpec:

@@ -61,7 +61,7 @@ def run_experiments(
     folders = [RunFolder(d) for d in out_dirs]
     phases = [p for p in PHASES if p in phases and (p != "offline" or run.pretrained)]
     dataset = data.load(run.dataset) if run.dataset else None
-    task = task_kwargs(dataset.metadata) if dataset is not None else {}  # e.g. a maze's fixed goal
+    task = task_kwargs(dataset.metadata, run.env_id) if dataset is not None else {}  # e.g. a maze's fixed goal
     envs = [make_env(r.env_id, seed=r.seed, kwargs=task) for r in runs]
     eval_envs = [make_env(r.env_id, kwargs=task) for r in runs]
     spec = env_spec(envs[0])
@@ -72,6 +72,8 @@ def run_experiments(
         raise EnotoError("give one pre-trained checkpoint for every seed, or one for all")
     ctxs, points = [], []
     card = _dataset_card(dataset, run.env_id)
+    if card is not None and task:
+        card["task_kwargs"] = task  # the evaluation and online task, in the folder's dataset card
     for r, folder, eval_env in zip(runs, folders, eval_envs):
         folder.open(r, resume, card, {"enoto_version": enoto.__version__, "jax_version": jax.__version__})
         points.append(folder.resume_points() if resume else {})

@@ -50,6 +50,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from enoto.data.d4rl import from_arrays, write_hdf5
+from enoto.envs import MAZE_SUCCESS_DISTANCE
 from enoto.errors import EnotoError
 
 MAZES = {"umaze": "PointMaze_UMaze-v3", "medium": "PointMaze_Medium-v3", "large": "PointMaze_Large-v3"}
@@ -64,7 +65,8 @@ PRESET_FRACTION = {"smoke": None, "demo": 0.02, "cpu": 0.2, "paper": 1.0}
 EVAL_GOAL_CELLS = {"umaze": (1, 1), "medium": (6, 6), "large": (7, 9)}
 """(row, column) of the fixed goal in the evaluation maps of Minari's D4RL/pointmaze datasets."""
 
-P_GAIN, D_GAIN, ACTION_NOISE, SUCCESS_DISTANCE = 10.0, -1.0, 0.5, 0.45
+P_GAIN, D_GAIN, ACTION_NOISE = 10.0, -1.0, 0.5
+SUCCESS_DISTANCE = MAZE_SUCCESS_DISTANCE
 
 
 def parse_name(name: str) -> tuple[str, str]:

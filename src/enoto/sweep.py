@@ -124,12 +124,10 @@ def infer_env(dataset: str) -> str:
     """The environment of a dataset: the task its D4RL-style name starts with, else the one its
     file's metadata names (enoto's maze files, Minari datasets)."""
     from enoto import data
-    from enoto.envs import TASKS
 
-    name = Path(str(dataset)).name.lower()
-    for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):
-        if name.startswith(task):
-            return env_id
+    named = data.env_from_name(dataset)
+    if named:
+        return named
     try:
         guessed = data.guess_env(str(dataset), data.load(dataset))
     except EnotoError:

@@ -22,18 +22,32 @@ from enoto.envs import EnvSpec, normalized_score, reference_scores
 from enoto.errors import EnotoError
 
 __all__ = ["Dataset", "TRANSITION_KEYS", "load", "resolve", "check_compatible", "summary", "from_arrays",
-           "read_hdf5", "write_hdf5", "slice_episodes", "cache_dir", "shipped_dir", "guess_env"]
+           "read_hdf5", "write_hdf5", "slice_episodes", "cache_dir", "shipped_dir", "guess_env",
+           "env_from_name"]
 
 
 def guess_env(path: str, dataset: Dataset) -> str | None:
     """The environment a dataset was made on: its metadata's ``env_id`` (enoto's files, Minari's
     spec), else the task its file name starts with (D4RL's names); None if neither says."""
-    from enoto.envs import TASKS
-
     if "env_id" in dataset.metadata and str(dataset.metadata["env_id"]) not in ("", "None"):
         return str(dataset.metadata["env_id"])
+    return env_from_name(path)
+
+
+MAZE_NAME_PREFIXES = ("antmaze", "pointmaze", "maze2d")
+"""Dataset names of maze tasks, whose environment only the file's metadata can name (an
+'antmaze-*' file is not an Ant-v5 dataset)."""
+
+
+def env_from_name(path: str | os.PathLike) -> str | None:
+    """The Gymnasium task a D4RL-style file name starts with ('hopper-medium-v5.hdf5' ->
+    Hopper-v5); None for other names and for mazes."""
+    from enoto.envs import TASKS
+
     stem = Path(path).name.lower()
-    for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):  # 'antmaze' before 'ant'
+    if stem.startswith(MAZE_NAME_PREFIXES):
+        return None
+    for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):
         if stem.startswith(task):
             return env_id
     return None

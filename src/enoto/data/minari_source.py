@@ -10,7 +10,8 @@ dicts by concatenating their entries in key order. ``ref_min_score``/``ref_max_s
 dataset's metadata become the normalisation reference. The dataset's ``eval_env_spec`` (when it
 names the dataset's own environment) becomes ``eval_env_kwargs``, the task enoto evaluates and
 fine-tunes on (:func:`enoto.envs.task_kwargs`): for D4RL's mazes, the maze map with its fixed
-goal cell.
+goal cell, against which the rewards and terminals are relabelled (D4RL's convention; Minari
+records them against each segment's own goal, which the flattened observation leaves out).
 """
 
 from __future__ import annotations
@@ -71,7 +72,30 @@ def load_minari(dataset_id: str) -> Dataset:
     if not rows["rewards"]:
         raise EnotoError(f"dataset '{source}' holds no episodes")
     metadata = _metadata(ds)
-    return from_arrays({k: np.concatenate(v) for k, v in rows.items()}, metadata=metadata, source=source)
+    arrays = {k: np.concatenate(v) for k, v in rows.items()}
+    _relabel_to_evaluation_goal(arrays, metadata)
+    return from_arrays(arrays, metadata=metadata, source=source)
+
+
+def _relabel_to_evaluation_goal(arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+    """A maze dataset whose evaluation task has a fixed goal cell: rewards and terminals are
+    relabelled against it (r = 1 and terminal where the next (x, y) is within 0.45 of a goal
+    cell's centre), D4RL's convention for AntMaze and maze2d. Minari records goal-conditioned
+    rewards, against the goal drawn for each segment, which the flattened observation leaves
+    out; the task enoto evaluates and fine-tunes on is the fixed goal's."""
+    from enoto.envs import MAZE_SUCCESS_DISTANCE, goal_positions, task_kwargs
+
+    env_id = str(metadata.get("env_id") or "")
+    goals = goal_positions(env_id, task_kwargs(metadata)) if env_id else None
+    if goals is None:
+        return
+    xy = arrays["next_observations"][:, None, :2].astype(np.float64)  # (T, 1, 2): achieved_goal first
+    reached = (np.linalg.norm(xy - goals[None], axis=-1) <= MAZE_SUCCESS_DISTANCE).any(axis=1)
+    ends = arrays["terminals"] | arrays["timeouts"]  # the recorded episodes' ends stay ends (then timeouts)
+    arrays["rewards"] = reached.astype(np.float32)
+    arrays["terminals"] = reached
+    arrays["timeouts"] = ends & ~reached
+    metadata["rewards_relabelled_to"] = [[float(x) for x in g] for g in goals]
 
 
 def _metadata(ds) -> dict[str, Any]:
