@@ -183,8 +183,17 @@ def test_short_form_takes_env_for_a_file_whose_name_says_nothing(tmp_path, hoppe
 
     from enoto.sweep import plan, spec_from_flags
 
+    import h5py
+
+    from enoto.sweep import infer_env
+
+    named = tmp_path / "named-in-metadata.hdf5"
+    shutil.copy(hopper_file, named)
+    assert infer_env(str(named)) == "Hopper-v5"  # the file's metadata says, as enoto's files do
     data = tmp_path / "mydata.hdf5"
     shutil.copy(hopper_file, data)
+    with h5py.File(data, "a") as f:
+        del f["metadata/env_id"]
     proc = enoto("sweep", "--methods", "sac", "--datasets", data, "--out", tmp_path / "bad", "--no-progress", check=False)
     assert proc.returncode == 2 and "--env" in proc.stderr and "Traceback" not in proc.stderr
     spec = spec_from_flags("enoto-cql", str(data), 1, "smoke", env="Hopper-v5")
