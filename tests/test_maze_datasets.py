@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from enoto import data, maze_generation
-from enoto.envs import make_env, task_kwargs
+from enoto.envs import MAZE_SUCCESS_DISTANCE, make_env, task_kwargs
 from enoto.errors import EnotoError
 from enoto.methods import TASK_SETTINGS, build_run_config
 
@@ -67,10 +67,10 @@ def test_a_generated_file_is_relabelled_against_its_fixed_goal(umaze_file):
     meta = ds.metadata
     goal = np.asarray(meta["eval_goal_xy"])
     assert len(ds) == maze_generation.transitions_for("umaze", "smoke") and ds.observation_dim == 6
-    near_next = np.linalg.norm(ds.next_observations[:, :2] - goal, axis=1) <= maze_generation.SUCCESS_DISTANCE
+    near_next = np.linalg.norm(ds.next_observations[:, :2] - goal, axis=1) <= MAZE_SUCCESS_DISTANCE
     np.testing.assert_array_equal(ds.rewards, near_next.astype(np.float32))
     np.testing.assert_array_equal(ds.terminals.astype(bool), near_next)
-    assert not (np.linalg.norm(ds.observations[:, :2] - goal, axis=1) <= maze_generation.SUCCESS_DISTANCE).any()
+    assert not (np.linalg.norm(ds.observations[:, :2] - goal, axis=1) <= MAZE_SUCCESS_DISTANCE).any()
     assert ds.episode_lengths.max() <= meta["eval_env_kwargs"]["max_episode_steps"] == 300
     np.testing.assert_allclose(ds.observations[:, :2], ds.observations[:, 2:4])  # achieved_goal, then (x, y, ẋ, ẏ)
     assert meta["eval_env_kwargs"]["maze_map"][1][1] == "g" and meta["p_gain"] == 10.0 and meta["d_gain"] == -1.0

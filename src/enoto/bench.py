@@ -10,13 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from enoto import methods
+from enoto.choices import BENCH_ALGOS
 from enoto.agents import learner as learners
 from enoto.agents import sacn
-
-
-ALGOS = ("sac-n", "cql-n", "iql", "awac", "lapo-n", "calql")
-"""What ``enoto bench`` times: SAC-N (ENOTO's online learner), CQL-N (its offline learner), and
-the other learners (``lapo-n`` is ENOTO-LAPO's offline learner); see :func:`bench_config`."""
 
 
 def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, compute_dtype: str) -> Any:
@@ -40,7 +36,7 @@ def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, comp
     if algo == "lapo-n":
         return learners.get("lapo").config_type(num_critics=num_critics, normalize=False, reward_normalization="none",
                                                 **common)
-    raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
+    raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(BENCH_ALGOS)}")
 
 
 def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int = 0) -> dict[str, np.ndarray]:
@@ -77,13 +73,16 @@ def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256
                              for k in range(seeds)])
     data = synthetic_data(100_000, observation_dim, action_dim)
     keys = jax.random.split(jax.random.PRNGKey(1), seeds)
+
+    def keys_at(i):  # (K,) keys of call i
+        return jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
+
     if fused > 1:
         dev = {k: jnp.asarray(v) for k, v in data.items()}
         calls = max(1, steps // fused)
 
         def call(states, i):
-            step_keys = jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
-            return learners.update_many_seeds(learner, states, dev, step_keys, config, fused)[0]
+            return learners.update_many_seeds(learner, states, dev, keys_at(i), config, fused)[0]
         done = calls * fused
     else:
         rng = np.random.default_rng(0)
@@ -91,8 +90,7 @@ def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256
         def call(states, i):
             idx = rng.integers(0, 100_000, (seeds, batch_size))
             batch = {k: v[idx] for k, v in data.items()}
-            step_keys = jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
-            return learners.update_seeds(learner, states, batch, step_keys, config)[0]
+            return learners.update_seeds(learner, states, batch, keys_at(i), config)[0]
         calls = done = steps
     states = call(states, 10**6)  # compile (a key index the timed calls do not use)
     jax.block_until_ready(states)

@@ -12,7 +12,11 @@ Exploration = Literal["none", "ucb", "bootstrapped-dqn", "oac"]
 """Online action selection rules (docs/algorithms.md, "Exploration")."""
 SunriseWeighting = Literal["none", "sample", "batch"]
 """SUNRISE's weighted backup: off, per transition, or one scalar per batch."""
+BenchAlgo = Literal["sac-n", "cql-n", "iql", "awac", "lapo-n", "calql"]
+"""What ``enoto bench`` times: SAC-N (ENOTO's online learner), CQL-N (its offline learner), and
+the other learners (``lapo-n`` is ENOTO-LAPO's offline learner); see ``enoto.bench.bench_config``."""
 
 TARGET_RULE_NAMES = typing.get_args(TargetRuleName)
 EXPLORATIONS = typing.get_args(Exploration)
 SUNRISE_WEIGHTINGS = typing.get_args(SunriseWeighting)
+BENCH_ALGOS = typing.get_args(BenchAlgo)

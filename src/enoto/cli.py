@@ -220,7 +220,7 @@ DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 1000, "l
 
 
 def bench(
-    algo: Literal["sac-n", "cql-n", "iql", "awac", "lapo-n", "calql"] = "sac-n",
+    algo: choices.BenchAlgo = "sac-n",
     num_critics: int = 10,
     steps: int = 100,
     batch_size: int = 256,

@@ -33,10 +33,15 @@ MAZE_SUCCESS_DISTANCE = 0.45
 """gymnasium-robotics' mazes reach their goal (sparse reward 1) within this distance of it."""
 
 
+def flatten_goal_observation(observation: dict[str, np.ndarray]) -> np.ndarray:
+    """A maze's dict observation (one step, or T steps stacked) as one vector per step:
+    ``achieved_goal`` (x, y) followed by ``observation``, the goal left out, as D4RL's AntMaze
+    observation. The one layout of the environments, the Minari loader and the generator."""
+    return np.concatenate([observation["achieved_goal"], observation["observation"]], axis=-1)
+
+
 class GoalObservation(gym.ObservationWrapper):
-    """A maze's dict observation as one vector: ``achieved_goal`` (x, y) followed by
-    ``observation``, the goal left out, as D4RL's AntMaze observation and as the Minari loader
-    flattens its datasets (``enoto.data.minari_source.flatten_observation``)."""
+    """A maze's observation flattened by :func:`flatten_goal_observation`."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -45,7 +50,7 @@ class GoalObservation(gym.ObservationWrapper):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float64)
 
     def observation(self, observation):
-        return np.concatenate([observation["achieved_goal"], observation["observation"]])
+        return flatten_goal_observation(observation)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -50,7 +50,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from enoto.data.d4rl import from_arrays, write_hdf5
-from enoto.envs import MAZE_SUCCESS_DISTANCE
+from enoto.envs import MAZE_SUCCESS_DISTANCE, flatten_goal_observation
 from enoto.errors import EnotoError
 
 MAZES = {"umaze": "PointMaze_UMaze-v3", "medium": "PointMaze_Medium-v3", "large": "PointMaze_Large-v3"}
@@ -66,7 +66,6 @@ EVAL_GOAL_CELLS = {"umaze": (1, 1), "medium": (6, 6), "large": (7, 9)}
 """(row, column) of the fixed goal in the evaluation maps of Minari's D4RL/pointmaze datasets."""
 
 P_GAIN, D_GAIN, ACTION_NOISE = 10.0, -1.0, 0.5
-SUCCESS_DISTANCE = MAZE_SUCCESS_DISTANCE
 
 
 def parse_name(name: str) -> tuple[str, str]:
@@ -173,29 +172,32 @@ def collect(env_id: str, transitions: int, goal_xy: np.ndarray, max_episode_step
     rows = {k: np.zeros((transitions, d), np.float32) for k, d in (("observations", 6), ("next_observations", 6), ("actions", 2))}
     flags = {k: np.zeros(transitions, bool) for k in ("terminals", "timeouts")}
     rewards = np.zeros(transitions, np.float32)
+    def at_goal(o):
+        return float(np.linalg.norm(o["achieved_goal"] - goal_xy)) <= MAZE_SUCCESS_DISTANCE
+
     since_start, t, skipped = 0, 0, 0
+    starts_at_goal = at_goal(obs)
     bar = tqdm(total=transitions, desc=f"{env_id} controller", disable=not progress, mininterval=1.0)
     while t < transitions:
         pos, vel = obs["observation"][:2], obs["observation"][2:]
         action = controller.action(pos, vel, obs["desired_goal"])
         action = np.clip(action + ACTION_NOISE * rng.standard_normal(2), -1.0, 1.0)
         next_obs, _, _, _, _ = env.step(action)
-        at_goal = float(np.linalg.norm(obs["achieved_goal"] - goal_xy)) <= SUCCESS_DISTANCE
-        if at_goal:  # a state the task never holds: its episodes end on arriving
+        success = at_goal(next_obs)
+        if starts_at_goal:  # a state the task never holds: its episodes end on arriving
             skipped += 1
-            obs = next_obs
+            obs, starts_at_goal = next_obs, success
             continue
-        rows["observations"][t] = np.concatenate([obs["achieved_goal"], obs["observation"]])
-        rows["next_observations"][t] = np.concatenate([next_obs["achieved_goal"], next_obs["observation"]])
+        rows["observations"][t] = flatten_goal_observation(obs)
+        rows["next_observations"][t] = flatten_goal_observation(next_obs)
         rows["actions"][t] = action
-        success = float(np.linalg.norm(next_obs["achieved_goal"] - goal_xy)) <= SUCCESS_DISTANCE
         rewards[t] = float(success)
         since_start += 1
         flags["terminals"][t] = success
         flags["timeouts"][t] = not success and (since_start >= max_episode_steps or t == transitions - 1)
         if success or flags["timeouts"][t]:
             since_start = 0
-        obs = next_obs
+        obs, starts_at_goal = next_obs, success
         t += 1
         bar.update()
     bar.close()
@@ -227,7 +229,7 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
         "task": env_id, "env_id": env_id, "kind": "maze2d", "seed": seed, "preset": preset, "versions": versions(),
         "recipe": ("D4RL maze2d: BFS waypoints + PD controller (p 10, d -1), action noise N(0, 0.5^2), "
                    "random goals while collecting, rewards relabelled to the evaluation goal (terminal there)"),
-        "p_gain": P_GAIN, "d_gain": D_GAIN, "action_noise": ACTION_NOISE, "success_distance": SUCCESS_DISTANCE,
+        "p_gain": P_GAIN, "d_gain": D_GAIN, "action_noise": ACTION_NOISE, "success_distance": MAZE_SUCCESS_DISTANCE,
         "eval_goal_cell": list(goal_cell), "eval_goal_xy": [float(x) for x in goal_xy],
         "eval_env_kwargs": {"maze_map": eval_maze_map(maze_map, goal_cell), "reward_type": "sparse",
                             "max_episode_steps": max_steps},

@@ -37,7 +37,9 @@ def flatten_observation(obs: Any) -> np.ndarray:
     """(T, d) float32 from an array or a dict of arrays (see the module docstring)."""
     if isinstance(obs, dict):
         if {"observation", "achieved_goal"} <= set(obs):
-            return np.concatenate([np.asarray(obs["achieved_goal"]), np.asarray(obs["observation"])], axis=-1).astype(np.float32)
+            from enoto.envs import flatten_goal_observation
+
+            return flatten_goal_observation({k: np.asarray(v) for k, v in obs.items()}).astype(np.float32)
         parts = [flatten_observation(obs[k]) for k in sorted(obs)]
         return np.concatenate([p.reshape(p.shape[0], -1) for p in parts], axis=-1)
     return np.asarray(obs, np.float32)
