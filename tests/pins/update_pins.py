@@ -1,0 +1,55 @@
+"""Pinned float32 outputs of one update per learner on a fixed batch.
+
+The test in ``tests/test_update_pins.py`` recomputes them and compares to the stored file to
+float tolerance, so a rewrite of the update's numerics (a matmul layout, a fused kernel, a new
+XLA flag) that changes what it computes fails. After an intended change of the definition,
+regenerate from the new code and say why in the commit:
+
+    python tests/pins/update_pins.py      # writes tests/pins/update_pins.npz
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from enoto import bench
+from enoto.agents import learner as learners
+
+PIN_FILE = Path(__file__).with_name("update_pins.npz")
+ALGOS = ("cql-n", "sac-n", "iql", "lapo-n")
+SIZES = dict(num_critics=10, batch_size=64, hidden_dims=(64, 64), compute_dtype="float32")
+OBS, ACT, UPDATES = 11, 3, 3
+
+
+def pinned_outputs(algo: str) -> dict[str, np.ndarray]:
+    """A fingerprint of every floating-point state leaf (parameters, target parameters, optimiser
+    moments) and every metric after ``UPDATES`` float32 updates from seed 0 on one fixed synthetic
+    batch (``bench.synthetic_data``), keyed ``algo/path``. The fingerprint (``fingerprint``) keeps
+    the stored file small."""
+    config = bench.bench_config(algo, **SIZES)
+    learner = learners.learner_for(config)
+    state = learner.create(jax.random.PRNGKey(0), OBS, ACT, config)
+    batch = bench.synthetic_data(SIZES["batch_size"], OBS, ACT, seed=3)
+    update = jax.jit(learner.update, static_argnames="config")
+    for i in range(UPDATES):
+        state, metrics = update(state, batch, jax.random.PRNGKey(100 + i), config=config)
+    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
+    out = {f"{algo}/{jax.tree_util.keystr(path)}": fingerprint(leaf) for path, leaf in leaves
+           if np.issubdtype(np.asarray(leaf).dtype, np.floating)}
+    out.update({f"{algo}/metric/{k}": np.asarray(v) for k, v in metrics.items()})
+    return out
+
+
+def fingerprint(leaf) -> np.ndarray:
+    """Mean, std, largest magnitude and the first and last 8 entries of a leaf, float64."""
+    flat = np.asarray(leaf, np.float64).ravel()
+    return np.concatenate([[flat.mean(), flat.std(), np.abs(flat).max()], flat[:8], flat[-8:]])
+
+
+if __name__ == "__main__":
+    pins = {k: v for algo in ALGOS for k, v in pinned_outputs(algo).items()}
+    np.savez_compressed(PIN_FILE, **pins)
+    print(f"wrote {len(pins)} arrays to {PIN_FILE}")
