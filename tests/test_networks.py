@@ -37,18 +37,30 @@ def test_tanh_gaussian_log_prob_matches_change_of_variables():
     assert np.all(np.abs(a) < 1)
 
 
-def test_bf16_matmul_custom_backward_matches_autodiff():
-    from enoto.networks import _batched_matmul, _bf16_batched_matmul
+def test_bf16_feature_major_matmul_backward_matches_float32_autodiff():
+    from enoto.networks import _bf16_feature_major_matmul, _materialised_transpose
 
     rng = np.random.default_rng(1)
-    x = jnp.asarray(rng.normal(size=(3, 40, 8)), jnp.bfloat16)
-    w = jnp.asarray(rng.normal(size=(3, 8, 5)), jnp.bfloat16)
-    g = jnp.asarray(rng.normal(size=(3, 40, 5)), jnp.float32)
-    ref = jax.vjp(lambda a, b: _batched_matmul(a.astype(jnp.float32), b.astype(jnp.float32)), x, w)[1](g)
-    out = jax.vjp(_bf16_batched_matmul, x, w)[1](g)
+    w = jnp.asarray(rng.normal(size=(3, 8, 5)), jnp.bfloat16)  # (N, in, out)
+    x = jnp.asarray(rng.normal(size=(3, 8, 40)), jnp.bfloat16)  # (N, in, B)
+    g = jnp.asarray(rng.normal(size=(3, 5, 40)), jnp.float32)  # (N, out, B)
+    ref = jax.vjp(lambda w, x: jnp.einsum("nio,nib->nob", w.astype(jnp.float32), x.astype(jnp.float32)), w, x)[1](g)
+    out = jax.vjp(lambda w, x: _bf16_feature_major_matmul(w, _materialised_transpose(w), x), w, x)[1](g)
     for a, b in zip(ref, out):
         a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
         assert np.max(np.abs(a - b)) <= 0.02 * np.max(np.abs(a))
+
+
+@pytest.mark.parametrize("per_member", [False, True])
+def test_bf16_critic_values_are_close_to_float32(per_member):
+    rng = np.random.default_rng(3)
+    obs = jnp.asarray(rng.normal(size=(3, 32, 4) if per_member else (32, 4)), jnp.float32)
+    act = jnp.asarray(rng.uniform(-1, 1, (3, 32, 2) if per_member else (32, 2)), jnp.float32)
+    params = EnsembleCritic(3, (16, 16)).init(jax.random.PRNGKey(0), obs, act)
+    q32 = EnsembleCritic(3, (16, 16)).apply(params, obs, act)
+    q16 = EnsembleCritic(3, (16, 16), jnp.bfloat16).apply(params, obs, act)
+    assert q32.shape == q16.shape == (3, 32)
+    assert float(jnp.max(jnp.abs(q32 - q16))) <= 0.03 * float(jnp.max(jnp.abs(q32)))
 
 
 def test_bf16_critic_parameter_gradients_are_close_to_float32():

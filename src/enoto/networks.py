@@ -40,28 +40,30 @@ class MLP(nn.Module):
 
 
 class EnsembleDense(nn.Module):
-    """N independent dense layers applied in one batched matmul.
+    """N independent dense layers applied in one batched matmul; kernel (N, in, out).
 
-    Input (B, in) (shared by all members) or (N, B, in); output (N, B, out).
-    """
+    Batch-major (default): input (B, in) (shared by all members) or (N, B, in), output
+    (N, B, out). ``feature_major``: input (in, B) or (N, in, B), output (N, out, B)."""
 
     num_members: int
     features: int
     dtype: jnp.dtype = jnp.float32
+    feature_major: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        fan_in = x.shape[-1]
+        fan_in = x.shape[-2] if self.feature_major else x.shape[-1]
         kernel = self.param("kernel", torch_default_init(batch_axis=(0,)), (self.num_members, fan_in, self.features))
         bound = 1.0 / math.sqrt(fan_in)
         bias = self.param(
             "bias", lambda k, s: jax.random.uniform(k, s, minval=-bound, maxval=bound), (self.num_members, self.features)
         )
-        x, kernel = x.astype(self.dtype), kernel.astype(self.dtype)
         if x.ndim == 2:
-            x = jnp.broadcast_to(x, (self.num_members, *x.shape))  # (N, B, in): keep every dot batched
-        matmul = _bf16_batched_matmul if self.dtype == jnp.bfloat16 else _batched_matmul
-        return matmul(x, kernel) + bias[:, None, :]  # (N, B, out), float32
+            x = jnp.broadcast_to(x, (self.num_members, *x.shape))  # (N, B, in) / (N, in, B): keep every dot batched
+        if self.feature_major:
+            kernel_t = _materialised_transpose(kernel).astype(self.dtype)  # (N, out, in)
+            return _bf16_feature_major_matmul(kernel.astype(self.dtype), kernel_t, x.astype(self.dtype)) + bias[:, :, None]
+        return _batched_matmul(x.astype(self.dtype), kernel.astype(self.dtype)) + bias[:, None, :]  # (N, B, out)
 
 
 def _batched_matmul(x: jax.Array, w: jax.Array) -> jax.Array:
@@ -69,31 +71,50 @@ def _batched_matmul(x: jax.Array, w: jax.Array) -> jax.Array:
     return jnp.einsum("nbi,nio->nbo", x, w, preferred_element_type=jnp.float32)
 
 
+def _materialised_transpose(kernel: jax.Array) -> jax.Array:
+    """(N, in, out) -> (N, out, in) as an array of its own. XLA folds a plain transpose into the
+    dot that reads it, which turns the product into one its CPU backend computes in float32; the
+    flattening behind an optimisation barrier keeps the transposed copy (measured: 89 against 51
+    GFLOP/s on one core for the feature-major forward product)."""
+    n, fan_in, out = kernel.shape
+    flat = jax.lax.optimization_barrier(jnp.swapaxes(kernel, 1, 2).reshape(n, out * fan_in))
+    return flat.reshape(n, out, fan_in)
+
+
 @jax.custom_vjp
-def _bf16_batched_matmul(x: jax.Array, w: jax.Array) -> jax.Array:
-    """bf16 batched matmul whose backward pass keeps to the dot layouts XLA's CPU backend runs
-    fast in bf16 (measured on this project's AMX CPU: the forward and input-gradient products are
-    2-3x faster than float32, but the weight gradient, contracting over the batch, is slower than
-    float32, so it is computed in float32)."""
-    return _batched_matmul(x, w)
+def _bf16_feature_major_matmul(w: jax.Array, w_t: jax.Array, x: jax.Array) -> jax.Array:
+    """Feature-major bf16 layer product: (N, out, in) @ (N, in, B) -> (N, out, B), float32
+    accumulation; ``w`` (N, in, out) and its transpose ``w_t`` are both passed so that each of
+    the three products contracts the minor axis of its left operand, the layout in which XLA's
+    CPU backend keeps bf16 (YNNPACK): forward w_t · x, input gradient w · g, weight gradient
+    x · gᵀ contracting over the batch (on this project's Zen 4 CPU: 89, 88 and 165 GFLOP/s on one
+    core, against 103, 103 and a float32 fallback at 84 for the batch-major layout)."""
+    return jnp.einsum("noi,nib->nob", w_t, x, preferred_element_type=jnp.float32)
 
 
-def _bf16_fwd(x, w):
-    return _batched_matmul(x, w), (x, w)
+def _fm_fwd(w, w_t, x):
+    return _bf16_feature_major_matmul(w, w_t, x), (w, w_t, x)
 
 
-def _bf16_bwd(res, g):
-    x, w = res
-    dx = jnp.einsum("nbo,nio->nbi", g.astype(w.dtype), w, preferred_element_type=jnp.float32).astype(x.dtype)
-    dw = jnp.einsum("nbi,nbo->nio", x.astype(jnp.float32), g).astype(w.dtype)
-    return dx, dw
+def _fm_bwd(res, g):
+    w, w_t, x = res
+    g = g.astype(x.dtype)  # (N, out, B)
+    dx = jnp.einsum("nio,nob->nib", w, g, preferred_element_type=jnp.float32).astype(x.dtype)
+    dw = jnp.einsum("nib,nob->nio", x, g, preferred_element_type=jnp.float32).astype(w.dtype)
+    return dw, jnp.zeros_like(w_t), dx
 
 
-_bf16_batched_matmul.defvjp(_bf16_fwd, _bf16_bwd)
+_bf16_feature_major_matmul.defvjp(_fm_fwd, _fm_bwd)
 
 
 class EnsembleCritic(nn.Module):
-    """Q_1..Q_N(s, a): returns shape (N, B) for observations (B, obs) and actions (B, act)."""
+    """Q_1..Q_N(s, a): returns shape (N, B) for observations (B, obs) and actions (B, act), or for
+    per-member inputs (N, B, obs) and (N, B, act).
+
+    In bfloat16 the hidden activations are kept feature-major, (N, width, B), so that every
+    product of the forward and backward pass is one that XLA's CPU backend runs in bfloat16
+    (``_bf16_feature_major_matmul``); float32 keeps them batch-major, (N, B, width). The
+    parameters are the same in both."""
 
     num_critics: int
     hidden_dims: Sequence[int]
@@ -101,11 +122,14 @@ class EnsembleCritic(nn.Module):
 
     @nn.compact
     def __call__(self, observations: jax.Array, actions: jax.Array) -> jax.Array:
-        x = jnp.concatenate([observations, actions], axis=-1)  # (B, obs + act)
+        x = jnp.concatenate([observations, actions], axis=-1)  # (B, obs + act) or (N, B, obs + act)
+        feature_major = self.dtype == jnp.bfloat16
+        if feature_major:
+            x = jnp.swapaxes(x, -1, -2)  # (obs + act, B) or (N, obs + act, B)
         for width in self.hidden_dims:
-            x = nn.relu(EnsembleDense(self.num_critics, width, self.dtype)(x))  # (N, B, width)
-        q = EnsembleDense(self.num_critics, 1, self.dtype)(x)  # (N, B, 1)
-        return q[..., 0].astype(jnp.float32)  # (N, B)
+            x = nn.relu(EnsembleDense(self.num_critics, width, self.dtype, feature_major)(x))  # (N, width, B) / (N, B, width)
+        q = EnsembleDense(self.num_critics, 1, self.dtype, feature_major)(x)  # (N, 1, B) / (N, B, 1)
+        return (q[:, 0, :] if feature_major else q[..., 0]).astype(jnp.float32)  # (N, B)
 
 
 class TanhGaussianActor(nn.Module):
