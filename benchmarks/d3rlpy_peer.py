@@ -1,5 +1,7 @@
 """The peer workload: d3rlpy 2.8.1 (PyTorch CPU) SAC / CQL updates at the same sizes as
-``enoto bench``, on synthetic data; prints one JSON line with updates_per_sec.
+``enoto bench``, on synthetic data; prints one JSON line with updates_per_sec. With
+``--dataset FILE`` it times ``fit`` on a D4RL-layout file instead (d3rlpy's own batch sampling,
+logging and evaluation off), counting the steps after the first ``--warmup``.
 
 Run with a Python that has the ``bench`` extra (torch==2.13.0, d3rlpy==2.8.1).
 """
@@ -21,6 +23,8 @@ def main():
     p.add_argument("--action-dim", type=int, default=6)
     p.add_argument("--hidden-dims", type=int, nargs="+", default=[256, 256, 256])
     p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    p.add_argument("--dataset", default=None, help="time fit() on this D4RL-layout file")
+    p.add_argument("--warmup", type=int, default=3, help="fit() steps left out of the timing")
     a = p.parse_args()
 
     import d3rlpy
@@ -39,6 +43,8 @@ def main():
     else:
         cfg = d3rlpy.algos.SACConfig(**common)
     algo = cfg.create(device="cpu:0")
+    if a.dataset:
+        return fit_rate(a, algo, d3rlpy, torch)
     algo.create_impl((a.observation_dim,), a.action_dim)
     rng = np.random.default_rng(0)
     n = 100_000
@@ -65,6 +71,26 @@ def main():
     elapsed = time.perf_counter() - start
     print(json.dumps({"peer": f"d3rlpy {d3rlpy.__version__} torch {torch.__version__}", "algo": a.algo,
                       "num_critics": a.num_critics, "steps": a.steps, "updates_per_sec": a.steps / elapsed,
+                      "torch_threads": torch.get_num_threads()}))
+
+
+def fit_rate(a, algo, d3rlpy, torch):
+    """Steps per second of ``algo.fit`` on the file, from a per-step callback's clock."""
+    import sys
+    from pathlib import Path
+
+    from d3rlpy.logging import NoopAdapterFactory
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from d3rlpy_parity_peer import load_d4rl
+
+    stamps = []
+    algo.fit(load_d4rl(a.dataset), n_steps=a.steps, n_steps_per_epoch=a.steps, save_interval=10**9,
+             logger_adapter=NoopAdapterFactory(), show_progress=False,
+             callback=lambda algo, epoch, step: stamps.append(time.perf_counter()))
+    timed = a.steps - a.warmup
+    print(json.dumps({"peer": f"d3rlpy {d3rlpy.__version__} torch {torch.__version__}", "algo": a.algo, "mode": "fit",
+                      "num_critics": a.num_critics, "steps": timed, "updates_per_sec": timed / (stamps[-1] - stamps[a.warmup - 1]),
                       "torch_threads": torch.get_num_threads()}))
 
 

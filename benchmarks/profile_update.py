@@ -146,10 +146,10 @@ def main():
         rate = matmul_flops / 1e9 / (busy[cat] / 1e3) if cat == "matmul" and busy[cat] else None
         rows.append({"part": cat, "ms_per_update": round(busy[cat], 1), "share": round(busy[cat] / total, 3),
                      "gflop_per_sec": None if rate is None else round(rate, 1)})
-    print(f"| part | ms per update (thread-summed) | share | GFLOP/s |\n|---|---|---|---|")
+    print("| part | ms per update (thread-summed) | share | GFLOP/s |\n|---|---|---|---|")
     for r in rows:
         print(f"| {r['part']} | {r['ms_per_update']} | {100 * r['share']:.1f} % | {r['gflop_per_sec'] or '—'} |")
-    print(f"\nslowest thunks (ms per update, GFLOP of their dots):")
+    print("\nslowest thunks (ms per update, GFLOP of their dots):")
     for name, ms in thunks.most_common(a.top):
         print(f"  {name:40s} {ms:8.1f}  {flops_of.get(name, 0.0) / 1e9:6.2f}")
     print(json.dumps({"algo": a.algo, "compute_dtype": a.compute_dtype, "wall_ms_per_update": round(1e3 * wall, 1),
