@@ -49,7 +49,7 @@ def enoto_pretrain_rate(algo: str, dataset: str, env: str, compute_dtype: str) -
         subprocess.run([sys.executable, "-m", "enoto", "pretrain", "--method", "enoto-cql", "--dataset", dataset,
                         "--env", env, "--preset", "paper", "--offline-steps", str(steps), "--out", out,
                         "--no-progress", "--set", f"offline_eval_interval={10 * steps}", f"log_interval={interval}",
-                        f"offline.compute_dtype={compute_dtype}", *settings],
+                        f"compute_dtype={compute_dtype}", *settings],
                        check=True, capture_output=True, text=True)
         logs = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
     train = [r for r in logs if r.get("kind") == "train" and r.get("phase") == "offline"]

@@ -1,7 +1,7 @@
 """Parity of enoto's learners with d3rlpy 2.8.1 at equal settings and seeds (not part of CI).
 
     python benchmarks/parity_d3rlpy.py --peer-python PATH --dataset ../shared/data/hopper-medium-v5.hdf5 \
-        --out parity/ [--side both|enoto|peer] [--cases cql-2,cql-10,sac] [--seeds 0,1,2]
+        --out parity/ [--side both|enoto|peer] [--cases cql-2,cql-10,sac] [--seeds 0,1,2] [--compute-dtype bfloat16]
     python benchmarks/parity_d3rlpy.py --out parity/ --report     # table + figure from what has run
 
 Cases, all at the ``cpu`` preset's sizes (2 × 128 networks, actor lr 1e-4, critic lr 3e-4,
@@ -95,7 +95,7 @@ def run_enoto(a, case: str, seeds: list[int]) -> dict[int, dict]:
 
     method, _ = CASES[case]
     overrides = {"eval_episodes": a.eval_episodes, "offline_eval_interval": a.offline_eval_interval,
-                 "online_eval_interval": a.online_eval_interval}
+                 "online_eval_interval": a.online_eval_interval, "compute_dtype": a.compute_dtype}
     online_steps = a.baseline_online_steps if case in BASELINES else a.online_steps
     base = build_run_config(method, a.env, a.dataset if case != "sac" else None, preset="cpu",
                             offline_steps=a.offline_steps, online_steps=online_steps,
@@ -196,6 +196,8 @@ def main():
     p.add_argument("--online-eval-interval", type=int, default=2000)
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--baseline-online-steps", type=int, default=5000, help="online phase of iql, awac, calql")
+    p.add_argument("--compute-dtype", default="float32", choices=["float32", "bfloat16"],
+                   help="enoto's matmul dtype (the bfloat16 parity check: --side enoto --compute-dtype bfloat16)")
     p.add_argument("--report", action="store_true", help="only write OUT/parity.md and OUT/parity.png")
     a = p.parse_args()
     out = Path(a.out)

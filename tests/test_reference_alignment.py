@@ -49,15 +49,24 @@ def test_first_online_transitions_are_the_policys_actions(monkeypatch, method, r
                            overrides={"online_steps": 110, "learning_starts": 100})
     assert run.random_steps == random_steps
     chosen, buffers = [], []
-    real_explore, real_buffer = learners.explore_actions, training.ReplayBuffer
+    real_explore, real_buffer, real_fused = learners.explore_actions, training.ReplayBuffer, learners.update_and_explore_seeds
+
+    def fused(*a):  # the update call that also computes the next step's actions
+        out = real_fused(*a)
+        if out[2] is not None:
+            chosen.append(np.asarray(out[2]))
+        return out
+
     monkeypatch.setattr(learners, "explore_actions", lambda *a: chosen.append(np.asarray(real_explore(*a))) or chosen[-1])
+    monkeypatch.setattr(learners, "update_and_explore_seeds", fused)
     monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
     finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
                                                                               progress=False))
-    assert len(chosen) == 110 - random_steps
+    # one set per step, plus the last step's update call's actions for a step that never comes
+    assert len(chosen) == 110 - random_steps + 1
     stored = buffers[0].arrays["actions"][:110]
-    np.testing.assert_array_equal(stored[random_steps:], np.concatenate(chosen)[:, :])
+    np.testing.assert_array_equal(stored[random_steps:], np.concatenate(chosen)[:110 - random_steps])
 
 
 # --- CQL's penalty and backup ---------------------------------------------------------------

@@ -16,14 +16,14 @@ from enoto.training import PhaseContext, finetune, pretrain
 
 def _count_updates(monkeypatch):
     calls = {"n": 0, "batches": []}
-    real = learners.update_seeds
+    real = learners.update_and_explore_seeds
 
-    def counting(learner, states, batch, keys, config):
+    def counting(learner, states, batch, *args):
         calls["n"] += batch["rewards"].shape[0]  # one update per seed
         calls["batches"].append(batch["rewards"].shape[1])
-        return real(learner, states, batch, keys, config)
+        return real(learner, states, batch, *args)
 
-    monkeypatch.setattr(learners, "update_seeds", counting)
+    monkeypatch.setattr(learners, "update_and_explore_seeds", counting)
     return calls
 
 
@@ -113,12 +113,65 @@ def test_bootstrap_masks_travel_with_the_stored_transitions(monkeypatch):
                            overrides={"online_steps": 130, "learning_starts": 100, "online.num_critics": 3,
                                       "online.bootstrap_masks": "true", "online.exploration": "bootstrapped-dqn"})
     buffers, batches = [], []
-    real_buffer, real_update = training.ReplayBuffer, learners.update_seeds
+    real_buffer, real_update = training.ReplayBuffer, learners.update_and_explore_seeds
     monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
-    monkeypatch.setattr(learners, "update_seeds", lambda lr, s, b, k, c: batches.append(b) or real_update(lr, s, b, k, c))
+    monkeypatch.setattr(learners, "update_and_explore_seeds", lambda lr, s, b, *a: batches.append(b) or real_update(lr, s, b, *a))
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
     finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
                                                                               progress=False))
     masks = buffers[0].arrays["masks"][:130]
     assert masks.shape == (130, 3) and np.all(masks.sum(1) >= 1) and 0 < masks.mean() < 1
     assert all(b["masks"].shape == (1, run.online.batch_size, 3) for b in batches) and len(batches) == 30
+
+
+def test_fused_update_and_explore_equals_an_update_then_acting():
+    """The online loop's one call per step computes what an update call followed by an acting
+    call computes, with the loop's keys: fold_in(base, t) + 1000 + u for the update, fold_in(base,
+    t + 1) for the next step's actions."""
+    run = build_run_config("scratch", "Hopper-v5", None, preset="smoke")
+    config, learner = run.online, learners.get("sacn")
+    states = learners.stack([sacn.create_agent(jax.random.PRNGKey(k), 11, 3, config) for k in range(2)])
+    rng = np.random.default_rng(0)
+    batch = {"observations": rng.normal(size=(2, 32, 11)), "actions": rng.uniform(-1, 1, (2, 32, 3)),
+             "rewards": rng.normal(size=(2, 32)), "next_observations": rng.normal(size=(2, 32, 11)),
+             "terminals": np.zeros((2, 32))}
+    batch = {k: v.astype(np.float32) for k, v in batch.items()}
+    obs, heads, base, step = rng.normal(size=(2, 11)).astype(np.float32), np.asarray([0, 1]), jax.random.split(
+        jax.random.PRNGKey(5), 2), 7
+    donated = jax.tree_util.tree_map(lambda x: x.copy(), states)  # the fused call donates its state
+    fused_states, _, actions = learners.update_and_explore_seeds(learner, donated, batch, base, step, 0, obs, heads, config)
+    fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
+    new, _ = learners.update_seeds(learner, states, batch, fold(fold(base, step), 1000), config)
+    expected = learners.explore_actions(learner, new, obs, fold(base, step + 1), heads, config)
+    assert checkpoints.params_equal(jax.device_get(fused_states), jax.device_get(new))
+    np.testing.assert_allclose(np.asarray(actions), np.asarray(expected), rtol=1e-6, atol=1e-6)
+    assert not checkpoints.params_equal(jax.device_get(new), jax.device_get(states))
+
+
+def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypatch, hopper_file):
+    """The offline loop's host transfers depend on its chunks (log and evaluation intervals), not
+    on its number of updates: what keeps a GPU busy (docs/benchmarks.md, "GPU")."""
+    ds = data.load(hopper_file)
+    calls = {"chunks": [], "device_get": 0}
+    real_many, real_get = learners.update_many_seeds, jax.device_get
+
+    def many(learner, states, data_, keys, config, num_steps):
+        calls["chunks"].append(num_steps)
+        return real_many(learner, states, data_, keys, config, num_steps)
+
+    def get(x):
+        calls["device_get"] += 1
+        return real_get(x)
+
+    monkeypatch.setattr(learners, "update_many_seeds", many)
+    monkeypatch.setattr(jax, "device_get", get)
+    counts = []
+    for steps in (40, 160):
+        calls.update(chunks=[], device_get=0)
+        run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=steps,
+                               overrides={"log_interval": steps // 2, "offline_eval_interval": steps})
+        state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
+        pretrain(state, run.offline, PhaseContext(run, None, None, make_env("Hopper-v5"), ds, progress=False))
+        assert calls["chunks"] == [steps // 2, steps // 2]
+        counts.append(calls["device_get"])
+    assert counts[0] == counts[1] > 0

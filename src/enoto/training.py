@@ -176,12 +176,15 @@ def finetune_seeds(
     if start_step == 0 and not run.pretrained:
         for k, st in enumerate(streams):
             st.ctx.evaluate(learners.unstack(states, k), "online", 0, 0)
-    meter, updates = _Rate(start_step), 0
+    meter, updates, actions = _Rate(start_step), 0, None
     for step in range(start_step + 1, run.online_steps + 1):
-        keys = _fold_in_seeds(base_keys, step)
-        _step_envs(streams, _act(learner, states, streams, step, keys, config), learner, config)
+        if actions is None:  # else the previous step's update call computed them
+            actions = _act(learner, states, streams, step, _fold_in_seeds(base_keys, step), config)
+        _step_envs(streams, actions, learner, config)
+        actions = None
         if step > run.learning_starts and (offline_data is not None or all(len(st.buffer) for st in streams)):
-            states, new = _update(learner, states, streams, offline_data, keys, config, step, bar)
+            act_next = step < run.online_steps and step + 1 > run.random_steps
+            states, new, actions = _update(learner, states, streams, offline_data, base_keys, config, step, bar, act_next)
             infos += new
             updates += len(new)
         bar.update(1)
@@ -273,11 +276,14 @@ def _step_envs(streams: list[_Stream], actions: np.ndarray, learner, config) -> 
             st.head = int(st.rng.integers(config.num_critics))
 
 
-def _update(learner, states, streams: list[_Stream], offline_data, keys, config, step: int, bar) -> tuple[Any, list]:
+def _update(learner, states, streams: list[_Stream], offline_data, base_keys, config, step: int, bar,
+            act_next: bool) -> tuple[Any, list, np.ndarray | None]:
     """``utd_ratio`` updates, each on one batch per seed (mixed with the dataset at
     ``offline_ratio``, or drawn by Balanced Replay, whose priorities the update returns);
-    returns the new states and each update's diagnostics."""
-    run, infos = streams[0].ctx.run, []
+    returns the new states, each update's diagnostics and, when ``act_next``, the next step's
+    (K, act) exploring actions, computed in the last update's call
+    (``learners.update_and_explore_seeds``: one call and one transfer back per step)."""
+    run, infos, actions = streams[0].ctx.run, [], None
     for u in range(run.utd_ratio):
         if streams[0].balanced is not None:
             drawn = [st.balanced.sample(st.rng, config.batch_size) for st in streams]
@@ -285,14 +291,19 @@ def _update(learner, states, streams: list[_Stream], offline_data, keys, config,
         else:
             batches = [sample_mixed(st.rng, st.buffer, offline_data, config.batch_size, run.offline_ratio) for st in streams]
         batch = {key: np.stack([b[key] for b in batches]) for key in batches[0]}
-        states, info = learners.update_seeds(learner, states, batch, _fold_in_seeds(keys, 1000 + u), config)
-        _check_finite(np.asarray(info["finite"]), "online", step, [st.ctx for st in streams], bar)
-        if "priorities" in info:
-            new = np.asarray(info.pop("priorities"))  # (K, B)
+        explore = u == run.utd_ratio - 1  # also when ``act_next`` is not: one compiled variant fewer
+        obs = np.stack([st.obs for st in streams]).astype(np.float32)
+        heads = np.asarray([st.head for st in streams])
+        states, info, actions = learners.update_and_explore_seeds(learner, states, batch, base_keys, step, u, obs, heads,
+                                                                  config, explore)
+        finite, actions, priorities = jax.device_get((info.pop("finite"), actions if act_next else None,
+                                                      info.pop("priorities", None)))
+        _check_finite(np.asarray(finite), "online", step, [st.ctx for st in streams], bar)
+        if priorities is not None:  # (K, B)
             for k, (st, (_, leaves)) in enumerate(zip(streams, drawn)):
-                st.balanced.update(leaves, new[k])
+                st.balanced.update(leaves, priorities[k])
         infos.append(info)
-    return states, infos
+    return states, infos, actions
 
 
 # --- steps both loops share -------------------------------------------------------------------

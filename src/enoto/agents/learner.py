@@ -10,6 +10,8 @@ below, which build every jitted variant once for all learners:
 - ``update_many_seeds``: ``num_steps`` updates fused in one ``lax.scan`` per seed, each on a
   batch drawn uniformly from device-resident data, vmapped over seeds;
 - ``explore_actions`` / ``eval_action``: acting for K seeds, and the deterministic policy;
+- ``update_and_explore_seeds``: the online loop's step, one update and the next step's
+  exploring actions from the updated state in one call;
 - ``diagnostics_seeds``: the paper's Fig. 1 quantities on a fixed dataset batch.
 
 A learner's state and config types identify it: :func:`learner_for` takes either.
@@ -188,6 +190,24 @@ def explore_actions(learner: Learner, states: Any, observations: jax.Array, keys
                     config: Any):
     """Exploration actions for K seeds: observations (K, obs), keys (K,), heads (K,) -> (K, act)."""
     return jax.vmap(lambda s, o, k, h: learner.explore(s, o, k, h, config))(states, observations, keys, heads)
+
+
+@functools.partial(jax.jit, static_argnames=("learner", "config", "explore"), donate_argnames=("states",))
+def update_and_explore_seeds(learner: Learner, states: Any, batches: Batch, base_keys: jax.Array, step: jax.Array,
+                             u: int, observations: jax.Array, heads: jax.Array, config: Any, explore: bool = True):
+    """The online loop's update ``u`` of environment step ``step`` for K seeds and, when
+    ``explore``, the exploring actions of step ``step + 1`` from the updated states: one call and
+    one transfer back per step instead of an acting call, an update call and the key derivations
+    between them. Keys are the loop's: step t acts with fold_in(base, t) and its update u uses
+    fold_in(fold_in(base, t), 1000 + u). Returns (states, info, actions or None)."""
+    step_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(base_keys, step)
+    update_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(step_keys, 1000 + u)
+    states, info = jax.vmap(lambda s, b, k: learner.update(s, b, k, config))(states, batches, update_keys)
+    if not explore:
+        return states, info, None
+    act_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(base_keys, step + 1)
+    actions = jax.vmap(lambda s, o, k, h: learner.explore(s, o, k, h, config))(states, observations, act_keys, heads)
+    return states, info, actions
 
 
 @functools.partial(jax.jit, static_argnames="learner")
