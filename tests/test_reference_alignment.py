@@ -244,3 +244,14 @@ def test_an_api_agent_reloads_with_its_own_settings_and_an_old_one_with_its_old_
     old = enoto.Agent.load(path).run
     assert (old.offline.conservative_reduction, old.offline.backup, old.switch_optimizers, old.random_steps) == (
         "sum", "soft", "reset", old.learning_starts)
+
+
+@pytest.mark.parametrize("preset,method,dtype", [("cpu", "enoto-cql", "bfloat16"), ("paper", "enoto-cql", "bfloat16"),
+                                                 ("cpu", "scratch", "bfloat16"), ("smoke", "enoto-cql", "float32"),
+                                                 ("cpu", "iql", "float32"), ("cpu", "lapo", "float32")])
+def test_presets_compute_dtype(preset, method, dtype):
+    """bfloat16 is the cpu and paper presets' dtype for the SAC-N / CQL-N learner only (its
+    returns were checked against float32); the smoke preset and the other learners stay float32."""
+    run = build_run_config(method, "Hopper-v5", None if method == "scratch" else "data.hdf5", preset=preset)
+    assert run.online.compute_dtype == dtype
+    assert run.offline is None or run.offline.compute_dtype == dtype

@@ -6,11 +6,11 @@
 #   enoto sweep docs/results/cpu-baselines-br.yaml --out ~/runs/cpu-baselines-br   (BR, medium only)
 #   enoto plot ~/runs/cpu-baselines ~/runs/cpu-baselines-br --out docs/results/cpu-baselines
 # Scratch and SAC do not read the dataset: the sweep runs them once for Hopper-v5.
-preset: cpu
+preset: cpu   # run in float32, before the cpu preset's bfloat16 default (pinned in set:)
 seeds: 3
 offline_steps: 3000
 online_steps: 8000
-set: {online_eval_interval: 1000}
+set: {online_eval_interval: 1000, compute_dtype: float32}
 datasets:
   - {dataset: hopper-medium-v5, env: Hopper-v5}
   - {dataset: hopper-medium-replay-v5, env: Hopper-v5}

@@ -6,11 +6,11 @@
 #   enoto plot ~/runs/cpu-maze --out docs/results/cpu-maze
 # The environment comes from each file's metadata (PointMaze_UMaze-v3, PointMaze_Medium-v3), and
 # evaluation and online training use its fixed evaluation goal.
-preset: cpu
+preset: cpu   # run in float32, before the cpu preset's bfloat16 default (pinned in set:)
 seeds: 3
 offline_steps: 3000
 online_steps: 6000
-set: {online_eval_interval: 1000, offline_eval_interval: 1000, eval_episodes: 10}
+set: {online_eval_interval: 1000, offline_eval_interval: 1000, eval_episodes: 10, compute_dtype: float32}
 datasets:
   - pointmaze-umaze-v3
   - pointmaze-medium-v3

@@ -4,11 +4,11 @@
 #   enoto sweep docs/results/cpu-reproduction.yaml --out ~/runs/cpu-reproduction-v2 --workers 2
 #   enoto plot ~/runs/cpu-reproduction-v2 --out docs/results/cpu-reproduction
 # Scratch and SAC do not read the dataset: the sweep runs them once for Hopper-v5.
-preset: cpu
+preset: cpu   # run in float32, before the cpu preset's bfloat16 default (pinned in set:)
 seeds: 3
 offline_steps: 3000
 online_steps: 8000
-set: {online_eval_interval: 1000}   # the switch is resolved to 1,000 environment steps
+set: {online_eval_interval: 1000, compute_dtype: float32}   # the switch is resolved to 1,000 environment steps
 datasets:
   - {dataset: hopper-medium-v5, env: Hopper-v5}
   - {dataset: hopper-medium-replay-v5, env: Hopper-v5}

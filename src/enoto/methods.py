@@ -189,9 +189,16 @@ schedule), unless an override sets it. ``random_steps: None``
 means "as many as learning_starts" (SAC's usual warm-up); the other methods keep RunConfig's
 default, 0: a pre-trained agent acts with its own policy from step 1."""
 
+BF16_LEARNERS = {"sacn": dict(compute_dtype="bfloat16")}
+"""Where the ``paper`` and ``cpu`` presets compute in bfloat16: the SAC-N / CQL-N / Cal-QL learner,
+whose returns matched float32's seed for seed (CQL N = 2 and N = 10 offline, SAC from scratch
+online; docs/benchmarks.md, "bfloat16 parity on returns"). The other learners stay float32
+until theirs are checked; ``--set compute_dtype=float32`` restores the reference's dtype."""
+
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "agent": {},
+        "sacn": dict(BF16_LEARNERS["sacn"]),
         "awac": dict(actor_hidden_dims=(256, 256, 256, 256)),  # the official AWAC actor
         "loop": dict(offline_steps=1_000_000, online_steps=250_000, learning_starts=1000, offline_eval_interval=5000,
                      online_eval_interval=5000, eval_episodes=10, log_interval=1000, buffer_capacity=1_000_000),
@@ -201,7 +208,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         # initialisation (CQL-N on hopper-medium-v5, 2,000 steps: normalised 5.3 / 4.1 / 14.9 over
         # three seeds); 1e-4 reaches the data's level (28.5 at 3,000 steps, the data's mean 29.2).
         "agent": dict(hidden_dims=(128, 128)),
-        "sacn": dict(actor_lr=1e-4),
+        "sacn": dict(actor_lr=1e-4, **BF16_LEARNERS["sacn"]),
         "loop": dict(offline_steps=5000, online_steps=20_000, learning_starts=1000, offline_eval_interval=1000,
                      online_eval_interval=2000, eval_episodes=5, log_interval=500, buffer_capacity=200_000),
     },
