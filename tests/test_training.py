@@ -175,3 +175,16 @@ def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypat
         assert calls["chunks"] == [steps // 2, steps // 2]
         counts.append(calls["device_get"])
     assert counts[0] == counts[1] > 0
+
+
+def test_the_state_given_to_the_online_loop_stays_usable():
+    """The loop donates its state to each update; the caller's own arrays are not donated."""
+    run = build_run_config("sac", "Hopper-v5", None, preset="smoke", overrides={"online_steps": 110, "learning_starts": 100})
+    states = learners.stack([sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)])
+    before = jax.tree_util.tree_map(lambda x: np.array(x, copy=True), states)  # no view that would block donation
+    from enoto.training import finetune_seeds
+
+    finetune_seeds(states, run.online, [make_env("Hopper-v5", seed=0)],
+                   [PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False)])
+    assert not any(leaf.is_deleted() for leaf in jax.tree_util.tree_leaves(states))
+    assert checkpoints.params_equal(jax.device_get(states), before)

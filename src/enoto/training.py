@@ -166,6 +166,7 @@ def finetune_seeds(
     log and evaluate-and-save on their intervals."""
     run, dataset = ctxs[0].run, ctxs[0].dataset
     learner = learners.learner_for(config)
+    states = jax.tree_util.tree_map(lambda x: x.copy(), states)  # the loop donates its state: keep the caller's
     arrays = dataset_arrays(dataset, learner, config) if dataset is not None else None  # once, for every seed
     offline_data = arrays if run.offline_ratio > 0 else None
     probes = learners.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs]) if dataset is not None else None
