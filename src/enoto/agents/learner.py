@@ -84,8 +84,9 @@ class ConfigBase:
     tau: float = 0.005
     """Soft target update rate of the critics: Q̄ ← τ Q + (1 − τ) Q̄ after every update."""
     compute_dtype: Literal["float32", "bfloat16"] = "float32"
-    """Dtype of the matrix multiplies (bfloat16 is faster on CPUs with AMX and on GPUs);
-    parameters, losses and optimiser states stay float32."""
+    """Dtype of the matrix multiplies, accumulated in float32 (bfloat16 is faster on CPUs with
+    AVX512-BF16 or AMX and on GPUs; the cpu and paper presets choose it for the SAC-N / CQL-N
+    learner, docs/algorithms.md); parameters, losses and optimiser states stay float32."""
 
     @property
     def dtype(self):
