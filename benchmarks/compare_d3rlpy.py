@@ -28,6 +28,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from enoto.bench import steady_rate
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -53,10 +55,7 @@ def enoto_pretrain_rate(algo: str, dataset: str, env: str, compute_dtype: str) -
                        check=True, capture_output=True, text=True)
         logs = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
     train = [r for r in logs if r.get("kind") == "train" and r.get("phase") == "offline"]
-    first, last = train[0], train[-1]
-    # the logged rate is cumulative from the loop's start: elapsed(step) = step / rate
-    seconds = last["step"] / last["updates_per_sec"] - first["step"] / first["updates_per_sec"]
-    return {"updates_per_sec": (last["step"] - first["step"]) / seconds, "steps": last["step"] - first["step"]}
+    return {"updates_per_sec": steady_rate(train, "updates_per_sec"), "steps": train[-1]["step"] - train[0]["step"]}
 
 
 def end_to_end(a):

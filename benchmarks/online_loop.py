@@ -13,14 +13,9 @@ buffer writes. Prints both and their ratio as one JSON line.
 import argparse
 import json
 import tempfile
-import time
 from pathlib import Path
 
-import jax
-import numpy as np
-
 from enoto import bench
-from enoto.agents import learner as learners
 from enoto.experiment import run_experiments
 from enoto.methods import build_run_config
 
@@ -35,31 +30,7 @@ def loop_rate(method: str, env: str, steps: int, seeds: int, log_interval: int) 
         logs = [json.loads(line) for line in (outs[0] / "metrics.jsonl").read_text().splitlines()]
     start = runs[0].learning_starts + log_interval
     train = [r for r in logs if r.get("kind") == "train" and r.get("phase") == "online" and r["step"] >= start]
-    first, last = train[0], train[-1]
-    seconds = last["step"] / last["env_steps_per_sec"] - first["step"] / first["env_steps_per_sec"]
-    return (last["step"] - first["step"]) / seconds, runs[0]
-
-
-def update_rate(run, observation_dim: int, action_dim: int, seeds: int, updates: int) -> float:
-    config = run.online
-    learner = learners.learner_for(config)
-    states = learners.stack([learner.create(jax.random.PRNGKey(k), observation_dim, action_dim, config)
-                             for k in range(seeds)])
-    data = bench.synthetic_data(run.buffer_capacity // 10, observation_dim, action_dim)
-    rng = np.random.default_rng(0)
-    keys = jax.random.split(jax.random.PRNGKey(1), seeds)
-
-    def call(states, i):
-        idx = rng.integers(0, len(data["rewards"]), (seeds, config.batch_size))
-        batch = {k: v[idx] for k, v in data.items()}
-        return learners.update_seeds(learner, states, batch, jax.vmap(lambda k: jax.random.fold_in(k, i))(keys), config)[0]
-
-    states = jax.block_until_ready(call(states, 10**6))  # compile, with a key the timed calls do not use
-    start = time.perf_counter()
-    for i in range(updates):
-        states = call(states, i)
-    jax.block_until_ready(states)
-    return updates / (time.perf_counter() - start)
+    return bench.steady_rate(train, "env_steps_per_sec"), runs[0]
 
 
 def main():
@@ -76,7 +47,7 @@ def main():
     env = gym.make(a.env)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     loop, run = loop_rate(a.method, a.env, a.steps, a.seeds, a.log_interval)
-    pure = update_rate(run, obs_dim, act_dim, a.seeds, a.updates)
+    pure = bench.time_updates(run.online, a.updates, obs_dim, act_dim, seeds=a.seeds)["updates_per_sec"]
     print(json.dumps({"method": a.method, "env": a.env, "seeds": a.seeds, "loop_env_steps_per_sec": round(loop, 1),
                       "pure_updates_per_sec": round(pure, 1), "ratio": round(loop / pure, 3),
                       "utd_ratio": run.utd_ratio}))

@@ -16,6 +16,7 @@ import argparse
 import collections
 import glob
 import json
+import math
 import re
 import tempfile
 import time
@@ -41,13 +42,16 @@ def category(thunk: str) -> str:
 
 
 def dot_flops(hlo: str) -> dict[str, float]:
-    """FLOPs of the dots each top-level thunk runs, from the compiled module's text."""
-    shapes, calls, dots, comp = {}, collections.defaultdict(list), collections.defaultdict(float), None
+    """FLOPs of the dots each top-level thunk runs, from the compiled module's text: the dots of
+    the computations it calls, transitively, or its own FLOPs when it is a dot itself."""
+    shapes, calls, own, entry_dots = {}, collections.defaultdict(list), collections.defaultdict(float), {}
+    comp = entry = None
     define = re.compile(r"^\s*(?:ROOT )?%([\w.\-]+) = \w+\[([\d,]*)\]")
     for line in hlo.splitlines():
-        head = re.match(r"^(?:ENTRY )?%([\w.\-]+) ", line)
+        head = re.match(r"^(ENTRY )?%([\w.\-]+) ", line)
         if head and line.rstrip().endswith("{"):
-            comp = head.group(1)
+            comp = head.group(2)
+            entry = comp if head.group(1) else entry
             for name, dims in re.findall(r"([\w.\-]+): \w+\[([\d,]*)\]", line):
                 shapes[name] = [int(d) for d in dims.split(",") if d]
         m = define.match(line)
@@ -55,33 +59,20 @@ def dot_flops(hlo: str) -> dict[str, float]:
             continue
         name, out = m.group(1), [int(d) for d in m.group(2).split(",") if d]
         shapes[name] = out
-        for callee in re.findall(r"(?:calls|to_apply)=%([\w.\-]+)", line):
-            calls[comp].append((name, callee))
+        calls[comp] += [(name, callee) for callee in re.findall(r"(?:calls|to_apply)=%([\w.\-]+)", line)]
         if " dot(" in line:
             lhs = re.search(r"dot\(%([\w.\-]+)", line).group(1)
             contracting = [int(d) for d in re.search(r"lhs_contracting_dims=\{([\d,]*)\}", line).group(1).split(",") if d]
-            k = 1
-            for d in contracting:
-                k *= shapes.get(lhs, [1] * (max(contracting) + 1))[d]
-            size = 1
-            for d in out:
-                size *= d
-            dots[comp] += 2.0 * size * k
-            dots[name] += 0.0
-            dots[("self", comp, name)] = 2.0 * size * k
+            lhs_shape = shapes.get(lhs, [1] * (max(contracting) + 1))
+            flops = 2.0 * math.prod(out) * math.prod(lhs_shape[d] for d in contracting)
+            own[comp] += flops
+            if comp == entry:
+                entry_dots[name] = flops
 
-    def total(comp_name):
-        own = sum(v for key, v in dots.items() if isinstance(key, tuple) and key[1] == comp_name)
-        return own + sum(total(c) for _, c in calls.get(comp_name, []))
+    def total(computation: str) -> float:
+        return own[computation] + sum(total(callee) for _, callee in calls[computation])
 
-    entry = re.search(r"^ENTRY %([\w.\-]+)", hlo, re.M).group(1)
-    per_thunk = {}
-    for instr, callee in calls.get(entry, []):
-        per_thunk[instr] = total(callee)
-    for key, v in dots.items():
-        if isinstance(key, tuple) and key[1] == entry:
-            per_thunk[key[2]] = v
-    return per_thunk
+    return {**{instr: total(callee) for instr, callee in calls[entry]}, **entry_dots}
 
 
 def matmul_peak(dtype) -> float:

@@ -63,26 +63,31 @@ def update_cost(learner, state: Any, batch: dict, config: Any) -> dict:
 def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256, hidden_dims=(256, 256, 256),
                   observation_dim: int = 17, action_dim: int = 6, compute_dtype: str = "float32",
                   fused: int = 1, seeds: int = 1) -> dict:
-    """Updates per second after compilation, for ``seeds`` seeds vmapped in one process (the
-    sweep's and ``--seeds``' path). ``fused = 1`` times one jitted call per update with host
-    batches (the online loop's path); ``fused > 1`` times lax.scan chunks sampling on device
-    (the offline loop's path). ``seed_updates_per_sec`` = seeds × updates_per_sec."""
+    """:func:`time_updates` of ``algo``'s benchmark learner (:func:`bench_config`)."""
     config = bench_config(algo, num_critics, batch_size, hidden_dims, compute_dtype)
-    learner = learners.learner_for(config)
+    return {**time_updates(config, steps, observation_dim, action_dim, fused, seeds), "algo": algo,
+            "num_critics": num_critics, "batch_size": batch_size, "hidden_dims": list(hidden_dims),
+            "compute_dtype": compute_dtype}
+
+
+def time_updates(config: Any, steps: int, observation_dim: int, action_dim: int, fused: int = 1,
+                 seeds: int = 1) -> dict:
+    """Updates per second of ``config``'s learner after compilation, for ``seeds`` seeds vmapped
+    in one process (the sweep's and ``--seeds``' path), on synthetic data. ``fused = 1`` times one
+    jitted call per update with host batches (the online loop's update path); ``fused > 1`` times
+    lax.scan chunks sampling on device (the offline loop's path). ``seed_updates_per_sec`` =
+    seeds × updates_per_sec."""
+    learner, batch_size = learners.learner_for(config), config.batch_size
     states = learners.stack([learner.create(jax.random.PRNGKey(k), observation_dim, action_dim, config)
                              for k in range(seeds)])
     data = synthetic_data(100_000, observation_dim, action_dim)
     keys = jax.random.split(jax.random.PRNGKey(1), seeds)
-
-    def keys_at(i):  # (K,) keys of call i
-        return jax.vmap(lambda k: jax.random.fold_in(k, i))(keys)
-
     if fused > 1:
         dev = {k: jnp.asarray(v) for k, v in data.items()}
         calls = max(1, steps // fused)
 
         def call(states, i):
-            return learners.update_many_seeds(learner, states, dev, keys_at(i), config, fused)[0]
+            return learners.update_many_seeds(learner, states, dev, learners.fold_in_seeds(keys, i), config, fused)[0]
         done = calls * fused
     else:
         rng = np.random.default_rng(0)
@@ -90,7 +95,7 @@ def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256
         def call(states, i):
             idx = rng.integers(0, 100_000, (seeds, batch_size))
             batch = {k: v[idx] for k, v in data.items()}
-            return learners.update_seeds(learner, states, batch, keys_at(i), config)[0]
+            return learners.update_seeds(learner, states, batch, learners.fold_in_seeds(keys, i), config)[0]
         calls = done = steps
     states = call(states, 10**6)  # compile (a key index the timed calls do not use)
     jax.block_until_ready(states)
@@ -100,8 +105,15 @@ def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256
     jax.block_until_ready(states)
     elapsed = time.perf_counter() - start
     cost = update_cost(learner, learners.unstack(states, 0), {k: v[:batch_size] for k, v in data.items()}, config)
-    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done * seeds / elapsed, "algo": algo,
-            "num_critics": num_critics, "steps": done, "seeds": seeds, "batch_size": batch_size,
-            "hidden_dims": list(hidden_dims), "compute_dtype": compute_dtype, "fused": fused, "seconds": elapsed,
-            "updates_per_sec": done / elapsed, "seed_updates_per_sec": seeds * done / elapsed,
-            "backend": jax.default_backend()}
+    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done * seeds / elapsed, "steps": done,
+            "seeds": seeds, "fused": fused, "seconds": elapsed, "updates_per_sec": done / elapsed,
+            "seed_updates_per_sec": seeds * done / elapsed, "backend": jax.default_backend()}
+
+
+def steady_rate(records: list[dict], rate_key: str) -> float:
+    """Steps per second between the first and the last of a loop's log lines, whose ``rate_key``
+    is the cumulative rate since the loop started (``elapsed(step) = step / rate``): the loop's
+    speed with what came before the first line (compilation, warm-up) left out."""
+    first, last = records[0], records[-1]
+    seconds = last["step"] / last[rate_key] - first["step"] / first[rate_key]
+    return (last["step"] - first["step"]) / seconds

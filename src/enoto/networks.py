@@ -101,7 +101,7 @@ def _fm_bwd(res, g):
     g = g.astype(x.dtype)  # (N, out, B)
     dx = jnp.einsum("nio,nob->nib", w, g, preferred_element_type=jnp.float32).astype(x.dtype)
     dw = jnp.einsum("nib,nob->nio", x, g, preferred_element_type=jnp.float32).astype(w.dtype)
-    return dw, jnp.zeros_like(w_t), dx
+    return dw, jnp.zeros_like(w_t), dx  # w_t is w's copy: dw already carries the whole weight gradient
 
 
 _bf16_feature_major_matmul.defvjp(_fm_fwd, _fm_bwd)

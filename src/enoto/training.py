@@ -94,7 +94,7 @@ def _seed_keys(ctxs: list[PhaseContext], phase: int) -> jax.Array:
     return jnp.stack([jax.random.fold_in(jax.random.PRNGKey(c.run.seed), phase) for c in ctxs])  # (K, 2)
 
 
-_fold_in_seeds = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
+_fold_in_seeds = jax.jit(learners.fold_in_seeds)
 
 
 def _per_seed(values: dict, k: int) -> dict:
@@ -285,6 +285,8 @@ def _update(learner, states, streams: list[_Stream], offline_data, base_keys, co
     (K, act) exploring actions, computed in the last update's call
     (``learners.update_and_explore_seeds``: one call and one transfer back per step)."""
     run, infos, actions = streams[0].ctx.run, [], None
+    obs = np.stack([st.obs for st in streams]).astype(np.float32)  # the next step's, for the last update's call
+    heads = np.asarray([st.head for st in streams])
     for u in range(run.utd_ratio):
         if streams[0].balanced is not None:
             drawn = [st.balanced.sample(st.rng, config.batch_size) for st in streams]
@@ -293,8 +295,6 @@ def _update(learner, states, streams: list[_Stream], offline_data, base_keys, co
             batches = [sample_mixed(st.rng, st.buffer, offline_data, config.batch_size, run.offline_ratio) for st in streams]
         batch = {key: np.stack([b[key] for b in batches]) for key in batches[0]}
         explore = u == run.utd_ratio - 1  # also when ``act_next`` is not: one compiled variant fewer
-        obs = np.stack([st.obs for st in streams]).astype(np.float32)
-        heads = np.asarray([st.head for st in streams])
         states, info, actions = learners.update_and_explore_seeds(learner, states, batch, base_keys, step, u, obs, heads,
                                                                   config, explore)
         finite, actions, priorities = jax.device_get((info.pop("finite"), actions if act_next else None,

@@ -193,6 +193,10 @@ def explore_actions(learner: Learner, states: Any, observations: jax.Array, keys
     return jax.vmap(lambda s, o, k, h: learner.explore(s, o, k, h, config))(states, observations, keys, heads)
 
 
+fold_in_seeds = jax.vmap(jax.random.fold_in, in_axes=(0, None))
+"""(K,) keys and one integer -> the (K,) keys fold_in(keys[k], data): a step's keys for K seeds."""
+
+
 @functools.partial(jax.jit, static_argnames=("learner", "config", "explore"), donate_argnames=("states",))
 def update_and_explore_seeds(learner: Learner, states: Any, batches: Batch, base_keys: jax.Array, step: jax.Array,
                              u: int, observations: jax.Array, heads: jax.Array, config: Any, explore: bool = True):
@@ -201,12 +205,11 @@ def update_and_explore_seeds(learner: Learner, states: Any, batches: Batch, base
     one transfer back per step instead of an acting call, an update call and the key derivations
     between them. Keys are the loop's: step t acts with fold_in(base, t) and its update u uses
     fold_in(fold_in(base, t), 1000 + u). Returns (states, info, actions or None)."""
-    step_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(base_keys, step)
-    update_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(step_keys, 1000 + u)
+    update_keys = fold_in_seeds(fold_in_seeds(base_keys, step), 1000 + u)
     states, info = jax.vmap(lambda s, b, k: learner.update(s, b, k, config))(states, batches, update_keys)
     if not explore:
         return states, info, None
-    act_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(base_keys, step + 1)
+    act_keys = fold_in_seeds(base_keys, step + 1)
     actions = jax.vmap(lambda s, o, k, h: learner.explore(s, o, k, h, config))(states, observations, act_keys, heads)
     return states, info, actions
 
