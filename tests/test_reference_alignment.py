@@ -112,7 +112,7 @@ def test_deterministic_backup_is_min_of_target_critics_at_the_mean_action_withou
 def test_soft_backup_samples_the_next_action_and_subtracts_the_entropy_term():
     from enoto.networks import tanh_gaussian_sample
 
-    cfg = dataclasses.replace(SMALL, backup="soft")
+    cfg = dataclasses.replace(SMALL, backup="soft", temperature_order="last")  # α before the update
     state, batch, key = _agent(cfg), _batch(), jax.random.PRNGKey(5)
     k_next = jax.random.split(key, 4)[0]  # the update's first key draws a'
     mean, log_std = state.actor.apply_fn(state.actor.params, batch["next_observations"])
@@ -135,8 +135,71 @@ def test_cql_methods_use_the_reference_definitions():
 
 def test_defaults_are_the_reference_codes():
     cfg, run = sacn.SACNConfig(), RunConfig("m", "cpu", "Hopper-v5", None, 0, None, sacn.SACNConfig(), 0, 0)
-    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof) == ("mean", "soft", 1)
+    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == ("mean", "soft", 1, "first")
     assert (run.switch_optimizers, run.eval_seed_stride, run.random_steps) == ("restore", 1000, 0)
+
+
+# --- the temperature's place in the update -------------------------------------------------
+
+
+def _temperature_by_hand(state, obs, key, cfg):
+    """log α after one Adam step on α · mean[−log π(a|s) + |A|], a ~ π(·|s) drawn with ``key``."""
+    from enoto.networks import tanh_gaussian_sample
+
+    _, log_prob = tanh_gaussian_sample(key, *state.actor.apply_fn(state.actor.params, obs))
+    step, _ = sacn._temperature_step(state.temperature, log_prob, -float(state.action_dim))
+    return step
+
+
+def test_temperature_steps_first_and_the_critics_and_actor_use_the_new_alpha():
+    """The reference order (d3rlpy 1.x ``_update``): α steps on a fresh sample of π(·|s) before the
+    critics; the target's entropy term and the reported α are the new α."""
+    from enoto.networks import tanh_gaussian_sample
+
+    cfg = dataclasses.replace(SMALL, backup="soft", temperature_lr=0.1)
+    assert cfg.temperature_order == "first"
+    state, batch, key = _agent(cfg), _batch(), jax.random.PRNGKey(5)
+    stepped = _temperature_by_hand(state, batch["observations"], jax.random.fold_in(key, 4), cfg)
+    new_alpha = float(stepped.apply_fn(stepped.params))
+    old_alpha = float(state.temperature.apply_fn(state.temperature.params))
+    assert abs(new_alpha - old_alpha) > 1e-3  # the step is large enough to tell the orders apart
+    mean, log_std = state.actor.apply_fn(state.actor.params, batch["next_observations"])
+    actions, log_prob = tanh_gaussian_sample(jax.random.split(key, 4)[0], mean, log_std)
+    new_state, info = sacn.update_jit(state, batch, key, cfg)
+    np.testing.assert_allclose(float(info["temperature"]), new_alpha, rtol=1e-6)
+    np.testing.assert_allclose(float(new_state.temperature.apply_fn(new_state.temperature.params)), new_alpha, rtol=1e-6)
+    expected = _target_by_hand(state, batch, cfg, actions, new_alpha * np.asarray(log_prob))
+    np.testing.assert_allclose(float(info["target_q"]), expected.mean(), rtol=1e-5)
+
+
+def test_temperature_last_uses_the_old_alpha_and_the_actor_steps_log_prob():
+    cfg = dataclasses.replace(SMALL, backup="soft", temperature_lr=0.1, temperature_order="last")
+    state, batch, key = _agent(cfg), _batch(), jax.random.PRNGKey(5)
+    old_alpha = float(state.temperature.apply_fn(state.temperature.params))
+    new_state, info = sacn.update_jit(state, batch, key, cfg)
+    assert float(info["temperature"]) == pytest.approx(old_alpha)
+    # the actor step's sample: its entropy is what the temperature loss saw
+    stepped, _ = sacn._temperature_step(state.temperature, -info["entropy"] * jnp.ones(cfg.batch_size), -2.0)
+    np.testing.assert_allclose(float(new_state.temperature.apply_fn(new_state.temperature.params)),
+                               float(stepped.apply_fn(stepped.params)), rtol=1e-5)
+    first, _ = sacn.update_jit(state, batch, key, dataclasses.replace(cfg, temperature_order="first"))
+    assert not checkpoints.params_equal(first.critic.params, new_state.critic.params)
+
+
+def test_non_d3rlpy_sources_keep_their_temperature_order():
+    """Cal-QL (CORL), BR's agents and the dataset generator's behaviour SAC keep α from before its step."""
+    import inspect
+
+    from enoto import generation
+    from enoto.agents import br
+
+    assert build_run_config("calql", "Hopper-v5", "data.hdf5").offline.temperature_order == "last"
+    assert br.agent_config(br.BRConfig()).temperature_order == "last"
+    assert 'temperature_order="last"' in inspect.getsource(generation)
+    for method in ("enoto-cql", "cqln-sacn", "cql-sac", "cql-cql", "sac", "scratch"):
+        run = build_run_config(method, "Hopper-v5", None if method in ("sac", "scratch") else "data.hdf5")
+        assert run.online.temperature_order == "first"
+        assert run.offline is None or run.offline.temperature_order == "first"
 
 
 # --- the switch ---------------------------------------------------------------------------
@@ -202,7 +265,7 @@ def test_evaluation_episodes_of_different_seeds_do_not_overlap(monkeypatch):
 def test_old_learner_configs_keep_the_behaviour_they_were_made_with():
     old = {k: v for k, v in dataclasses.asdict(SMALL).items() if k not in sacn.LEGACY_DEFAULTS}
     cfg = checkpoints.config_from_dict(old)
-    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof) == ("sum", "soft", 0)
+    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == ("sum", "soft", 0, "last")
 
 
 def test_old_run_configs_keep_their_switch_eval_seeds_and_warm_up():

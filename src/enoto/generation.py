@@ -120,7 +120,8 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     on the task; returns the snapshots, their returns, and the replay buffer as a recorder."""
     env, eval_env = make_env(env_id, seed=seed), make_env(env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    config = sacn.SACNConfig(num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4)
+    config = sacn.SACNConfig(num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4,
+                             temperature_order="last")  # as the files were first made (rlkit's order too)
     state = sacn.create_agent(jax.random.PRNGKey(seed), obs_dim, act_dim, config)
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed + 1)

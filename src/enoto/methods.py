@@ -133,9 +133,10 @@ IQL = dict(num_critics=2, reward_normalization="return_range")
 """IQL as its official code runs locomotion (τ = 0.7, β = 3 are the config's defaults)."""
 
 CAL_QL = dict(target_rule="min", num_critics=2, conservative_weight=5.0, conservative_reduction="sum", backup="max",
-              cql_lower_bound="returns_to_go", actor_lr=1e-4)
+              cql_lower_bound="returns_to_go", actor_lr=1e-4, temperature_order="last")
 """Cal-QL as its official code runs it: CQL with each member's penalty weighted β = 5 (its
-critics are separate losses), the max backup, policy lr 1e-4, the returns-to-go lower bound."""
+critics are separate losses), the max backup, policy lr 1e-4, the returns-to-go lower bound,
+and α from before its step in the actor loss (CORL's order)."""
 
 PEX = dict(num_critics=2, expectile=0.9, advantage_temperature=10.0, inv_temperature=10.0)
 """PEX as its official code runs its locomotion example: IQL with τ = 0.9, β = 10, rewards as

@@ -96,7 +96,7 @@ def agent_config(config: BRConfig) -> sacn.SACNConfig:
         batch_size=config.batch_size, initial_temperature=config.initial_temperature,
         target_entropy=config.target_entropy, target_rule="min", conservative_weight=config.conservative_weight,
         cql_num_samples=config.cql_num_samples, backup=config.backup if config.conservative_weight > 0 else "soft",
-        compute_dtype=config.compute_dtype)
+        compute_dtype=config.compute_dtype, temperature_order="last")
 
 
 class DensityRatio(nn.Module):

@@ -15,6 +15,10 @@ penalty weighs β/N) or sum (each member's weighs β). Cal-QL (``cql_lower_bound
 policy actions' Q values in the logsumexp by max(Q, G), G the data transition's return-to-go.
 Actor loss: mean_batch[α log π(a|s) − min_i Q_i(s, a)], a ~ π(·|s) reparameterised.
 Temperature loss: α · mean_batch[−log π(a|s) − H̄], target entropy H̄ = −|A|.
+Order of one update (``temperature_order``): first (the reference code, d3rlpy 1.x's
+``_update``) steps α on a fresh a ~ π(·|s), then the critics and the actor use the new α;
+last (enoto before that field existed, and rlkit's/CORL's use of α) steps the critics and the
+actor with α from before the update, then α on the actor step's log π.
 
 Departures from the reference code (E2O, a d3rlpy 1.x fork), each deliberate and listed in
 docs/algorithms.md:
@@ -48,7 +52,7 @@ from enoto.agents.learner import (Batch, ConfigBase, Learner, all_finite, ensemb
                                   soft_update)
 from enoto.networks import EnsembleCritic, TanhGaussianActor, Temperature, deterministic_action, tanh_gaussian_sample
 
-LEGACY_DEFAULTS = {"conservative_reduction": "sum", "backup": "soft", "ucb_std_ddof": 0}
+LEGACY_DEFAULTS = {"conservative_reduction": "sum", "backup": "soft", "ucb_std_ddof": 0, "temperature_order": "last"}
 """Values of fields added after configs were first saved, for a config written without them: the
 behaviour it was made with (a resumed or reloaded run never changes its loss silently)."""
 
@@ -67,6 +71,11 @@ class SACNConfig(ConfigBase):
     """Adam learning rate of the critics."""
     temperature_lr: float = 1e-4
     """Adam learning rate of log α."""
+    temperature_order: Literal["first", "last"] = "first"
+    """When α takes its step: first, on a fresh sample a ~ π(·|s), so the critic target and the
+    actor loss use the new α (the reference code, d3rlpy 1.x); or last, after the actor, on the
+    actor step's log π, the critics and the actor using α from before the update (enoto before
+    this field existed; the behaviour SAC of ``enoto data make``; CORL's Cal-QL)."""
     batch_size: int = 256
     """Transitions per gradient step."""
     initial_temperature: float = 1.0
@@ -231,16 +240,23 @@ def temperature_loss(alpha: jax.Array, log_prob: jax.Array, target_entropy: floa
 
 
 def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) -> tuple[AgentState, dict]:
-    """One gradient step of critics, actor and temperature, then the soft target update."""
+    """One gradient step of temperature, critics and actor (``temperature_order`` says whether α
+    steps first or last), then the soft target update."""
     k_next, k_rule, k_cql, k_actor = jax.random.split(key, 4)
-    alpha = state.temperature.apply_fn(state.temperature.params)
+    target_entropy = -float(state.action_dim) if config.target_entropy is None else config.target_entropy
+    obs = batch["observations"]
+    if config.temperature_order == "first":
+        mean, log_std = state.actor.apply_fn(state.actor.params, obs)
+        _, fresh_log_prob = tanh_gaussian_sample(jax.random.fold_in(key, 4), mean, log_std)  # (B,)
+        temperature, t_loss = _temperature_step(state.temperature, fresh_log_prob, target_entropy)
+        alpha = temperature.apply_fn(temperature.params)
+    else:
+        alpha = state.temperature.apply_fn(state.temperature.params)
     y, weights = bellman_target(state, batch, (k_next, k_rule), alpha, config)  # (B,), (B,)
     critic, (td, penalty, q_pred) = _critic_step(state, batch, y, weights, k_cql, config)
-    actor, (a_loss, log_prob) = _actor_step(state, critic, batch["observations"], alpha, k_actor, config)
-    target_entropy = -float(state.action_dim) if config.target_entropy is None else config.target_entropy
-    t_loss, temp_grads = jax.value_and_grad(
-        lambda p: temperature_loss(state.temperature.apply_fn(p), log_prob, target_entropy))(state.temperature.params)
-    temperature = state.temperature.apply_gradients(grads=temp_grads)
+    actor, (a_loss, log_prob) = _actor_step(state, critic, obs, alpha, k_actor, config)
+    if config.temperature_order == "last":
+        temperature, t_loss = _temperature_step(state.temperature, log_prob, target_entropy)
     new_state = state.replace(actor=actor, critic=critic, temperature=temperature, step=state.step + 1,
                               target_critic_params=soft_update(critic.params, state.target_critic_params, config.tau))
     info = {
@@ -256,6 +272,13 @@ def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) 
         "finite": all_finite(td, penalty, a_loss, t_loss, critic.params, actor.params, temperature.params),
     }
     return new_state, info
+
+
+def _temperature_step(temperature: TrainState, log_prob: jax.Array, target_entropy: float):
+    """log α's gradient step on ``temperature_loss``; log_prob: (B,). Returns (state, loss)."""
+    t_loss, grads = jax.value_and_grad(
+        lambda p: temperature_loss(temperature.apply_fn(p), log_prob, target_entropy))(temperature.params)
+    return temperature.apply_gradients(grads=grads), t_loss
 
 
 def bellman_target(state: AgentState, batch: Batch, keys: tuple[jax.Array, jax.Array], alpha: jax.Array,
