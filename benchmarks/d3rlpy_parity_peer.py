@@ -10,6 +10,11 @@ The baselines (iql, awac, calql) train offline for ``--steps``, then online for
 IQL and AWAC with the dataset pre-loaded into the online buffer, Cal-QL with batches half
 offline and half online (``MixedReplayBuffer``, online episodes written when they end).
 
+``--progress-file FILE`` (cql only) appends each evaluation to FILE as it is made and saves the
+learner beside it (``FILE.d3``), so that the same command rerun after an interruption continues
+from the last evaluation (d3rlpy reseeded with seed + step there, so that the resumed run does not
+repeat its first batches; an uninterrupted run is not reseeded).
+
 Prints one JSON line: the settings, the versions, and every evaluation (step, mean return over
 ``--eval-episodes`` deterministic episodes whose reset seeds are ``--eval-seed + e``, the same
 seeds enoto uses). Run it with a Python that has the ``bench`` extra (torch, d3rlpy 2.8.1,
@@ -18,6 +23,7 @@ which pins gymnasium 1.0.0) plus ``gymnasium[mujoco]`` and h5py.
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -108,6 +114,7 @@ def main():
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--eval-seed", type=int, default=10_000)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--progress-file", help="cql: evaluations appended as they happen; a rerun resumes")
     a = p.parse_args()
 
     import d3rlpy
@@ -123,19 +130,31 @@ def main():
     common = dict(batch_size=a.batch_size, n_critics=a.num_critics, actor_encoder_factory=encoder,
                   critic_encoder_factory=encoder, actor_learning_rate=a.actor_lr, critic_learning_rate=a.critic_lr,
                   temp_learning_rate=a.temperature_lr, gamma=0.99, tau=0.005, initial_temperature=1.0)
-    evaluations = []
+    evaluations, done = [], 0
+    progress = None if a.progress_file is None else Path(a.progress_file)
+    if progress is not None and progress.exists() and Path(f"{progress}.d3").exists():
+        evaluations = [json.loads(line) for line in progress.read_text().splitlines() if line.strip()]
+        done = evaluations[-1]["step"] if evaluations else 0
+        d3rlpy.seed(a.seed + done)
 
     def callback(algo, epoch, total_step):
-        if total_step % a.eval_interval == 0 or total_step == a.steps:
-            evaluations.append({"step": total_step, "return": evaluate(algo, a.env, a.eval_episodes, a.eval_seed)})
+        step = done + total_step
+        if step % a.eval_interval == 0 or step == a.steps:
+            evaluations.append({"step": step, "return": evaluate(algo, a.env, a.eval_episodes, a.eval_seed)})
+            if progress is not None:
+                algo.save(f"{progress}.d3.partial")
+                Path(f"{progress}.d3.partial").replace(f"{progress}.d3")
+                with open(progress, "a") as f:
+                    f.write(json.dumps(evaluations[-1]) + "\n")
 
     if a.algo == "cql":
         # alpha_learning_rate 0 and initial_alpha 1: the fixed Lagrange multiplier of the reference code.
         cfg = d3rlpy.algos.CQLConfig(conservative_weight=a.conservative_weight, n_action_samples=a.num_samples,
                                      alpha_learning_rate=0.0, initial_alpha=1.0, soft_q_backup=False, **common)
-        algo = cfg.create(device="cpu:0")
-        algo.fit(load_d4rl(a.dataset), n_steps=a.steps, n_steps_per_epoch=min(1000, a.steps), save_interval=10**9,
-                 logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
+        algo = d3rlpy.load_learnable(f"{progress}.d3", device="cpu:0") if done else cfg.create(device="cpu:0")
+        if a.steps > done:
+            algo.fit(load_d4rl(a.dataset), n_steps=a.steps - done, n_steps_per_epoch=min(1000, a.steps - done),
+                     save_interval=10**9, logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
     elif a.algo in ("iql", "awac", "calql"):
         algo = baseline(a, d3rlpy, encoder)
         dataset = load_d4rl(a.dataset)

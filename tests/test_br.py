@@ -32,6 +32,10 @@ def _batch(seed=0, size=8, ratio=True):
     return batch
 
 
+def _arrays(n=50):
+    return synthetic_data(n, 11, 3, 0)
+
+
 def test_the_ensemble_policy_matches_the_mixtures_first_two_moments():
     rng = np.random.default_rng(0)
     means, log_stds = rng.normal(size=(4, 6, 2)), rng.normal(size=(4, 6, 2)) * 0.3
@@ -142,6 +146,7 @@ def test_the_method_is_five_cql_agents_then_sac_with_balanced_replay():
     run = build_run_config("br", "Hopper-v5", "data.hdf5", preset="paper")
     assert run.offline.num_agents == run.online.num_agents == 5 and run.online.hidden_dims == (256, 256)
     assert run.offline.conservative_weight == 5.0 and run.online.conservative_weight == 0.0
-    assert learners.get("br").replay(run.online) == "balanced" and learners.get("br").replay(run.offline) == "uniform"
+    replays = [learners.get("br").make_replay(c, run, 11, 3, _arrays(), np.random.default_rng(0)) for c in (run.online, run.offline)]
+    assert [type(r).__name__ for r in replays] == ["BalancedOnlineReplay", "Replay"]
     assert (run.online.priority_temperature, run.online.init_online_fraction, run.online.batch_size) == (5.0, 0.5, 256)
     assert run.switch_optimizers == "reset" and run.offline_ratio == 0.0 and run.online_buffer == "empty"

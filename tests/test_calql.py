@@ -69,15 +69,14 @@ def test_max_backup_takes_the_best_of_n_policy_samples():
 
 
 def test_online_episodes_enter_the_buffer_when_they_end_with_their_returns_to_go(monkeypatch, hopper_file):
-    import enoto.training as training
-    from enoto import data
+    from enoto import data, replay
 
     run = build_run_config("calql", "Hopper-v5", str(hopper_file), preset="smoke",
                            overrides={"online_steps": 120, "learning_starts": 100})
     assert run.offline_ratio == 0.5 and run.online.cql_lower_bound == "returns_to_go"
     buffers = []
-    real_buffer = training.ReplayBuffer
-    monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
+    real_buffer = replay.new_buffer
+    monkeypatch.setattr(replay, "new_buffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
     dataset = data.load(str(hopper_file))
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
     finetune(state, run.online, make_env("Hopper-v5", seed=0),

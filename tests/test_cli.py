@@ -48,6 +48,29 @@ def test_run_writes_config_metrics_checkpoints_and_curve(smoke_run):
     assert list((smoke_run / "tensorboard").glob("events.out.tfevents.*"))
 
 
+def test_config_records_the_command_and_versions_and_every_metrics_line_its_time(smoke_run):
+    import datetime
+
+    config = json.loads((smoke_run / "config.json").read_text())
+    assert config["enoto_version"] and config["jax_version"] and "--method" in config["command"]
+    assert config["command"][config["command"].index("--method") + 1] == "enoto-cql"
+    for record in read_metrics(smoke_run / "metrics.jsonl"):
+        assert datetime.datetime.fromisoformat(record["time"]).tzinfo is not None
+
+
+def test_a_refused_command_leaves_nothing_that_blocks_its_retry(smoke_run, tmp_path):
+    """Refused before the folder is opened (IQL's reward scale needs the dataset) or after (the
+    checkpoint's learner is not the method's): no folder is left, and the corrected command runs."""
+    out = tmp_path / "ft"
+    ckpt = smoke_run / "checkpoints" / "offline_final.ckpt"
+    common = ["--checkpoint", ckpt, "--env", "Hopper-v5", "--out", out, "--preset", "smoke", "--no-progress"]
+    for method, says in (("iql", "needs the offline dataset"), ("awac", "learner")):  # before / after opening --out
+        refused = enoto("finetune", "--method", method, *common, check=False)
+        assert refused.returncode == 2 and says in refused.stderr and not out.exists(), refused.stderr
+    enoto("finetune", "--method", "cqln-sacn", *common, "--set", "online_steps=110", "learning_starts=100")
+    assert (out / "checkpoints" / "online_final.ckpt").exists()
+
+
 def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):
     out = tmp_path / "again"
     enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--seed", 0, "--out", out,
@@ -80,6 +103,11 @@ def test_pretrain_then_finetune_from_checkpoint(tmp_path, hopper_file):
                  "--preset", "smoke", "--no-progress", "--set", "online_steps=200")
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["online"]["step"] == 200
+    # --no-progress: one line per log interval and evaluation, readable in a log file
+    lines = proc.stderr.strip().splitlines()
+    assert "\r" not in proc.stderr and any(line.startswith("online eval 200/200 |") for line in lines)
+    assert all(" left" in line and "step/s" in line for line in lines if line.startswith("online"))
+    assert any("critic" in line and "score" in line for line in lines)
     assert {r["phase"] for r in read_metrics(fine / "metrics.jsonl")} == {"online"}
 
 
@@ -88,8 +116,9 @@ def test_divergence_stops_with_the_phase_and_step_and_keeps_the_last_checkpoint(
     proc = enoto("run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
                  "--preset", "smoke", "--no-progress", "--set", "online.critic_lr=1e38", check=False)
     assert proc.returncode == 3
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "online phase diverged at step" in lines[0] and "Traceback" not in proc.stderr
+    errors = [line for line in proc.stderr.strip().splitlines() if line.startswith("enoto: error")]
+    assert len(errors) == 1 and "online phase diverged at step" in errors[0] and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == errors[0]  # after the progress lines, one line says why
     assert (out / "checkpoints" / "offline_final.ckpt").exists()
     assert not (out / "checkpoints" / "online_final.ckpt").exists()
 
@@ -162,9 +191,12 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, hopper_file):
     assert not (tmp_path / "out").exists()
 
 
-def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file):
+@pytest.mark.parametrize("method", ["cql-sac", "calql", "br"])
+def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file, method):
+    """Every kind of replay resumes from what its checkpoint saved: the uniform buffer, Cal-QL's
+    with its returns-to-go column (a crash once), Balanced Replay's with its priorities."""
     out = tmp_path / "interrupted"
-    args = ["run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
+    args = ["run", "--method", method, "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
             "--preset", "smoke", "--no-progress"]
     enoto(*args)
     # Simulate a crash after the online checkpoint at step 150: drop what came later.
@@ -180,6 +212,11 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file)
     assert (out / "checkpoints" / "online_final.ckpt").exists()
     csv_rows = (out / "evaluations.csv").read_text().strip().splitlines()[1:]
     assert len(csv_rows) == sum(1 for r in resumed if r["kind"] == "eval")
+    saved = set(np.load(out / "checkpoints" / "online_buffer.npz").files)
+    assert ("returns_to_go" in saved) == (method == "calql")
+    assert (out / "checkpoints" / "online_priorities.npz").exists() == (method == "br")
+    if method != "cql-sac":
+        return
     other = enoto(*args, "--resume", "--seed", 1, check=False)
     assert other.returncode == 2 and "used other settings (seed)" in other.stderr
 
@@ -248,3 +285,69 @@ def test_a_run_without_env_or_dataset_is_refused_in_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", "sac", "--out", str(tmp_path / "x")],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "--env is needed: no --dataset given" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("args,says", [
+    (["run", "--method", "sac", "--env", "Hopper-v5", "--out", "x", "--target-rule", "minn"], "'minn'"),
+    (["run", "--method", "sac", "--env", "Hopper-v5", "--out", "x", "--bogus", "1"], "--bogus"),
+    (["run", "--method", "sac"], "--out"),
+    (["data", "make"], "enoto data"),
+])
+def test_a_command_line_tyro_refuses_is_one_line_with_exit_2(args, says, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "enoto.cli", *args], capture_output=True, text=True, cwd=tmp_path,
+                          timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert says in proc.stderr and "'None'" not in proc.stderr and "╭" not in proc.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_closed_pipe_ends_without_a_traceback(hopper_file):
+    code = ("import os; r, w = os.pipe(); os.close(r); os.dup2(w, 1)\n"
+            f"from enoto.cli import main; main(['data', 'info', {str(hopper_file)!r}])")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_sigterm_stops_a_run_as_ctrl_c_does_and_it_resumes(tmp_path, hopper_file):
+    import signal
+    import time
+
+    out = tmp_path / "preempted"
+    args = [sys.executable, "-m", "enoto.cli", "run", "--method", "cql-sac", "--dataset", str(hopper_file), "--env",
+            "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress"]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while not (out / "checkpoints" / "offline_final.ckpt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    enoto(*args[3:], "--resume")
+    assert (out / "checkpoints" / "online_final.ckpt").exists()
+
+
+def test_resume_with_more_steps_extends_a_finished_run(tmp_path, hopper_file):
+    """Only step counts may grow: online steps at any time, offline steps before the switch; the
+    extended run continues from its final checkpoint (and, online, the replay saved beside it)."""
+    pre = tmp_path / "pre"
+    common = ["--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--preset", "smoke", "--no-progress"]
+    enoto("pretrain", *common, "--out", pre, "--offline-steps", 20)
+    enoto("pretrain", *common, "--out", pre, "--offline-steps", 40, "--resume")
+    offline = [r for r in read_metrics(pre / "metrics.jsonl") if r["kind"] == "eval"]
+    assert [r["step"] for r in offline] == [20, 40] and [r["total_step"] for r in offline] == [-20, 0]
+    assert json.loads((pre / "config.json").read_text())["run"]["offline_steps"] == 40
+    run = tmp_path / "run"
+    enoto("run", *common, "--out", run, "--offline-steps", 20, "--online-steps", 150)
+    refused = enoto("run", *common, "--out", run, "--offline-steps", 40, "--online-steps", 150, "--resume", check=False)
+    assert refused.returncode == 2 and "offline_steps" in refused.stderr  # the switch has happened
+    enoto("run", *common, "--out", run, "--offline-steps", 20, "--online-steps", 250, "--resume")
+    records = read_metrics(run / "metrics.jsonl")
+    keys = [(r["kind"], r["phase"], r["step"]) for r in records]
+    assert len(keys) == len(set(keys))
+    assert [r["step"] for r in records if r["kind"] == "eval" and r["phase"] == "online"] == [150, 250]
+    buffer = np.load(run / "checkpoints" / "online_final_buffer.npz")
+    assert int(buffer["size"]) == 250  # the first 150 steps' transitions were kept, not collected again
+    again = enoto("run", *common, "--out", run, "--offline-steps", 20, "--online-steps", 250, "--resume")
+    assert read_metrics(run / "metrics.jsonl") == records and again.returncode == 0

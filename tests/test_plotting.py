@@ -25,3 +25,15 @@ def test_score_row_is_mean_and_std_over_seeds_and_blank_without_an_offline_phase
     row = _score_row("X", "d", _seed_scores([[(1000, 2.0), (2000, 4.0)], [(1000, 6.0), (2000, 8.0)]]))
     assert row["seeds"] == 2 and row["final_mean"] == 6.0 and row["final_std"] == 2.0
     assert row["offline_mean"] is None and row["early_min_mean"] == 4.0
+
+
+def test_a_run_curve_is_titled_by_method_dataset_and_seed(tmp_path):
+    import json
+
+    from enoto.methods import build_run_config
+    from enoto.plotting import _run_title
+
+    run = build_run_config("cql-sac", "Hopper-v5", "data/hopper-medium-v5.hdf5", seed=2, preset="smoke")
+    (tmp_path / "config.json").write_text(json.dumps({"run": run.to_json()}))
+    assert _run_title(tmp_path) == "cql-sac on hopper-medium-v5 (Hopper-v5), seed 2"
+    assert _run_title(tmp_path / "nowhere") == "nowhere"

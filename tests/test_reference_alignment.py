@@ -43,13 +43,13 @@ def test_only_methods_without_pretraining_get_a_random_warm_up(method):
 def test_first_online_transitions_are_the_policys_actions(monkeypatch, method, random_steps):
     """A pre-trained run's first stored actions are what the policy chose; only a run from
     scratch starts with uniform actions (the bug: every run began with 1,000 uniform steps)."""
-    import enoto.training as training
+    import enoto.replay as replay
 
     run = build_run_config(method, "Hopper-v5", "data.hdf5" if method != "sac" else None, preset="smoke",
                            overrides={"online_steps": 110, "learning_starts": 100})
     assert run.random_steps == random_steps
     chosen, buffers = [], []
-    real_explore, real_buffer, real_fused = learners.explore_actions, training.ReplayBuffer, learners.update_and_explore_seeds
+    real_explore, real_buffer, real_fused = learners.explore_actions, replay.new_buffer, learners.update_and_explore_seeds
 
     def fused(*a):  # the update call that also computes the next step's actions
         out = real_fused(*a)
@@ -59,7 +59,7 @@ def test_first_online_transitions_are_the_policys_actions(monkeypatch, method, r
 
     monkeypatch.setattr(learners, "explore_actions", lambda *a: chosen.append(np.asarray(real_explore(*a))) or chosen[-1])
     monkeypatch.setattr(learners, "update_and_explore_seeds", fused)
-    monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
+    monkeypatch.setattr(replay, "new_buffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
     finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
                                                                               progress=False))

@@ -36,9 +36,16 @@ def test_open_writes_the_run_and_refuses_a_second_open_without_resume(tmp_path):
     with pytest.raises(EnotoError, match="already holds files"):
         folder.open(RUN, resume=False, dataset_card=None, versions={})
     folder.open(RUN, resume=True, dataset_card=None, versions={})  # the same run resumes
-    other = dataclasses.replace(RUN, online_steps=RUN.online_steps + 1)
-    with pytest.raises(EnotoError, match="online_steps"):
-        folder.open(other, resume=True, dataset_card=None, versions={})
+    for other in (dataclasses.replace(RUN, online_steps=RUN.online_steps - 1), dataclasses.replace(RUN, seed=RUN.seed + 1)):
+        with pytest.raises(EnotoError, match="online_steps|seed"):  # step counts may only grow
+            folder.open(other, resume=True, dataset_card=None, versions={})
+    longer = dataclasses.replace(RUN, online_steps=RUN.online_steps + 1, offline_steps=RUN.offline_steps + 1)
+    folder.open(longer, resume=True, dataset_card=None, versions={})  # nothing online yet: both may grow
+    assert folder.stored_run() == longer
+    _checkpoint(folder, "online_latest", 5)
+    with pytest.raises(EnotoError, match="offline_steps"):  # after the switch the offline phase is fixed
+        folder.open(dataclasses.replace(longer, offline_steps=longer.offline_steps + 1), resume=True,
+                    dataset_card=None, versions={})
 
 
 def test_status_moves_from_new_to_partial_to_done_and_refuses_another_configuration(tmp_path):
@@ -50,10 +57,13 @@ def test_status_moves_from_new_to_partial_to_done_and_refuses_another_configurat
     _checkpoint(folder, "offline_final", 10)
     assert folder.status(RUN, "offline") == "done"
     assert folder.status(RUN, "online") == "partial"
-    other = dataclasses.replace(RUN, online_steps=RUN.online_steps + 1)
+    other = dataclasses.replace(RUN, online_steps=RUN.online_steps - 1)
     with pytest.raises(EnotoError, match="another configuration"):
         folder.status(other, "online")
     assert folder.status(other, "offline", same_fields=("offline", "seed")) == "done"  # compared on those only
+    _checkpoint(folder, "online_final", RUN.online_steps)
+    assert folder.status(RUN, "online") == "done"
+    assert folder.status(dataclasses.replace(RUN, online_steps=RUN.online_steps + 1), "online") == "partial"  # extended
 
 
 def test_resume_points_and_truncation_drop_what_a_resumed_phase_writes_again(tmp_path):
@@ -71,3 +81,31 @@ def test_resume_points_and_truncation_drop_what_a_resumed_phase_writes_again(tmp
     assert [(r["phase"], r["step"]) for r in folder.records("eval")] == [("online", 2), ("online", 4), ("offline", 10)]
     assert folder.evaluations_csv.read_text().count("\n") == 4  # header and the three kept evaluations
     assert folder.summary()["online"]["step"] == 4
+
+
+def test_a_folder_is_discarded_only_when_this_command_made_it_and_wrote_no_checkpoint(tmp_path):
+    from enoto.methods import build_run_config
+    from enoto.run_folder import RunFolder
+
+    run = build_run_config("sac", "Hopper-v5", None, preset="smoke")
+    made = RunFolder(tmp_path / "new")
+    made.open(run, resume=False, dataset_card=None, versions={})
+    made.discard_if_unstarted()
+    assert not made.path.exists()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    filled = RunFolder(empty)
+    filled.open(run, resume=False, dataset_card=None, versions={})
+    filled.discard_if_unstarted()
+    assert empty.exists() and not any(empty.iterdir())  # the user's folder stays, emptied
+    started = RunFolder(tmp_path / "started")
+    started.open(run, resume=False, dataset_card=None, versions={})
+    started.checkpoints.mkdir()
+    (started.checkpoints / "online_latest.ckpt").write_bytes(b"x")
+    started.discard_if_unstarted()
+    assert started.config.exists()
+    resumed = RunFolder(tmp_path / "started")
+    resumed.open(run, resume=True, dataset_card=None, versions={})
+    (resumed.checkpoints / "online_latest.ckpt").unlink()
+    resumed.discard_if_unstarted()  # a resumed folder is never this command's to remove
+    assert resumed.config.exists()

@@ -104,6 +104,29 @@ def test_plot_draws_several_sweeps_as_one(grid, tmp_path):
     assert plot_sweep([out, second], tmp_path / "again")["figures"]["rules"] == ["REM", "REM-again"]  # groups joined
 
 
+def test_plot_draws_run_folders_seeds_folders_and_pretrainings(grid, tmp_path):
+    """Any folder enoto writes: a run, a folder of seed runs (mean ± std over them, labelled with
+    the folder's name), a pre-training alone (offline steps from 0, its last offline score)."""
+    _, out, _ = grid
+    seeds_dir = next((out / "runs" / "ENOTO").iterdir())
+    pretrained = next(d for d in (out / "pretrained").rglob("config.json")).parent
+    enoto("plot", seeds_dir, seeds_dir / "seed0", "--out", tmp_path / "runs")
+    table = (tmp_path / "runs" / "scores.md").read_text().splitlines()
+    rows = {line.split(" | ")[0].strip("| "): line for line in table[2:]}
+    assert set(rows) == {seeds_dir.name, "seed0"} and rows[seeds_dir.name].split(" | ")[2] == "2"
+    assert " ± " in rows[seeds_dir.name] and " ± " not in rows["seed0"]  # one seed has no spread
+    assert len(list((tmp_path / "runs").glob("curves-*.png"))) == 2  # the dataset's and the aggregate
+    enoto("plot", pretrained, "--out", tmp_path / "pre")
+    row = (tmp_path / "pre" / "scores.md").read_text().splitlines()[2].split(" | ")
+    last = [r for r in read_metrics(pretrained / "metrics.jsonl") if r["kind"] == "eval"][-1]["normalized_score"]
+    assert row[3].startswith(f"{last:.1f}") and row[4] == "—"
+    assert not list((tmp_path / "pre").glob("q-*.png"))  # no online phase: no fine-tuning figures
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    refused = enoto("plot", empty, check=False)
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1 and "holds no run" in refused.stderr
+
+
 def test_ray_path_on_a_local_instance(tmp_path, hopper_file):
     pytest.importorskip("ray", reason="the ray extra is not installed")
     spec = tmp_path / "one.yaml"
@@ -223,3 +246,15 @@ def test_a_pretraining_under_another_key_but_the_same_settings_is_reused(tmp_pat
     outs = {Path(o).name for task in pretrains for o in task.outs}
     assert old.path.name in outs and other.path.name not in outs
     assert {r["pretrained"] for r in rows if r["seed"] == 0} == {str(old.path)}
+
+
+def test_a_grid_with_more_online_steps_extends_its_finished_runs(grid, tmp_path):
+    """Last in this file: it lengthens the module's grid."""
+    spec, out, _ = grid
+    longer = tmp_path / "longer.yaml"
+    longer.write_text(spec.read_text().replace("online_steps: 200", "online_steps: 260"))
+    result = json.loads(enoto("sweep", longer, "--out", out, "--no-progress").stdout.strip().splitlines()[-1])
+    assert result["status"] == {"resumed": 4}
+    for row in json.loads((out / "summary.json").read_text())["runs"]:
+        steps = [r["step"] for r in read_metrics(Path(row["out"]) / "metrics.jsonl") if r["kind"] == "eval"]
+        assert steps[-1] == 260 and steps == sorted(set(steps))

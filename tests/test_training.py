@@ -33,15 +33,15 @@ def test_online_update_count_and_buffer_contents(monkeypatch, utd, hopper_file):
                            overrides={"online_steps": 150, "learning_starts": 100, "utd_ratio": utd})
     calls = _count_updates(monkeypatch)
     buffers = []
-    import enoto.training as training
+    import enoto.replay as replay
 
-    real_buffer = training.ReplayBuffer
+    real_buffer = replay.new_buffer
 
     def recording(*a, **k):
         buffers.append(real_buffer(*a, **k))
         return buffers[-1]
 
-    monkeypatch.setattr(training, "ReplayBuffer", recording)
+    monkeypatch.setattr(replay, "new_buffer", recording)
     env = make_env("Hopper-v5", seed=0)
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
     ctx = PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False)
@@ -58,10 +58,10 @@ def test_online_update_count_and_buffer_contents(monkeypatch, utd, hopper_file):
 
 
 def test_seeded_and_mixed_buffers(monkeypatch, hopper_file):
-    import enoto.training as training
+    import enoto.replay as replay
 
     ds = data.load(hopper_file)
-    real_sample = training.sample_mixed
+    real_sample = replay.sample_mixed
     for overrides, expected_size in (({"online_buffer": "offline"}, len(ds) + 120), ({"offline_ratio": 0.5}, 120)):
         run = build_run_config("cql-sac", "Hopper-v5", str(hopper_file), preset="smoke",
                                overrides={"online_steps": 120, "learning_starts": 100, **overrides})
@@ -71,7 +71,7 @@ def test_seeded_and_mixed_buffers(monkeypatch, hopper_file):
             sizes.append((len(online), offline is not None, ratio))
             return real_sample(rng, online, offline, batch_size, ratio)
 
-        monkeypatch.setattr(training, "sample_mixed", spy)
+        monkeypatch.setattr(replay, "sample_mixed", spy)
         state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
         ctx = PhaseContext(run, None, None, make_env("Hopper-v5"), ds, progress=False)
         finetune(state, run.online, make_env("Hopper-v5", seed=0), ctx)
@@ -107,14 +107,14 @@ def test_offline_phase_counts_steps_and_checkpoints(tmp_path, hopper_file):
 
 
 def test_bootstrap_masks_travel_with_the_stored_transitions(monkeypatch):
-    import enoto.training as training
+    import enoto.replay as replay
 
     run = build_run_config("scratch", "Hopper-v5", None, preset="smoke",
                            overrides={"online_steps": 130, "learning_starts": 100, "online.num_critics": 3,
                                       "online.bootstrap_masks": "true", "online.exploration": "bootstrapped-dqn"})
     buffers, batches = [], []
-    real_buffer, real_update = training.ReplayBuffer, learners.update_and_explore_seeds
-    monkeypatch.setattr(training, "ReplayBuffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
+    real_buffer, real_update = replay.new_buffer, learners.update_and_explore_seeds
+    monkeypatch.setattr(replay, "new_buffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
     monkeypatch.setattr(learners, "update_and_explore_seeds", lambda lr, s, b, *a: batches.append(b) or real_update(lr, s, b, *a))
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
     finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
@@ -188,3 +188,23 @@ def test_the_state_given_to_the_online_loop_stays_usable():
                    [PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False)])
     assert not any(leaf.is_deleted() for leaf in jax.tree_util.tree_leaves(states))
     assert checkpoints.params_equal(jax.device_get(states), before)
+
+
+def test_the_pipeline_and_the_loops_import_no_plotting_and_no_learner_imports_the_registry():
+    """Layers (docs/architecture.md): drawing is the hosts'; learners import agents/base only."""
+    import ast
+    import pathlib
+    import subprocess
+    import sys
+
+    code = "import sys, enoto.experiment, enoto.training, enoto.api; print('matplotlib' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
+    agents = pathlib.Path(learners.__file__).parent
+    for path in agents.glob("*.py"):
+        imported = {n.module for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.ImportFrom) and n.module}
+        imported |= {f"{n.module}.{a.name}" for n in ast.walk(ast.parse(path.read_text()))
+                     if isinstance(n, ast.ImportFrom) and n.module for a in n.names}
+        assert "enoto.agents.learner" not in imported, path.name
+    outside = [p for p in agents.parent.glob("*.py") if "from enoto.agents import " in p.read_text()
+               and any(f"from enoto.agents import {name}" in p.read_text() for name in ("sacn", "iql", "awac", "pex", "br", "lapo"))]
+    assert [p.name for p in outside] == ["generation.py"]  # its behaviour SAC: to run on the same loop (issue 22)

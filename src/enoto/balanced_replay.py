@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from enoto.replay import ReplayBuffer
+from enoto.replay import Replay, ReplayBuffer, new_buffer
 
 
 class SumTree:
@@ -103,3 +103,54 @@ class BalancedReplay:
         count = len(state["priorities"])
         self.tree.set(np.arange(count), state["priorities"])
         self.max_priority = float(state["max_priority"])
+
+
+class BalancedOnlineReplay(Replay):
+    """BR's online replay behind the loop's :class:`~enoto.replay.Replay` interface: every stored
+    step enters the tree at the running maximum priority, each batch is a proportional draw over
+    dataset and buffer plus the density ratio's uniform batches of both sides, and the update's
+    ``priorities`` (B,) come back to the batch's leaves. Saved as ``buffer`` and ``priorities``."""
+
+    feedback_keys = ("priorities",)
+
+    def __init__(self, buffer: ReplayBuffer, rng: np.random.Generator, offline: dict[str, np.ndarray],
+                 online_fraction: float):
+        super().__init__(buffer, rng)
+        self.balanced = BalancedReplay(offline, buffer, online_fraction)
+
+    def ready(self) -> bool:
+        return len(self.buffer) > 0
+
+    def add(self, observation, action, reward, next_observation, terminal) -> None:
+        slot = self.buffer.cursor
+        self.buffer.add(observation, action, reward, next_observation, terminal)
+        self.balanced.added(slot)
+
+    def sample(self, batch_size: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        batch, leaves = self.balanced.sample(self.rng, batch_size)
+        return {**batch, **self.balanced.ratio_batches(self.rng, batch_size)}, leaves
+
+    def feedback(self, handle: np.ndarray, outputs: dict[str, np.ndarray]) -> None:
+        self.balanced.update(handle, outputs["priorities"])
+
+    def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
+        return {"buffer": self.buffer.state_dict(), "priorities": self.balanced.state_dict()}
+
+    def load_state_dict(self, state: dict[str, dict[str, np.ndarray]]) -> None:
+        self.buffer.load_state_dict(state["buffer"])
+        if "priorities" in state:
+            self.balanced.load_state_dict(state["priorities"])
+
+
+def balanced_replay(run, observation_dim: int, action_dim: int, arrays: dict[str, np.ndarray] | None,
+                    rng: np.random.Generator, online_fraction: float,
+                    saved: dict[str, dict[str, np.ndarray]] | None = None) -> BalancedOnlineReplay:
+    """A new (or the ``saved``) buffer sampled with Balanced Replay over it and the dataset ``arrays``."""
+    if arrays is None:
+        raise ValueError("Balanced Replay samples the offline dataset too, which this run has not loaded")
+    buffer = new_buffer(run, observation_dim, action_dim, arrays, rng) if saved is None else \
+        ReplayBuffer.from_state_dict(saved["buffer"], run.buffer_capacity)
+    replay = BalancedOnlineReplay(buffer, rng, arrays, online_fraction)
+    if saved is not None and "priorities" in saved:
+        replay.balanced.load_state_dict(saved["priorities"])
+    return replay

@@ -12,31 +12,33 @@ import numpy as np
 from enoto import methods
 from enoto.choices import BENCH_ALGOS
 from enoto.agents import learner as learners
-from enoto.agents import sacn
+
+
+BENCH_CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
+    "cql-n": ("sacn", dict(methods.CQL)),  # CQL as the methods run it
+    "sac-n": ("sacn", dict(target_rule="weighted_min_pair", sunrise_weighting="sample")),
+    "calql": ("sacn", {**methods.CAL_QL, "cql_lower_bound": "none"}),
+    "iql": ("iql", {}),
+    "awac": ("awac", {}),
+    "lapo-n": ("lapo", dict(normalize=False, reward_normalization="none")),
+}
+"""``enoto bench --algo`` -> (the learner, found through the registry, and its settings)."""
 
 
 def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, compute_dtype: str) -> Any:
-    """sac-n: WeightedMinPair + per-sample SUNRISE; cql-n: CQL-N (β = 5, n = 10); calql: Cal-QL's
-    losses (``enoto.methods.CAL_QL``) without the returns-to-go bound; iql, awac, lapo-n: their
-    learners' defaults. N, batch size, layers and dtype are the arguments' for every learner (so
-    not each method's own: IQL and Cal-QL run N = 2, AWAC a batch of 1024, LAPO 512), and
-    synthetic data needs none of the dataset-dependent reward scalings and z-scoring."""
-    common = dict(batch_size=batch_size, hidden_dims=tuple(hidden_dims), compute_dtype=compute_dtype)
-    if algo == "cql-n":
-        return sacn.SACNConfig(num_critics=num_critics, **common, **methods.CQL)  # CQL as the methods run it
-    if algo == "sac-n":
-        rule = "weighted_min_pair" if num_critics >= 2 else "min"
-        return sacn.SACNConfig(num_critics=num_critics, target_rule=rule, sunrise_weighting="sample", **common)
-    if algo == "calql":
-        return sacn.SACNConfig(**{**methods.CAL_QL, "num_critics": num_critics, "cql_lower_bound": "none"}, **common)
-    if algo == "iql":
-        return learners.get("iql").config_type(num_critics=num_critics, **common)
-    if algo == "awac":
-        return learners.get("awac").config_type(num_critics=num_critics, **common)
-    if algo == "lapo-n":
-        return learners.get("lapo").config_type(num_critics=num_critics, normalize=False, reward_normalization="none",
-                                                **common)
-    raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(BENCH_ALGOS)}")
+    """sac-n: WeightedMinPair (min for N = 1) + per-sample SUNRISE; cql-n: CQL-N (β = 5, n = 10);
+    calql: Cal-QL's losses (``enoto.methods.CAL_QL``) without the returns-to-go bound; iql, awac,
+    lapo-n: their learners' defaults. N, batch size, layers and dtype are the arguments' for every
+    learner (so not each method's own: IQL and Cal-QL run N = 2, AWAC a batch of 1024, LAPO 512),
+    and synthetic data needs none of the dataset-dependent reward scalings and z-scoring."""
+    if algo not in BENCH_CONFIGS:
+        raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(BENCH_ALGOS)}")
+    learner, settings = BENCH_CONFIGS[algo]
+    settings = {**settings, "num_critics": num_critics, "batch_size": batch_size, "hidden_dims": tuple(hidden_dims),
+                "compute_dtype": compute_dtype}
+    if settings.get("target_rule") == "weighted_min_pair" and num_critics < 2:
+        settings["target_rule"] = "min"
+    return learners.get(learner).config_type(**settings)
 
 
 def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int = 0) -> dict[str, np.ndarray]:

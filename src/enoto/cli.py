@@ -4,9 +4,14 @@ what was expected; a diverged run with exit code 3."""
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
+import functools
+import io
 import json
 import os
+import re
+import signal
 import sys
 import warnings
 from pathlib import Path
@@ -46,7 +51,13 @@ class Output:
     tensorboard: bool = False
     """Also write TensorBoard event files."""
     progress: bool = True
-    """Show progress bars."""
+    """Show progress bars (on a terminal; lines in a log file). --no-progress prints one line per
+    log interval and evaluation instead."""
+
+
+def _writing(output: Output) -> dict:
+    """run_experiments' keywords: --no-progress asks for lines, never for silence."""
+    return {**dataclasses.asdict(output), "progress": True if output.progress else "lines"}
 
 
 Switches = Annotated[OnlineSwitches, tyro.conf.OmitArgPrefixes]
@@ -74,6 +85,14 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
 
 def _report(summary: dict) -> None:
     print(json.dumps(summary))
+
+
+def _draw(outs) -> None:
+    """Each run folder's curve.png (the pipeline leaves drawing to its hosts)."""
+    from enoto.plotting import plot_run
+
+    for out in outs:
+        plot_run(out)
 
 
 def run(
@@ -114,8 +133,9 @@ def run(
         except ValueError:
             raise EnotoError(f"--seeds '{seeds}': expected comma-separated integers such as 0,1,2") from None
         runs, outs = [dataclasses.replace(config, seed=k) for k in seed_list], [out / f"seed{k}" for k in seed_list]
-    for summary in run_experiments(runs, outs, **dataclasses.asdict(output)):
+    for summary in run_experiments(runs, outs, **_writing(output)):
         _report(summary)
+    _draw(outs)
 
 
 def pretrain(
@@ -145,7 +165,8 @@ def pretrain(
     config = _build(method, env, dataset, seed, preset, offline_steps, None, overrides)
     if not config.pretrained:
         raise EnotoError(f"method '{method}' has no offline phase; use `enoto run` for it")
-    _report(run_experiment(config, out, phases=("offline",), **dataclasses.asdict(output)))
+    _report(run_experiment(config, out, phases=("offline",), **_writing(output)))
+    _draw([out])
 
 
 def finetune(
@@ -178,7 +199,8 @@ def finetune(
     config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches)
     if dataset is None:
         config = dataclasses.replace(config, dataset=None)
-    _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **dataclasses.asdict(output)))
+    _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output)))
+    _draw([out])
 
 
 def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_steps: int | None = None,
@@ -205,7 +227,8 @@ def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_
                               offline_steps=DEMO_OFFLINE_STEPS if offline_steps is None else offline_steps,
                               online_steps=DEMO_ONLINE_STEPS if online_steps is None else online_steps,
                               overrides=DEMO_OVERRIDES)
-    summary = run_experiment(config, out, progress=progress)
+    summary = run_experiment(config, out, progress=True if progress else "lines")
+    _draw([out])
     online = [r["normalized_score"] for r in folder.records("eval") if r["phase"] == "online"]
     print(f"demo finished: metrics, checkpoints and curve.png in {out}/\n"
           f"  normalised score at the end of pre-training: {summary['offline']['normalized_score']:.1f}\n"
@@ -302,11 +325,12 @@ def sweep(
 
 
 def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = None) -> None:
-    """Paper-style figures and the table of final and best normalised scores for a sweep folder
-    (or several drawn as one: their runs together, figure groups of one name joined).
+    """Paper-style figures and the table of final and best normalised scores for a sweep folder,
+    a run folder or a --seeds folder (mean ± std over its seeds), or several drawn as one: their
+    runs together (a run or --seeds folder labelled with its name), figure groups of one name joined.
 
     Args:
-        sweep_dirs: The --out folder(s) of `enoto sweep`.
+        sweep_dirs: Folders written by `enoto sweep`, `enoto run` (with or without --seeds) or `enoto pretrain`.
         out: Where to write the PNGs, scores.md and scores.csv (default: FIRST_DIR/plots).
     """
     from enoto.plotting import plot_sweep
@@ -331,29 +355,74 @@ def use_compilation_cache() -> None:
     warnings.filterwarnings("ignore", message="Error (writing|reading) persistent compilation cache")
 
 
+def _parse_only(fn):
+    """``fn`` with the same signature, returning the call instead of making it, so that parsing
+    (whose refusals :func:`_parse` condenses) and running are apart."""
+    @functools.wraps(fn)
+    def parsed(*args, **kwargs):
+        return lambda: fn(*args, **kwargs)
+    return parsed
+
+
+_BOX = re.compile(r"[╭╮╰╯│─]+")
+
+
+def _parse(commands: dict, prog: str, args: list[str], description: str | None = None):
+    """The chosen command, ready to run; a refused command line (unknown flag, bad choice, missing
+    argument) exits with code 2 and tyro's message on one line, help prints as tyro draws it."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.extras.subcommand_cli_from_dict({k: _parse_only(f) for k, f in commands.items()}, prog=prog,
+                                                        args=args, description=description)
+    except SystemExit as e:
+        text = captured.getvalue()
+        if e.code in (0, None) or not text.strip():
+            sys.stderr.write(text)
+            raise
+        lines = [line for line in (_BOX.sub(" ", line).strip() for line in text.splitlines()) if line]
+        if len(lines) > 1 and lines[1].lower().startswith(lines[0].lower()):
+            lines = lines[1:]  # the box's title, repeated by its first line
+        message = " ".join(line for line in lines if not line.startswith(("For full helptext", f"{prog} ")))
+        message = re.sub(r"\s+", " ", re.sub(r"'None', |, 'None'", "", message)).strip()  # None: "not given"
+        print(f"{prog}: error: {message} (see {prog} {args[0] if args and args[0] in commands else ''} --help)"
+              .replace("  --help", " --help"), file=sys.stderr)
+        sys.exit(2)
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     use_compilation_cache()
+    signal.signal(signal.SIGTERM, _terminated)
     try:
         if argv[:1] == ["data"]:
             from enoto.cli_data import DATA_COMMANDS
 
-            tyro.extras.subcommand_cli_from_dict(DATA_COMMANDS, prog="enoto data", args=argv[1:])
+            command = _parse(DATA_COMMANDS, "enoto data", argv[1:])
         else:
             if argv[:1] == ["sweep"] and "--ray" in argv:  # `--ray ADDRESS`: the address is optional
                 i = argv.index("--ray")
                 if i + 1 < len(argv) and not argv[i + 1].startswith("-"):
                     argv[i : i + 2] = ["--ray", "--ray-address", argv[i + 1]]
-            tyro.extras.subcommand_cli_from_dict(COMMANDS, prog="enoto", args=argv,
-                                                 description="Offline-to-online RL with Q-ensembles (ENOTO). "
-                                                             "Also: `enoto data {info,make,slice,list}`.")
+            command = _parse(COMMANDS, "enoto", argv, description="Offline-to-online RL with Q-ensembles (ENOTO). "
+                                                                  "Also: `enoto data {info,make,slice,list}`.")
+        command()
+        sys.stdout.flush()
     except EnotoError as e:
         print(f"enoto: error: {e}", file=sys.stderr)
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
-        print("enoto: interrupted", file=sys.stderr)
+        print("enoto: interrupted; the run resumes with --resume from its last checkpoint", file=sys.stderr)
         sys.exit(130)
+    except BrokenPipeError:  # `enoto data info … | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(1)
+
+
+def _terminated(signum, frame) -> None:
+    """SIGTERM (a cluster's preemption, ``kill``) ends a command as Ctrl-C does."""
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

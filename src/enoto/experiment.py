@@ -1,10 +1,13 @@
 """One experiment end to end: dataset and environment checks, the offline phase, the offline →
-online switch, the online phase, resume, and the learning curve. The output folder itself
-(layout, same-configuration check, resume points) is :class:`enoto.run_folder.RunFolder`'s."""
+online switch, the online phase and resume. The output folder itself (layout, same-configuration
+check, resume points) is :class:`enoto.run_folder.RunFolder`'s; the hosts that run experiments
+(the CLI, sweeps) draw its learning curve (``enoto.plotting.plot_run``): the pipeline imports no
+plotting."""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -17,9 +20,8 @@ from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.errors import EnotoError
 from enoto.logger import MetricsLogger
 from enoto.methods import SHAPE_FIELDS, RunConfig
-from enoto.plotting import plot_run
 from enoto.run_folder import PHASES, RunFolder
-from enoto.training import PhaseContext, finetune_seeds, load_buffer, pretrain_seeds
+from enoto.training import PhaseContext, finetune_seeds, load_replay, pretrain_seeds
 
 
 def switch_to_online(state: Any, online: Any, optimizers: str = "restore") -> Any:
@@ -34,7 +36,7 @@ def run_experiment(
     checkpoint: str | Path | None = None,
     resume: bool = False,
     tensorboard: bool = False,
-    progress: bool = True,
+    progress: bool | str = True,
 ) -> dict[str, Any]:
     """Run the phases asked for into ``out_dir``; returns the last evaluation of each phase."""
     return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress)[0]
@@ -47,7 +49,7 @@ def run_experiments(
     checkpoint: str | Path | Sequence[str | Path | None] | None = None,
     resume: bool = False,
     tensorboard: bool = False,
-    progress: bool = True,
+    progress: bool | str = True,
 ) -> list[dict[str, Any]]:
     """Several seeds of one configuration trained together (vmapped over seeds), one output
     folder each. ``runs`` may differ in ``seed`` only; ``checkpoint`` is one pre-trained
@@ -74,18 +76,25 @@ def run_experiments(
     card = _dataset_card(dataset, run.env_id)
     if card is not None and task:
         card["task_kwargs"] = task  # the evaluation and online task, in the folder's dataset card
-    for r, folder, eval_env in zip(runs, folders, eval_envs):
-        folder.open(r, resume, card, {"enoto_version": enoto.__version__, "jax_version": jax.__version__})
-        points.append(folder.resume_points() if resume else {})
-        if resume:
-            folder.truncate_metrics(points[-1])
-        logger = MetricsLogger(folder.path, tensorboard=tensorboard, append=resume)
-        ctxs.append(PhaseContext(r, logger, folder, eval_env, dataset, progress,
-                                 dataset_metadata=dataset.metadata if dataset is not None else None))
-    if any(p != points[0] for p in points):
-        raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
+    train_runs = [prepare_run(r, dataset) for r in runs]  # refused here, before any folder exists
+    try:
+        for r, folder, eval_env in zip(runs, folders, eval_envs):
+            folder.open(r, resume, card, provenance())
+            points.append(folder.resume_points() if resume else {})
+            if resume:
+                folder.truncate_metrics(points[-1], r)
+            logger = MetricsLogger(folder.path, tensorboard=tensorboard, append=resume)
+            ctxs.append(PhaseContext(r, logger, folder, eval_env, dataset, progress,
+                                     dataset_metadata=dataset.metadata if dataset is not None else None))
+        if any(p != points[0] for p in points):
+            raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
+    except BaseException:
+        for ctx in ctxs:
+            ctx.logger.close()
+        for folder in folders:
+            folder.discard_if_unstarted()
+        raise
     start_points = points[0]
-    train_runs = [prepare_run(r, dataset) for r in runs]
     try:
         states = None if starts[0] is None else learners.stack([_load_pretrained(c, run, spec) for c in starts])
         if "offline" in phases:
@@ -94,14 +103,45 @@ def run_experiments(
             if states is None and run.pretrained:
                 states = _load_each(ctxs, "offline_final")
             _online_phase(train_runs, ctxs, envs, spec, states, start_points)
+    except BaseException:
+        for folder in folders:  # failed before its first checkpoint: nothing may block the retry
+            folder.discard_if_unstarted()
+        raise
     finally:
         for ctx, env in zip(ctxs, envs):
             ctx.logger.close()
             ctx.eval_env.close()
             env.close()
-    for folder in folders:
-        plot_run(folder.path)
     return [folder.summary() for folder in folders]
+
+
+@functools.cache
+def _git_commit() -> str | None:
+    """The commit of the git checkout enoto's own files are tracked in ("-dirty" with local edits)."""
+    import subprocess
+
+    here = Path(enoto.__file__).parent
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, timeout=10)
+
+    try:
+        if git("ls-files", "--error-unmatch", "__init__.py").returncode != 0:
+            return None  # installed from a wheel or a copy: not a checkout's files
+        commit = git("rev-parse", "HEAD").stdout.strip()
+        return commit + ("-dirty" if git("status", "--porcelain", "--", ".").stdout.strip() else "") if commit else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def provenance() -> dict[str, Any]:
+    """What config.json records of the command that wrote it: enoto's and jax's versions, the
+    command line, and the git commit of the checkout enoto runs from (when it runs from one)."""
+    import sys
+
+    out = {"enoto_version": enoto.__version__, "jax_version": jax.__version__, "command": list(sys.argv)}
+    commit = _git_commit()
+    return {**out, "enoto_commit": commit} if commit else out
 
 
 def prepare_run(run: RunConfig, dataset) -> RunConfig:
@@ -140,6 +180,8 @@ def _fresh(runs: Sequence[RunConfig], spec, config: Any) -> Any:
 def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict) -> Any:
     config = runs[0].offline
     if "offline_final" in resume_points:
+        if resume_points["offline_final"] < runs[0].offline_steps:  # extended: more offline steps
+            return pretrain_seeds(_load_each(ctxs, "offline_final"), config, ctxs, start_step=resume_points["offline_final"])
         return _load_each(ctxs, "offline_final")
     if "offline_latest" in resume_points:
         return pretrain_seeds(_load_each(ctxs, "offline_latest"), config, ctxs, start_step=resume_points["offline_latest"])
@@ -149,12 +191,17 @@ def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict) ->
 def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_points: dict) -> None:
     run = runs[0]
     if "online_final" in resume_points:
+        if resume_points["online_final"] >= run.online_steps:
+            return
+        if not all(c.folder.replay_file("buffer", "final").exists() for c in ctxs):
+            raise EnotoError(f"--resume: '{ctxs[0].folder.path}' finished before enoto saved the replay at the end of "
+                             "a run, so it cannot be extended; start a new run")
+        finetune_seeds(_load_each(ctxs, "online_final"), run.online, envs, ctxs, start_step=resume_points["online_final"],
+                       saved_replays=[load_replay(c.folder, "final") for c in ctxs])
         return
     if "online_latest" in resume_points and all(c.folder.buffer.exists() for c in ctxs):
-        buffers = [load_buffer(c.folder.buffer, run.buffer_capacity, spec.observation_dim,
-                               spec.action_dim) for c in ctxs]
         finetune_seeds(_load_each(ctxs, "online_latest"), run.online, envs, ctxs,
-                       start_step=resume_points["online_latest"], buffers=buffers)
+                       start_step=resume_points["online_latest"], saved_replays=[load_replay(c.folder) for c in ctxs])
         return
     if states is None:  # from scratch
         states = _fresh(runs, spec, run.online)

@@ -4,6 +4,7 @@ TensorBoard event files when asked (needs the ``tensorboard`` extra)."""
 from __future__ import annotations
 
 import csv
+import datetime
 import json
 import math
 from pathlib import Path
@@ -16,7 +17,8 @@ EVAL_CSV_COLUMNS = ("phase", "step", "total_step", "return", "normalized_score")
 
 
 class MetricsLogger:
-    """Each record carries ``kind`` ("train" or "eval"), ``phase`` ("offline"/"online") and ``step``."""
+    """Each record carries ``kind`` ("train" or "eval"), ``phase`` ("offline"/"online"), ``step``
+    and ``time``, the wall-clock time it was written (ISO 8601, UTC, seconds)."""
 
     def __init__(self, out_dir: str | Path, tensorboard: bool = False, append: bool = False):
         self.out_dir = Path(out_dir)
@@ -42,6 +44,7 @@ class MetricsLogger:
         if total_step is not None:
             record["total_step"] = int(total_step)
         record.update({k: _jsonable(v) for k, v in values.items()})
+        record["time"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
         self._jsonl.write(json.dumps(record) + "\n")
         self._jsonl.flush()
         if kind == "eval":
@@ -50,7 +53,7 @@ class MetricsLogger:
         if self._tb is not None:
             prefix = "eval" if kind == "eval" else phase
             for k, v in record.items():
-                if isinstance(v, (int, float)) and k not in ("step", "total_step"):
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in ("step", "total_step"):
                     self._tb.add_scalar(f"{prefix}/{k}", v, total_step if total_step is not None else step)
 
     def close(self) -> None:

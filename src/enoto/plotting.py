@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +39,7 @@ def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
                     textcoords="offset points", fontsize=8)
     ax.set_xlabel("steps (offline < 0 ≤ online)")
     ax.set_ylabel("normalised return" if use_score else "return")
-    ax.set_title(out_dir.name)
+    ax.set_title(_run_title(out_dir))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
@@ -46,6 +47,16 @@ def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _run_title(out_dir: Path) -> str:
+    """"method on dataset (environment), seed s" from the folder's config.json (its name without one)."""
+    run = RunFolder(out_dir).stored_json()
+    if not run:
+        return out_dir.name
+    data = Path(run["dataset"]).stem if run.get("dataset") else None
+    where = f"{data} ({run['env_id']})" if data else run["env_id"]
+    return f"{run['method']} on {where}, seed {run['seed']}"
 
 
 def plot_returns_histogram(dataset, path: str | Path, env_id: str | None = None) -> Path:
@@ -74,7 +85,13 @@ def plot_returns_histogram(dataset, path: str | Path, env_id: str | None = None)
 
 
 def _eval_curve(run_dir: Path, pretrained: str | None) -> list[tuple[int, float]]:
+    """Normalised scores against steps: the pre-training's offline evaluations at steps ≤ 0 (from
+    ``pretrained``, a sweep's shared pre-training, or the run's own folder), then the online ones.
+    A folder with no online evaluation (a pre-training alone) keeps its offline gradient steps."""
     pts = []
+    own = RunFolder(run_dir).records("eval")
+    if not any(r["phase"] == "online" for r in own):
+        return sorted((r["step"], r["normalized_score"]) for r in own if r["normalized_score"] is not None)
     if pretrained:
         pts += [(r.get("total_step", r["step"]), r["normalized_score"]) for r in RunFolder(pretrained).records("eval")
                 if r["phase"] == "offline"]
@@ -138,6 +155,13 @@ def _seed_scores(curves: list[list[tuple[int, float]]], learning_starts: int = 0
     return out
 
 
+def _offline_scores(curves: list[list[tuple[int, float]]]) -> dict[str, list[float]]:
+    """Per seed of pre-trainings alone: the last offline evaluation; no online columns."""
+    out: dict[str, list[float]] = {key: [float("nan")] * len(curves) for key in SCORE_COLUMNS}
+    out["offline"] = [curve[-1][1] for curve in curves]
+    return out
+
+
 def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]]) -> dict[str, Any]:
     import numpy as np
 
@@ -166,8 +190,9 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None) -> d
 
     dirs = [Path(d) for d in (sweep_dir if isinstance(sweep_dir, (list, tuple)) else [sweep_dir])]
     runs, figures = [], {}
+    names = _folder_labels(dirs)
     for d in dirs:
-        more_runs, more_figures = _read_summary(d)
+        more_runs, more_figures = _read_summary(d, names[d])
         runs += more_runs
         for name, group in more_figures.items():
             figures[name] = list(dict.fromkeys(figures.get(name, []) + group))
@@ -179,6 +204,7 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None) -> d
     per_label_dataset: dict[tuple[str, str], list] = {}
     for r in runs:
         per_label_dataset.setdefault((r["label"], r["dataset"]), []).append(r)
+    offline_only = not any(e["phase"] == "online" for r in runs for e in RunFolder(r["out"]).records("eval"))
     curves_of: dict[tuple[str, str], list] = {}
     per_label_scores: dict[str, list] = {}
     rows = []
@@ -188,14 +214,16 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None) -> d
             curves = [c for c in (_eval_curve(Path(r["out"]), r["pretrained"]) for r in group) if c]
             if len(_table(curves)[0]):
                 curves_of[(label, dataset)] = curves
-                per_seed = _seed_scores(curves, _learning_starts(group[0]), pretrained=bool(group[0]["pretrained"]))
+                per_seed = (_offline_scores(curves) if offline_only else
+                            _seed_scores(curves, _learning_starts(group[0]), pretrained=bool(group[0]["pretrained"])))
                 per_label_scores.setdefault(label, []).append(per_seed)
                 rows.append(_score_row(label, Path(dataset).stem, per_seed))
-        _dataset_figures(canvas, Path(dataset).stem, {label: per_label_dataset.get((label, dataset), []) for label in labels})
-    _curve_figures(canvas, labels, datasets, curves_of, "curves-", "")
+        if not offline_only:
+            _dataset_figures(canvas, Path(dataset).stem, {label: per_label_dataset.get((label, dataset), []) for label in labels})
+    _curve_figures(canvas, labels, datasets, curves_of, "curves-", "", offline_only)
     for name, group in figures.items():
         _curve_figures(canvas, [label for label in group if label in labels], datasets, curves_of,
-                       f"curves-{name}-", f" ({name})")
+                       f"curves-{name}-", f" ({name})", offline_only)
     if len(datasets) > 1:  # each seed's scores averaged over datasets, then mean ± std over seeds
         for label, per_dataset in per_label_scores.items():
             if len(per_dataset) == len(datasets):
@@ -205,18 +233,42 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None) -> d
     return {"files": canvas.files + _write_scores(out, rows), "rows": rows, "figures": figures}
 
 
-def _read_summary(sweep_dir: Path) -> tuple[list[dict], dict[str, list[str]]]:
-    """The sweep's runs and the label groups its ``figures`` names."""
+def _folder_labels(dirs: list[Path]) -> dict[Path, str]:
+    """Each folder's label: its name as given (a symbolic link's own name), or its path below the
+    folders' common parent where names repeat."""
+    paths = [Path(os.path.abspath(d)) for d in dirs]
+    if len({p.name for p in paths}) == len(paths):
+        return {d: p.name for d, p in zip(dirs, paths)}
+    common = Path(os.path.commonpath([str(p) for p in paths]))
+    return {d: str(p.relative_to(common)) if p != common else p.name for d, p in zip(dirs, paths)}
+
+
+def _read_summary(sweep_dir: Path, label: str | None = None) -> tuple[list[dict], dict[str, list[str]]]:
+    """The runs of a folder and the label groups its ``figures`` names: a sweep's (its
+    summary.json), or a run folder's or a ``--seeds`` folder's (its seed*/ run folders), labelled
+    with the folder's name, each run's own offline part read from its folder."""
     import json
 
     summary_path = sweep_dir / "summary.json"
     if not summary_path.exists():
-        from enoto.errors import EnotoError
+        seeds = [sweep_dir] if RunFolder(sweep_dir).config.exists() else sorted(
+            (d for d in sweep_dir.glob("seed*") if RunFolder(d).config.exists()), key=lambda d: d.name)
+        if not seeds:
+            from enoto.errors import EnotoError
 
-        raise EnotoError(f"'{sweep_dir}' holds no summary.json; expected the --out folder of `enoto sweep`")
+            raise EnotoError(f"'{sweep_dir}' holds no run: expected a run folder (config.json), a --seeds folder "
+                             "(seed*/config.json) or the --out folder of `enoto sweep` (summary.json)")
+        return [_run_row(d, label or Path(os.path.abspath(sweep_dir)).name) for d in seeds], {}
     summary = json.loads(summary_path.read_text())
     figures = {str(k): list(v) for k, v in dict(summary.get("spec", {}).get("figures") or {}).items()}
     return summary["runs"], figures
+
+
+def _run_row(run_dir: Path, label: str) -> dict:
+    """A run folder as a sweep's summary row (its pre-training, if any, in its own folder)."""
+    run = RunFolder(run_dir).stored_json()
+    return {"label": label, "dataset": run.get("dataset") or run["env_id"], "seed": run["seed"], "out": str(run_dir),
+            "pretrained": str(run_dir) if run.get("offline") else None, "has_dataset": bool(run.get("dataset"))}
 
 
 class _Canvas:
@@ -270,8 +322,10 @@ def _dataset_figures(canvas: _Canvas, stem: str, groups: dict[str, list[dict]]) 
 
 
 def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curves_of: dict, prefix: str,
-                   what: str) -> None:
-    """Per dataset and aggregated over datasets: normalised return, mean ± std over seeds."""
+                   what: str, offline_only: bool = False) -> None:
+    """Per dataset and aggregated over datasets: normalised return, mean ± std over seeds
+    (against offline gradient steps from 0 when no run has an online phase)."""
+    axis = dict(switch=False, xlabel="offline gradient steps") if offline_only else {}
     for dataset in datasets:
         fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
         for label in group:
@@ -279,7 +333,7 @@ def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curve
                 steps, table = _table(curves_of[(label, dataset)])
                 canvas.band(ax, steps, table.mean(0), table.std(0), label)
         canvas.finish(ax, fig, f"{Path(dataset).stem}{what}: normalised return (mean ± std over seeds)",
-                      "normalised return", f"{prefix}{Path(dataset).stem}.png")
+                      "normalised return", f"{prefix}{Path(dataset).stem}.png", **axis)
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for label in group:
         per_dataset = [curves_of[(label, d)] for d in datasets if (label, d) in curves_of]
@@ -287,7 +341,8 @@ def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curve
             steps, per_seed = _table(_mean_over_datasets(per_dataset))
             if len(steps):
                 canvas.band(ax, steps, per_seed.mean(0), per_seed.std(0), label)
-    canvas.finish(ax, fig, f"aggregated over {len(datasets)} dataset(s){what}", "normalised return", f"{prefix}aggregate.png")
+    canvas.finish(ax, fig, f"aggregated over {len(datasets)} dataset(s){what}", "normalised return", f"{prefix}aggregate.png",
+                  **axis)
 
 
 def _write_scores(out: Path, rows: list[dict]) -> list[str]:
@@ -299,11 +354,13 @@ def _write_scores(out: Path, rows: list[dict]) -> list[str]:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
-    fmt = lambda m, s: "—" if m is None else f"{m:.1f} ± {s:.1f}"  # noqa: E731
+    def fmt(mean, std, seeds):  # one seed has no spread to show
+        return "—" if mean is None else f"{mean:.1f}" if seeds == 1 else f"{mean:.1f} ± {std:.1f}"
+
     lines = ["| label | dataset | seeds | " + " | ".join(SCORE_COLUMNS.values()) + " |",
              "|---|---|---|" + "---|" * len(SCORE_COLUMNS)]
     lines += [f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
-              + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"]) for c in SCORE_COLUMNS) + " |" for r in rows]
+              + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS) + " |" for r in rows]
     (out / "scores.md").write_text("\n".join(lines) + "\n")
     return [str(out / "scores.csv"), str(out / "scores.md")]
 
@@ -325,7 +382,7 @@ def _action_distances(row: dict):
     import numpy as np
 
     ckpt = RunFolder(row["out"]).checkpoint("online_final")
-    if not ckpt.exists():
+    if not ckpt.exists() or not row.get("has_dataset", True):
         return np.zeros(0)
     from enoto import checkpoints
     from enoto.agents import learner as learners

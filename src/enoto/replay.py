@@ -1,11 +1,17 @@
-"""Replay buffers: a fixed-capacity ring buffer of transitions, and sampling that mixes the
-offline dataset with online experience at a ratio (Cal-QL, PEX, Balanced Replay need it)."""
+"""Replay: a fixed-capacity ring buffer of transitions built from one column schema (and loaded
+from the columns a saved buffer holds), sampling that mixes the offline dataset with online
+experience at a ratio, and :class:`Replay`, the one interface between the online loop and a
+learner's way of storing and drawing its data (docs/architecture.md)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
+from enoto.data.dataset import returns_to_go
 from enoto.exploration import bootstrap_masks
+
 
 
 class ReplayBuffer:
@@ -15,20 +21,33 @@ class ReplayBuffer:
                  extra_keys: tuple[str, ...] = ()):
         """``num_masks`` > 0 stores a bootstrap mask (N,) with every transition (key ``masks``);
         ``extra_keys`` are scalar columns a learner reads (Cal-QL's ``returns_to_go``)."""
+        self._allocate(capacity, buffer_columns(observation_dim, action_dim, num_masks, extra_keys))
+
+    @classmethod
+    def from_columns(cls, capacity: int, columns: dict[str, tuple[int, ...]]) -> "ReplayBuffer":
+        """A buffer of the schema ``columns`` (column -> shape of one entry; :func:`buffer_columns`)."""
+        buffer = cls.__new__(cls)
+        buffer._allocate(capacity, columns)
+        return buffer
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, np.ndarray], capacity: int) -> "ReplayBuffer":
+        """A saved buffer (:meth:`state_dict`) with the columns it was saved with."""
+        columns = {k: tuple(v.shape[1:]) for k, v in state.items() if k not in ("cursor", "size")}
+        buffer = cls.from_columns(capacity, columns)
+        buffer.load_state_dict(state)
+        return buffer
+
+    def _allocate(self, capacity: int, columns: dict[str, tuple[int, ...]]) -> None:
         self.capacity = int(capacity)
-        self.arrays = {
-            "observations": np.zeros((capacity, observation_dim), np.float32),
-            "actions": np.zeros((capacity, action_dim), np.float32),
-            "rewards": np.zeros((capacity,), np.float32),
-            "next_observations": np.zeros((capacity, observation_dim), np.float32),
-            "terminals": np.zeros((capacity,), np.float32),
-        }
-        if num_masks:
-            self.arrays["masks"] = np.ones((capacity, num_masks), np.float32)
-        for key in extra_keys:
-            self.arrays[key] = np.zeros((capacity,), np.float32)
+        self.arrays = {k: (np.ones if k == "masks" else np.zeros)((capacity, *shape), np.float32)
+                       for k, shape in columns.items()}
         self.size = 0
         self.cursor = 0
+
+    @property
+    def columns(self) -> dict[str, tuple[int, ...]]:
+        return {k: v.shape[1:] for k, v in self.arrays.items()}
 
     def __len__(self) -> int:
         return self.size
@@ -71,6 +90,9 @@ class ReplayBuffer:
                 "cursor": np.asarray(self.cursor), "size": np.asarray(self.size)}
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        missing = sorted(set(self.keys) - set(state))
+        if missing:
+            raise ValueError(f"the saved buffer has no column(s) {', '.join(missing)}")
         size = int(state["size"])
         for k in self.keys:
             self.arrays[k][:size] = state[k][:size]
@@ -96,3 +118,117 @@ def sample_mixed(
         return off
     on = online.sample(rng, batch_size - n_off)
     return {k: np.concatenate([off[k], on[k]]) for k in online.keys}
+
+
+# ---------------------------------------------------------------------------------------------
+# The online phase's replay: the one interface the loop speaks to (a learner's ``make_replay``).
+
+
+class Replay:
+    """One seed's online replay, as the online loop uses it: ``add`` every environment step,
+    ``end_episode`` when an episode ends, ``sample`` a batch per update (with a handle that
+    ``feedback`` gets back together with the update's ``feedback_keys`` outputs), and
+    ``state_dict`` / ``load_state_dict`` for checkpoints (file name -> arrays).
+
+    This base stores every step in a :class:`ReplayBuffer` and draws batches uniformly,
+    ``offline_ratio`` of each from the dataset's ``offline`` arrays (:func:`sample_mixed`). It
+    also holds the two ways its columns can grow: SUNRISE's bootstrap masks (``num_masks`` > 0:
+    a Bernoulli(0.5) mask per member drawn with each step, fresh ones for offline samples) and
+    whole-episode writing (``episode_discount`` set: an episode is kept until it ends and stored
+    with its Monte-Carlo returns-to-go, Cal-QL's ``returns_to_go`` column).
+    """
+
+    feedback_keys: tuple[str, ...] = ()
+    """Update outputs (per seed) that :meth:`feedback` reads; the loop takes them out of the metrics."""
+
+    def __init__(self, buffer: ReplayBuffer, rng: np.random.Generator, offline: dict[str, np.ndarray] | None = None,
+                 offline_ratio: float = 0.0, episode_discount: float | None = None):
+        self.buffer, self.rng = buffer, rng
+        self.offline = offline if offline is not None and offline_ratio > 0 else None
+        self.offline_ratio = offline_ratio
+        self.num_masks = buffer.arrays["masks"].shape[1] if "masks" in buffer.arrays else 0
+        self.episode_discount = episode_discount
+        self.pending: list[tuple] = []
+
+    def __len__(self) -> int:
+        return len(self.buffer)
+
+    def ready(self) -> bool:
+        """Whether a batch can be drawn (an offline share or at least one stored step)."""
+        return self.offline is not None or len(self.buffer) > 0
+
+    def add(self, observation, action, reward, next_observation, terminal) -> None:
+        mask = bootstrap_masks(self.rng, 1, self.num_masks)[0] if self.num_masks else None
+        if self.episode_discount is not None:
+            self.pending.append((observation, action, reward, next_observation, float(terminal), mask))
+        else:
+            self.buffer.add(observation, action, reward, next_observation, terminal, mask)
+
+    def end_episode(self) -> None:
+        if self.pending:
+            self.buffer.extend(episode_with_returns(self.pending, self.episode_discount))
+            self.pending = []
+
+    def sample(self, batch_size: int) -> tuple[dict[str, np.ndarray], Any]:
+        return sample_mixed(self.rng, self.buffer, self.offline, batch_size, self.offline_ratio), None
+
+    def feedback(self, handle: Any, outputs: dict[str, np.ndarray]) -> None:
+        """What an update on the batch of ``handle`` returned under ``feedback_keys`` (none here)."""
+
+    def state_dict(self) -> dict[str, dict[str, np.ndarray]]:
+        """file name in the run folder's checkpoints (``RunFolder.replay_files``) -> arrays."""
+        return {"buffer": self.buffer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, dict[str, np.ndarray]]) -> None:
+        self.buffer.load_state_dict(state["buffer"])
+
+
+def buffer_columns(observation_dim: int, action_dim: int, num_masks: int = 0,
+                   extra_keys: tuple[str, ...] = ()) -> dict[str, tuple[int, ...]]:
+    """The one schema of a replay buffer: column -> shape of one transition's entry."""
+    columns = {"observations": (observation_dim,), "actions": (action_dim,), "rewards": (),
+               "next_observations": (observation_dim,), "terminals": ()}
+    if num_masks:
+        columns["masks"] = (num_masks,)
+    columns.update({key: () for key in extra_keys})
+    return columns
+
+
+def uniform_replay(config: Any, run: Any, observation_dim: int, action_dim: int, arrays: dict[str, np.ndarray] | None,
+                   rng: np.random.Generator, saved: dict[str, dict[str, np.ndarray]] | None = None,
+                   num_masks: int = 0, episode_discount: float | None = None) -> Replay:
+    """The replay most learners use (a learner's ``make_replay``): :func:`new_buffer`, or the
+    ``saved`` one of a resumed run, sampled uniformly with ``run.offline_ratio`` of each batch from
+    ``arrays``; ``num_masks`` and ``episode_discount`` as in :class:`Replay`."""
+    del config
+    extra = ("returns_to_go",) if episode_discount is not None else ()
+    buffer = (ReplayBuffer.from_state_dict(saved["buffer"], run.buffer_capacity) if saved is not None
+              else new_buffer(run, observation_dim, action_dim, arrays, rng, num_masks, extra))
+    return Replay(buffer, rng, arrays, run.offline_ratio, episode_discount)
+
+
+def new_buffer(run: Any, observation_dim: int, action_dim: int, arrays: dict[str, np.ndarray] | None,
+               rng: np.random.Generator, num_masks: int = 0, extra_keys: tuple[str, ...] = ()) -> ReplayBuffer:
+    """An empty buffer of ``run.buffer_capacity`` with the columns :func:`buffer_columns` names,
+    holding the whole dataset ``arrays`` first when ``run.online_buffer`` is "offline" (with
+    fresh bootstrap masks when ``num_masks``)."""
+    buffer = ReplayBuffer.from_columns(run.buffer_capacity, buffer_columns(observation_dim, action_dim, num_masks, extra_keys))
+    if run.online_buffer == "offline" and arrays is not None:
+        seeded = dict(arrays)
+        if num_masks:
+            seeded["masks"] = bootstrap_masks(rng, len(arrays["rewards"]), num_masks)
+        buffer.extend(seeded)
+    return buffer
+
+
+def episode_with_returns(steps: list[tuple], discount: float) -> dict[str, np.ndarray]:
+    """An ended episode's (s, a, r, s', d, mask) steps as buffer columns, with its returns-to-go
+    (no bootstrap at a timeout, as for the dataset)."""
+    obs, actions, rewards, next_obs, terminals, masks = zip(*steps)
+    rewards, terminals = np.asarray(rewards, np.float32), np.asarray(terminals, np.float32)
+    out = {"observations": np.asarray(obs, np.float32), "actions": np.asarray(actions, np.float32), "rewards": rewards,
+           "next_observations": np.asarray(next_obs, np.float32), "terminals": terminals,
+           "returns_to_go": returns_to_go(rewards, terminals, np.zeros(len(rewards), np.int64), discount)}
+    if masks[0] is not None:
+        out["masks"] = np.asarray(masks, np.float32)
+    return out

@@ -7,7 +7,8 @@ Layout::
     metrics.jsonl        one JSON object a line: kind (train/eval), phase, step, values
     evaluations.csv      the evaluation lines as a table
     checkpoints/         offline_final.ckpt, online_final.ckpt, *_latest.ckpt, online_buffer.npz
-                         (and online_priorities.npz for Balanced Replay)
+                         beside online_latest.ckpt and online_final_buffer.npz beside
+                         online_final.ckpt (and *priorities.npz for Balanced Replay)
     curve.png            normalised return against steps, the switch marked
 """
 
@@ -17,6 +18,7 @@ import csv
 import dataclasses
 import json
 import platform
+import shutil
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -26,6 +28,8 @@ from enoto.methods import RunConfig, run_config_from_json
 
 PHASES = ("offline", "online")
 CHECKPOINTS = ("offline_latest", "offline_final", "online_latest", "online_final")
+STEP_FIELDS = ("offline_steps", "online_steps")
+"""The settings a resumed run may grow (``--resume`` with more steps extends a run)."""
 
 
 class RunFolder:
@@ -37,13 +41,24 @@ class RunFolder:
         self.metrics = self.path / "metrics.jsonl"
         self.evaluations_csv = self.path / "evaluations.csv"
         self.checkpoints = self.path / "checkpoints"
-        self.buffer = self.checkpoints / "online_buffer.npz"
-        self.priorities = self.checkpoints / "online_priorities.npz"
-        """Balanced Replay's priorities, saved beside the buffer."""
+        self.buffer = self.replay_file("buffer")
+        """The online replay's buffer (every learner's replay saves one)."""
         self.curve = self.path / "curve.png"
 
     def checkpoint(self, name: str) -> Path:
         return self.checkpoints / f"{name}.ckpt"
+
+    def replay_file(self, name: str, at: str = "latest") -> Path:
+        """Where the online replay's part ``name`` (``Replay.state_dict``'s keys: ``buffer``,
+        Balanced Replay's ``priorities``) is saved beside the ``online_<at>`` checkpoint."""
+        return self.checkpoints / (f"online_{name}.npz" if at == "latest" else f"online_{at}_{name}.npz")
+
+    def replay_names(self, at: str = "latest") -> list[str]:
+        """The parts of the online replay saved beside the ``online_<at>`` checkpoint."""
+        prefix = "online_" if at == "latest" else f"online_{at}_"
+        names = [p.name[len(prefix):-len(".npz")] for p in self.checkpoints.glob(f"{prefix}*.npz")
+                 if not p.name.endswith(".partial.npz")]
+        return sorted(n for n in names if at != "latest" or not n.startswith("final_"))
 
     def __str__(self) -> str:
         return str(self.path)
@@ -62,6 +77,7 @@ class RunFolder:
     def open(self, run: RunConfig, resume: bool, dataset_card: dict | None, versions: dict[str, str]) -> None:
         """Create the folder and its config.json, or, with ``resume``, check that it holds this
         same run; a folder with files is never overwritten."""
+        self.created = None
         if self.path.exists() and any(self.path.iterdir()):
             if not resume:
                 raise EnotoError(f"output folder '{self.path}' already holds files; pass --resume to continue that run, "
@@ -69,26 +85,55 @@ class RunFolder:
             previous = self.stored_run()
             if previous is None:
                 raise EnotoError(f"--resume: '{self.path}' holds no config.json of an enoto run")
-            if previous != run:
-                diff = [f.name for f in dataclasses.fields(RunConfig) if getattr(previous, f.name) != getattr(run, f.name)]
-                raise EnotoError(f"--resume: the run in '{self.path}' used other settings ({', '.join(diff)}); "
-                                 "resume with the same command or choose another --out")
+            other, grown = self.differences(previous, run)
+            if other:
+                raise EnotoError(f"--resume: the run in '{self.path}' used other settings ({', '.join(other)}); "
+                                 "resume with the same command (only --offline-steps before the switch and "
+                                 "--online-steps may grow), or choose another --out")
+            if grown:  # a longer run: config.json says what the folder now holds
+                stored = json.loads(self.config.read_text())
+                self.config.write_text(json.dumps({**stored, "run": run.to_json()}, indent=2))
             return
+        self.created = "folder" if not self.path.exists() else "files"
         self.path.mkdir(parents=True, exist_ok=True)
         config = {"run": run.to_json(), **versions, "python": platform.python_version(), "dataset_card": dataset_card}
         self.config.write_text(json.dumps(config, indent=2))
 
+    def discard_if_unstarted(self) -> None:
+        """Remove what :meth:`open` and the run's first lines created, when this command created
+        the folder (or filled an empty one) and no checkpoint was written: a refused or failed
+        command then leaves nothing that blocks its corrected retry."""
+        if not getattr(self, "created", None) or (self.checkpoints.exists() and any(self.checkpoints.iterdir())):
+            return
+        if self.created == "folder":
+            shutil.rmtree(self.path, ignore_errors=True)
+        else:
+            for child in self.path.iterdir():
+                shutil.rmtree(child, ignore_errors=True) if child.is_dir() else child.unlink(missing_ok=True)
+
+    def differences(self, previous: RunConfig, run: RunConfig,
+                    fields: Iterable[str] | None = None) -> tuple[list[str], list[str]]:
+        """(fields in which ``run`` differs from the stored ``previous``, step counts that grew):
+        a finished or stopped run may be extended, its offline steps only before the switch."""
+        names = [f.name for f in dataclasses.fields(RunConfig)] if fields is None else list(fields)
+        diff = [k for k in names if getattr(previous, k) != getattr(run, k)]
+        started_online = any(self.checkpoint(f"online_{p}").exists() for p in ("latest", "final"))
+        grown = [k for k in diff if k in STEP_FIELDS and getattr(run, k) > getattr(previous, k)
+                 and not (k == "offline_steps" and started_online)]
+        return [k for k in diff if k not in grown], grown
+
     def status(self, run: RunConfig, phase: str, same_fields: Iterable[str] | None = None) -> str:
-        """"new", "partial" (resumable) or "done" for ``phase``; raises when the folder holds
-        another configuration (compared on ``same_fields`` only, when given)."""
+        """"new", "partial" (resumable, or finished with fewer steps than ``run`` asks) or "done"
+        for ``phase``; raises when the folder holds another configuration (compared on
+        ``same_fields`` only, when given)."""
         previous = self.stored_run()
         if previous is None:
             return "new"
-        fields = [f.name for f in dataclasses.fields(RunConfig)] if same_fields is None else list(same_fields)
-        if any(getattr(previous, k) != getattr(run, k) for k in fields):
+        other, grown = self.differences(previous, run, same_fields)
+        if other:
             raise EnotoError(f"'{self.path}' holds a run of another configuration; a label must not mix configurations "
                              "(rename the label or choose another --out)")
-        return "done" if self.checkpoint(f"{phase}_final").exists() else "partial"
+        return "done" if self.checkpoint(f"{phase}_final").exists() and not grown else "partial"
 
     # --- resuming -----------------------------------------------------------------------------
 
@@ -99,12 +144,17 @@ class RunFolder:
         return {name: int(checkpoints.read_meta(self.checkpoint(name))["extra"]["step"])
                 for name in CHECKPOINTS if self.checkpoint(name).exists()}
 
-    def truncate_metrics(self, points: dict[str, int]) -> None:
-        """Drop the lines a resumed phase will write again, so that no step is logged twice."""
+    def truncate_metrics(self, points: dict[str, int], run: RunConfig | None = None) -> None:
+        """Drop the lines a resumed phase will write again, so that no step is logged twice; with
+        ``run``, offline lines count ``total_step`` from its offline step count (which an extended
+        run changes)."""
         if not self.metrics.exists():
             return
         limits = {phase: points.get(f"{phase}_final", points.get(f"{phase}_latest", -1)) for phase in PHASES}
         kept = [r for r in read_metrics(self.metrics) if r["step"] <= limits[r["phase"]]]
+        for r in kept:
+            if run is not None and r["phase"] == "offline" and "total_step" in r:
+                r["total_step"] = r["step"] - run.offline_steps
         self.metrics.write_text("".join(json.dumps(r) + "\n" for r in kept))
         with open(self.evaluations_csv, "w", newline="") as f:
             writer = csv.writer(f)

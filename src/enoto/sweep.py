@@ -38,6 +38,7 @@ from typing import Any
 
 from enoto.errors import EnotoError
 from enoto.methods import RunConfig, build_run_config, run_config_from_json
+from enoto.plotting import plot_run
 from enoto.run_folder import RunFolder
 
 
@@ -254,6 +255,7 @@ def execute(task: Task) -> list[dict]:
                                     [task.outs[i] for i in members], phases=phases,
                                     checkpoint=[task.checkpoints[i] for i in members], resume=True, progress=False)
         for i, summary in zip(members, summaries):
+            plot_run(task.outs[i])
             results[i] = {"out": task.outs[i], "status": "resumed" if statuses[i] == "partial" else "ran",
                           "summary": summary}
     return results
@@ -315,7 +317,12 @@ def _schedule(pretrains: list[Task], finetunes: list[Task], workers: int, use_ra
         except ImportError:
             raise EnotoError("--ray needs the ray extra: pip install 'enoto[ray]'") from None
         if not ray.is_initialized():
-            ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
+            try:
+                ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
+            except Exception as e:  # ray raises many kinds (ConnectionError, AuthenticationError, …)
+                where = f"the Ray cluster at {ray_address}" if ray_address else "a local Ray instance"
+                first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+                raise EnotoError(f"--ray: could not start or reach {where} ({type(e).__name__}: {first})") from None
         pre_refs = [ray.remote(num_cpus=1)(execute).remote(t) for t in pretrains]
         after = ray.remote(num_cpus=1)(_execute_after)
         pending = pre_refs + [after.remote(t, *[pre_refs[i] for i in sorted(need)]) for t, need in zip(finetunes, needs)]

@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import optax
 from flax.training.train_state import TrainState
 
-from enoto.agents.learner import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics,
-                                  gaussian_explore, gaussian_mean_action, keep_networks, register, soft_update)
+from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics,
+                                  gaussian_explore, gaussian_mean_action, keep_networks, soft_update)
 from enoto.networks import EnsembleCritic, GaussianActor, gaussian_log_prob
 
 
@@ -182,7 +182,7 @@ def switch_to_online(state: AWACState, online: AWACConfig, optimizers: str = "re
     return keep_networks(create_agent, state, online, optimizers)
 
 
-LEARNER = register(Learner(
+LEARNER = Learner(
     name="awac", config_type=AWACConfig, state_type=AWACState, create=create_agent, update=update,
     eval_action=gaussian_mean_action, explore=gaussian_explore, diagnostics=diagnostics, switch=switch_to_online,
-))
+)

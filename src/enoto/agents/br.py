@@ -18,7 +18,7 @@ Online (``conservative_weight`` = 0), one update:
     density ratio    w(s, a) = relu(f(s, a)),  L_w = mean_off[−log(2 / (w + 1))] − mean_on[log(2w / (w + 1))]
     priorities       p_b = w(s_b, a_b)^{1/T} / mean_off w^{1/T}, clipped to [10⁻³, 10³]
 with every loss taken from the state before the step (the official code's single forward pass).
-The replay (``enoto.replay.BalancedReplay``) draws the RL batch from offline and online
+The replay (``enoto.balanced_replay``, this learner's ``make_replay``) draws the RL batch from offline and online
 transitions in proportion to p; the density ratio learns from uniform offline and online
 batches.
 """
@@ -32,12 +32,14 @@ import flax.linen as nn
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax.training.train_state import TrainState
 
+from enoto import replay as replays
 from enoto.agents import sacn
-from enoto.agents.learner import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, key_from, register,
-                                  soft_update, stack, unstack)
+from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, key_from, soft_update, stack, unstack)
+from enoto.balanced_replay import balanced_replay
 from enoto.networks import (LOG_STD_MAX, LOG_STD_MIN, Temperature, deterministic_action, tanh_gaussian_sample,
                             torch_default_init)
 
@@ -274,8 +276,18 @@ def switch_to_online(state: BRState, online: BRConfig, optimizers: str = "reset"
     return fresh.replace(agents=agents, step=state.step if optimizers == "restore" else fresh.step)
 
 
-LEARNER = register(Learner(
+def make_replay(config: BRConfig, run: Any, observation_dim: int, action_dim: int, arrays: dict | None,
+                rng: np.random.Generator, saved: dict | None = None) -> replays.Replay:
+    """Online (β = 0), Balanced Replay over the dataset and the online buffer, the first 1,000
+    online transitions holding ``init_online_fraction`` of the mass; with CQL kept (β > 0) the
+    uniform replay."""
+    if config.conservative_weight > 0:
+        return replays.uniform_replay(config, run, observation_dim, action_dim, arrays, rng, saved)
+    return balanced_replay(run, observation_dim, action_dim, arrays, rng, config.init_online_fraction, saved)
+
+
+LEARNER = Learner(
     name="br", config_type=BRConfig, state_type=BRState, create=create_agent, update=update,
     eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online,
-    replay=lambda config: "uniform" if config.conservative_weight > 0 else "balanced",
-))
+    make_replay=make_replay,
+)

@@ -29,8 +29,8 @@ import jax.numpy as jnp
 import optax
 from flax.training.train_state import TrainState
 
-from enoto.agents.learner import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics,
-                                  gaussian_explore, gaussian_mean_action, keep_networks, register, soft_update)
+from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics,
+                                  gaussian_explore, gaussian_mean_action, keep_networks, soft_update)
 from enoto.networks import EnsembleCritic, GaussianActor, ValueNetwork, gaussian_log_prob
 
 
@@ -236,7 +236,7 @@ def switch_to_online(state: IQLState, online: IQLConfig, optimizers: str = "rest
     return keep_networks(create_agent, state, online, optimizers)
 
 
-LEARNER = register(Learner(
+LEARNER = Learner(
     name="iql", config_type=IQLConfig, state_type=IQLState, create=create_agent, update=update,
     eval_action=gaussian_mean_action, explore=gaussian_explore, diagnostics=diagnostics, switch=switch_to_online, prepare=prepare,
-))
+)

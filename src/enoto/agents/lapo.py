@@ -35,8 +35,8 @@ import optax
 from flax.training.train_state import TrainState
 
 from enoto import exploration, targets
-from enoto.agents.learner import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks,
-                                  register, soft_update)
+from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks,
+                                  soft_update)
 from enoto.choices import SunriseWeighting, TargetRuleName
 from enoto.networks import MLP, EnsembleCritic, ValueNetwork
 
@@ -355,7 +355,7 @@ def switch_to_online(state: LAPOState, online: LAPOConfig, optimizers: str = "re
     return keep_networks(create_agent, state, online, optimizers)
 
 
-LEARNER = register(Learner(
+LEARNER = Learner(
     name="lapo", config_type=LAPOConfig, state_type=LAPOState, create=create_agent, update=update,
     eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online, prepare=prepare,
-))
+)

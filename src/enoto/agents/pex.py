@@ -26,8 +26,8 @@ import jax.numpy as jnp
 from flax.training.train_state import TrainState
 
 from enoto.agents import iql
-from enoto.agents.learner import (Batch, Learner, all_finite, ensemble_diagnostics, gaussian_explore,
-                                  keep_networks, key_from, register, soft_update)
+from enoto.agents.base import (Batch, Learner, all_finite, ensemble_diagnostics, gaussian_explore,
+                                  keep_networks, key_from, soft_update)
 from enoto.networks import gaussian_log_prob
 
 
@@ -197,7 +197,7 @@ def switch_to_online(state: PEXState, online: PEXConfig, optimizers: str = "rese
     return kept.replace(frozen_actor_params=state.actor.params, actor=fresh, expanded=jnp.asarray(True))
 
 
-LEARNER = register(Learner(
+LEARNER = Learner(
     name="pex", config_type=PEXConfig, state_type=PEXState, create=create_agent, update=update,
     eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online, prepare=iql.prepare,
-))
+)

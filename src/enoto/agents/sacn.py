@@ -47,9 +47,10 @@ import optax
 from flax.training.train_state import TrainState
 
 from enoto import exploration, targets
+from enoto import replay as replays
+from enoto.data.dataset import returns_to_go
 from enoto.choices import Exploration, SunriseWeighting, TargetRuleName
-from enoto.agents.learner import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, register,
-                                  soft_update)
+from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, soft_update)
 from enoto.networks import EnsembleCritic, TanhGaussianActor, Temperature, deterministic_action, tanh_gaussian_sample
 
 LEGACY_DEFAULTS = {"conservative_reduction": "sum", "backup": "soft", "ucb_std_ddof": 0, "temperature_order": "last"}
@@ -447,9 +448,26 @@ def switch_to_online(state: AgentState, online: SACNConfig, optimizers: str = "r
     return keep_networks(create_agent, state, online, optimizers)
 
 
-LEARNER = register(Learner(
+def dataset_arrays(config: SACNConfig, dataset: Any) -> dict[str, np.ndarray]:
+    """The dataset's transitions, with Cal-QL's ``returns_to_go`` computed along the dataset's own
+    episodes when ``cql_lower_bound`` asks for it (docs/algorithms.md, "Cal-QL")."""
+    arrays = dataset.transitions()
+    if config.cql_lower_bound == "returns_to_go":
+        arrays["returns_to_go"] = returns_to_go(dataset.rewards, dataset.terminals, dataset.episode_ids, config.discount)
+    return arrays
+
+
+def make_replay(config: SACNConfig, run: Any, observation_dim: int, action_dim: int, arrays: dict | None,
+                rng: np.random.Generator, saved: dict | None = None) -> replays.Replay:
+    """The uniform replay, with SUNRISE's bootstrap masks (``bootstrap_masks``) and, for Cal-QL,
+    whole episodes stored with their returns-to-go."""
+    return replays.uniform_replay(config, run, observation_dim, action_dim, arrays, rng, saved,
+                                  num_masks=config.num_critics if config.bootstrap_masks else 0,
+                                  episode_discount=config.discount if config.cql_lower_bound == "returns_to_go" else None)
+
+
+LEARNER = Learner(
     name="sacn", config_type=SACNConfig, state_type=AgentState, create=create_agent, update=update,
     eval_action=eval_action, explore=_explore, diagnostics=diagnostics, switch=switch_to_online,
-    legacy_defaults=LEGACY_DEFAULTS, num_masks=lambda config: config.num_critics if config.bootstrap_masks else 0,
-    extra_keys=lambda config: ("returns_to_go",) if config.cql_lower_bound == "returns_to_go" else (),
-))
+    legacy_defaults=LEGACY_DEFAULTS, dataset_arrays=dataset_arrays, make_replay=make_replay,
+)
