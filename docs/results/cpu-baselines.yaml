@@ -1,7 +1,8 @@
 # The paper's baseline comparison (its MuJoCo figure) at CPU scale; the report is
 # docs/results/cpu-baselines.md. Same preset, steps, seeds and datasets as cpu-reproduction.yaml,
 # so ENOTO, SAC and Scratch are the same runs (the report says which were reused).
-#   cp ../shared/data/hopper-medium-v5.hdf5 ../shared/data/hopper-medium-replay-v5.hdf5 "$ENOTO_DATA_DIR"/
+#   enoto data make hopper-medium-v5 --preset cpu --seed 0          # sha256 6a42c030653ac3c991e444727684b5cd55270795ce2744bea73d14cf6b9428a4
+#   enoto data make hopper-medium-replay-v5 --preset cpu --seed 0   # sha256 634a122bb77f637d1ca82300708c1fc643712bffb272c802bd83649db6aa8d5a
 #   enoto sweep docs/results/cpu-baselines.yaml --out ~/runs/cpu-baselines --workers 2
 #   enoto sweep docs/results/cpu-baselines-br.yaml --out ~/runs/cpu-baselines-br   (BR, medium only)
 #   enoto plot ~/runs/cpu-baselines ~/runs/cpu-baselines-br --out docs/results/cpu-baselines

@@ -1,6 +1,6 @@
 # The paper's grid at CPU scale; the report is docs/results/cpu-reproduction.md.
-#   cp ../shared/data/hopper-medium-v5.hdf5 ../shared/data/hopper-medium-replay-v5.hdf5 "$ENOTO_DATA_DIR"/
-#   (or: enoto data make hopper-medium-v5 --preset cpu; enoto data make hopper-medium-replay-v5 --preset cpu)
+#   enoto data make hopper-medium-v5 --preset cpu --seed 0          # sha256 6a42c030653ac3c991e444727684b5cd55270795ce2744bea73d14cf6b9428a4
+#   enoto data make hopper-medium-replay-v5 --preset cpu --seed 0   # sha256 634a122bb77f637d1ca82300708c1fc643712bffb272c802bd83649db6aa8d5a
 #   enoto sweep docs/results/cpu-reproduction.yaml --out ~/runs/cpu-reproduction-v2 --workers 2
 #   enoto plot ~/runs/cpu-reproduction-v2 --out docs/results/cpu-reproduction
 # Scratch and SAC do not read the dataset: the sweep runs them once for Hopper-v5.
