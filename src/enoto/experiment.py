@@ -88,14 +88,7 @@ def run_experiments(
                                      dataset_metadata=dataset.metadata if dataset is not None else None))
         if any(p != points[0] for p in points):
             raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
-    except BaseException:
-        for ctx in ctxs:
-            ctx.logger.close()
-        for folder in folders:
-            folder.discard_if_unstarted()
-        raise
-    start_points = points[0]
-    try:
+        start_points = points[0]
         states = None if starts[0] is None else learners.stack([_load_pretrained(c, run, spec) for c in starts])
         if "offline" in phases:
             states = _offline_phase(train_runs, ctxs, spec, start_points)
@@ -104,13 +97,13 @@ def run_experiments(
                 states = _load_each(ctxs, "offline_final")
             _online_phase(train_runs, ctxs, envs, spec, states, start_points)
     except BaseException:
-        for folder in folders:  # failed before its first checkpoint: nothing may block the retry
+        for folder in folders:  # refused or failed before its first checkpoint: nothing may block the retry
             folder.discard_if_unstarted()
         raise
     finally:
-        for ctx, env in zip(ctxs, envs):
+        for ctx in ctxs:
             ctx.logger.close()
-            ctx.eval_env.close()
+        for env in [*envs, *eval_envs]:
             env.close()
     return [folder.summary() for folder in folders]
 

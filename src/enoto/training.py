@@ -366,8 +366,7 @@ def _evaluate_and_save(states, config, ctxs, phase: str, step: int, total_step: 
         if phase == "offline" or streams is not None:
             ctx.save(f"{phase}_latest", state, config, {"phase": phase, "step": step})
         if streams is not None and ctx.folder is not None:
-            for name, arrays in streams[k].replay.state_dict().items():
-                _save_arrays(ctx.folder.replay_file(name), arrays)
+            _save_replay(ctx.folder, streams[k].replay)
         if k == 0:
             bar.evaluated(result)
 
@@ -378,8 +377,7 @@ def _save_final(states, config, ctxs, phase: str, step: int, streams: list[_Stre
     for k, ctx in enumerate(ctxs):
         ctx.save(f"{phase}_final", learners.unstack(states, k), config, {"phase": phase, "step": step})
         if streams is not None and ctx.folder is not None:
-            for name, arrays in streams[k].replay.state_dict().items():
-                _save_arrays(ctx.folder.replay_file(name, "final"), arrays)
+            _save_replay(ctx.folder, streams[k].replay, "final")
 
 
 def _save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -387,6 +385,12 @@ def _save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     tmp = path.with_name(path.stem + ".partial.npz")
     np.savez(tmp, **arrays)
     tmp.replace(path)
+
+
+def _save_replay(folder: RunFolder, replay: Replay, at: str = "latest") -> None:
+    """A replay's parts beside the ``online_<at>`` checkpoint (what :func:`load_replay` reads)."""
+    for name, arrays in replay.state_dict().items():
+        _save_arrays(folder.replay_file(name, at), arrays)
 
 
 def load_replay(folder: RunFolder, at: str = "latest") -> dict[str, dict[str, np.ndarray]]:
