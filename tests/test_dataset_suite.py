@@ -77,10 +77,13 @@ def test_medium_expert_is_medium_followed_by_expert(suite):
 def test_names_resolve_through_the_cache(suite, monkeypatch):
     paths, _, root = suite
     monkeypatch.setenv("ENOTO_DATA_DIR", str(root))
-    assert data.resolve("hopper-medium-v5") == paths["medium"]
+    assert paths["medium"].name == "hopper-medium-v5-smoke.hdf5"  # a smoke file never takes the full-size name
+    assert data.resolve("hopper-medium-v5-smoke") == paths["medium"]
+    with pytest.raises(EnotoError, match="the cache holds hopper-medium-v5-smoke"):
+        data.resolve("hopper-medium-v5")
     out = subprocess.run([sys.executable, "-m", "enoto.cli", "data", "list"], capture_output=True, text=True,
                          env={**os.environ, "ENOTO_DATA_DIR": str(root)}).stdout
-    assert "hopper-medium-replay-v5" in out and "hopper-medium-v5-demo" in out
+    assert "hopper-medium-replay-v5-smoke" in out and "hopper-medium-v5-demo" in out
 
 
 def test_reads_rewards_shaped_n_and_n1(tmp_path):

@@ -15,8 +15,14 @@ SunriseWeighting = Literal["none", "sample", "batch"]
 BenchAlgo = Literal["sac-n", "cql-n", "iql", "awac", "lapo-n", "calql"]
 """What ``enoto bench`` times: SAC-N (ENOTO's online learner), CQL-N (its offline learner), and
 the other learners (``lapo-n`` is ENOTO-LAPO's offline learner); see ``enoto.bench.bench_config``."""
+RunPreset = Literal["paper", "cpu", "smoke"]
+"""Training presets (``enoto.methods.PRESETS``): the paper's settings, this machine's, the tests'."""
+DataPreset = Literal["smoke", "demo", "cpu", "paper"]
+"""Dataset generation presets (``enoto.generation.GENERATION_PRESETS``); ``paper`` is D4RL's size."""
 
 TARGET_RULE_NAMES = typing.get_args(TargetRuleName)
 EXPLORATIONS = typing.get_args(Exploration)
 SUNRISE_WEIGHTINGS = typing.get_args(SunriseWeighting)
 BENCH_ALGOS = typing.get_args(BenchAlgo)
+RUN_PRESETS = typing.get_args(RunPreset)
+DATA_PRESETS = typing.get_args(DataPreset)

@@ -9,6 +9,8 @@ from typing import Annotated
 
 import tyro
 
+from enoto.choices import DataPreset
+
 
 def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
               env: str | None = None, plot: Path | None = None) -> None:
@@ -45,7 +47,8 @@ def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro
         print(f"{'metadata/' + key:>24}: {value}")
 
 
-def data_make(name: tyro.conf.Positional[str], preset: str = "cpu", out: Path | None = None, seed: int = 0, progress: bool = True) -> None:
+def data_make(name: tyro.conf.Positional[str], preset: DataPreset = "cpu", out: Path | None = None, seed: int = 0,
+              progress: bool = True, force: bool = False) -> None:
     """Generate a D4RL-style dataset: on a Gymnasium v5 task (SAC behaviour run, D4RL's recipe),
     or on a PointMaze (waypoint planner and PD controller, D4RL's maze2d recipe).
 
@@ -53,17 +56,18 @@ def data_make(name: tyro.conf.Positional[str], preset: str = "cpu", out: Path | 
         name: {hopper,halfcheetah,walker2d,ant}-{random,medium,medium-replay,expert,medium-expert}-v5,
             or pointmaze-{umaze,medium,large}-v3.
         preset: smoke (seconds), demo, cpu or paper (D4RL's sizes).
-        out: Output file (default: $ENOTO_DATA_DIR/NAME.hdf5).
+        out: Output file (default: $ENOTO_DATA_DIR/NAME-PRESET.hdf5; NAME.hdf5 for paper, D4RL's sizes).
         seed: Seed of the behaviour run and the samples.
         progress: Show progress bars.
+        force: Replace the output file if it exists.
     """
     from enoto import generation as generate
 
-    path = generate.make(name, preset=preset, out=out, seed=seed, progress=progress)
+    path = generate.make(name, preset=preset, out=out, seed=seed, progress=progress, force=force)
     print(json.dumps({"path": str(path)}))
 
 
-def data_slice(source: tyro.conf.Positional[str], out: Path, transitions: int = 40_000) -> None:
+def data_slice(source: tyro.conf.Positional[str], out: Path, transitions: int = 40_000, force: bool = False) -> None:
     """Write the first whole episodes of a dataset (at most TRANSITIONS steps) to a new file in
     the same layout, keeping its metadata (how the shipped demo data was cut from the cpu data).
 
@@ -71,21 +75,35 @@ def data_slice(source: tyro.conf.Positional[str], out: Path, transitions: int = 
         source: D4RL-layout HDF5 file or dataset name.
         out: Output file.
         transitions: Most steps to keep; the cut falls at the end of an episode.
+        force: Replace the output file if it exists.
     """
     from enoto import data
 
+    data.refuse_existing(out, force)
     data.load(source)  # a bad file is a one-line error here, as in every command
     n = data.slice_episodes(data.resolve(source), out, transitions)
     print(json.dumps({"path": str(out), "transitions": n}))
 
 
-def data_list() -> None:
-    """List the datasets shipped with enoto and those cached in $ENOTO_DATA_DIR."""
+def data_list(json_output: Annotated[bool, tyro.conf.arg(name="json")] = False) -> None:
+    """List the datasets shipped with enoto, those cached in $ENOTO_DATA_DIR and D4RL's
+    downloads: the preset that made each, transitions, episodes, mean normalised return.
+
+    Args:
+        json_output: One JSON object per line instead of a table.
+    """
     from enoto import data
 
-    for label, folder in (("shipped", data.shipped_dir()), ("cached", data.cache_dir())):
-        for path in sorted(Path(folder).glob("*.hdf5")) if Path(folder).exists() else []:
-            print(f"{label:8} {path.stem:32} {path}")
+    rows = data.listing()
+    if json_output:
+        for row in rows:
+            print(json.dumps(row))
+        return
+    print(f"{'where':8} {'name':36} {'preset':7} {'transitions':>11} {'episodes':>8} {'score':>6}  path")
+    for r in rows:
+        dash = lambda v, fmt: "-" if v is None else format(v, fmt)  # noqa: E731
+        print(f"{r['where']:8} {r['name']:36} {r['preset'] or '-':7} {dash(r['transitions'], ',d'):>11} "
+              f"{dash(r['episodes'], ',d'):>8} {dash(r['score'], '.1f'):>6}  {r['path']}")
 
 
 DATA_COMMANDS = {"info": data_info, "make": data_make, "slice": data_slice, "list": data_list}

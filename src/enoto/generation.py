@@ -71,6 +71,11 @@ def parse_name(name: str) -> tuple[str, str, str]:
     """'hopper-medium-replay-v5' -> ('hopper', 'medium-replay', 'Hopper-v5')."""
     m = re.fullmatch(r"([a-z0-9]+)-(random|medium|medium-replay|expert|medium-expert)-v5", name)
     if not m or m.group(1) not in TASKS:
+        from enoto.data import download
+
+        if name in download.d4rl_urls():
+            raise EnotoError(f"'{name}' is D4RL's dataset, which enoto does not generate: use --dataset "
+                             f"{download.D4RL_PREFIX}{name} (downloaded once); `data make` makes the -v5 names")
         raise EnotoError(f"unknown dataset name '{name}'; expected {{{','.join(TASKS)}}}-{{{','.join(KINDS)}}}-v5 "
                          "or pointmaze-{umaze,medium,large}-v3")
     return m.group(1), m.group(2), TASKS[m.group(1)]
@@ -230,22 +235,24 @@ class BehaviourRun:
         return _cut_ends_episode({k: v[:end].copy() for k, v in _load_npz(self.folder / "buffer.npz").items()})
 
 
-def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True) -> Path:
+def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True,
+         force: bool = False) -> Path:
     """Generate dataset ``name`` (e.g. 'hopper-medium-v5'; 'pointmaze-umaze-v3' by
-    :mod:`enoto.maze_generation`) and write it; returns the path.
+    :mod:`enoto.maze_generation`) and write it; returns the path. The default file is
+    ``data.preset_name(name, preset)`` in the cache; an existing file is refused unless ``force``.
 
     The behaviour run of (task, seed, preset) is trained once and reused by every kind."""
-    from enoto.data import cache_dir
+    from enoto.data import cache_dir, output_path
 
     if name.startswith("pointmaze-"):
         from enoto import maze_generation
 
-        return maze_generation.make(name, preset=preset, out=out, seed=seed, progress=progress)
+        return maze_generation.make(name, preset=preset, out=out, seed=seed, progress=progress, force=force)
     task, kind, env_id = parse_name(name)
     if preset not in GENERATION_PRESETS:
         raise EnotoError(f"unknown preset '{preset}'; expected one of {', '.join(GENERATION_PRESETS)}")
     cfg = GENERATION_PRESETS[preset]
-    out = Path(out) if out else cache_dir() / f"{name}.hdf5"
+    out = output_path(name, preset, out, force)
     meta: dict[str, Any] = {"task": env_id, "env_id": env_id, "kind": kind, "seed": seed, "preset": preset,
                             "generation_config": dataclasses.asdict(cfg), "versions": versions(),
                             "recipe": "D4RL: SAC behaviour run; medium = snapshot nearest 1/3 of the expert's return"}

@@ -205,15 +205,17 @@ def collect(env_id: str, transitions: int, goal_xy: np.ndarray, max_episode_step
     return {**rows, "rewards": rewards, **flags, "skipped_at_goal": np.asarray(skipped)}
 
 
-def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True) -> Path:
-    """Generate ``pointmaze-{umaze,medium,large}-v3`` and write it; returns the path."""
-    from enoto.data import cache_dir
+def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True,
+         force: bool = False) -> Path:
+    """Generate ``pointmaze-{umaze,medium,large}-v3`` and write it; returns the path (the
+    default file and ``force`` as :func:`enoto.generation.make`)."""
+    from enoto.data import output_path
     from enoto.envs import make_env
     from enoto.generation import versions
 
     maze, env_id = parse_name(name)
     transitions = transitions_for(maze, preset)
-    out = Path(out) if out else cache_dir() / f"{name}.hdf5"
+    out = output_path(name, preset, out, force)
     probe = make_env(env_id)  # registers gymnasium-robotics, or says to install it
     maze_map = [list(row) for row in probe.unwrapped.maze.maze_map]
     goal_cell = EVAL_GOAL_CELLS[maze]

@@ -2,8 +2,9 @@
 
 ``enoto.data.load(path_or_name)`` accepts a path to a D4RL-layout HDF5 file, or the name of a
 dataset shipped with enoto or cached under ``ENOTO_DATA_DIR`` (default
-``~/.cache/enoto/datasets``), e.g. ``hopper-medium-v5-demo``, or ``minari:<dataset_id>`` for a
-Minari dataset on disk (the ``minari`` extra).
+``~/.cache/enoto/datasets``), e.g. ``hopper-medium-v5-demo``, or ``d4rl:<name>`` for D4RL's own file (downloaded once,
+:mod:`enoto.data.download`), or ``minari:<dataset_id>`` for a Minari dataset (downloaded by
+minari when not on disk; the ``minari`` extra).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from enoto.data import minari_source
+from enoto.data import download, minari_source
 from enoto.data.d4rl import from_arrays, read_hdf5, slice_episodes, write_hdf5
 from enoto.data.dataset import TRANSITION_KEYS, Dataset
 from enoto.envs import EnvSpec, normalized_score, reference_scores
@@ -23,7 +24,7 @@ from enoto.errors import EnotoError
 
 __all__ = ["Dataset", "TRANSITION_KEYS", "load", "resolve", "check_compatible", "summary", "from_arrays",
            "read_hdf5", "write_hdf5", "slice_episodes", "cache_dir", "shipped_dir", "guess_env",
-           "env_from_name"]
+           "env_from_name", "preset_name", "output_path", "refuse_existing", "listing"]
 
 
 def guess_env(path: str, dataset: Dataset) -> str | None:
@@ -44,7 +45,7 @@ def env_from_name(path: str | os.PathLike) -> str | None:
     Hopper-v5); None for other names and for mazes."""
     from enoto.envs import TASKS
 
-    stem = Path(path).name.lower()
+    stem = Path(str(path).removeprefix(download.D4RL_PREFIX)).name.lower()
     if stem.startswith(MAZE_NAME_PREFIXES):
         return None
     for task, env_id in sorted(TASKS.items(), key=lambda t: -len(t[0])):
@@ -57,12 +58,40 @@ def cache_dir() -> Path:
     return Path(os.environ.get("ENOTO_DATA_DIR", Path.home() / ".cache" / "enoto" / "datasets"))
 
 
+FULL_SIZE_PRESET = "paper"
+"""The generation preset whose files take a dataset's bare name (D4RL's sizes); every other
+preset's files are named ``NAME-PRESET`` (``hopper-medium-v5-cpu``), so that a smaller file
+never answers for the full-size name (the shipped ``hopper-medium-v5-demo`` follows the rule)."""
+
+
+def preset_name(name: str, preset: str) -> str:
+    """The dataset name ``enoto data make NAME --preset PRESET`` writes."""
+    return name if preset == FULL_SIZE_PRESET else f"{name}-{preset}"
+
+
+def output_path(name: str, preset: str, out: str | os.PathLike | None = None, force: bool = False) -> Path:
+    """Where ``enoto data make`` writes (``out``, else the cache under :func:`preset_name`); an
+    existing file is refused unless ``force``, before any work is done."""
+    path = Path(out) if out else cache_dir() / f"{preset_name(name, preset)}.hdf5"
+    refuse_existing(path, force)
+    return path
+
+
+def refuse_existing(path: Path, force: bool) -> None:
+    """One line instead of overwriting a dataset file silently."""
+    if Path(path).exists() and not force:
+        raise EnotoError(f"'{path}' already exists; give --force to replace it (or --out for another file)")
+
+
 def shipped_dir() -> Path:
     return Path(str(resources.files("enoto") / "assets"))
 
 
 def resolve(path_or_name: str | os.PathLike) -> Path:
-    """The file a ``--dataset`` argument means: an existing path, else a cached or shipped name."""
+    """The file a ``--dataset`` argument means: an existing path, else a cached or shipped name,
+    else (``d4rl:NAME``) D4RL's file, downloaded into the cache the first time."""
+    if str(path_or_name).startswith(download.D4RL_PREFIX):
+        return download.d4rl_path(str(path_or_name)[len(download.D4RL_PREFIX):])
     p = Path(path_or_name)
     if p.exists():
         if p.is_dir():
@@ -73,12 +102,45 @@ def resolve(path_or_name: str | os.PathLike) -> Path:
         for folder in (cache_dir(), shipped_dir()):
             candidate = folder / f"{name}.hdf5"
             if candidate.exists():
+                _note_smaller_preset(name, candidate)
                 return candidate
-        raise EnotoError(
-            f"dataset '{name}' not found: no such file, nor a cached or shipped dataset of that name "
-            f"(looked in {cache_dir()} and {shipped_dir()}); make it with `enoto data make {name}`"
-        )
+        raise EnotoError(f"dataset '{name}' not found: no such file, nor a cached or shipped dataset of that name "
+                         f"(looked in {cache_dir()} and {shipped_dir()}); {_how_to_get(name)}")
     raise EnotoError(f"dataset file '{name}' not found; expected a path to a D4RL-layout .hdf5 file or a dataset name")
+
+
+def _how_to_get(name: str) -> str:
+    """The command that makes or fetches a dataset name that resolves to nothing."""
+    if name in download.d4rl_urls():
+        return f"D4RL's own file is `--dataset {download.D4RL_PREFIX}{name}` (downloaded once into the cache)"
+    made = sorted(p.stem for p in cache_dir().glob(f"{name}-*.hdf5")) if cache_dir().exists() else []
+    if made:
+        return f"the cache holds {', '.join(made)} (a smaller preset's file); name it, or make this one with " \
+               f"`enoto data make {name} --preset {FULL_SIZE_PRESET}`"
+    for preset in ("smoke", "demo", "cpu"):
+        suffix = f"-{preset}"
+        if name.endswith(suffix):
+            return f"make it with `enoto data make {name[: -len(suffix)]} --preset {preset}`"
+    return f"make it with `enoto data make {name} --preset {FULL_SIZE_PRESET}`"
+
+
+def _note_smaller_preset(name: str, path: Path) -> None:
+    """A bare name whose cached file an earlier enoto made at a smaller preset (it named every
+    preset's file alike): loaded as asked, with one line saying what it is."""
+    import sys
+
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            preset = f["metadata/preset"][()] if "metadata/preset" in f else None
+            size = int(f["rewards"].shape[0]) if "rewards" in f else 0
+    except (OSError, KeyError):
+        return  # an unreadable file is refused by the reader, with its own message
+    preset = preset.decode() if isinstance(preset, bytes) else preset
+    if preset and preset != FULL_SIZE_PRESET and not name.endswith(f"-{preset}"):
+        print(f"enoto: note: dataset '{name}' is {path}, made with --preset {preset} ({size:,} transitions) by an "
+              f"earlier enoto; today's `enoto data make` names it {preset_name(name, preset)}", file=sys.stderr)
 
 
 def load(path_or_name: str | os.PathLike, max_episode_steps: int = 1000) -> Dataset:
@@ -138,3 +200,39 @@ def summary(dataset: Dataset, env_id: str | None = None) -> dict[str, Any]:
         card["reference"] = ref[2]
     card["metadata"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in dataset.metadata.items()}
     return card
+
+
+def listing() -> list[dict[str, Any]]:
+    """One row per dataset file shipped with enoto or cached in :func:`cache_dir` (D4RL's
+    downloads under ``d4rl/`` included): where it is, its name, the preset that made it,
+    transitions, episodes and mean normalised episode return (None where no reference is known)."""
+    rows = []
+    for label, folder in (("shipped", shipped_dir()), ("cached", cache_dir()), ("d4rl", cache_dir() / "d4rl")):
+        for path in sorted(Path(folder).glob("*.hdf5")) if Path(folder).is_dir() else []:
+            rows.append({"where": label, "name": (f"d4rl:{path.stem}" if label == "d4rl" else path.stem),
+                         "path": str(path), **_file_card(path)})
+    return rows
+
+
+def _file_card(path: Path) -> dict[str, Any]:
+    """Preset, transitions, episodes and mean normalised return of a D4RL-layout file, read from
+    its per-step flags and rewards only (a listing does not load observations)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            rewards = np.asarray(f["rewards"][()], np.float64).reshape(-1)
+            ends = np.asarray(f["terminals"][()]).reshape(-1) > 0.5
+            if "timeouts" in f:
+                ends |= np.asarray(f["timeouts"][()]).reshape(-1) > 0.5
+            meta = {k: f[f"metadata/{k}"][()] for k in ("preset", "env_id") if f"metadata/{k}" in f}
+    except (OSError, KeyError) as e:
+        return {"preset": None, "transitions": None, "episodes": None, "score": None,
+                "error": f"{e.__class__.__name__}: {e}"}
+    meta = {k: v.decode() if isinstance(v, bytes) else v for k, v in meta.items()}
+    ends[-1] = True
+    episode_returns = np.add.reduceat(rewards, np.concatenate([[0], np.flatnonzero(ends[:-1]) + 1]))
+    env_id = str(meta.get("env_id") or "") or env_from_name(path)
+    score = normalized_score(env_id, float(episode_returns.mean())) if env_id else None
+    return {"preset": meta.get("preset"), "transitions": int(rewards.size), "episodes": int(ends.sum()),
+            "score": None if score is None else round(float(score), 1)}

@@ -1,5 +1,6 @@
-"""Minari datasets on disk (``--dataset minari:<dataset_id>``), read through the ``minari``
-package (the optional ``minari`` extra), which makes no network call for a local dataset.
+"""Minari datasets (``--dataset minari:<dataset_id>``), read through the ``minari`` package (the
+optional ``minari`` extra): from disk, or downloaded first with minari's own
+``download_dataset`` when the dataset is not there (no network call for a local dataset).
 
 Each episode holds T + 1 observations and T actions, rewards, terminations and truncations.
 Terminations map to ``terminals``; truncations, and the last step of an episode that has
@@ -18,6 +19,8 @@ from __future__ import annotations
 
 import json
 import os
+import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -45,12 +48,34 @@ def flatten_observation(obs: Any) -> np.ndarray:
     return np.asarray(obs, np.float32)
 
 
+def is_local(dataset_id: str) -> bool:
+    """Whether the dataset's folder exists under :func:`datasets_root` (an id without its
+    version counts when some version is there)."""
+    folder = Path(datasets_root(), *dataset_id.split("/"))
+    return folder.exists() or (folder.parent.is_dir() and any(folder.parent.glob(f"{folder.name}-v*")))
+
+
+def download(minari, dataset_id: str) -> None:
+    """Minari's own download of a dataset that is not on disk; without a network (or for an id
+    the server does not know), one line saying so."""
+    print(f"enoto: minari:{dataset_id} is not under {datasets_root()}; downloading it with minari", file=sys.stderr)
+    try:
+        minari.download_dataset(dataset_id)
+    except Exception as e:  # requests' connection errors, minari's ValueError for unknown ids, ...
+        first = str(e).splitlines()[0] if str(e) else ""
+        raise EnotoError(f"dataset 'minari:{dataset_id}' is not on disk under {datasets_root()} and minari could not "
+                         f"download it ({e.__class__.__name__}: {first}); without a network, copy the dataset folder "
+                         "there or set MINARI_DATASETS_PATH") from None
+
+
 def load_minari(dataset_id: str) -> Dataset:
     source = PREFIX + dataset_id
     try:
         import minari
     except ImportError:
         raise EnotoError(f"dataset '{source}' needs the minari extra: pip install 'enoto[minari]'") from None
+    if not is_local(dataset_id):
+        download(minari, dataset_id)
     try:
         ds = minari.load_dataset(dataset_id, download=False)
     except Exception as e:  # minari raises several types for a missing or malformed dataset

@@ -1,0 +1,185 @@
+"""Dataset names: each generation preset its own name, no silent overwrite, `data list`'s card,
+D4RL's files by name (downloaded from a loopback server in D4RL's path layout), Minari's download."""
+
+import functools
+import http.server
+import json
+import shutil
+import threading
+
+import h5py
+import pytest
+
+from enoto import cli, data
+from enoto.data import download
+from enoto.errors import EnotoError
+
+
+def _main(capsys, *args):
+    """`enoto ARGS` in this process: (exit code, stdout, stderr)."""
+    with pytest.raises(SystemExit) as e:
+        cli.main([str(a) for a in args])
+        raise SystemExit(0)
+    out = capsys.readouterr()
+    return e.value.code, out.out, out.err
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    root = tmp_path / "cache"
+    root.mkdir()
+    monkeypatch.setenv("ENOTO_DATA_DIR", str(root))
+    return root
+
+
+def test_each_preset_has_its_own_name_and_only_paper_takes_the_bare_one(cache):
+    assert data.output_path("hopper-medium-v5", "paper") == cache / "hopper-medium-v5.hdf5"
+    for preset in ("smoke", "demo", "cpu"):
+        assert data.output_path("hopper-medium-v5", preset) == cache / f"hopper-medium-v5-{preset}.hdf5"
+    # the shipped demo file is what `data make … --preset demo` names its file
+    assert (data.shipped_dir() / f"{data.preset_name('hopper-medium-v5', 'demo')}.hdf5").exists()
+
+
+def test_make_and_slice_refuse_an_existing_file_before_any_work(cache, tmp_path, capsys, hopper_file):
+    existing = cache / "hopper-medium-v5-smoke.hdf5"
+    existing.write_bytes(b"earlier")
+    code, _, err = _main(capsys, "data", "make", "hopper-medium-v5", "--preset", "smoke", "--no-progress")
+    assert code == 2 and "already exists; give --force" in err and len(err.strip().splitlines()) == 1
+    assert existing.read_bytes() == b"earlier" and not (cache / "behaviour").exists()  # nothing trained
+    out = tmp_path / "slice.hdf5"
+    out.write_bytes(b"earlier")
+    code, _, err = _main(capsys, "data", "slice", hopper_file, "--out", out, "--transitions", "100")
+    assert code == 2 and "--force" in err and out.read_bytes() == b"earlier"
+    code, stdout, _ = _main(capsys, "data", "slice", hopper_file, "--out", out, "--transitions", "100", "--force")
+    assert code == 0 and json.loads(stdout)["transitions"] <= 100 and len(data.load(out)) <= 100
+
+
+def test_a_bare_name_made_at_a_smaller_preset_by_an_earlier_enoto_loads_with_a_note(cache, hopper_file, capsys):
+    old = cache / "hopper-medium-v5.hdf5"  # earlier versions named every preset's file alike
+    shutil.copy(hopper_file, old)
+    with h5py.File(old, "a") as f:
+        f["metadata/preset"] = "smoke"
+    assert data.resolve("hopper-medium-v5") == old
+    err = capsys.readouterr().err
+    assert "made with --preset smoke" in err and "hopper-medium-v5-smoke" in err
+
+
+def test_a_missing_name_points_to_the_preset_files_the_cache_has(cache, hopper_file):
+    shutil.copy(hopper_file, cache / "walker2d-medium-v5-cpu.hdf5")
+    with pytest.raises(EnotoError, match="the cache holds walker2d-medium-v5-cpu"):
+        data.resolve("walker2d-medium-v5")
+    with pytest.raises(EnotoError, match=r"enoto data make hopper-expert-v5 --preset smoke"):
+        data.resolve("hopper-expert-v5-smoke")
+
+
+def test_data_list_shows_preset_transitions_episodes_and_score(cache, hopper_file, capsys):
+    shutil.copy(hopper_file, cache / "hopper-medium-v5-smoke.hdf5")
+    with h5py.File(cache / "hopper-medium-v5-smoke.hdf5", "a") as f:
+        f["metadata/preset"] = "smoke"
+    code, stdout, _ = _main(capsys, "data", "list", "--json")
+    rows = {r["name"]: r for r in map(json.loads, stdout.splitlines())}
+    ds = data.load(hopper_file)
+    row = rows["hopper-medium-v5-smoke"]
+    assert row["where"] == "cached" and row["preset"] == "smoke"
+    assert row["transitions"] == len(ds) and row["episodes"] == ds.num_episodes
+    expected = data.summary(ds, "Hopper-v5")["normalized_return_mean"]
+    assert row["score"] == pytest.approx(expected, abs=0.06)
+    assert rows["hopper-medium-v5-demo"]["where"] == "shipped"
+    code, table, _ = _main(capsys, "data", "list")
+    line = next(x for x in table.splitlines() if "hopper-medium-v5-smoke" in x)
+    assert f"{len(ds):,}" in line and " smoke " in line
+
+
+def test_d4rl_urls_are_d4rls():
+    """Spot checks against D4RL's tables (d4rl/infos.py, d4rl/locomotion/__init__.py)."""
+    urls = download.d4rl_urls()
+    assert urls["hopper-medium-v2"] == "gym_mujoco_v2/hopper_medium-v2.hdf5"
+    assert urls["halfcheetah-medium-replay-v1"] == "gym_mujoco_v1/halfcheetah_medium_replay-v1.hdf5"
+    assert urls["walker2d-medium-replay-v0"] == "gym_mujoco/walker_mixed.hdf5"
+    assert urls["hopper-medium-expert-v0"] == "gym_mujoco/hopper_medium_expert.hdf5"
+    assert urls["antmaze-umaze-v0"] == "ant_maze_new/Ant_maze_u-maze_noisy_multistart_False_multigoal_False_sparse.hdf5"
+    assert urls["antmaze-medium-play-v1"] == "ant_maze_v1/Ant_maze_medium_noisy_multistart_True_multigoal_False_sparse.hdf5"
+    assert urls["antmaze-large-diverse-v2"] == \
+        "ant_maze_v2/Ant_maze_hardest-maze_noisy_multistart_True_multigoal_True_sparse_fixed.hdf5"
+    assert "antmaze-umaze-play-v2" not in urls and "antmaze-medium-v2" not in urls and "hopper-full-replay-v0" not in urls
+    assert len(urls) == 4 * (5 + 2 * 6) + 3 * 6
+
+
+@pytest.fixture
+def d4rl_server(tmp_path, hopper_file, monkeypatch):
+    """A loopback HTTP server with D4RL's path layout, holding hopper-medium-v2; counts GETs."""
+    root = tmp_path / "served"
+    (root / "gym_mujoco_v2").mkdir(parents=True)
+    shutil.copy(hopper_file, root / "gym_mujoco_v2" / "hopper_medium-v2.hdf5")
+    requests = []
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def do_GET(self):
+            requests.append(self.path)
+            super().do_GET()
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Handler, directory=str(root)))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    monkeypatch.setenv("ENOTO_D4RL_URL", f"http://127.0.0.1:{server.server_address[1]}")
+    yield requests
+    server.shutdown()
+    server.server_close()
+
+
+def test_d4rl_names_download_once_into_the_cache(cache, d4rl_server, hopper_file, capsys):
+    ds = data.load("d4rl:hopper-medium-v2")
+    assert len(ds) == len(data.load(hopper_file)) and d4rl_server == ["/gym_mujoco_v2/hopper_medium-v2.hdf5"]
+    assert (cache / "d4rl" / "hopper-medium-v2.hdf5").exists()
+    assert not list((cache / "d4rl").glob("*.partial"))
+    data.load("d4rl:hopper-medium-v2")
+    assert len(d4rl_server) == 1  # the second load reads the cache
+    assert data.guess_env("d4rl:hopper-medium-v2", ds) == "Hopper-v5"
+    code, stdout, _ = _main(capsys, "data", "info", "d4rl:hopper-medium-v2", "--json")
+    assert code == 0 and json.loads(stdout)["transitions"] == len(ds)
+
+
+def test_a_failed_download_leaves_no_file_and_says_so_in_one_line(cache, d4rl_server, capsys):
+    code, _, err = _main(capsys, "data", "info", "d4rl:walker2d-medium-v2")  # the server has no such file
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "cannot download" in err and "walker2d_medium-v2.hdf5" in err and "ENOTO_D4RL_URL" in err
+    assert not list((cache / "d4rl").glob("*"))
+
+
+def test_an_unreachable_mirror_and_an_unknown_name_are_one_line(cache, monkeypatch, capsys):
+    monkeypatch.setenv("ENOTO_D4RL_URL", "http://127.0.0.1:9/")  # the discard port: connection refused
+    code, _, err = _main(capsys, "data", "info", "d4rl:hopper-medium-v2")
+    assert code == 2 and "cannot download" in err and len(err.strip().splitlines()) == 1
+    code, _, err = _main(capsys, "data", "info", "d4rl:hopper-medium-v9")
+    assert code == 2 and "is not a D4RL dataset" in err
+
+
+def test_a_d4rl_name_without_its_prefix_points_to_it(cache):
+    with pytest.raises(EnotoError, match="--dataset d4rl:hopper-medium-v2"):
+        data.load("hopper-medium-v2")
+
+
+def test_minari_downloads_a_dataset_that_is_not_on_disk(tmp_path, monkeypatch):
+    minari = pytest.importorskip("minari", reason="the minari extra is not installed")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    asked = []
+
+    def offline(dataset_id, force_download=False):
+        asked.append(dataset_id)
+        raise ConnectionError("Failed to resolve 'storage.googleapis.com'\nsecond line")
+
+    monkeypatch.setattr(minari, "download_dataset", offline)
+    with pytest.raises(EnotoError, match="could not download it .*ConnectionError: Failed to resolve") as e:
+        data.load("minari:D4RL/door/human-v2")
+    assert asked == ["D4RL/door/human-v2"] and "\n" not in str(e.value)
+    (tmp_path / "D4RL" / "door" / "human-v2").mkdir(parents=True)  # on disk: no download asked
+    with pytest.raises(EnotoError, match="not found or unreadable"):
+        data.load("minari:D4RL/door/human-v2")
+    assert asked == ["D4RL/door/human-v2"]
+
+
+def test_data_make_of_a_d4rl_name_points_to_the_download(cache, capsys):
+    code, _, err = _main(capsys, "data", "make", "hopper-medium-v2")
+    assert code == 2 and "--dataset d4rl:hopper-medium-v2" in err
