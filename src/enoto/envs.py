@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import io
 import json
+import os
 import re
 from typing import Any
 
@@ -81,8 +82,11 @@ def make_env(env_id: str, seed: int | None = None, kwargs: dict[str, Any] | None
         except ImportError:
             raise EnotoError(f"environment '{env_id}' needs gymnasium-robotics: pip install 'enoto[maze]'") from None
         gym.register_envs(gymnasium_robotics)
+    _route_mujoco_warnings()
     try:
         env = GoalObservation(gym.make(env_id, **{**kwargs, "continuing_task": False})) if maze else gym.make(env_id, **kwargs)
+        if maze:
+            _remove_maze_xml(env)
     except gym.error.Error as e:
         raise EnotoError(f"unknown environment '{env_id}' ({e.__class__.__name__}); expected a Gymnasium id such as Hopper-v5") from None
     except (TypeError, ValueError, AssertionError, IndexError) as e:
@@ -97,6 +101,37 @@ def make_env(env_id: str, seed: int | None = None, kwargs: dict[str, Any] | None
         env.reset(seed=seed)
         env.action_space.seed(seed)
     return env
+
+
+MUJOCO_WARNINGS_DROPPED = ("compiler attribute 'settotalmass' is deprecated",)
+"""MuJoCo warnings about Gymnasium's own model files, not about anything a user did
+(HalfCheetah-v5's XML sets ``settotalmass``); dropped instead of printed twice and appended to a
+``MUJOCO_LOG.TXT`` in the working directory, which is what MuJoCo's default handler does."""
+
+
+def _mujoco_warning(message: str) -> None:
+    if not any(known in message for known in MUJOCO_WARNINGS_DROPPED):
+        import warnings
+
+        warnings.warn(f"MuJoCo: {message.strip()}", RuntimeWarning, stacklevel=2)
+
+
+def _route_mujoco_warnings() -> None:
+    """MuJoCo's warnings through Python's ``warnings`` (shown once each, nothing written to the
+    working directory), the known harmless ones (:data:`MUJOCO_WARNINGS_DROPPED`) dropped."""
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is not _mujoco_warning:
+        mujoco.set_mju_user_warning(_mujoco_warning)
+
+
+def _remove_maze_xml(env: gym.Env) -> None:
+    """gymnasium-robotics writes each maze's model to ``/tmp/ant_maze<time>.xml`` (PointMaze too)
+    and never deletes it; the model is compiled once the environment exists, so the file goes."""
+    path = getattr(env.unwrapped, "tmp_xml_file_path", None)
+    if path:
+        with contextlib.suppress(OSError):
+            os.remove(path)
 
 
 TASK_KWARGS_DROPPED = ("continuing_task", "reset_target", "render_mode")

@@ -1,0 +1,42 @@
+"""Nothing is written outside the output folder and enoto's caches: MuJoCo's log file and
+gymnasium-robotics' maze model files (issue 21 item 14)."""
+
+import glob
+import subprocess
+import sys
+import tempfile
+
+import pytest
+
+from enoto import envs
+
+SCRIPT = """
+from enoto.envs import make_env
+for env_id in {env_ids!r}:
+    env = make_env(env_id, seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+"""
+
+
+def test_environments_leave_no_file_in_the_working_directory_or_tmp(tmp_path):
+    env_ids = ["HalfCheetah-v5", "Hopper-v5"]
+    try:
+        import gymnasium_robotics  # noqa: F401
+
+        env_ids += ["PointMaze_UMaze-v3", "AntMaze_UMaze-v4"]
+    except ImportError:
+        pass
+    pattern = f"{tempfile.gettempdir()}/ant_maze*.xml"
+    before = set(glob.glob(pattern))
+    proc = subprocess.run([sys.executable, "-W", "always", "-c", SCRIPT.format(env_ids=env_ids)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT
+    assert "settotalmass" not in proc.stdout + proc.stderr  # Gymnasium's own model, nothing the user can act on
+    assert set(glob.glob(pattern)) <= before
+
+
+def test_other_mujoco_warnings_reach_pythons_warnings():
+    with pytest.warns(RuntimeWarning, match="MuJoCo: Nan, Inf or huge value in QACC"):
+        envs._mujoco_warning("Nan, Inf or huge value in QACC at DOF 0. The simulation is unstable.")
