@@ -62,13 +62,33 @@ def test_a_refused_command_leaves_nothing_that_blocks_its_retry(smoke_run, tmp_p
     """Refused before the folder is opened (IQL's reward scale needs the dataset) or after (the
     checkpoint's learner is not the method's): no folder is left, and the corrected command runs."""
     out = tmp_path / "ft"
-    ckpt = smoke_run / "checkpoints" / "offline_final.ckpt"
+    ckpt = tmp_path / "lone.ckpt"  # outside its run folder: the checkpoint alone does not name a dataset
+    ckpt.write_bytes((smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes())
     common = ["--checkpoint", ckpt, "--env", "Hopper-v5", "--out", out, "--preset", "smoke", "--no-progress"]
     for method, says in (("iql", "needs the offline dataset"), ("awac", "learner")):  # before / after opening --out
         refused = enoto("finetune", "--method", method, *common, check=False)
         assert refused.returncode == 2 and says in refused.stderr and not out.exists(), refused.stderr
     enoto("finetune", "--method", "cqln-sacn", *common, "--set", "online_steps=110", "learning_starts=100")
     assert (out / "checkpoints" / "online_final.ckpt").exists()
+
+
+def test_finetune_takes_method_env_preset_dataset_and_sizes_from_the_checkpoint(smoke_run, tmp_path):
+    out = tmp_path / "ft"
+    enoto("finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt", "--out", out, "--no-progress",
+          "--online-steps", 110)
+    pre, fine = (json.loads((d / "config.json").read_text())["run"] for d in (smoke_run, out))
+    for key in ("method", "env_id", "preset", "dataset"):
+        assert fine[key] == pre[key], key
+    assert fine["online"]["hidden_dims"] == pre["online"]["hidden_dims"] == [32, 32]
+    lone = tmp_path / "lone.ckpt"  # no run folder beside it: the learner's sizes still come from it
+    lone.write_bytes((smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes())
+    refused = enoto("finetune", "--checkpoint", lone, "--out", tmp_path / "x", check=False)
+    assert refused.returncode == 2 and "give --method" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
+    enoto("finetune", "--checkpoint", lone, "--method", "cqln-sacn", "--env", "Hopper-v5", "--out", tmp_path / "cpu",
+          "--no-progress", "--online-steps", 110, "--set", "learning_starts=100", "eval_episodes=1", "batch_size=32")
+    run = json.loads((tmp_path / "cpu" / "config.json").read_text())["run"]
+    assert run["preset"] == "cpu" and run["online"]["hidden_dims"] == [32, 32]
+    assert run["online"]["compute_dtype"] == "float32"  # the checkpoint's, not the cpu preset's bfloat16
 
 
 def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):

@@ -2,6 +2,7 @@
 episodes that end at the goal, success rates as scores, and a maze method end to end on a
 dataset written by minari's DataCollector in the test itself."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -68,6 +69,8 @@ def test_enoto_lapo_runs_on_a_maze_and_reports_success_rates(pointmaze_dataset, 
     assert json.loads((out / "config.json").read_text())["run"]["env_id"] == "PointMaze_UMaze-v3"
     for e in evals:
         assert 0.0 <= e["success_rate"] <= 1.0 and e["normalized_score"] == pytest.approx(100 * e["return"])
+    with open(out / "evaluations.csv", newline="") as f:  # the table carries the same success rates
+        assert [float(r["success_rate"]) for r in csv.DictReader(f)] == [e["success_rate"] for e in evals]
 
 
 def test_enoto_lapo_on_a_minari_antmaze_dataset_takes_its_env_task_and_settings(tmp_path, monkeypatch):

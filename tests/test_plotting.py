@@ -1,6 +1,13 @@
-"""The score table's per-seed scores, against hand-made learning curves."""
+"""The score table's per-seed scores, against hand-made learning curves; the figures' axes,
+legends and file formats and the IQM column, on run folders written by hand (no training)."""
 
+import csv
+import json
 import math
+from pathlib import Path
+
+import numpy as np
+import pytest
 
 from enoto.plotting import _score_row, _seed_scores
 
@@ -28,8 +35,6 @@ def test_score_row_is_mean_and_std_over_seeds_and_blank_without_an_offline_phase
 
 
 def test_a_run_curve_is_titled_by_method_dataset_and_seed(tmp_path):
-    import json
-
     from enoto.methods import build_run_config
     from enoto.plotting import _run_title
 
@@ -37,3 +42,204 @@ def test_a_run_curve_is_titled_by_method_dataset_and_seed(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps({"run": run.to_json()}))
     assert _run_title(tmp_path) == "cql-sac on hopper-medium-v5 (Hopper-v5), seed 2"
     assert _run_title(tmp_path / "nowhere") == "nowhere"
+
+
+# --- figures for a talk: axis labels, legends outside the axes, file formats, the IQM table ----
+
+MAZE = ("enoto-lapo", "PointMaze_UMaze-v3", "data/pointmaze-umaze.hdf5")
+HOPPER = ("cql-sac", "Hopper-v5", "data/hopper-medium-v5.hdf5")
+
+
+def _run_folder(path: Path, task=HOPPER, seed: int = 0, final: float = 50.0, online: bool = True) -> Path:
+    """A run folder as `enoto run` leaves it, without training: config.json and the evaluation
+    lines of metrics.jsonl (offline at gradient steps 20 and 40, drawn at -20 and 0; online at
+    environment steps 100 and 200, the last scoring ``final``)."""
+    from enoto.methods import build_run_config
+
+    path.mkdir(parents=True)
+    run = build_run_config(*task, seed=seed, preset="smoke")
+    (path / "config.json").write_text(json.dumps({"run": run.to_json()}))
+    lines = [("offline", 20, -20, 10.0), ("offline", 40, 0, 20.0)]
+    lines += [("online", 100, 100, 30.0), ("online", 200, 200, final)] if online else []
+    (path / "metrics.jsonl").write_text("".join(
+        json.dumps({"kind": "eval", "phase": phase, "step": step, "total_step": total, "return": score / 100,
+                    "normalized_score": score}) + "\n" for phase, step, total, score in lines))
+    return path
+
+
+def _seeds_folder(path: Path, task=HOPPER, finals=(40.0, 60.0), online: bool = True) -> Path:
+    for seed, final in enumerate(finals):
+        _run_folder(path / f"seed{seed}", task, seed, final, online)
+    return path
+
+
+@pytest.fixture
+def saved(monkeypatch):
+    """Every figure saved while the test runs, laid out as it is saved: its file's name, its first
+    axes' labels, the axes' and the legend's extents (pixels), the extent the file keeps (inches)
+    and savefig's keywords."""
+    from matplotlib.figure import Figure
+
+    seen, original = [], Figure.savefig
+
+    def spy(fig, fname, **kwargs):
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        ax, legend = fig.axes[0], fig.axes[0].get_legend()
+        seen.append({"name": Path(fname).name, "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
+                     "axes": ax.get_window_extent(renderer), "legend": legend and legend.get_window_extent(renderer),
+                     "kept": fig.get_tightbbox(renderer), "dpi": fig.dpi, "kwargs": kwargs})
+        return original(fig, fname, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", spy)
+    return seen
+
+
+def test_step_axis_names_each_phase_in_its_own_steps():
+    from enoto.plotting import step_axis_label
+
+    assert step_axis_label({"online", "offline"}) == "offline: gradient steps | online: environment steps"
+    assert step_axis_label(["offline"]) == "offline: gradient steps"
+    assert step_axis_label(["online"]) == "online: environment steps"
+
+
+def test_score_axis_says_success_rate_on_mazes_because_their_score_is_one():
+    from enoto.envs import normalized_score
+    from enoto.plotting import _is_maze, score_axis_label
+
+    # a maze episode's return is 1 at the goal, 0 otherwise: the normalised score is 100 × the success rate
+    assert normalized_score("AntMaze_UMaze-v4", 0.25, {"ref_min_score": 3.0, "ref_max_score": 9.0}) == 25.0
+    assert _is_maze("PointMaze_UMaze-v3") and _is_maze("AntMaze_Medium_Diverse_GR-v4") and not _is_maze("Hopper-v5")
+    assert score_axis_label([True, True]) == "success rate (%)"
+    assert score_axis_label([False]) == "normalised return"
+    assert "success rate" in score_axis_label([True, False]) and "normalised" in score_axis_label([True, False])
+
+
+def _outside_and_kept(figure: dict) -> bool:
+    """The legend lies apart from the axes (it covers no curve) and inside what the file keeps."""
+    legend, kept, px = figure["legend"], figure["kept"], figure["dpi"]
+    inside = (kept.x0 * px - 0.5 <= legend.x0 and legend.x1 <= kept.x1 * px + 0.5  # half a pixel of rounding
+              and kept.y0 * px - 0.5 <= legend.y0 and legend.y1 <= kept.y1 * px + 0.5)
+    return not legend.overlaps(figure["axes"]) and inside and figure["kwargs"].get("bbox_inches") == "tight"
+
+
+def test_a_run_curve_labels_its_steps_by_phase_its_maze_score_and_keeps_its_legend_off_the_curves(tmp_path, saved):
+    from enoto.plotting import plot_run
+
+    plot_run(_run_folder(tmp_path / "maze", MAZE))
+    plot_run(_run_folder(tmp_path / "hopper", HOPPER, online=False))
+    maze, hopper = saved
+    assert maze["xlabel"] == "offline: gradient steps | online: environment steps"
+    assert maze["ylabel"] == "success rate (%)"
+    assert hopper["xlabel"] == "offline: gradient steps" and hopper["ylabel"] == "normalised return"
+    assert _outside_and_kept(maze) and _outside_and_kept(hopper)
+
+
+def test_sweep_curves_label_their_steps_and_maze_scores_and_keep_every_legend_off_the_curves(tmp_path, saved):
+    from enoto.plotting import plot_sweep
+
+    plot_sweep([_seeds_folder(tmp_path / "maze", MAZE), _seeds_folder(tmp_path / "hopper", HOPPER)], tmp_path / "plots")
+    figures = {f["name"]: f for f in saved}
+    assert figures["curves-pointmaze-umaze.png"]["ylabel"] == "success rate (%)"
+    assert figures["curves-hopper-medium-v5.png"]["ylabel"] == "normalised return"
+    assert "success rate" in figures["curves-aggregate.png"]["ylabel"]  # a maze and a locomotion task
+    for name in ("curves-pointmaze-umaze.png", "curves-hopper-medium-v5.png", "curves-aggregate.png"):
+        assert figures[name]["xlabel"] == "offline: gradient steps | online: environment steps"
+    assert figures["q-hopper-medium-v5.png"]["xlabel"] == "online: environment steps"
+    assert all(_outside_and_kept(f) for f in saved if f["legend"] is not None)
+    assert sum(f["legend"] is not None for f in saved) == 3  # the curves; Q and distances have none without training
+    drawn = len(saved)
+    plot_sweep([_seeds_folder(tmp_path / "pre", HOPPER, online=False)], tmp_path / "pre-plots")  # pre-trainings alone
+    assert [f["xlabel"] for f in saved[drawn:]] == ["offline: gradient steps"] * 2  # the dataset's and the aggregate
+
+
+MAGIC = {"png": b"\x89PNG\r\n\x1a\n", "pdf": b"%PDF"}
+
+
+@pytest.mark.parametrize("fmt", ["png", "pdf", "svg"])
+def test_enoto_plot_writes_every_figure_in_the_chosen_format(tmp_path, capsys, monkeypatch, fmt):
+    import signal
+
+    from enoto.cli import main
+
+    monkeypatch.setattr(signal, "signal", lambda *args: None)  # main's SIGTERM handler stays out of pytest
+    folder = _seeds_folder(tmp_path / "runs")
+    main(["plot", str(folder), "--out", str(tmp_path / "plots"), *(["--format", fmt] if fmt != "png" else [])])
+    files = [Path(f) for f in json.loads(capsys.readouterr().out)["files"]]
+    figures = [f for f in files if not f.name.startswith("scores.")]
+    assert len(figures) == 4 and {f.suffix for f in figures} == {f".{fmt}"}  # curves, aggregate, Q, distances
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == sorted(f.name for f in files)
+    for f in figures:
+        head = f.read_bytes()[:200]
+        assert head.startswith(MAGIC[fmt]) if fmt in MAGIC else (head.startswith(b"<?xml") and b"<svg" in head)
+
+
+def test_plot_sweep_refuses_an_unknown_format(tmp_path):
+    from enoto.errors import EnotoError
+    from enoto.plotting import plot_sweep
+
+    with pytest.raises(EnotoError, match="png, pdf, svg"):
+        plot_sweep(_seeds_folder(tmp_path / "runs"), tmp_path / "plots", fmt="jpg")
+
+
+def test_iqm_is_the_mean_of_the_middle_half_of_the_scores_pooled():
+    from enoto.plotting import iqm
+
+    # sorted: 0 1 | 2 3 4 5 | 6 10 — a quarter (2 of 8) cut from each end
+    assert iqm([[10, 0, 3, 4, 5, 6, 1, 2]]) == pytest.approx((2 + 3 + 4 + 5) / 4)
+    assert iqm([[10, 0, 3, 4], [5, 6, 1, 2]]) == pytest.approx(3.5)  # strata pooled
+    assert iqm([[1.0, 2.0, 9.0]]) == pytest.approx(4.0)  # ⌊3 / 4⌋ = 0 cut: the mean
+
+
+def test_iqm_interval_is_a_reproducible_stratified_bootstrap():
+    from enoto.plotting import iqm_interval
+
+    rng = np.random.default_rng(1)
+    strata = [rng.normal(50, 10, 5), rng.normal(20, 5, 5)]
+    value, low, high = iqm_interval(strata)
+    assert low < value < high and low < high
+    assert iqm_interval(strata) == (value, low, high)  # a fixed seed
+    assert iqm_interval(strata, seed=1) != (value, low, high)
+    assert iqm_interval([[7.0] * 5]) == (7.0, 7.0, 7.0)  # equal scores: no width
+    # every resample keeps each stratum's count: four 0s and four 100s, IQM 50 every time
+    assert iqm_interval([[0.0] * 4, [100.0] * 4]) == (50.0, 50.0, 50.0)
+    assert iqm_interval([[1.0, float("nan")]]) is None and iqm_interval([[]]) is None
+
+
+def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_path):
+    from enoto.plotting import iqm_interval, plot_sweep
+
+    maze = _seeds_folder(tmp_path / "runs" / "maze", MAZE, finals=(10.0, 30.0, 80.0))
+    for seed, final in enumerate((40.0, 60.0, 70.0)):  # the same label (the folder's name) on a second dataset
+        _run_folder(maze / f"seed{seed + 3}", HOPPER, seed, final)
+    result = plot_sweep(maze, tmp_path / "plots")
+    pooled = iqm_interval([[10.0, 30.0, 80.0], [40.0, 60.0, 70.0]])
+    rows = {r["dataset"]: r for r in csv.DictReader(open(tmp_path / "plots" / "scores.csv"))}
+    assert [float(rows["mean over datasets"][c]) for c in ("final_iqm", "final_iqm_low", "final_iqm_high")] == \
+        pytest.approx(pooled)
+    assert float(rows["pointmaze-umaze"]["final_iqm"]) == pytest.approx(40.0)  # three seeds: nothing cut
+    table = (tmp_path / "plots" / "scores.md").read_text()
+    assert table.splitlines()[0].endswith("| final IQM [95 % CI] |")
+    assert f"| {pooled[0]:.1f} [{pooled[1]:.1f}, {pooled[2]:.1f}] |" in table
+    assert plot_sweep(maze, tmp_path / "again")["rows"] == result["rows"]
+    assert (tmp_path / "again" / "scores.md").read_text() == table
+
+
+def test_evaluations_csv_has_a_success_rate_column_and_old_files_stay_readable(tmp_path):
+    from enoto.logger import MetricsLogger
+
+    logger = MetricsLogger(tmp_path / "maze")
+    logger.log("eval", "online", 10, {"return": 0.25, "normalized_score": 25.0, "success_rate": 0.25}, total_step=10)
+    logger.log("eval", "online", 20, {"return": 3.0, "normalized_score": 1.0}, total_step=20)  # a task without goals
+    logger.close()
+    rows = list(csv.DictReader(open(tmp_path / "maze" / "evaluations.csv")))
+    assert [r["success_rate"] for r in rows] == ["0.25", ""]
+    old = tmp_path / "old"  # written before the column: a resumed run goes on with the file's columns
+    old.mkdir()
+    (old / "evaluations.csv").write_text("phase,step,total_step,return,normalized_score\r\nonline,10,10,1.0,2.0\r\n")
+    (old / "metrics.jsonl").write_text("")
+    logger = MetricsLogger(old, append=True)
+    logger.log("eval", "online", 20, {"return": 0.5, "normalized_score": 50.0, "success_rate": 0.5}, total_step=20)
+    logger.close()
+    lines = list(csv.reader(open(old / "evaluations.csv")))
+    assert {len(line) for line in lines} == {5} and lines[-1] == ["online", "20", "20", "0.5", "50.0"]

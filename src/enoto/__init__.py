@@ -1,10 +1,17 @@
 """enoto: offline-to-online reinforcement learning with Q-ensembles (ENOTO, Zhao et al. IJCAI 2024).
 
 ``enoto.Agent`` is the Python API (``fit`` offline, ``fit_online`` online); ``enoto.data.load``
-reads datasets. Both are imported lazily so that the CLI starts fast.
+reads datasets. Both are imported lazily so that the CLI starts fast. Importing enoto keeps
+XLA's compiled programs in the same on-disk cache as the CLI
+(:func:`enoto.compilation_cache.use_compilation_cache`), without importing jax.
 """
 
+from enoto.compilation_cache import use_compilation_cache as _use_compilation_cache
+
 __version__ = "0.1.0"
+__all__ = ["Agent", "data", "__version__"]
+
+_use_compilation_cache()
 
 
 def __getattr__(name):
@@ -17,3 +24,8 @@ def __getattr__(name):
 
         return importlib.import_module("enoto.data")
     raise AttributeError(f"module 'enoto' has no attribute {name!r}")
+
+
+def __dir__():
+    """The module's names and the lazy ones (``Agent``, ``data``), for ``dir(enoto)`` and completion."""
+    return sorted({*globals(), *__all__})

@@ -4,13 +4,17 @@
     agent.fit(enoto.data.load("hopper-medium-v5-demo"))   # offline phase (CQL-N)
     agent.fit_online()                                     # switch, then SAC-N + WMP + SUNRISE
     agent.evaluate(episodes=5); agent.save("agent.ckpt")
+
+``fit`` and ``fit_online`` take ``callback=``, a function called with each record the loops log
+(:class:`enoto.logger.CallbackLogger`); ``Agent.load`` reads any checkpoint enoto writes.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -19,12 +23,19 @@ import numpy as np
 from enoto import checkpoints, data
 from enoto.agents import learner as learners
 from enoto.envs import env_spec, make_env, task_kwargs
+from enoto.errors import EnotoError
 from enoto.evaluation import evaluate
 from enoto.experiment import prepare_run, switch_to_online
-from enoto.logger import MetricsLogger
+from enoto.logger import CallbackLogger, MetricsLogger
 from enoto.methods import as_written_before_new_fields, build_run_config, run_config_from_json
 from enoto.run_folder import RunFolder
 from enoto.training import PhaseContext, finetune, pretrain
+from enoto.video import recording_env
+
+Callback = Callable[[dict[str, Any]], Any]
+"""Called after each log interval and each evaluation with the record the loop logged: ``kind``
+("train" or "eval"), ``phase``, ``step``, ``total_step`` and the values (losses, or ``return``,
+``normalized_score``, …), as plain Python numbers."""
 
 
 class Agent:
@@ -53,32 +64,38 @@ class Agent:
         goal), which :meth:`save` keeps."""
         return make_env(self.env_id, seed=seed, kwargs=self.task)
 
-    def _context(self, out: str | Path | None, progress: bool, dataset: data.Dataset | None, **run_changes):
+    def _context(self, out: str | Path | None, progress: bool, dataset: data.Dataset | None,
+                 callback: Callback | None = None, **run_changes):
         run = dataclasses.replace(self.run, **run_changes)
         out = Path(out) if out else None
         logger = MetricsLogger(out, append=True) if out else None
+        if callback is not None:
+            logger = CallbackLogger(callback, logger)
         return PhaseContext(run, logger, RunFolder(out) if out else None, self._make_env(), dataset, progress,
                             dataset_metadata=dataset.metadata if dataset is not None else None)
 
     def fit(self, dataset: data.Dataset | str, steps: int | None = None, out: str | Path | None = None,
-            progress: bool = False) -> dict:
-        """Offline phase on ``dataset`` for ``steps`` gradient steps (default: the preset's)."""
+            progress: bool = False, callback: Callback | None = None) -> dict:
+        """Offline phase on ``dataset`` for ``steps`` gradient steps (default: the preset's).
+        ``callback`` gets each train and eval record (:data:`Callback`)."""
         if not self.run.pretrained:
             raise ValueError(f"method '{self.method}' has no offline phase")
         dataset = data.load(dataset) if isinstance(dataset, (str, Path)) else dataset
         data.check_compatible(dataset, self.spec)
         self.dataset, self.task = dataset, task_kwargs(dataset.metadata, self.env_id)
-        ctx = self._context(out, progress, dataset, offline_steps=steps or self.run.offline_steps)
+        ctx = self._context(out, progress, dataset, callback, offline_steps=steps or self.run.offline_steps)
         self.state = pretrain(self.state, prepare_run(self.run, dataset).offline, ctx)
         return self._close(ctx)
 
-    def fit_online(self, steps: int | None = None, out: str | Path | None = None, progress: bool = False) -> dict:
-        """Online phase in a fresh environment; the first call after :meth:`fit` makes the switch."""
+    def fit_online(self, steps: int | None = None, out: str | Path | None = None, progress: bool = False,
+                   callback: Callback | None = None) -> dict:
+        """Online phase in a fresh environment; the first call after :meth:`fit` makes the switch.
+        ``callback`` gets each train and eval record (:data:`Callback`)."""
         if self.phase == "offline":
             self.state = switch_to_online(self.state, self.run.online, self.run.switch_optimizers)
             self.phase = "online"
         env = self._make_env(seed=self.seed)
-        ctx = self._context(out, progress, self.dataset, online_steps=steps or self.run.online_steps)
+        ctx = self._context(out, progress, self.dataset, callback, online_steps=steps or self.run.online_steps)
         try:
             self.state = finetune(self.state, prepare_run(self.run, self.dataset).online, env, ctx)
         finally:
@@ -92,12 +109,15 @@ class Agent:
         ctx.eval_env.close()
         return result
 
-    def evaluate(self, episodes: int = 10) -> dict:
-        """Mean return and normalised score of the deterministic policy."""
-        env = self._make_env()
+    def evaluate(self, episodes: int = 10, seed: int | None = None, video: str | Path | None = None) -> dict:
+        """Mean return and normalised score of the deterministic policy, by the training loops'
+        evaluation; episode e resets with ``seed + e`` (default: the run's evaluation seed).
+        ``video``: an mp4 of the first episode (the ``video`` extra, :mod:`enoto.video`)."""
+        env = self._make_env() if video is None else recording_env(self.env_id, video, self.task)
         try:
             meta = self.dataset.metadata if self.dataset is not None else None
-            return evaluate(self.state, env, episodes, seed=self.run.eval_seed, env_id=self.env_id, metadata=meta)
+            return evaluate(self.state, env, episodes, seed=self.run.eval_seed if seed is None else seed,
+                            env_id=self.env_id, metadata=meta)
         finally:
             env.close()
 
@@ -113,19 +133,57 @@ class Agent:
                                                             "run": self.run.to_json(), "task": self.task})
 
     @classmethod
-    def load(cls, path: str | Path) -> "Agent":
-        """Restore an agent saved with :meth:`save`: the same method, preset, phase and settings.
-        A file saved before the run was stored keeps its saved learner config, read as the
-        behaviour it was made with (docs/algorithms.md, "Configurations written before a field
-        existed")."""
+    def load(cls, path: str | Path, env_id: str | None = None) -> "Agent":
+        """Restore an agent from any checkpoint enoto writes: a file saved with :meth:`save` (the
+        same method, preset, phase and settings), or a run folder's ``checkpoints/*.ckpt``
+        (``offline_final``, ``online_latest``, …; the run read from the folder's config.json, the
+        evaluation task from its dataset card). ``env_id``: act in another environment of the
+        same dimensions (the dataset's task left out). A file saved before the run was stored
+        keeps its saved learner config, read as the behaviour it was made with
+        (docs/algorithms.md, "Configurations written before a field existed")."""
         state, config, meta = checkpoints.load(path)
         extra = meta["extra"]
-        agent = cls(extra["method"], extra["env_id"], extra["preset"], extra["seed"],
+        agent = cls._saved(extra, config, env_id) if "method" in extra else cls._in_run_folder(Path(path), env_id)
+        if (state.observation_dim, state.action_dim) != (agent.spec.observation_dim, agent.spec.action_dim):
+            raise EnotoError(f"checkpoint '{path}' was trained for observation/action dimensions {state.observation_dim}/"
+                             f"{state.action_dim}, expected {agent.spec.observation_dim}/{agent.spec.action_dim} "
+                             f"for {agent.env_id}")
+        agent.state, agent.phase = state, extra.get("phase", agent.phase)
+        return agent._moved_to(env_id)
+
+    @classmethod
+    def _saved(cls, extra: dict, config: Any, env_id: str | None) -> "Agent":
+        """The agent of a file :meth:`save` wrote, its state still fresh."""
+        agent = cls(extra["method"], env_id or extra["env_id"], extra["preset"], extra["seed"],
                     **{k.replace(".", "__"): v for k, v in extra.get("overrides", {}).items()})
         if "run" in extra:
             agent.run = run_config_from_json(extra["run"])
         else:
             old = as_written_before_new_fields(agent.run.to_json())
             agent.run = run_config_from_json({**old, extra["phase"]: dataclasses.asdict(config)})
-        agent.state, agent.phase, agent.task = state, extra["phase"], dict(extra.get("task") or {})
+        agent.task = dict(extra.get("task") or {})
         return agent
+
+    @classmethod
+    def _in_run_folder(cls, path: Path, env_id: str | None) -> "Agent":
+        """The agent of a checkpoint in ``RUN/checkpoints/``, its state still fresh: the run of
+        ``RUN/config.json``, the task of its dataset card, and the dataset itself where its own
+        references normalise the scores (Minari's)."""
+        folder = RunFolder(checkpoints.run_folder_of(path))
+        run = folder.stored_run()
+        if run is None:
+            raise EnotoError(f"checkpoint '{path}' names no run and '{folder.config}' does not exist; expected a file "
+                             "saved by Agent.save or one in a run folder's checkpoints/")
+        card = json.loads(folder.config.read_text()).get("dataset_card") or {}
+        agent = cls(run.method, env_id or run.env_id, run.preset, run.seed)
+        agent.run, agent.task = run, dict(card.get("task_kwargs") or {})
+        if card.get("reference") == "dataset" and run.dataset and env_id in (None, run.env_id):
+            agent.dataset = data.load(run.dataset)
+        return agent
+
+    def _moved_to(self, env_id: str | None) -> "Agent":
+        """The agent acting in ``env_id`` instead of its run's environment (None: no change)."""
+        if env_id is None or env_id == self.run.env_id:
+            return self
+        self.run, self.task, self.dataset = dataclasses.replace(self.run, env_id=env_id), {}, None
+        return self

@@ -81,6 +81,33 @@ def _read(path: str | os.PathLike) -> tuple[dict[str, Any], Any]:
     return meta, payload["agent"]
 
 
+def run_folder_of(path: str | os.PathLike) -> Path:
+    """The run folder a checkpoint of a run sits in: ``RUN/checkpoints/NAME.ckpt`` -> ``RUN``."""
+    return Path(path).resolve().parent.parent
+
+
+def origin(path: str | os.PathLike) -> dict[str, Any]:
+    """What a checkpoint knows of the run that wrote it, for ``enoto finetune``: ``learner`` and
+    ``config`` (its learner config) always; ``method``, ``env_id``, ``preset`` and ``dataset`` from
+    the run config that an API save keeps in its ``extra``, else from the ``config.json`` of the run
+    folder it sits in (``RUN/checkpoints/NAME.ckpt``), else absent."""
+    meta = read_meta(path)
+    known: dict[str, Any] = {"learner": meta.get("learner", "sacn"), "config": meta["config"]}
+    run = (meta.get("extra") or {}).get("run")
+    if isinstance(run, str):
+        run = json.loads(run)
+    if not isinstance(run, dict):
+        stored = run_folder_of(path) / "config.json"
+        try:
+            run = json.loads(stored.read_text()).get("run")
+        except (OSError, ValueError, AttributeError):
+            run = None
+    for key in ("method", "env_id", "preset", "dataset"):
+        if isinstance(run, dict) and run.get(key):
+            known[key] = run[key]
+    return known
+
+
 def params_equal(a: Any, b: Any) -> bool:
     """True when two pytrees hold bit-identical arrays."""
     la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)

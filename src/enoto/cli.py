@@ -13,13 +13,13 @@ import os
 import re
 import signal
 import sys
-import warnings
 from pathlib import Path
 from typing import Annotated, Literal
 
 import tyro
 
 from enoto import choices
+from enoto.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
 from enoto.errors import EnotoError
 
 Overrides = Annotated[tuple[tuple[str, ...], ...], tyro.conf.UseAppendAction,
@@ -44,12 +44,15 @@ class OnlineSwitches:
 
 @dataclasses.dataclass(frozen=True)
 class Output:
-    """How a run writes: resume, TensorBoard, progress bars."""
+    """How a run writes: resume, TensorBoard, Weights & Biases, progress bars."""
 
     resume: bool = False
     """Continue the run already in --out from its last checkpoint."""
     tensorboard: bool = False
-    """Also write TensorBoard event files."""
+    """Also write TensorBoard event files (OUT/tensorboard; the tensorboard extra)."""
+    wandb: bool = False
+    """Also log the same scalars and the run's config to Weights & Biases (the wandb extra;
+    WANDB_MODE=offline keeps the run on disk, WANDB_PROJECT names the project)."""
     progress: bool = True
     """Show progress bars (on a terminal; lines in a log file). --no-progress prints one line per
     log interval and evaluation instead."""
@@ -65,7 +68,8 @@ Outputs = Annotated[Output, tyro.conf.OmitArgPrefixes]
 
 
 def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides,
-           switches: OnlineSwitches = OnlineSwitches()):
+           switches: OnlineSwitches = OnlineSwitches(), defaults: dict | None = None):
+    """The RunConfig a command line asks for; ``defaults`` are settings that ``--set`` overrides."""
     from enoto.methods import build_run_config, parse_overrides
 
     if env is None:  # the environment the dataset names
@@ -75,7 +79,7 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
         if env is None:
             raise EnotoError(f"--env is needed: {'no --dataset given' if not dataset else f'dataset {dataset!r} names no environment'}")
 
-    settings = parse_overrides([item for group in overrides for item in group])
+    settings = {**(defaults or {}), **parse_overrides([item for group in overrides for item in group])}
     for field in dataclasses.fields(OnlineSwitches):
         if getattr(switches, field.name) is not None:
             settings[f"online.{field.name}"] = getattr(switches, field.name)
@@ -101,7 +105,7 @@ def run(
     env: str | None = None,
     dataset: str | None = None,
     seed: int = 0,
-    preset: str = "cpu",
+    preset: choices.RunPreset = "cpu",
     offline_steps: int | None = None,
     online_steps: int | None = None,
     overrides: Overrides = (),
@@ -144,7 +148,7 @@ def pretrain(
     out: Path,
     env: str | None = None,
     seed: int = 0,
-    preset: str = "cpu",
+    preset: choices.RunPreset = "cpu",
     offline_steps: int | None = None,
     overrides: Overrides = (),
     output: Outputs = Output(),
@@ -171,36 +175,65 @@ def pretrain(
 
 def finetune(
     checkpoint: Path,
-    method: str,
     out: Path,
+    method: str | None = None,
     env: str | None = None,
     dataset: str | None = None,
     seed: int = 0,
-    preset: str = "cpu",
+    preset: choices.RunPreset | None = None,
     online_steps: int | None = None,
     overrides: Overrides = (),
     switches: Switches = OnlineSwitches(),
     output: Outputs = Output(),
 ) -> None:
-    """Online phase only, starting from a pre-trained checkpoint.
+    """Online phase only, starting from a pre-trained checkpoint; what the checkpoint knows (its
+    method, environment, preset, dataset and network sizes) is the default of each argument.
 
     Args:
         checkpoint: A checkpoint written by the offline phase (checkpoints/offline_final.ckpt).
-        method: Sets the online learner: any method with an offline phase.
         out: Output folder.
-        env: Gymnasium environment id (default: the one the dataset names).
-        dataset: The offline dataset, for diagnostics, a seeded or mixed buffer (optional).
+        method: The online learner's method: any method with an offline phase (default: the one that pre-trained it).
+        env: Gymnasium environment id (default: the checkpoint's, else the one the dataset names).
+        dataset: The offline dataset, for diagnostics, a seeded or mixed buffer (default: the checkpoint's, if found).
         seed: Random seed.
-        preset: paper, cpu or smoke.
+        preset: Loop settings (default: the checkpoint's run's); network sizes always come from the checkpoint.
         online_steps: Online environment steps (default: the preset's).
     """
     from enoto.experiment import run_experiment
 
-    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches)
+    method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
+    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches, defaults=sizes)
     if dataset is None:
         config = dataclasses.replace(config, dataset=None)
     _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output)))
     _draw([out])
+
+
+def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
+    """``finetune``'s method, environment, dataset and preset: those given, else the checkpoint's
+    (:func:`enoto.checkpoints.origin`); and its network sizes as settings of both learners (which
+    must match to load it), which ``--set`` still overrides."""
+    from enoto import checkpoints, data
+    from enoto.methods import METHODS, SHAPE_FIELDS
+
+    known = checkpoints.origin(checkpoint)
+    method = method or known.get("method")
+    if method is None:
+        raise EnotoError(f"checkpoint '{checkpoint}' does not say which method trained it (no run folder's config.json "
+                         "beside it); give --method")
+    if dataset is None and known.get("dataset"):
+        try:
+            if not str(known["dataset"]).startswith("minari:"):
+                data.resolve(known["dataset"])
+            dataset = known["dataset"]
+        except EnotoError:
+            print(f"enoto: note: the checkpoint's dataset '{known['dataset']}' is not found; fine-tuning without it "
+                  "(give --dataset if the method needs it)", file=sys.stderr)
+    sizes = {}
+    if METHODS.get(method, {}).get("learner", "sacn") == known["learner"]:
+        sizes = {name: tuple(value) if isinstance(value, list) else value
+                 for name, value in known["config"].items() if name in SHAPE_FIELDS}
+    return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), sizes
 
 
 def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_steps: int | None = None,
@@ -282,7 +315,7 @@ def sweep(
     methods: str | None = None,
     datasets: str | None = None,
     seeds: int = 3,
-    preset: str = "cpu",
+    preset: choices.RunPreset = "cpu",
     offline_steps: int | None = None,
     online_steps: int | None = None,
     env: str | None = None,
@@ -324,35 +357,62 @@ def sweep(
     print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
 
 
-def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = None) -> None:
+def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = None,
+         format: Literal["png", "pdf", "svg"] = "png") -> None:
     """Paper-style figures and the table of final and best normalised scores for a sweep folder,
     a run folder or a --seeds folder (mean ± std over its seeds), or several drawn as one: their
     runs together (a run or --seeds folder labelled with its name), figure groups of one name joined.
 
     Args:
         sweep_dirs: Folders written by `enoto sweep`, `enoto run` (with or without --seeds) or `enoto pretrain`.
-        out: Where to write the PNGs, scores.md and scores.csv (default: FIRST_DIR/plots).
+        out: Where to write the figures, scores.md and scores.csv (default: FIRST_DIR/plots).
+        format: The figures' file format (pdf and svg keep text and lines sharp on slides).
     """
     from enoto.plotting import plot_sweep
 
-    result = plot_sweep(list(sweep_dirs), out)
+    result = plot_sweep(list(sweep_dirs), out, fmt=format)
     print(json.dumps({"files": result["files"]}))
 
 
-COMMANDS = {"run": run, "sweep": sweep, "plot": plot, "pretrain": pretrain, "finetune": finetune, "demo": demo, "bench": bench}
+def evaluate(
+    checkpoint: tyro.conf.Positional[Annotated[Path, tyro.conf.arg(metavar="CHECKPOINT")]],
+    episodes: int | None = None,
+    video: Path | None = None,
+    seed: int | None = None,
+    env: str | None = None,
+) -> None:
+    """Evaluate a checkpoint as training does (the deterministic policy, the same episodes);
+    prints one JSON line with the return's mean and std and the normalised score.
+
+    Args:
+        checkpoint: Any checkpoint enoto writes: a run folder's checkpoints/*.ckpt (offline_final,
+            online_latest, ...) or a file saved by the Python API's Agent.save.
+        episodes: Evaluation episodes (default: the run's eval_episodes).
+        video: Record the first episode to this .mp4 (the video extra; MuJoCo renders off-screen,
+            with MUJOCO_GL=egl unless set).
+        seed: Reset seed of the first episode; episode e uses seed + e (default: the run's
+            evaluation seed, as in training).
+        env: Gymnasium environment to act in (default: the run's), of the same dimensions.
+    """
+    from enoto.api import Agent
+    from enoto.video import require_writer
+
+    if episodes is not None and episodes < 1:
+        raise EnotoError(f"--episodes {episodes}: expected at least 1")
+    if video is not None:
+        if video.suffix.lower() != ".mp4":
+            raise EnotoError(f"--video '{video}': expected a file name ending in .mp4")
+        require_writer()  # refused before the checkpoint loads
+    agent = Agent.load(checkpoint, env_id=env)
+    n = agent.run.eval_episodes if episodes is None else episodes
+    result = agent.evaluate(n, seed=seed, video=video)
+    _report({"checkpoint": str(checkpoint), "method": agent.method, "env_id": agent.env_id, "phase": agent.phase,
+             "episodes": n, "seed": agent.run.eval_seed if seed is None else seed, **result,
+             **({"video": str(video)} if video is not None else {})})
 
 
-def use_compilation_cache() -> None:
-    """Keep XLA's compiled programs on disk between runs (``~/.cache/enoto/xla``), so that a
-    second run of the same sizes starts training without compiling again (a ``smoke`` run
-    measured 23 s cold and 10 s warm). ``JAX_COMPILATION_CACHE_DIR`` chooses another folder; set
-    it empty to turn the cache off. Read when jax is first imported, so it is set before any
-    command runs; sweep workers inherit it. No size limit is set: jax's LRU eviction keeps
-    access-time files that processes sharing the folder (a sweep's workers) race on, and its
-    errors would print warnings; the cache is an optimisation, so its failures stay silent."""
-    if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
-        os.environ["JAX_COMPILATION_CACHE_DIR"] = str(Path.home() / ".cache" / "enoto" / "xla")
-    warnings.filterwarnings("ignore", message="Error (writing|reading) persistent compilation cache")
+COMMANDS = {"run": run, "sweep": sweep, "plot": plot, "pretrain": pretrain, "finetune": finetune, "demo": demo, "bench": bench,
+            "evaluate": evaluate}
 
 
 def _parse_only(fn):

@@ -18,7 +18,7 @@ from enoto import checkpoints, data
 from enoto.agents import learner as learners
 from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.errors import EnotoError
-from enoto.logger import MetricsLogger
+from enoto.logger import MetricsLogger, require_extras
 from enoto.methods import SHAPE_FIELDS, RunConfig
 from enoto.run_folder import PHASES, RunFolder
 from enoto.training import PhaseContext, finetune_seeds, load_replay, pretrain_seeds
@@ -37,9 +37,10 @@ def run_experiment(
     resume: bool = False,
     tensorboard: bool = False,
     progress: bool | str = True,
+    wandb: bool = False,
 ) -> dict[str, Any]:
     """Run the phases asked for into ``out_dir``; returns the last evaluation of each phase."""
-    return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress)[0]
+    return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress, wandb=wandb)[0]
 
 
 def run_experiments(
@@ -50,10 +51,13 @@ def run_experiments(
     resume: bool = False,
     tensorboard: bool = False,
     progress: bool | str = True,
+    wandb: bool = False,
 ) -> list[dict[str, Any]]:
     """Several seeds of one configuration trained together (vmapped over seeds), one output
     folder each. ``runs`` may differ in ``seed`` only; ``checkpoint`` is one pre-trained
-    checkpoint for every seed, or one per seed."""
+    checkpoint for every seed, or one per seed. ``tensorboard`` and ``wandb`` add those writers
+    (:class:`MetricsLogger`), a W&B run per seed with its run's configuration."""
+    require_extras(tensorboard, wandb)  # a writer's missing package: refused before anything is loaded or written
     run = runs[0]
     for other in runs[1:]:
         if dataclasses.replace(other, seed=run.seed) != run:
@@ -83,7 +87,7 @@ def run_experiments(
             points.append(folder.resume_points() if resume else {})
             if resume:
                 folder.truncate_metrics(points[-1], r)
-            logger = MetricsLogger(folder.path, tensorboard=tensorboard, append=resume)
+            logger = MetricsLogger(folder.path, tensorboard=tensorboard, append=resume, wandb=wandb, config=r.to_json())
             ctxs.append(PhaseContext(r, logger, folder, eval_env, dataset, progress,
                                      dataset_metadata=dataset.metadata if dataset is not None else None))
         if any(p != points[0] for p in points):

@@ -1,5 +1,6 @@
 """Metrics: one JSON object a line in ``metrics.jsonl`` (always), a CSV of the evaluations, and
-TensorBoard event files when asked (needs the ``tensorboard`` extra)."""
+when asked the same scalars as TensorBoard event files (the ``tensorboard`` extra) and a Weights &
+Biases run (the ``wandb`` extra). :class:`CallbackLogger` hands each record to a function too."""
 
 from __future__ import annotations
 
@@ -7,37 +8,118 @@ import csv
 import datetime
 import json
 import math
+import os
+import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from enoto.errors import EnotoError
 
 
-EVAL_CSV_COLUMNS = ("phase", "step", "total_step", "return", "normalized_score")
+EVAL_CSV_COLUMNS = ("phase", "step", "total_step", "return", "normalized_score", "success_rate")
+"""evaluations.csv's columns; ``success_rate`` (the share of evaluation episodes that reached the
+goal) is filled on the mazes and left empty on tasks without a goal. Files written before it
+existed lack the column: a resumed run goes on with its file's own columns
+(:func:`csv_columns`), and readers take the columns from the header."""
+
+
+def csv_columns(path: str | Path, default: tuple[str, ...] = EVAL_CSV_COLUMNS) -> tuple[str, ...]:
+    """The columns of the CSV file at ``path``, its header line; ``default`` when it has none."""
+    path = Path(path)
+    if not path.exists():
+        return default
+    with open(path, newline="") as f:
+        header = next(csv.reader(f), None)
+    return tuple(header) if header else default
+
+
+def require_extras(tensorboard: bool = False, wandb: bool = False) -> None:
+    """Refuse, before a run writes anything, a writer whose package is not installed: one line
+    naming the extra that installs it."""
+    if tensorboard:
+        _tensorboard_writer_class()
+    if wandb:
+        _wandb_module()
+
+
+def _tensorboard_writer_class():
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        raise EnotoError("--tensorboard needs the tensorboard extra: pip install 'enoto[tensorboard]' "
+                         "(view the logs with: tensorboard --logdir OUT/tensorboard)") from None
+    return SummaryWriter
+
+
+def _wandb_module():
+    try:
+        import wandb
+    except ImportError:
+        raise EnotoError("--wandb needs the wandb extra: pip install 'enoto[wandb]'") from None
+    return wandb
+
+
+def _open_tensorboard(out_dir: Path):
+    """An event-file writer in ``out_dir/tensorboard``, with one line on stderr saying how to view it."""
+    writer = _tensorboard_writer_class()(str(out_dir / "tensorboard"))
+    print(f"enoto: TensorBoard logs in {out_dir / 'tensorboard'}; view them with: tensorboard --logdir "
+          f"{out_dir / 'tensorboard'} (pip install tensorboard)", file=sys.stderr, flush=True)
+    return writer
+
+
+WANDB_SECTIONS = ("eval", "offline", "online")
+"""The scalars' sections (:func:`scalars`); W&B draws each against ``total_step``."""
+
+
+def _open_wandb(out_dir: Path, config: dict[str, Any] | None):
+    """A new W&B run named after ``out_dir``, with the run's configuration; its files go to
+    ``out_dir`` unless ``WANDB_DIR`` says where, its project is ``WANDB_PROJECT`` or ``enoto``
+    (``WANDB_MODE=offline`` keeps it on disk for ``wandb sync``). Several runs may be open at
+    once (``--seeds``)."""
+    wandb = _wandb_module()
+    try:
+        run = wandb.init(project=os.environ.get("WANDB_PROJECT") or "enoto", name=str(out_dir), config=config or {},
+                         dir=None if os.environ.get("WANDB_DIR") else str(out_dir), reinit="create_new")
+    except wandb.errors.Error as e:  # no API key, a refused login
+        first = (str(e).strip().splitlines() or [""])[0]
+        raise EnotoError(f"--wandb: W&B refused the run ({e.__class__.__name__}: {first}); run `wandb login`, "
+                         "or set WANDB_MODE=offline to keep it on disk") from None
+    run.define_metric("total_step")
+    for section in WANDB_SECTIONS:
+        run.define_metric(f"{section}/*", step_metric="total_step")
+    return run
+
+
+def scalars(kind: str, phase: str, record: dict[str, Any]) -> dict[str, float]:
+    """A record's numbers as the TensorBoard and W&B writers show them: ``eval/<key>`` for an
+    evaluation, ``<phase>/<key>`` for training; steps, flags, text and non-finite values left out."""
+    prefix = "eval" if kind == "eval" else phase
+    return {f"{prefix}/{k}": v for k, v in record.items()
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            and k not in ("step", "total_step")}
 
 
 class MetricsLogger:
     """Each record carries ``kind`` ("train" or "eval"), ``phase`` ("offline"/"online"), ``step``
-    and ``time``, the wall-clock time it was written (ISO 8601, UTC, seconds)."""
+    and ``time``, the wall-clock time it was written (ISO 8601, UTC, seconds). ``config`` (the
+    run's configuration) goes to the W&B run."""
 
-    def __init__(self, out_dir: str | Path, tensorboard: bool = False, append: bool = False):
+    def __init__(self, out_dir: str | Path, tensorboard: bool = False, append: bool = False, wandb: bool = False,
+                 config: dict[str, Any] | None = None):
+        require_extras(tensorboard, wandb)
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         mode = "a" if append else "w"
         self._jsonl = open(self.out_dir / "metrics.jsonl", mode)
         csv_path = self.out_dir / "evaluations.csv"
-        new_csv = not (append and csv_path.exists())
+        self._csv_columns = csv_columns(csv_path) if append else EVAL_CSV_COLUMNS
+        new_csv = not (append and csv_path.exists() and csv_path.stat().st_size)
         self._csv_file = open(csv_path, mode, newline="")
         self._csv = csv.writer(self._csv_file)
         if new_csv:
-            self._csv.writerow(EVAL_CSV_COLUMNS)
-        self._tb = None
-        if tensorboard:
-            try:
-                from tensorboardX import SummaryWriter
-            except ImportError:
-                raise EnotoError("--tensorboard needs the tensorboard extra: pip install 'enoto[tensorboard]'") from None
-            self._tb = SummaryWriter(str(self.out_dir / "tensorboard"))
+            self._csv.writerow(self._csv_columns)
+        self._tb = _open_tensorboard(self.out_dir) if tensorboard else None
+        self._wandb = _open_wandb(self.out_dir, config) if wandb else None
 
     def log(self, kind: str, phase: str, step: int, values: dict[str, Any], total_step: int | None = None) -> None:
         record = {"kind": kind, "phase": phase, "step": int(step)}
@@ -48,19 +130,44 @@ class MetricsLogger:
         self._jsonl.write(json.dumps(record) + "\n")
         self._jsonl.flush()
         if kind == "eval":
-            self._csv.writerow([record.get(c) for c in EVAL_CSV_COLUMNS])
+            self._csv.writerow([record.get(c) for c in self._csv_columns])
             self._csv_file.flush()
+        shown = scalars(kind, phase, record) if self._tb is not None or self._wandb is not None else {}
+        x = total_step if total_step is not None else step
         if self._tb is not None:
-            prefix = "eval" if kind == "eval" else phase
-            for k, v in record.items():
-                if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in ("step", "total_step"):
-                    self._tb.add_scalar(f"{prefix}/{k}", v, total_step if total_step is not None else step)
+            for tag, v in shown.items():
+                self._tb.add_scalar(tag, v, x)
+        if self._wandb is not None:
+            self._wandb.log({**shown, "total_step": x})
 
     def close(self) -> None:
         self._jsonl.close()
         self._csv_file.close()
         if self._tb is not None:
             self._tb.close()
+        if self._wandb is not None:
+            self._wandb.finish()
+
+
+class CallbackLogger:
+    """A logger that hands each record to ``callback`` (a dict: ``kind``, ``phase``, ``step``,
+    ``total_step`` and the values logged, as plain Python numbers) after ``inner`` (a
+    :class:`MetricsLogger`, or None for no files) has written it: the loops' one writing point."""
+
+    def __init__(self, callback: Callable[[dict[str, Any]], Any], inner: MetricsLogger | None = None):
+        self.callback, self.inner = callback, inner
+
+    def log(self, kind: str, phase: str, step: int, values: dict[str, Any], total_step: int | None = None) -> None:
+        if self.inner is not None:
+            self.inner.log(kind, phase, step, values, total_step=total_step)
+        record = {"kind": kind, "phase": phase, "step": int(step)}
+        if total_step is not None:
+            record["total_step"] = int(total_step)
+        self.callback({**record, **{k: v.item() if hasattr(v, "item") else v for k, v in values.items()}})
+
+    def close(self) -> None:
+        if self.inner is not None:
+            self.inner.close()
 
 
 def _jsonable(v: Any) -> Any:

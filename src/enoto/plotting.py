@@ -16,8 +16,9 @@ from enoto.run_folder import RunFolder  # noqa: E402
 
 
 def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
-    """Normalised return (raw return when the task has no reference) against steps: offline
-    gradient steps to the left of 0, online environment steps to the right, the switch marked."""
+    """Normalised return (raw return when the task has no reference; the success rate in % on a
+    maze) against steps: offline gradient steps to the left of 0, online environment steps to the
+    right, the switch marked; the legend outside the axes."""
     out_dir = Path(out_dir)
     records = RunFolder(out_dir).records("eval")
     use_score = all(r.get("normalized_score") is not None for r in records) and records
@@ -37,16 +38,55 @@ def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
         ax.axvline(0, color="k", ls="--", lw=1)
         ax.annotate("offline → online", xy=(0, 1), xycoords=("data", "axes fraction"), xytext=(4, -12),
                     textcoords="offset points", fontsize=8)
-    ax.set_xlabel("steps (offline < 0 ≤ online)")
-    ax.set_ylabel("normalised return" if use_score else "return")
+    ax.set_xlabel(step_axis_label({r["phase"] for r in records}))
+    ax.set_ylabel(score_axis_label([_is_maze((RunFolder(out_dir).stored_json() or {}).get("env_id"))])
+                  if use_score else "return")
     ax.set_title(_run_title(out_dir))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    if ax.has_data():
+        legend_outside(ax, fontsize=8)
     fig.tight_layout()
     path = Path(path) if path else out_dir / "curve.png"
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+STEP_AXIS = {"offline": "offline: gradient steps", "online": "online: environment steps"}
+"""What a curve's steps count in each phase: pre-training evaluations are logged at gradient
+steps (drawn at ``step - offline_steps`` ≤ 0 beside an online phase), fine-tuning evaluations
+at environment steps (> 0)."""
+
+
+def step_axis_label(phases) -> str:
+    """The x axis of a curve figure: :data:`STEP_AXIS` of each phase drawn, offline first, joined
+    by " | " ("offline: gradient steps | online: environment steps" when both are drawn)."""
+    return " | ".join(STEP_AXIS[p] for p in STEP_AXIS if p in set(phases)) or STEP_AXIS["online"]
+
+
+def score_axis_label(mazes) -> str:
+    """The y axis of normalised scores, given whether each task drawn is a maze: "success rate
+    (%)" when all are (a maze's normalised score is 100 × the share of evaluation episodes that
+    reach the goal, :func:`enoto.envs.reference_scores`), "normalised return" when none is, and
+    both names when the figure mixes them."""
+    mazes = list(mazes)
+    if mazes and all(mazes):
+        return "success rate (%)"
+    return "normalised score (success rate % on mazes)" if any(mazes) else "normalised return"
+
+
+def _is_maze(env_id: str | None) -> bool:
+    """Whether ``env_id`` is a maze of gymnasium-robotics (PointMaze_*, AntMaze_*: :data:`enoto.envs.MAZES`)."""
+    from enoto.envs import MAZES, task_family
+
+    return bool(env_id) and task_family(env_id) in MAZES
+
+
+def legend_outside(ax, fontsize: int = 7):
+    """The legend to the right of the axes, its upper left corner at their upper right corner, so
+    that it never covers a curve (a column per 16 entries); saved with ``bbox_inches="tight"``."""
+    ncol = 1 + (len(ax.get_legend_handles_labels()[1]) - 1) // 16
+    return ax.legend(fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, ncol=ncol)
 
 
 def _run_title(out_dir: Path) -> str:
@@ -162,7 +202,49 @@ def _offline_scores(curves: list[list[tuple[int, float]]]) -> dict[str, list[flo
     return out
 
 
-def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]]) -> dict[str, Any]:
+IQM_RESAMPLES = 2000
+"""Bootstrap resamples of the IQM's confidence interval (rliable's default is 2,000 too)."""
+IQM_SEED = 0
+"""The bootstrap's seed: the same runs give the same interval, so that scores.md is reproducible."""
+
+
+def iqm(scores) -> float:
+    """Interquartile mean: the mean of the middle 50 % of all the scores pooled, what is left after
+    cutting ⌊n / 4⌋ of the n scores from each end of their sorted order (rliable's
+    ``aggregate_iqm``, ``scipy.stats.trim_mean(x, 0.25)``); n < 4 cuts nothing (the mean)."""
+    import numpy as np
+    from scipy.stats import trim_mean
+
+    return float(trim_mean(np.concatenate([np.ravel(np.asarray(s, dtype=float)) for s in scores]), 0.25))
+
+
+def iqm_interval(strata, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED,
+                 level: float = 0.95) -> tuple[float, float, float] | None:
+    """(IQM, low, high): the IQM of the scores of every stratum pooled, and the percentile
+    interval at ``level`` of the IQMs of ``resamples`` stratified bootstrap resamples (rliable's
+    ``StratifiedBootstrap``: each resample draws, within every stratum apart (a label's datasets,
+    each holding its seeds' scores), as many scores as the stratum holds, with replacement), from
+    ``numpy.random.default_rng(seed)``. None when there is no score or one is NaN."""
+    import numpy as np
+    from scipy.stats import trim_mean
+
+    strata = [np.asarray(s, dtype=float).ravel() for s in strata]
+    strata = [s for s in strata if s.size]
+    if not strata or any(np.isnan(s).any() for s in strata):
+        return None
+    rng = np.random.default_rng(seed)
+    draws = np.concatenate([s[rng.integers(0, s.size, size=(resamples, s.size))] for s in strata], axis=1)
+    low, high = np.percentile(trim_mean(draws, 0.25, axis=1), [50 * (1 - level), 50 * (1 + level)])
+    return iqm(strata), float(low), float(high)
+
+
+IQM_COLUMNS = ("final_iqm", "final_iqm_low", "final_iqm_high")
+"""scores.csv's IQM of the final scores over the row's runs and its 95 % interval (:func:`iqm_interval`)."""
+
+
+def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]], strata=None) -> dict[str, Any]:
+    """Mean and std over seeds of each score column, and the IQM of the final scores of
+    ``strata`` (default: the row's seeds) with its interval."""
     import numpy as np
 
     row: dict[str, Any] = {"label": label, "dataset": dataset, "seeds": len(per_seed["final"])}
@@ -171,6 +253,8 @@ def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]]) -> di
         ok = values.size and not np.isnan(values).any()
         row[f"{key}_mean"] = float(values.mean()) if ok else None
         row[f"{key}_std"] = float(values.std()) if ok else None
+    interval = iqm_interval([per_seed["final"]] if strata is None else strata)
+    row.update(zip(IQM_COLUMNS, interval or (None,) * len(IQM_COLUMNS)))
     return row
 
 
@@ -181,12 +265,22 @@ def _mean_std(curves: list[list[tuple[int, float]]]):
     return steps, table.mean(0), table.std(0)
 
 
-def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None) -> dict[str, Any]:
-    """Draw every figure and write scores.md / scores.csv into ``out`` (default DIR/plots): the
-    curves of every label, and those of each group of labels the sweep file's ``figures`` names.
-    Several sweep folders are drawn as one (their runs together, figure groups of one name
-    joined), for a comparison whose parts were run as separate sweeps."""
+FIGURE_FORMATS = ("png", "pdf", "svg")
+"""The file formats of :func:`plot_sweep`'s figures (``enoto plot --format``)."""
+
+
+def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt: str = "png") -> dict[str, Any]:
+    """Draw every figure (as ``fmt`` files, one of :data:`FIGURE_FORMATS`) and write scores.md /
+    scores.csv into ``out`` (default DIR/plots): the curves of every label, and those of each
+    group of labels the sweep file's ``figures`` names. Several sweep folders are drawn as one
+    (their runs together, figure groups of one name joined), for a comparison whose parts were
+    run as separate sweeps."""
     import numpy as np
+
+    if fmt not in FIGURE_FORMATS:
+        from enoto.errors import EnotoError
+
+        raise EnotoError(f"figure format '{fmt}': expected one of {', '.join(FIGURE_FORMATS)}")
 
     dirs = [Path(d) for d in (sweep_dir if isinstance(sweep_dir, (list, tuple)) else [sweep_dir])]
     runs, figures = [], {}
@@ -200,10 +294,11 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None) -> d
     out.mkdir(parents=True, exist_ok=True)
     datasets = list(dict.fromkeys(r["dataset"] for r in runs))
     labels = list(dict.fromkeys(r["label"] for r in runs))
-    canvas = _Canvas(out, labels)
+    canvas = _Canvas(out, labels, fmt)
     per_label_dataset: dict[tuple[str, str], list] = {}
     for r in runs:
         per_label_dataset.setdefault((r["label"], r["dataset"]), []).append(r)
+    canvas.mazes = {d: any(_is_maze(_row_env_id(r)) for r in runs if r["dataset"] == d) for d in datasets}
     offline_only = not any(e["phase"] == "online" for r in runs for e in RunFolder(r["out"]).records("eval"))
     curves_of: dict[tuple[str, str], list] = {}
     per_label_scores: dict[str, list] = {}
@@ -229,7 +324,8 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None) -> d
             if len(per_dataset) == len(datasets):
                 k = min(len(d["final"]) for d in per_dataset)
                 rows.append(_score_row(label, "mean over datasets",
-                                       {key: np.mean([d[key][:k] for d in per_dataset], axis=0) for key in SCORE_COLUMNS}))
+                                       {key: np.mean([d[key][:k] for d in per_dataset], axis=0) for key in SCORE_COLUMNS},
+                                       strata=[d["final"] for d in per_dataset]))
     return {"files": canvas.files + _write_scores(out, rows), "rows": rows, "figures": figures}
 
 
@@ -264,6 +360,12 @@ def _read_summary(sweep_dir: Path, label: str | None = None) -> tuple[list[dict]
     return summary["runs"], figures
 
 
+def _row_env_id(row: dict) -> str | None:
+    """The environment of a summary row's run: its config.json's ``env_id`` (its dataset's name without one)."""
+    run = RunFolder(row["out"]).stored_json() if row.get("out") else None
+    return run["env_id"] if run else row.get("env") or row.get("dataset")
+
+
 def _run_row(run_dir: Path, label: str) -> dict:
     """A run folder as a sweep's summary row (its pre-training, if any, in its own folder)."""
     run = RunFolder(run_dir).stored_json()
@@ -272,10 +374,11 @@ def _run_row(run_dir: Path, label: str) -> dict:
 
 
 class _Canvas:
-    """Where a sweep's figures go, one colour and line style per label, and the files written."""
+    """Where a sweep's figures go and in which format, one colour and line style per label,
+    whether each dataset's task is a maze, and the files written."""
 
-    def __init__(self, out: Path, labels: list[str]):
-        self.out, self.files = out, []
+    def __init__(self, out: Path, labels: list[str], fmt: str = "png"):
+        self.out, self.fmt, self.files, self.mazes = out, fmt, [], {}
         self.colors = {label: plt.get_cmap("tab10")(i % 10) for i, label in enumerate(labels)}
         self.dashes = {label: ("-", "--", ":")[i // 10 % 3] for i, label in enumerate(labels)}  # past ten labels
 
@@ -283,19 +386,21 @@ class _Canvas:
         ax.plot(steps, mean, color=self.colors[label], ls=self.dashes[label], label=label, lw=1.6)
         ax.fill_between(steps, mean - std, mean + std, color=self.colors[label], alpha=0.18)
 
-    def finish(self, ax, fig, title, ylabel, name, switch=True, xlabel=None):
+    def finish(self, ax, fig, title, ylabel, name, xlabel, switch=True):
+        """Label, put the legend outside the axes and save as ``name``.<format>, legend included."""
         if switch:
             ax.axvline(0, color="k", ls="--", lw=1)
         ax.set_title(title, fontsize=10)
-        ax.set_xlabel(xlabel or ("environment steps (offline gradient steps < 0)" if switch else "environment steps"))
+        ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         if ax.has_data():
-            ax.legend(fontsize=7, ncol=2)
+            legend_outside(ax)
         fig.tight_layout()
-        fig.savefig(self.out / name)
+        path = self.out / f"{name}.{self.fmt}"
+        fig.savefig(path, bbox_inches="tight")
         plt.close(fig)
-        self.files.append(str(self.out / name))
+        self.files.append(str(path))
 
 
 def _dataset_figures(canvas: _Canvas, stem: str, groups: dict[str, list[dict]]) -> None:
@@ -315,41 +420,59 @@ def _dataset_figures(canvas: _Canvas, stem: str, groups: dict[str, list[dict]]) 
         if distances.size:
             ax_d.hist(distances, bins=40, histtype="step", lw=1.4, color=canvas.colors[label], ls=canvas.dashes[label],
                       label=label, density=True)
-    canvas.finish(ax_q, fig_q, f"{stem}: Q(s, a) over dataset samples during fine-tuning", "average Q", f"q-{stem}.png",
-                  switch=False)
+    canvas.finish(ax_q, fig_q, f"{stem}: Q(s, a) over dataset samples during fine-tuning", "average Q", f"q-{stem}",
+                  step_axis_label({"online"}), switch=False)
     canvas.finish(ax_d, fig_d, f"{stem}: distance between policy and dataset actions", "density",
-                  f"action-distance-{stem}.png", switch=False, xlabel="‖π(s) − a‖ on dataset samples, final policy")
+                  f"action-distance-{stem}", "‖π(s) − a‖ on dataset samples, final policy", switch=False)
 
 
 def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curves_of: dict, prefix: str,
                    what: str, offline_only: bool = False) -> None:
-    """Per dataset and aggregated over datasets: normalised return, mean ± std over seeds
-    (against offline gradient steps from 0 when no run has an online phase)."""
-    axis = dict(switch=False, xlabel="offline gradient steps") if offline_only else {}
+    """Per dataset and aggregated over datasets: normalised return (success rate on mazes), mean
+    ± std over seeds (against offline gradient steps from 0 when no run has an online phase)."""
     for dataset in datasets:
         fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+        drawn = []
         for label in group:
             if (label, dataset) in curves_of:
                 steps, table = _table(curves_of[(label, dataset)])
                 canvas.band(ax, steps, table.mean(0), table.std(0), label)
-        canvas.finish(ax, fig, f"{Path(dataset).stem}{what}: normalised return (mean ± std over seeds)",
-                      "normalised return", f"{prefix}{Path(dataset).stem}.png", **axis)
+                drawn += list(steps)
+        ylabel = score_axis_label([canvas.mazes.get(dataset, False)])
+        canvas.finish(ax, fig, f"{Path(dataset).stem}{what}: {ylabel} (mean ± std over seeds)", ylabel,
+                      f"{prefix}{Path(dataset).stem}", step_axis_label(_drawn_phases(drawn, offline_only)),
+                      switch=not offline_only)
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    drawn, drawn_datasets = [], []
     for label in group:
         per_dataset = [curves_of[(label, d)] for d in datasets if (label, d) in curves_of]
+        drawn_datasets += [d for d in datasets if (label, d) in curves_of]
         if per_dataset:
             steps, per_seed = _table(_mean_over_datasets(per_dataset))
             if len(steps):
                 canvas.band(ax, steps, per_seed.mean(0), per_seed.std(0), label)
-    canvas.finish(ax, fig, f"aggregated over {len(datasets)} dataset(s){what}", "normalised return", f"{prefix}aggregate.png",
-                  **axis)
+                drawn += list(steps)
+    ylabel = score_axis_label([canvas.mazes.get(d, False) for d in dict.fromkeys(drawn_datasets)])
+    canvas.finish(ax, fig, f"aggregated over {len(datasets)} dataset(s){what}", ylabel, f"{prefix}aggregate",
+                  step_axis_label(_drawn_phases(drawn, offline_only)), switch=not offline_only)
+
+
+def _drawn_phases(steps, offline_only: bool = False) -> set[str]:
+    """The phases a curve figure shows: offline alone for pre-trainings alone (gradient steps
+    from 0), else online, and offline too when a curve has steps below 0 (its pre-training)."""
+    if offline_only:
+        return {"offline"}
+    return {"online", "offline"} if any(s < 0 for s in steps) else {"online"}
 
 
 def _write_scores(out: Path, rows: list[dict]) -> list[str]:
-    """scores.csv and scores.md: each row's score columns as mean ± std over seeds."""
+    """scores.csv and scores.md: each row's score columns as mean ± std over seeds (of each seed's
+    mean over datasets in the "mean over datasets" rows), and the IQM of the final scores of the
+    row's runs (its seeds; every seed on every dataset in the "mean over datasets" rows) with its
+    95 % interval over :data:`IQM_RESAMPLES` resamples stratified by dataset (:func:`iqm_interval`)."""
     import csv
 
-    fields = ["label", "dataset", "seeds", *(f"{c}_{m}" for c in SCORE_COLUMNS for m in ("mean", "std"))]
+    fields = ["label", "dataset", "seeds", *(f"{c}_{m}" for c in SCORE_COLUMNS for m in ("mean", "std")), *IQM_COLUMNS]
     with open(out / "scores.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
@@ -357,10 +480,14 @@ def _write_scores(out: Path, rows: list[dict]) -> list[str]:
     def fmt(mean, std, seeds):  # one seed has no spread to show
         return "—" if mean is None else f"{mean:.1f}" if seeds == 1 else f"{mean:.1f} ± {std:.1f}"
 
-    lines = ["| label | dataset | seeds | " + " | ".join(SCORE_COLUMNS.values()) + " |",
-             "|---|---|---|" + "---|" * len(SCORE_COLUMNS)]
+    def fmt_iqm(value, low, high):
+        return "—" if value is None else f"{value:.1f} [{low:.1f}, {high:.1f}]"
+
+    lines = ["| label | dataset | seeds | " + " | ".join(SCORE_COLUMNS.values()) + " | final IQM [95 % CI] |",
+             "|---|---|---|" + "---|" * (len(SCORE_COLUMNS) + 1)]
     lines += [f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
-              + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS) + " |" for r in rows]
+              + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS)
+              + f" | {fmt_iqm(*(r[c] for c in IQM_COLUMNS))} |" for r in rows]
     (out / "scores.md").write_text("\n".join(lines) + "\n")
     return [str(out / "scores.csv"), str(out / "scores.md")]
 
