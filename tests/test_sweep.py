@@ -58,8 +58,15 @@ def test_grid_runs_every_run_and_shares_pretraining(grid):
 
 def test_rerun_does_nothing_and_an_interrupted_run_resumes(grid):
     spec, out, _ = grid
-    again = json.loads(enoto("sweep", spec, "--out", out, "--no-progress").stdout.strip().splitlines()[-1])
+    proc = enoto("sweep", spec, "--out", out, "--no-progress")
+    again = json.loads(proc.stdout.strip().splitlines()[-1])
     assert again["status"] == {"skipped": 4}
+    said = [line for line in proc.stderr.splitlines() if line.startswith("sweep: ")]  # one line per run, with its score
+    rows = json.loads((out / "summary.json").read_text())["runs"]
+    assert len(said) == len(rows) + len(list((out / "pretrained").iterdir()))
+    for row in rows:
+        where = str(Path(row["out"]).resolve().relative_to(out.resolve()))
+        assert any(where in line and f"last online score {row['final_normalized_score']:.1f}" in line for line in said)
     run_dir = out / "runs" / "REM" / next((out / "runs" / "REM").iterdir()).name / "seed1"
     (run_dir / "checkpoints" / "online_final.ckpt").unlink()  # interrupted after its step-150 checkpoint
     kept = [r for r in read_metrics(run_dir / "metrics.jsonl") if r["step"] <= 150]
@@ -258,3 +265,11 @@ def test_a_grid_with_more_online_steps_extends_its_finished_runs(grid, tmp_path)
     for row in json.loads((out / "summary.json").read_text())["runs"]:
         steps = [r["step"] for r in read_metrics(Path(row["out"]) / "metrics.jsonl") if r["kind"] == "eval"]
         assert steps[-1] == 260 and steps == sorted(set(steps))
+
+
+def test_an_unreachable_ray_address_is_one_line_at_once(hopper_file, tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed")
+    proc = enoto("sweep", "--methods", "sac", "--datasets", hopper_file, "--env", "Hopper-v5", "--seeds", 1,
+                 "--preset", "smoke", "--out", tmp_path / "s", "--ray", "127.0.0.1:9", "--no-progress", check=False)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].startswith("enoto: error: --ray: no Ray cluster")
+    assert "Traceback" not in proc.stderr

@@ -19,6 +19,7 @@ from typing import Annotated, Literal
 import tyro
 
 from enoto import choices
+from enoto.cli_help import optional
 from enoto.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
 from enoto.errors import EnotoError
 
@@ -32,13 +33,13 @@ flag used to replace an earlier one silently)."""
 
 @dataclasses.dataclass(frozen=True)
 class OnlineSwitches:
-    """The online phase's three switches, as flags of their own (each also a ``--set`` key)."""
+    """The online phase's three switches, as flags of their own (each also a `--set` key)."""
 
-    exploration: choices.Exploration | None = None
+    exploration: optional(choices.Exploration) = None
     """Online action selection (default: the method's)."""
-    sunrise_weighting: choices.SunriseWeighting | None = None
+    sunrise_weighting: optional(choices.SunriseWeighting) = None
     """Online SUNRISE weighted backup (default: the method's)."""
-    target_rule: choices.TargetRuleName | None = None
+    target_rule: optional(choices.TargetRuleName) = None
     """Online ensemble target rule (default: the method's)."""
 
 
@@ -104,7 +105,7 @@ def run(
     out: Path,
     env: str | None = None,
     dataset: str | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     preset: choices.RunPreset = "cpu",
     offline_steps: int | None = None,
     online_steps: int | None = None,
@@ -120,26 +121,43 @@ def run(
         out: Output folder (config.json, metrics.jsonl, checkpoints/, curve.png).
         env: Gymnasium environment id, e.g. Hopper-v5 (default: the one the dataset names).
         dataset: D4RL-layout HDF5 file, or a dataset name (e.g. hopper-medium-v5-demo).
-        seed: Random seed.
+        seed: Random seed (default 0).
         preset: paper (GPU), cpu (this machine) or smoke (tests).
         offline_steps: Offline gradient steps (default: the preset's).
         online_steps: Online environment steps (default: the preset's).
-        seeds: Several seeds trained together in this process (vmapped), e.g. 0,1,2; writes OUT/seed<k>/.
+        seeds: Several seeds trained together in this process (vmapped): a count K (seeds 0..K-1) or a list
+            such as 0,1,2; writes OUT/seed<k>/.
     """
     from enoto.experiment import run_experiments
 
-    config = _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides, switches)
+    if seeds is not None and seed is not None:
+        raise EnotoError("give --seed for one run or --seeds for several, not both")
+    config = _build(method, env, dataset, seed or 0, preset, offline_steps, online_steps, overrides, switches)
     if seeds is None:
         runs, outs = [config], [out]
     else:
-        try:
-            seed_list = [int(x) for x in seeds.split(",") if x.strip()]
-        except ValueError:
-            raise EnotoError(f"--seeds '{seeds}': expected comma-separated integers such as 0,1,2") from None
+        seed_list = parse_seeds(seeds)
         runs, outs = [dataclasses.replace(config, seed=k) for k in seed_list], [out / f"seed{k}" for k in seed_list]
     for summary in run_experiments(runs, outs, **_writing(output)):
         _report(summary)
     _draw(outs)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds`` of `run` and `sweep`: a count K means seeds 0..K-1, a comma list (``0,1,2``,
+    or ``5,`` for seed 5 alone) the seeds themselves."""
+    try:
+        if "," not in text:
+            count = int(text)
+            if count < 1:
+                raise ValueError
+            return list(range(count))
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        seeds = []
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise EnotoError(f"--seeds '{text}': expected a count such as 3 (seeds 0, 1, 2) or distinct seeds such as 0,1,2")
+    return seeds
 
 
 def pretrain(
@@ -314,11 +332,12 @@ def sweep(
     out: Path = Path("sweep"),
     methods: str | None = None,
     datasets: str | None = None,
-    seeds: int = 3,
+    seeds: str = "3",
     preset: choices.RunPreset = "cpu",
     offline_steps: int | None = None,
     online_steps: int | None = None,
     env: str | None = None,
+    overrides: Overrides = (),
     workers: int = 1,
     ray: bool = False,
     ray_address: str | None = None,
@@ -331,7 +350,7 @@ def sweep(
         out: Sweep folder (pretrained/, runs/, summary.json).
         methods: Short form: comma-separated methods (each its own label).
         datasets: Short form: comma-separated datasets (names or paths; env inferred from the name).
-        seeds: Short form: seeds 0..K-1.
+        seeds: Short form: a count K (seeds 0..K-1) or a list such as 0,1,2.
         preset: Short form: paper, cpu or smoke.
         offline_steps: Short form: offline gradient steps (default: the preset's).
         online_steps: Short form: online environment steps (default: the preset's).
@@ -343,12 +362,16 @@ def sweep(
     """
     from enoto import sweep as sweeps
 
-    if file is not None and (methods or datasets or env):
-        raise EnotoError("enoto sweep: give a sweep FILE or the short form (--methods, --datasets, --env), not both")
+    from enoto.methods import parse_overrides
+
+    if file is not None and (methods or datasets or env or overrides):
+        raise EnotoError("enoto sweep: give a sweep FILE or the short form (--methods, --datasets, --env, --set), not both")
     if file is not None:
         spec = sweeps.load_spec(file)
     elif methods and datasets:
-        spec = sweeps.spec_from_flags(methods, datasets, seeds, preset, offline_steps, online_steps, env)
+        settings = parse_overrides([item for group in overrides for item in group])
+        spec = sweeps.spec_from_flags(methods, datasets, tuple(parse_seeds(seeds)), preset, offline_steps, online_steps,
+                                      env, settings)
     else:
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
     summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
@@ -411,17 +434,26 @@ def evaluate(
              **({"video": str(video)} if video is not None else {})})
 
 
-COMMANDS = {"run": run, "sweep": sweep, "plot": plot, "pretrain": pretrain, "finetune": finetune, "demo": demo, "bench": bench,
-            "evaluate": evaluate}
+def data() -> None:
+    """Datasets: `enoto data info FILE_OR_NAME` (the card and checks), `make NAME` (generate a
+    D4RL-style dataset), `slice`, `list`; `enoto data COMMAND --help` for each."""
+    raise AssertionError("main() dispatches `enoto data` to enoto.cli_data")  # listed for --help only
+
+
+COMMANDS = {"run": run, "pretrain": pretrain, "finetune": finetune, "evaluate": evaluate, "sweep": sweep, "plot": plot,
+            "data": data, "demo": demo, "bench": bench}
 
 
 def _parse_only(fn):
     """``fn`` with the same signature, returning the call instead of making it, so that parsing
-    (whose refusals :func:`_parse` condenses) and running are apart."""
+    (whose refusals :func:`_parse` condenses) and running are apart; its help made plain
+    (:func:`enoto.cli_help.plain_help`)."""
+    from enoto.cli_help import plain_help
+
     @functools.wraps(fn)
     def parsed(*args, **kwargs):
         return lambda: fn(*args, **kwargs)
-    return parsed
+    return plain_help(parsed)
 
 
 _BOX = re.compile(r"[╭╮╰╯│─]+")
@@ -455,6 +487,11 @@ def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     use_compilation_cache()
     signal.signal(signal.SIGTERM, _terminated)
+    if argv[:1] in (["--version"], ["-V"]):
+        from enoto import __version__
+
+        print(f"enoto {__version__}")
+        return
     try:
         if argv[:1] == ["data"]:
             from enoto.cli_data import DATA_COMMANDS
@@ -466,7 +503,7 @@ def main(argv: list[str] | None = None) -> None:
                 if i + 1 < len(argv) and not argv[i + 1].startswith("-"):
                     argv[i : i + 2] = ["--ray", "--ray-address", argv[i + 1]]
             command = _parse(COMMANDS, "enoto", argv, description="Offline-to-online RL with Q-ensembles (ENOTO). "
-                                                                  "Also: `enoto data {info,make,slice,list}`.")
+                                                                  "`enoto --version` prints the version.")
         command()
         sys.stdout.flush()
     except EnotoError as e:

@@ -31,6 +31,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
@@ -113,12 +114,15 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
                      raw.get("offline_steps"), raw.get("online_steps"), tuple(figures))
 
 
-def spec_from_flags(methods: str, datasets: str, seeds: int, preset: str, offline_steps=None, online_steps=None,
-                    env: str | None = None) -> SweepSpec:
-    """The short form: ``env`` names the environment of every dataset (inferred from each
-    dataset's name when None)."""
-    return SweepSpec(preset, tuple(range(seeds)), tuple((d, env or infer_env(d)) for d in datasets.split(",") if d),
-                     tuple(Variant(m, m) for m in methods.split(",") if m), offline_steps, online_steps)
+def spec_from_flags(methods: str, datasets: str, seeds: int | tuple[int, ...], preset: str, offline_steps=None,
+                    online_steps=None, env: str | None = None, overrides: dict[str, str] | None = None) -> SweepSpec:
+    """The short form: ``seeds`` a count (0..K-1) or the seeds themselves; ``env`` names the
+    environment of every dataset (inferred from each dataset's name when None); ``overrides``
+    (``--set``) apply to every method, as a grid file's top-level ``set``."""
+    seeds = tuple(range(seeds)) if isinstance(seeds, int) else tuple(seeds)
+    common = tuple(sorted((overrides or {}).items()))
+    return SweepSpec(preset, seeds, tuple((d, env or infer_env(d)) for d in datasets.split(",") if d),
+                     tuple(Variant(m, m, common) for m in methods.split(",") if m), offline_steps, online_steps)
 
 
 def infer_env(dataset: str) -> str:
@@ -273,6 +277,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
     for task_results in _schedule(pretrains, finetunes, workers, use_ray, ray_address, progress):
         for result in task_results:
             results[result["out"]] = result
+            _say_done(result, out_dir)
     summary = {"spec": json.loads(json.dumps(dataclasses.asdict(spec), default=str)), "runs": []}
 
     for row in rows:
@@ -286,12 +291,53 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
     return summary
 
 
+def run_line(result: dict, out_dir: Path) -> str:
+    """One line per finished run of a sweep: its status, its folder under the sweep and its last
+    evaluation (the online one for a fine-tuning, the offline one for a pre-training)."""
+    folder = RunFolder(result["out"])
+    summary = folder.summary()
+    phase = "online" if "online" in summary else "offline"
+    last = summary.get(phase)
+    try:
+        where = Path(result["out"]).resolve().relative_to(Path(out_dir).resolve())
+    except ValueError:
+        where = Path(result["out"])
+    if last is None:
+        return f"sweep: {result['status']:7} {where}: no evaluation"
+    score = last["normalized_score"] if last.get("normalized_score") is not None else last["return"]
+    kind = "score" if last.get("normalized_score") is not None else "return"
+    return f"sweep: {result['status']:7} {where}: last {phase} {kind} {score:.1f} at step {last['step']}"
+
+
+def _say_done(result: dict, out_dir: Path) -> None:
+    """:func:`run_line` on stderr, above the sweep's progress bar when there is one."""
+    from tqdm.auto import tqdm
+
+    tqdm.write(run_line(result, out_dir), file=sys.stderr)
+
+
 def _work(task: Task) -> float:
     """A rough relative cost: seeds × steps × critics, times the batch the CQL penalty adds."""
     run = run_config_from_json(task.runs[0])
     learner, steps = (run.offline, run.offline_steps) if task.kind == "pretrain" else (run.online, run.online_steps)
     penalty = 1 + 3 * learner.cql_num_samples if getattr(learner, "conservative_weight", 0) > 0 else 1
     return len(task.runs) * steps * learner.num_critics * penalty
+
+
+def _check_reachable(address: str | None, timeout: float = 5.0) -> None:
+    """A cluster address (``HOST:PORT`` or ``ray://HOST:PORT``) that no server answers is one line
+    within ``timeout`` seconds, where ``ray.init`` would wait for minutes; ``auto``, a local
+    instance (None) and other forms are left to Ray."""
+    import socket
+
+    host, sep, port = (address or "").removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as e:
+        raise EnotoError(f"--ray: no Ray cluster answers at {address} ({type(e).__name__}: {e}); start one with "
+                         "`ray start --head` or leave out the address for a local instance") from None
 
 
 def _execute_after(task: Task, *_pretrainings) -> list[dict]:
@@ -317,6 +363,7 @@ def _schedule(pretrains: list[Task], finetunes: list[Task], workers: int, use_ra
         except ImportError:
             raise EnotoError("--ray needs the ray extra: pip install 'enoto[ray]'") from None
         if not ray.is_initialized():
+            _check_reachable(ray_address)
             try:
                 ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
             except Exception as e:  # ray raises many kinds (ConnectionError, AuthenticationError, …)
