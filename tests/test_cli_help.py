@@ -3,17 +3,13 @@
 import re
 
 import pytest
+from helpers import cli_main
 
 from enoto import __version__, cli
 from enoto.cli_data import DATA_COMMANDS
 
 
-def _main(capsys, *args):
-    with pytest.raises(SystemExit) as e:
-        cli.main([str(a) for a in args])
-        raise SystemExit(0)
-    out = capsys.readouterr()
-    return e.value.code, out.out, out.err
+_main = cli_main
 
 
 def test_top_level_help_lists_data_and_version_prints_it(capsys):

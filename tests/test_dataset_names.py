@@ -9,19 +9,14 @@ import threading
 
 import h5py
 import pytest
+from helpers import cli_main
 
-from enoto import cli, data
+from enoto import data
 from enoto.data import download
 from enoto.errors import EnotoError
 
 
-def _main(capsys, *args):
-    """`enoto ARGS` in this process: (exit code, stdout, stderr)."""
-    with pytest.raises(SystemExit) as e:
-        cli.main([str(a) for a in args])
-        raise SystemExit(0)
-    out = capsys.readouterr()
-    return e.value.code, out.out, out.err
+_main = cli_main
 
 
 @pytest.fixture
