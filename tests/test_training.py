@@ -208,3 +208,19 @@ def test_the_pipeline_and_the_loops_import_no_plotting_and_no_learner_imports_th
     outside = [p for p in agents.parent.glob("*.py") if "from enoto.agents import " in p.read_text()
                and any(f"from enoto.agents import {name}" in p.read_text() for name in ("sacn", "iql", "awac", "pex", "br", "lapo"))]
     assert [p.name for p in outside] == ["generation.py"]  # its behaviour SAC: to run on the same loop (issue 22)
+
+
+def test_a_progress_bar_shows_the_losses_and_the_last_score_together(monkeypatch):
+    import sys
+    import types
+
+    from enoto.training import _Progress
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    bar = _Progress("online", [types.SimpleNamespace(progress=True)], total=100, initial=0, unit="step")
+    assert not bar.lines
+    bar.train({"critic_loss": 1.5, "actor_loss": -2.0})
+    bar.evaluated({"normalized_score": 42.0})
+    bar.train({"critic_loss": 1.25, "actor_loss": -2.5})  # a later log interval keeps the last score shown
+    assert "critic=1.25" in bar.bar.postfix and "actor=-2.5" in bar.bar.postfix and "score=42" in bar.bar.postfix
+    bar.close()
