@@ -178,3 +178,8 @@ def test_minari_downloads_a_dataset_that_is_not_on_disk(tmp_path, monkeypatch):
 def test_data_make_of_a_d4rl_name_points_to_the_download(cache, capsys):
     code, _, err = _main(capsys, "data", "make", "hopper-medium-v2")
     assert code == 2 and "--dataset d4rl:hopper-medium-v2" in err
+
+
+def test_the_shipped_demo_file_loads_without_a_note(cache, capsys):
+    data.resolve("hopper-medium-v5-demo")  # sliced from the cpu file: its metadata says cpu
+    assert capsys.readouterr().err == ""

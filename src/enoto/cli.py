@@ -69,9 +69,10 @@ Outputs = Annotated[Output, tyro.conf.OmitArgPrefixes]
 
 
 def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides,
-           switches: OnlineSwitches = OnlineSwitches(), defaults: dict | None = None):
-    """The RunConfig a command line asks for; ``defaults`` are settings that ``--set`` overrides."""
-    from enoto.methods import build_run_config, parse_overrides
+           switches: OnlineSwitches = OnlineSwitches(), defaults: dict | None = None, print_config: bool = False):
+    """The RunConfig a command line asks for; ``defaults`` are settings that ``--set`` overrides.
+    ``print_config``: print it with each value's source (:func:`enoto.methods.explained`) and stop."""
+    from enoto.methods import explained, parse_overrides, resolve
 
     if env is None:  # the environment the dataset names
         from enoto import data
@@ -84,8 +85,21 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
     for field in dataclasses.fields(OnlineSwitches):
         if getattr(switches, field.name) is not None:
             settings[f"online.{field.name}"] = getattr(switches, field.name)
-    return build_run_config(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
-                            online_steps=online_steps, overrides=settings)
+    run, sources = resolve(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
+                           online_steps=online_steps, overrides=settings)
+    if print_config:
+        given = {item.partition("=")[0].strip().rpartition(".")[2] for group in overrides for item in group}
+        for key, source in sources.items():  # the checkpoint's sizes reach resolve as settings
+            if source == "--set" and key.rpartition(".")[2] in (defaults or {}) and key.rpartition(".")[2] not in given:
+                sources[key] = "checkpoint"
+        print("\n".join(explained(run, sources)))
+        raise _Printed
+    return run
+
+
+class _Printed(Exception):
+    """``--print-config`` printed the configuration: the command stops there (exit 0)."""
+
 
 
 def _report(summary: dict) -> None:
@@ -110,6 +124,7 @@ def run(
     offline_steps: int | None = None,
     online_steps: int | None = None,
     overrides: Overrides = (),
+    print_config: bool = False,
     switches: Switches = OnlineSwitches(),
     seeds: str | None = None,
     output: Outputs = Output(),
@@ -127,12 +142,15 @@ def run(
         online_steps: Online environment steps (default: the preset's).
         seeds: Several seeds trained together in this process (vmapped): a count K (seeds 0..K-1) or a list
             such as 0,1,2; writes OUT/seed<k>/.
+        print_config: Print the merged configuration, each value with where it came from (preset, method,
+            task, --set), and stop without running.
     """
     from enoto.experiment import run_experiments
 
     if seeds is not None and seed is not None:
         raise EnotoError("give --seed for one run or --seeds for several, not both")
-    config = _build(method, env, dataset, seed or 0, preset, offline_steps, online_steps, overrides, switches)
+    config = _build(method, env, dataset, seed or 0, preset, offline_steps, online_steps, overrides, switches,
+                    print_config=print_config)
     if seeds is None:
         runs, outs = [config], [out]
     else:
@@ -169,6 +187,7 @@ def pretrain(
     preset: choices.RunPreset = "cpu",
     offline_steps: int | None = None,
     overrides: Overrides = (),
+    print_config: bool = False,
     output: Outputs = Output(),
 ) -> None:
     """Offline phase only; writes checkpoints/offline_final.ckpt for ``enoto finetune``.
@@ -181,10 +200,12 @@ def pretrain(
         seed: Random seed.
         preset: paper, cpu or smoke.
         offline_steps: Offline gradient steps (default: the preset's).
+        print_config: Print the merged configuration, each value with where it came from (preset, method,
+            task, --set), and stop without running.
     """
     from enoto.experiment import run_experiment
 
-    config = _build(method, env, dataset, seed, preset, offline_steps, None, overrides)
+    config = _build(method, env, dataset, seed, preset, offline_steps, None, overrides, print_config=print_config)
     if not config.pretrained:
         raise EnotoError(f"method '{method}' has no offline phase; use `enoto run` for it")
     _report(run_experiment(config, out, phases=("offline",), **_writing(output)))
@@ -201,6 +222,7 @@ def finetune(
     preset: choices.RunPreset | None = None,
     online_steps: int | None = None,
     overrides: Overrides = (),
+    print_config: bool = False,
     switches: Switches = OnlineSwitches(),
     output: Outputs = Output(),
 ) -> None:
@@ -216,11 +238,14 @@ def finetune(
         seed: Random seed.
         preset: Loop settings (default: the checkpoint's run's); network sizes always come from the checkpoint.
         online_steps: Online environment steps (default: the preset's).
+        print_config: Print the merged configuration, each value with where it came from (preset, method,
+            task, --set), and stop without running.
     """
     from enoto.experiment import run_experiment
 
     method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
-    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches, defaults=sizes)
+    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches, defaults=sizes,
+                    print_config=print_config)
     if dataset is None:
         config = dataclasses.replace(config, dataset=None)
     _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output)))
@@ -248,7 +273,7 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
             print(f"enoto: note: the checkpoint's dataset '{known['dataset']}' is not found; fine-tuning without it "
                   "(give --dataset if the method needs it)", file=sys.stderr)
     sizes = {}
-    if METHODS.get(method, {}).get("learner", "sacn") == known["learner"]:
+    if method in METHODS and METHODS[method].learner == known["learner"]:
         sizes = {name: tuple(value) if isinstance(value, list) else value
                  for name, value in known["config"].items() if name in SHAPE_FIELDS}
     return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), sizes
@@ -504,7 +529,10 @@ def main(argv: list[str] | None = None) -> None:
                     argv[i : i + 2] = ["--ray", "--ray-address", argv[i + 1]]
             command = _parse(COMMANDS, "enoto", argv, description="Offline-to-online RL with Q-ensembles (ENOTO). "
                                                                   "`enoto --version` prints the version.")
-        command()
+        try:
+            command()
+        except _Printed:
+            pass
         sys.stdout.flush()
     except EnotoError as e:
         print(f"enoto: error: {e}", file=sys.stderr)

@@ -15,109 +15,9 @@ from typing import Any, Literal
 from enoto.agents import learner as learners
 from enoto.envs import task_family
 from enoto.errors import EnotoError
-
-
-SHAPE_FIELDS = ("num_critics", "num_agents", "hidden_dims", "actor_hidden_dims", "latent_dim", "compute_dtype")
-"""Learner fields that shape the networks: the offline and online learners must agree on them."""
-
-
-@dataclasses.dataclass(frozen=True)
-class RunConfig:
-    """An offline → online experiment: everything ``enoto run`` uses, written to config.json."""
-
-    method: str
-    """Named method (``enoto.methods.METHODS``)."""
-    preset: str
-    """``paper``, ``cpu`` or ``smoke``."""
-    env_id: str
-    """Gymnasium id of the online environment, also used for evaluation."""
-    dataset: str | None
-    """Path or name of the offline dataset (None for methods without an offline phase)."""
-    seed: int
-    """Seeds the networks, the replay sampling and the environments."""
-    offline: Any
-    """Offline learner's config (CQL-N, IQL, …); None for methods trained from scratch."""
-    online: Any
-    """Online learner's config (SAC-N, IQL, …)."""
-    offline_steps: int
-    """Offline gradient steps."""
-    online_steps: int
-    """Online environment steps."""
-    learning_starts: int = 1000
-    """Online updates start after this many environment steps."""
-    random_steps: int = 0
-    """Uniform random actions for the first online steps. 0 for pre-trained runs, whose first
-    steps are the pre-trained policy's (d3rlpy's ``fit_online``); learning_starts for the methods
-    without pre-training (SAC's usual warm-up)."""
-    switch_optimizers: Literal["restore", "reset"] = "restore"
-    """At the offline → online switch: keep the pre-trained optimiser states (the reference code,
-    d3rlpy's ``load_model``) or start them fresh ("reset", enoto before this field existed)."""
-    utd_ratio: int = 1
-    """Gradient updates per online environment step."""
-    online_buffer: Literal["empty", "offline"] = "empty"
-    """Initial content of the online replay buffer: empty (paper) or the whole offline dataset."""
-    offline_ratio: float = 0.0
-    """Fraction of every online batch drawn from the offline dataset (0: online buffer only)."""
-    buffer_capacity: int = 1_000_000
-    """Online replay capacity."""
-    offline_eval_interval: int = 5000
-    """Evaluate every this many offline gradient steps (and at the end of the phase)."""
-    online_eval_interval: int = 5000
-    """Evaluate every this many online environment steps (and at the end of the phase)."""
-    eval_episodes: int = 10
-    """Episodes per evaluation, deterministic policy."""
-    eval_seed_stride: int = 1000
-    """Evaluation episode e of training seed s resets with seed 10,000 + s · stride + e, so that
-    the seeds' evaluation episodes do not overlap while eval_episodes <= stride (1 before this
-    field existed: seeds 0, 1, 2 then shared most start states)."""
-    log_interval: int = 1000
-    """Log training metrics every this many steps (offline updates are fused in chunks of it)."""
-
-    @property
-    def pretrained(self) -> bool:
-        return self.offline is not None
-
-    @property
-    def eval_seed(self) -> int:
-        """Reset seed of this run's first evaluation episode (episode e uses eval_seed + e)."""
-        return 10_000 + self.seed * self.eval_seed_stride
-
-    def to_json(self) -> dict[str, Any]:
-        """Every field; each learner config carries its ``learner`` name."""
-        d = dataclasses.asdict(self)
-        for side in ("offline", "online"):
-            if d[side] is not None:
-                d[side] = {"learner": learners.learner_for(getattr(self, side)).name, **d[side]}
-        return d
-
-    def validate(self) -> None:
-        for name, cfg in (("offline", self.offline), ("online", self.online)):
-            if cfg is not None:
-                try:
-                    cfg.validate()
-                except ValueError as e:
-                    raise EnotoError(f"{name} learner: {e}") from None
-        if self.offline is not None:
-            if type(self.offline) is not type(self.online):
-                raise EnotoError(f"method '{self.method}': offline and online learners must be the same learner")
-            mismatched = [f for f in SHAPE_FIELDS if getattr(self.offline, f, None) != getattr(self.online, f, None)]
-            if mismatched:
-                raise EnotoError(f"offline and online learners must share {', '.join(mismatched)} to load the pre-trained networks")
-            if self.dataset is None:
-                raise EnotoError(f"method '{self.method}' pre-trains offline: it needs --dataset")
-        if self.online_buffer not in ("empty", "offline"):
-            raise EnotoError(f"online_buffer {self.online_buffer!r}: expected 'empty' or 'offline'")
-        if not 0.0 <= self.offline_ratio <= 1.0:
-            raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
-        if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
-            raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
-        if self.switch_optimizers not in ("restore", "reset"):
-            raise EnotoError(f"switch_optimizers {self.switch_optimizers!r}: expected 'restore' or 'reset'")
-        if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
-            raise EnotoError(f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
-                             f"({self.eval_episodes}), or the seeds' evaluation episodes overlap")
-        if self.offline_steps < 0 or self.online_steps < 0:
-            raise EnotoError("offline_steps and online_steps must be non-negative")
+from enoto.run_config import (  # noqa: F401  (the schema, re-exported where it was first imported from)
+    LEGACY_RUN_DEFAULTS, SHAPE_FIELDS, RunConfig, _coerce, as_written_before_new_fields, parse_overrides,
+    run_config_from_json)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -164,31 +64,49 @@ configs, LAPO's AntMaze script (rewards × 100 with V in [0, 100], λ = 0.7). Po
 maze2d script (KL weight 0.3, λ = 1, rewards / max r); IQL and PEX never ran maze2d, so they get
 their AntMaze settings, the other sparse goal task (an enoto choice, docs/algorithms.md)."""
 
-METHODS: dict[str, dict[str, Any]] = {
-    "enoto-cql": {"offline": CQL_N, "online": ENOTO_ONLINE},
-    "cqln-sacn": {"offline": CQL_N, "online": dict(num_critics=10, target_rule="min")},
-    "cql-sac": {"offline": dict(CQL, num_critics=2), "online": dict(num_critics=2, target_rule="min")},
-    "cql-cql": {"offline": dict(CQL, num_critics=2), "online": dict(CQL, num_critics=2)},
-    "scratch": {"offline": None, "online": ENOTO_ONLINE, "loop": {"random_steps": None}},
-    "sac": {"offline": None, "online": dict(num_critics=2, target_rule="min"), "loop": {"random_steps": None}},
-    "iql": {"learner": "iql", "offline": IQL, "online": IQL, "decay_actor_lr_offline": True,
-            "loop": {"online_buffer": "offline", "buffer_capacity": 2_000_000}},
-    "awac": {"learner": "awac", "offline": {}, "online": {},
-             "loop": {"online_buffer": "offline", "buffer_capacity": 2_000_000}},
-    "calql": {"offline": CAL_QL, "online": CAL_QL, "loop": {"offline_ratio": 0.5}},
-    "pex": {"learner": "pex", "offline": PEX, "online": dict(PEX, expand=True), "decay_actor_lr_offline": True,
-            "loop": {"offline_ratio": 0.5, "switch_optimizers": "reset"}},
-    "br": {"learner": "br", "offline": BR_OFFLINE, "online": {}, "loop": {"switch_optimizers": "reset"}},
-    "lapo": {"learner": "lapo", "offline": {}, "online": {},
-             "loop": {"online_buffer": "offline", "buffer_capacity": 2_000_000}},
-    "enoto-lapo": {"learner": "lapo", "offline": dict(num_critics=10), "online": LAPO_N_ONLINE,
-                   "loop": {"online_buffer": "offline", "buffer_capacity": 2_000_000}},
-}
-"""``learner`` names the learner (``enoto.agents``; "sacn" where absent). ``decay_actor_lr_offline``
-sets the offline ``actor_lr_decay_steps`` to the run's offline steps (IQL's official cosine
-schedule), unless an override sets it. ``random_steps: None``
-means "as many as learning_starts" (SAC's usual warm-up); the other methods keep RunConfig's
-default, 0: a pre-trained agent acts with its own policy from step 1."""
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """A named method: which learner, the settings of its offline and online learner configs (over
+    the preset's sizes), and the loop settings it changes."""
+
+    name: str
+    offline: dict[str, Any] | None
+    """Offline learner settings; None: no offline phase (trained from scratch)."""
+    online: dict[str, Any]
+    """Online learner settings."""
+    learner: str = "sacn"
+    """The learner (``enoto.agents``) of both phases."""
+    loop: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """RunConfig settings; ``random_steps: None`` means as many as ``learning_starts`` (SAC's usual
+    warm-up), where the other methods keep RunConfig's 0: a pre-trained agent acts with its own
+    policy from step 1."""
+    decay_actor_lr_offline: bool = False
+    """Set the offline ``actor_lr_decay_steps`` to the run's offline steps (IQL's official cosine
+    schedule), unless ``--set`` sets it."""
+
+
+_BUFFER_KEEPS_DATA = {"online_buffer": "offline", "buffer_capacity": 2_000_000}
+"""The loop of the methods whose online buffer starts with the whole dataset (their official code)."""
+
+METHODS: dict[str, Method] = {m.name: m for m in (
+    # CQL and its ensembles (E2O's d3rlpy fork): ENOTO, its ablations and the N = 2 baselines
+    Method("enoto-cql", CQL_N, ENOTO_ONLINE),
+    Method("cqln-sacn", CQL_N, dict(num_critics=10, target_rule="min")),
+    Method("cql-sac", dict(CQL, num_critics=2), dict(num_critics=2, target_rule="min")),
+    Method("cql-cql", dict(CQL, num_critics=2), dict(CQL, num_critics=2)),
+    Method("scratch", None, ENOTO_ONLINE, loop={"random_steps": None}),
+    Method("sac", None, dict(num_critics=2, target_rule="min"), loop={"random_steps": None}),
+    Method("calql", CAL_QL, CAL_QL, loop={"offline_ratio": 0.5}),
+    Method("br", BR_OFFLINE, {}, learner="br", loop={"switch_optimizers": "reset"}),
+    # the other families, each from its own official code
+    Method("iql", IQL, IQL, learner="iql", loop=_BUFFER_KEEPS_DATA, decay_actor_lr_offline=True),
+    Method("pex", PEX, dict(PEX, expand=True), learner="pex", loop={"offline_ratio": 0.5, "switch_optimizers": "reset"},
+           decay_actor_lr_offline=True),
+    Method("awac", {}, {}, learner="awac", loop=_BUFFER_KEEPS_DATA),
+    Method("lapo", {}, {}, learner="lapo", loop=_BUFFER_KEEPS_DATA),
+    Method("enoto-lapo", dict(num_critics=10), LAPO_N_ONLINE, learner="lapo", loop=_BUFFER_KEEPS_DATA),
+)}
+"""Every method by name (docs/algorithms.md, "Methods")."""
 
 BF16_LEARNERS = {"sacn": dict(compute_dtype="bfloat16")}
 """Where the ``paper`` and ``cpu`` presets compute in bfloat16: the SAC-N / CQL-N / Cal-QL learner,
@@ -227,7 +145,13 @@ NOT_OVERRIDABLE = ("offline", "online", "method", "preset", "env_id", "dataset",
 """RunConfig fields that have their own arguments (--method, --env, --seed, …) instead of --set."""
 
 
-def build_run_config(
+def build_run_config(*args, **kwargs) -> RunConfig:
+    """Resolve a method and a preset into a RunConfig: :func:`resolve`'s arguments, its sources
+    dropped."""
+    return resolve(*args, **kwargs)[0]
+
+
+def resolve(
     method: str,
     env_id: str,
     dataset: str | None,
@@ -236,125 +160,95 @@ def build_run_config(
     offline_steps: int | None = None,
     online_steps: int | None = None,
     overrides: dict[str, Any] | None = None,
-) -> RunConfig:
-    """Resolve a method and a preset into a RunConfig. ``overrides`` maps field names to values:
-    ``offline.<field>`` / ``online.<field>`` for one learner, a bare learner field for both, or a
-    RunConfig field (``eval_episodes``, ``offline_ratio``, …)."""
+) -> tuple[RunConfig, dict[str, str]]:
+    """The RunConfig of a method on a task, and where each value came from.
+
+    Precedence, each layer over the one before (docs/algorithms.md, "Methods"): the learner's and
+    RunConfig's defaults < the preset (its sizes for every learner, then its settings for this
+    learner, then its loop) < the method < the task family's settings for this learner
+    (``TASK_SETTINGS``) < the arguments (``--offline-steps``, ``--online-steps``) < ``--set``.
+    ``overrides`` maps ``offline.<field>`` / ``online.<field>`` (one learner), a bare learner field
+    (both), or a RunConfig field (``eval_episodes``, …) to a value. Two values follow from others
+    unless ``--set`` gives them: ``random_steps: None`` becomes ``learning_starts``, and a
+    ``decay_actor_lr_offline`` method's offline ``actor_lr_decay_steps`` the offline steps.
+
+    The sources map ``offline.<field>``, ``online.<field>`` and loop fields to "default",
+    "preset cpu", "method iql", "task antmaze", "argument", "--set" or "derived"."""
     if method not in METHODS:
         raise EnotoError(f"unknown method '{method}'; expected one of {', '.join(METHODS)}")
     if preset not in PRESETS:
         raise EnotoError(f"unknown preset '{preset}'; expected one of {', '.join(PRESETS)}")
     spec, sizes = METHODS[method], PRESETS[preset]
-    learner = learners.get(spec.get("learner", "sacn"))
-    preset_fields = {**sizes["agent"], **sizes.get(learner.name, {})}
-    task = TASK_SETTINGS.get(task_family(env_id), {}).get(learner.name, {})
-    offline_fields = {**preset_fields, **spec["offline"], **task} if spec["offline"] is not None else None
-    online_fields = {**preset_fields, **spec["online"], **task}
-    loop = dict(sizes["loop"])
-    loop.update(spec.get("loop", {}))
-    if spec["offline"] is None:
-        loop["offline_steps"] = 0
-    if offline_steps is not None and spec["offline"] is not None:
-        loop["offline_steps"] = offline_steps
+    learner = learners.get(spec.learner)
+    family = task_family(env_id)
+    fields = {"offline": {} if spec.offline is not None else None, "online": {}, "loop": {}}
+    sources: dict[str, str] = {}
+
+    def put(side: str, values: dict[str, Any], source: str) -> None:
+        if fields[side] is None:
+            return
+        fields[side].update(values)
+        sources.update({(k if side == "loop" else f"{side}.{k}"): source for k in values})
+
+    for side in ("offline", "online"):
+        put(side, sizes["agent"], f"preset {preset}")
+        put(side, sizes.get(learner.name, {}), f"preset {preset}")
+        put(side, getattr(spec, side) or {}, f"method {method}")
+        put(side, TASK_SETTINGS.get(family, {}).get(learner.name, {}), f"task {family}")
+    put("loop", sizes["loop"], f"preset {preset}")
+    put("loop", spec.loop, f"method {method}")
+    put("loop", {"offline_steps": 0} if spec.offline is None else {}, f"method {method}")
+    if offline_steps is not None and spec.offline is not None:
+        put("loop", {"offline_steps": offline_steps}, "argument")
     if online_steps is not None:
-        loop["online_steps"] = online_steps
-    agent_names = {f.name: f for f in dataclasses.fields(learner.config_type)}
-    run_names = {f.name: f for f in dataclasses.fields(RunConfig)}
+        put("loop", {"online_steps": online_steps}, "argument")
     for key, raw in (overrides or {}).items():
-        scope, _, name = key.rpartition(".")
-        if scope in ("offline", "online") and name in agent_names:
-            value = _coerce(key, raw, agent_names[name], learner.config_type)
-            if scope == "offline" and offline_fields is None:
-                raise EnotoError(f"override '{key}': method '{method}' has no offline phase")
-            (offline_fields if scope == "offline" else online_fields)[name] = value
-        elif not scope and name in agent_names:
-            value = _coerce(key, raw, agent_names[name], learner.config_type)
-            online_fields[name] = value
-            if offline_fields is not None:
-                offline_fields[name] = value
-        elif not scope and name in run_names and name not in NOT_OVERRIDABLE:
-            loop[name] = _coerce(key, raw, run_names[name])
-        else:
-            raise EnotoError(f"unknown setting '{key}'; expected a {learner.name} learner field ({', '.join(agent_names)}), "
-                             f"optionally prefixed offline./online., or a run field "
-                             f"({', '.join(n for n in run_names if n not in NOT_OVERRIDABLE)})")
-    if spec.get("decay_actor_lr_offline") and not any(k.rpartition(".")[2] == "actor_lr_decay_steps"
-                                                      for k in (overrides or {})):
-        offline_fields["actor_lr_decay_steps"] = loop["offline_steps"]
-    if "random_steps" in loop and loop["random_steps"] is None:
-        loop["random_steps"] = loop["learning_starts"]
+        side, name, value = _override(key, raw, method, learner, fields["offline"] is not None)
+        for one in ("offline", "online") if side == "both" else (side,):
+            put(one, {name: value}, "--set")
+    if spec.decay_actor_lr_offline and "offline.actor_lr_decay_steps" not in sources:
+        put("offline", {"actor_lr_decay_steps": fields["loop"]["offline_steps"]}, "derived")
+    if fields["loop"].get("random_steps", 0) is None:
+        put("loop", {"random_steps": fields["loop"]["learning_starts"]}, "derived")
     run = RunConfig(
-        method=method, preset=preset, env_id=env_id, dataset=dataset if spec["offline"] is not None or dataset else None,
-        seed=seed, offline=learner.config_type(**offline_fields) if offline_fields is not None else None,
-        online=learner.config_type(**online_fields), **loop,
+        method=method, preset=preset, env_id=env_id, dataset=dataset if spec.offline is not None or dataset else None,
+        seed=seed, offline=learner.config_type(**fields["offline"]) if fields["offline"] is not None else None,
+        online=learner.config_type(**fields["online"]), **fields["loop"],
     )
     run.validate()
-    return run
+    return run, sources
 
 
-LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1}
-"""RunConfig fields added after config.json files were first written, read as the behaviour
-such a file was made with (``random_steps`` was always written, so its warm-up is kept too)."""
+def _override(key: str, raw: Any, method: str, learner, pretrained: bool) -> tuple[str, str, Any]:
+    """A ``--set`` item as (offline | online | both | loop, field, coerced value)."""
+    agent_names = {f.name: f for f in dataclasses.fields(learner.config_type)}
+    run_names = {f.name: f for f in dataclasses.fields(RunConfig)}
+    scope, _, name = key.rpartition(".")
+    if scope in ("offline", "online") and name in agent_names:
+        if scope == "offline" and not pretrained:
+            raise EnotoError(f"override '{key}': method '{method}' has no offline phase")
+        return scope, name, _coerce(key, raw, agent_names[name], learner.config_type)
+    if not scope and name in agent_names:
+        return "both", name, _coerce(key, raw, agent_names[name], learner.config_type)
+    if not scope and name in run_names and name not in NOT_OVERRIDABLE:
+        return "loop", name, _coerce(key, raw, run_names[name])
+    raise EnotoError(f"unknown setting '{key}'; expected a {learner.name} learner field ({', '.join(agent_names)}), "
+                     f"optionally prefixed offline./online., or a run field "
+                     f"({', '.join(n for n in run_names if n not in NOT_OVERRIDABLE)})")
 
 
-def as_written_before_new_fields(d: dict[str, Any]) -> dict[str, Any]:
-    """A RunConfig dict as enoto wrote it before the fields of ``LEGACY_RUN_DEFAULTS`` and
-    ``sacn.LEGACY_DEFAULTS`` existed, warm-up included (``random_steps = learning_starts`` for
-    every method): for files that hold no run of their own, and for tests of the legacy path."""
-    legacy = learners.get("sacn").legacy_defaults
-    d = {k: v for k, v in d.items() if k not in LEGACY_RUN_DEFAULTS}
-    d["random_steps"] = d["learning_starts"]
+def explained(run: RunConfig, sources: dict[str, str]) -> list[str]:
+    """``--print-config``'s lines: every setting of the run, ``KEY = VALUE  # SOURCE``, learner
+    fields under ``offline.`` / ``online.``; a value no layer set is the learner's or RunConfig's
+    default."""
+    lines = [f"{k} = {getattr(run, k)!r}" for k in ("method", "preset", "env_id", "dataset", "seed")]
+    for f in dataclasses.fields(RunConfig):
+        if f.name not in NOT_OVERRIDABLE:
+            lines.append(f"{f.name} = {getattr(run, f.name)!r}  # {sources.get(f.name, 'default')}")
     for side in ("offline", "online"):
-        if d.get(side) is not None:
-            d[side] = {k: v for k, v in d[side].items() if k not in legacy and k != "learner"}
-    return d
-
-
-def run_config_from_json(d: dict[str, Any]) -> RunConfig:
-    d = {**LEGACY_RUN_DEFAULTS, **d}
-    from enoto.checkpoints import config_from_dict
-
-    for k in ("offline", "online"):
-        if d.get(k) is not None:
-            cfg = dict(d[k])
-            d[k] = config_from_dict(cfg, source=f"config.json '{k}'", learner=cfg.pop("learner", "sacn"))
-    return RunConfig(**d)
-
-
-def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, str]:
-    """['online.ucb_lambda=0', 'eval_episodes=3'] -> {'online.ucb_lambda': '0', 'eval_episodes': '3'}."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise EnotoError(f"--set '{item}': expected KEY=VALUE, e.g. --set online.ucb_lambda=0")
-        out[key.strip()] = value.strip()
-    return out
-
-
-def _coerce(key: str, raw: Any, field: dataclasses.Field, owner: type | None = None) -> Any:
-    if not isinstance(raw, str):
-        return raw
-    hint = typing.get_type_hints(owner or RunConfig)[field.name]
-    text = raw.strip()
-    try:
-        origin = typing.get_origin(hint)
-        args = typing.get_args(hint)
-        if text.lower() == "none" and type(None) in args:
-            return None
-        if hint is bool:
-            return text.lower() in ("1", "true", "yes")
-        if hint is int or (int in args and float not in args):
-            return int(text)
-        if hint is float or float in args:
-            return float(text)
-        if origin is tuple or any(typing.get_origin(a) is tuple for a in args):
-            return tuple(int(x) for x in text.strip("()[] ").split(",") if x.strip())
-        if origin is Literal:
-            if text not in args:
-                raise ValueError(f"expected one of {', '.join(map(str, args))}")
-            return text
-        return json.loads(text) if text[:1] in "[{" else text
-    except ValueError as e:
-        raise EnotoError(f"setting '{key}={raw}': {e}") from None
-
+        cfg = getattr(run, side)
+        if cfg is not None:
+            lines.append(f"{side}.learner = {learners.learner_for(cfg).name!r}")
+            lines += [f"{side}.{f.name} = {getattr(cfg, f.name)!r}  # {sources.get(f'{side}.{f.name}', 'default')}"
+                      for f in dataclasses.fields(cfg)]
+    return lines

@@ -102,7 +102,8 @@ def resolve(path_or_name: str | os.PathLike) -> Path:
         for folder in (cache_dir(), shipped_dir()):
             candidate = folder / f"{name}.hdf5"
             if candidate.exists():
-                _note_smaller_preset(name, candidate)
+                if folder == cache_dir() and not name.endswith(tuple(f"-{p}" for p in ("smoke", "demo", "cpu"))):
+                    _note_smaller_preset(name, candidate)
                 return candidate
         raise EnotoError(f"dataset '{name}' not found: no such file, nor a cached or shipped dataset of that name "
                          f"(looked in {cache_dir()} and {shipped_dir()}); {_how_to_get(name)}")
@@ -138,7 +139,7 @@ def _note_smaller_preset(name: str, path: Path) -> None:
     except (OSError, KeyError):
         return  # an unreadable file is refused by the reader, with its own message
     preset = preset.decode() if isinstance(preset, bytes) else preset
-    if preset and preset != FULL_SIZE_PRESET and not name.endswith(f"-{preset}"):
+    if preset and preset != FULL_SIZE_PRESET:
         print(f"enoto: note: dataset '{name}' is {path}, made with --preset {preset} ({size:,} transitions) by an "
               f"earlier enoto; today's `enoto data make` names it {preset_name(name, preset)}", file=sys.stderr)
 

@@ -1,0 +1,184 @@
+"""The run configuration schema (:class:`RunConfig`, written to config.json), its checks, how
+files written before a field existed are read, and the coercion of ``--set`` values; the
+methods and presets that fill it are :mod:`enoto.methods`."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from typing import Any, Literal
+
+from enoto.agents import learner as learners
+from enoto.errors import EnotoError
+
+
+SHAPE_FIELDS = ("num_critics", "num_agents", "hidden_dims", "actor_hidden_dims", "latent_dim", "compute_dtype")
+"""Learner fields that shape the networks: the offline and online learners must agree on them."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """An offline → online experiment: everything ``enoto run`` uses, written to config.json."""
+
+    method: str
+    """Named method (``enoto.methods.METHODS``)."""
+    preset: str
+    """``paper``, ``cpu`` or ``smoke``."""
+    env_id: str
+    """Gymnasium id of the online environment, also used for evaluation."""
+    dataset: str | None
+    """Path or name of the offline dataset (None for methods without an offline phase)."""
+    seed: int
+    """Seeds the networks, the replay sampling and the environments."""
+    offline: Any
+    """Offline learner's config (CQL-N, IQL, …); None for methods trained from scratch."""
+    online: Any
+    """Online learner's config (SAC-N, IQL, …)."""
+    offline_steps: int
+    """Offline gradient steps."""
+    online_steps: int
+    """Online environment steps."""
+    learning_starts: int = 1000
+    """Online updates start after this many environment steps."""
+    random_steps: int = 0
+    """Uniform random actions for the first online steps. 0 for pre-trained runs, whose first
+    steps are the pre-trained policy's (d3rlpy's ``fit_online``); learning_starts for the methods
+    without pre-training (SAC's usual warm-up)."""
+    switch_optimizers: Literal["restore", "reset"] = "restore"
+    """At the offline → online switch: keep the pre-trained optimiser states (the reference code,
+    d3rlpy's ``load_model``) or start them fresh ("reset", enoto before this field existed)."""
+    utd_ratio: int = 1
+    """Gradient updates per online environment step."""
+    online_buffer: Literal["empty", "offline"] = "empty"
+    """Initial content of the online replay buffer: empty (paper) or the whole offline dataset."""
+    offline_ratio: float = 0.0
+    """Fraction of every online batch drawn from the offline dataset (0: online buffer only)."""
+    buffer_capacity: int = 1_000_000
+    """Online replay capacity."""
+    offline_eval_interval: int = 5000
+    """Evaluate every this many offline gradient steps (and at the end of the phase)."""
+    online_eval_interval: int = 5000
+    """Evaluate every this many online environment steps (and at the end of the phase)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation, deterministic policy."""
+    eval_seed_stride: int = 1000
+    """Evaluation episode e of training seed s resets with seed 10,000 + s · stride + e, so that
+    the seeds' evaluation episodes do not overlap while eval_episodes <= stride (1 before this
+    field existed: seeds 0, 1, 2 then shared most start states)."""
+    log_interval: int = 1000
+    """Log training metrics every this many steps (offline updates are fused in chunks of it)."""
+
+    @property
+    def pretrained(self) -> bool:
+        return self.offline is not None
+
+    @property
+    def eval_seed(self) -> int:
+        """Reset seed of this run's first evaluation episode (episode e uses eval_seed + e)."""
+        return 10_000 + self.seed * self.eval_seed_stride
+
+    def to_json(self) -> dict[str, Any]:
+        """Every field; each learner config carries its ``learner`` name."""
+        d = dataclasses.asdict(self)
+        for side in ("offline", "online"):
+            if d[side] is not None:
+                d[side] = {"learner": learners.learner_for(getattr(self, side)).name, **d[side]}
+        return d
+
+    def validate(self) -> None:
+        for name, cfg in (("offline", self.offline), ("online", self.online)):
+            if cfg is not None:
+                try:
+                    cfg.validate()
+                except ValueError as e:
+                    raise EnotoError(f"{name} learner: {e}") from None
+        if self.offline is not None:
+            if type(self.offline) is not type(self.online):
+                raise EnotoError(f"method '{self.method}': offline and online learners must be the same learner")
+            mismatched = [f for f in SHAPE_FIELDS if getattr(self.offline, f, None) != getattr(self.online, f, None)]
+            if mismatched:
+                raise EnotoError(f"offline and online learners must share {', '.join(mismatched)} to load the pre-trained networks")
+            if self.dataset is None:
+                raise EnotoError(f"method '{self.method}' pre-trains offline: it needs --dataset")
+        if self.online_buffer not in ("empty", "offline"):
+            raise EnotoError(f"online_buffer {self.online_buffer!r}: expected 'empty' or 'offline'")
+        if not 0.0 <= self.offline_ratio <= 1.0:
+            raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
+        if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
+            raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
+        if self.switch_optimizers not in ("restore", "reset"):
+            raise EnotoError(f"switch_optimizers {self.switch_optimizers!r}: expected 'restore' or 'reset'")
+        if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
+            raise EnotoError(f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
+                             f"({self.eval_episodes}), or the seeds' evaluation episodes overlap")
+        if self.offline_steps < 0 or self.online_steps < 0:
+            raise EnotoError("offline_steps and online_steps must be non-negative")
+
+
+LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1}
+"""RunConfig fields added after config.json files were first written, read as the behaviour
+such a file was made with (``random_steps`` was always written, so its warm-up is kept too)."""
+
+
+def as_written_before_new_fields(d: dict[str, Any]) -> dict[str, Any]:
+    """A RunConfig dict as enoto wrote it before the fields of ``LEGACY_RUN_DEFAULTS`` and
+    ``sacn.LEGACY_DEFAULTS`` existed, warm-up included (``random_steps = learning_starts`` for
+    every method): for files that hold no run of their own, and for tests of the legacy path."""
+    legacy = learners.get("sacn").legacy_defaults
+    d = {k: v for k, v in d.items() if k not in LEGACY_RUN_DEFAULTS}
+    d["random_steps"] = d["learning_starts"]
+    for side in ("offline", "online"):
+        if d.get(side) is not None:
+            d[side] = {k: v for k, v in d[side].items() if k not in legacy and k != "learner"}
+    return d
+
+
+def run_config_from_json(d: dict[str, Any]) -> RunConfig:
+    d = {**LEGACY_RUN_DEFAULTS, **d}
+    from enoto.checkpoints import config_from_dict
+
+    for k in ("offline", "online"):
+        if d.get(k) is not None:
+            cfg = dict(d[k])
+            d[k] = config_from_dict(cfg, source=f"config.json '{k}'", learner=cfg.pop("learner", "sacn"))
+    return RunConfig(**d)
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """['online.ucb_lambda=0', 'eval_episodes=3'] -> {'online.ucb_lambda': '0', 'eval_episodes': '3'}."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise EnotoError(f"--set '{item}': expected KEY=VALUE, e.g. --set online.ucb_lambda=0")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _coerce(key: str, raw: Any, field: dataclasses.Field, owner: type | None = None) -> Any:
+    if not isinstance(raw, str):
+        return raw
+    hint = typing.get_type_hints(owner or RunConfig)[field.name]
+    text = raw.strip()
+    try:
+        origin = typing.get_origin(hint)
+        args = typing.get_args(hint)
+        if text.lower() == "none" and type(None) in args:
+            return None
+        if hint is bool:
+            return text.lower() in ("1", "true", "yes")
+        if origin is tuple or any(typing.get_origin(a) is tuple for a in args):  # before int: tuple[int, ...]
+            return tuple(int(x) for x in text.strip("()[] ").split(",") if x.strip())
+        if hint is int or (int in args and float not in args):
+            return int(text)
+        if hint is float or float in args:
+            return float(text)
+        if origin is Literal:
+            if text not in args:
+                raise ValueError(f"expected one of {', '.join(map(str, args))}")
+            return text
+        return json.loads(text) if text[:1] in "[{" else text
+    except ValueError as e:
+        raise EnotoError(f"setting '{key}={raw}': {e}") from None
+
