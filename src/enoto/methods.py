@@ -181,15 +181,8 @@ def resolve(
     spec, sizes = METHODS[method], PRESETS[preset]
     learner = learners.get(spec.learner)
     family = task_family(env_id)
-    fields = {"offline": {} if spec.offline is not None else None, "online": {}, "loop": {}}
-    sources: dict[str, str] = {}
-
-    def put(side: str, values: dict[str, Any], source: str) -> None:
-        if fields[side] is None:
-            return
-        fields[side].update(values)
-        sources.update({(k if side == "loop" else f"{side}.{k}"): source for k in values})
-
+    layers = _Layers(spec.offline is not None)
+    put = layers.put
     for side in ("offline", "online"):
         put(side, sizes["agent"], f"preset {preset}")
         put(side, sizes.get(learner.name, {}), f"preset {preset}")
@@ -203,9 +196,10 @@ def resolve(
     if online_steps is not None:
         put("loop", {"online_steps": online_steps}, "argument")
     for key, raw in (overrides or {}).items():
-        side, name, value = _override(key, raw, method, learner, fields["offline"] is not None)
+        side, name, value = _override(key, raw, method, learner, spec.offline is not None)
         for one in ("offline", "online") if side == "both" else (side,):
             put(one, {name: value}, "--set")
+    fields, sources = layers.fields, layers.sources
     if spec.decay_actor_lr_offline and "offline.actor_lr_decay_steps" not in sources:
         put("offline", {"actor_lr_decay_steps": fields["loop"]["offline_steps"]}, "derived")
     if fields["loop"].get("random_steps", 0) is None:
@@ -217,6 +211,21 @@ def resolve(
     )
     run.validate()
     return run, sources
+
+
+class _Layers:
+    """The settings of the offline learner (None without an offline phase), the online learner
+    and the loop as the layers of :func:`resolve` stack them, and the layer each came from."""
+
+    def __init__(self, pretrained: bool):
+        self.fields: dict[str, dict | None] = {"offline": {} if pretrained else None, "online": {}, "loop": {}}
+        self.sources: dict[str, str] = {}
+
+    def put(self, side: str, values: dict[str, Any], source: str) -> None:
+        if self.fields[side] is None:
+            return
+        self.fields[side].update(values)
+        self.sources.update({(k if side == "loop" else f"{side}.{k}"): source for k in values})
 
 
 def _override(key: str, raw: Any, method: str, learner, pretrained: bool) -> tuple[str, str, Any]:
