@@ -406,7 +406,8 @@ def sweep(
 
 
 def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = None,
-         format: Literal["png", "pdf", "svg"] = "png") -> None:
+         format: Literal["png", "pdf", "svg"] = "png",
+         states: Annotated[str | None, tyro.conf.arg(metavar="LABEL[,LABEL...]", help_behavior_hint="")] = None) -> None:
     """Paper-style figures and the table of final and best normalised scores for a sweep folder,
     a run folder or a --seeds folder (mean ± std over its seeds), or several drawn as one: their
     runs together (a run or --seeds folder labelled with its name), figure groups of one name joined.
@@ -415,10 +416,12 @@ def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = 
         sweep_dirs: Folders written by `enoto sweep`, `enoto run` (with or without --seeds) or `enoto pretrain`.
         out: Where to write the figures, scores.md and scores.csv (default: FIRST_DIR/plots).
         format: The figures' file format (pdf and svg keep text and lines sharp on slides).
+        states: Labels whose online states are drawn per dataset in one t-SNE against the dataset's, their distances to it in scores.md and states.csv (tsne extra; default: the grid file's `states:`, else none).
     """
     from enoto.plotting import plot_sweep
 
-    result = plot_sweep(list(sweep_dirs), out, fmt=format)
+    labels = [label.strip() for label in states.split(",") if label.strip()] if states else None
+    result = plot_sweep(list(sweep_dirs), out, fmt=format, states=labels)
     print(json.dumps({"files": result["files"]}))
 
 

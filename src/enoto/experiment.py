@@ -58,12 +58,7 @@ def run_experiments(
     checkpoint for every seed, or one per seed. ``tensorboard`` and ``wandb`` add those writers
     (:class:`MetricsLogger`), a W&B run per seed with its run's configuration."""
     require_extras(tensorboard, wandb)  # a writer's missing package: refused before anything is loaded or written
-    run = runs[0]
-    for other in runs[1:]:
-        if dataclasses.replace(other, seed=run.seed) != run:
-            raise EnotoError("runs trained together must differ in their seed only")
-    if len({r.seed for r in runs}) != len(runs):
-        raise EnotoError(f"--seeds: every seed must be distinct, got {[r.seed for r in runs]}")
+    run, starts = runs[0], _starts(runs, checkpoint)
     folders = [RunFolder(d) for d in out_dirs]
     phases = [p for p in PHASES if p in phases and (p != "offline" or run.pretrained)]
     dataset = data.load(run.dataset) if run.dataset else None
@@ -73,9 +68,6 @@ def run_experiments(
     spec = env_spec(envs[0])
     if dataset is not None:
         data.check_compatible(dataset, spec)
-    starts = [checkpoint] * len(runs) if checkpoint is None or isinstance(checkpoint, (str, Path)) else list(checkpoint)
-    if len(starts) != len(runs) or (None in starts and any(c is not None for c in starts)):
-        raise EnotoError("give one pre-trained checkpoint for every seed, or one for all")
     ctxs, points = [], []
     card = _dataset_card(dataset, run.env_id)
     if card is not None and task:
@@ -110,6 +102,20 @@ def run_experiments(
         for env in [*envs, *eval_envs]:
             env.close()
     return [folder.summary() for folder in folders]
+
+
+def _starts(runs: Sequence[RunConfig], checkpoint) -> list:
+    """The pre-trained checkpoint of each seed, once the runs are checked to differ in their
+    (distinct) seeds only."""
+    for other in runs[1:]:
+        if dataclasses.replace(other, seed=runs[0].seed) != runs[0]:
+            raise EnotoError("runs trained together must differ in their seed only")
+    if len({r.seed for r in runs}) != len(runs):
+        raise EnotoError(f"--seeds: every seed must be distinct, got {[r.seed for r in runs]}")
+    starts = [checkpoint] * len(runs) if checkpoint is None or isinstance(checkpoint, (str, Path)) else list(checkpoint)
+    if len(starts) != len(runs) or (None in starts and any(c is not None for c in starts)):
+        raise EnotoError("give one pre-trained checkpoint for every seed, or one for all")
+    return starts
 
 
 @functools.cache

@@ -269,13 +269,16 @@ FIGURE_FORMATS = ("png", "pdf", "svg")
 """The file formats of :func:`plot_sweep`'s figures (``enoto plot --format``)."""
 
 
-def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt: str = "png") -> dict[str, Any]:
+def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt: str = "png",
+               states: list[str] | None = None) -> dict[str, Any]:
     """Draw every figure (as ``fmt`` files, one of :data:`FIGURE_FORMATS`) and write scores.md /
     scores.csv into ``out`` (default DIR/plots): the curves of every label, and those of each
     group of labels the sweep file's ``figures`` names. Several sweep folders are drawn as one
     (their runs together, figure groups of one name joined), for a comparison whose parts were
-    run as separate sweeps."""
-    import numpy as np
+    run as separate sweeps. The labels ``states`` names (default: the sweep files' ``states``)
+    also get, per dataset, the t-SNE of their online states against the dataset's, and their
+    distances to it in states.csv and scores.md (:mod:`enoto.state_coverage`)."""
+    from enoto import state_coverage
 
     if fmt not in FIGURE_FORMATS:
         from enoto.errors import EnotoError
@@ -283,19 +286,16 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt:
         raise EnotoError(f"figure format '{fmt}': expected one of {', '.join(FIGURE_FORMATS)}")
 
     dirs = [Path(d) for d in (sweep_dir if isinstance(sweep_dir, (list, tuple)) else [sweep_dir])]
-    runs, figures = [], {}
-    names = _folder_labels(dirs)
-    for d in dirs:
-        more_runs, more_figures = _read_summary(d, names[d])
-        runs += more_runs
-        for name, group in more_figures.items():
-            figures[name] = list(dict.fromkeys(figures.get(name, []) + group))
+    runs, figures = _read_all(dirs)
     out = Path(out) if out else dirs[0] / "plots"
-    out.mkdir(parents=True, exist_ok=True)
     datasets = list(dict.fromkeys(r["dataset"] for r in runs))
     labels = list(dict.fromkeys(r["label"] for r in runs))
+    states = list(dict.fromkeys(states or state_coverage.sweep_file_states(dirs)))
+    if states:  # refused before anything is written
+        state_coverage.check_labels(states, labels)
+    out.mkdir(parents=True, exist_ok=True)
     canvas = _Canvas(out, labels, fmt)
-    per_label_dataset: dict[tuple[str, str], list] = {}
+    per_label_dataset: dict[tuple[str, str], list] = {}  # (label, dataset) -> its runs
     for r in runs:
         per_label_dataset.setdefault((r["label"], r["dataset"]), []).append(r)
     canvas.mazes = {d: any(_is_maze(_row_env_id(r)) for r in runs if r["dataset"] == d) for d in datasets}
@@ -319,14 +319,40 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt:
     for name, group in figures.items():
         _curve_figures(canvas, [label for label in group if label in labels], datasets, curves_of,
                        f"curves-{name}-", f" ({name})", offline_only)
-    if len(datasets) > 1:  # each seed's scores averaged over datasets, then mean ± std over seeds
-        for label, per_dataset in per_label_scores.items():
-            if len(per_dataset) == len(datasets):
-                k = min(len(d["final"]) for d in per_dataset)
-                rows.append(_score_row(label, "mean over datasets",
-                                       {key: np.mean([d[key][:k] for d in per_dataset], axis=0) for key in SCORE_COLUMNS},
-                                       strata=[d["final"] for d in per_dataset]))
-    return {"files": canvas.files + _write_scores(out, rows), "rows": rows, "figures": figures}
+    if len(datasets) > 1:
+        rows += _mean_over_datasets_rows(per_label_scores, len(datasets))
+    state_files, state_rows = state_coverage.state_figures(out, fmt, datasets, states, per_label_dataset, canvas.colors,
+                                                           _load_dataset) if states else ([], [])
+    return {"files": canvas.files + state_files + _write_scores(out, rows, state_coverage.scores_section(state_rows)),
+            "rows": rows, "figures": figures, "states": state_rows}
+
+
+def _read_all(dirs: list[Path]) -> tuple[list[dict], dict[str, list[str]]]:
+    """The summary rows of several folders drawn as one, and their figure groups, those of one
+    name joined."""
+    runs, figures = [], {}
+    names = _folder_labels(dirs)
+    for d in dirs:
+        more_runs, more_figures = _read_summary(d, names[d])
+        runs += more_runs
+        for name, group in more_figures.items():
+            figures[name] = list(dict.fromkeys(figures.get(name, []) + group))
+    return runs, figures
+
+
+def _mean_over_datasets_rows(per_label_scores: dict[str, list], n_datasets: int) -> list[dict]:
+    """The "mean over datasets" row of each label that ran on every dataset: each seed's scores
+    averaged over datasets, then mean ± std over seeds (the IQM over seeds × datasets)."""
+    import numpy as np
+
+    rows = []
+    for label, per_dataset in per_label_scores.items():
+        if len(per_dataset) == n_datasets:
+            k = min(len(d["final"]) for d in per_dataset)
+            rows.append(_score_row(label, "mean over datasets",
+                                   {key: np.mean([d[key][:k] for d in per_dataset], axis=0) for key in SCORE_COLUMNS},
+                                   strata=[d["final"] for d in per_dataset]))
+    return rows
 
 
 def _folder_labels(dirs: list[Path]) -> dict[Path, str]:
@@ -465,11 +491,12 @@ def _drawn_phases(steps, offline_only: bool = False) -> set[str]:
     return {"online", "offline"} if any(s < 0 for s in steps) else {"online"}
 
 
-def _write_scores(out: Path, rows: list[dict]) -> list[str]:
+def _write_scores(out: Path, rows: list[dict], more: list[str] = ()) -> list[str]:
     """scores.csv and scores.md: each row's score columns as mean ± std over seeds (of each seed's
     mean over datasets in the "mean over datasets" rows), and the IQM of the final scores of the
     row's runs (its seeds; every seed on every dataset in the "mean over datasets" rows) with its
-    95 % interval over :data:`IQM_RESAMPLES` resamples stratified by dataset (:func:`iqm_interval`)."""
+    95 % interval over :data:`IQM_RESAMPLES` resamples stratified by dataset (:func:`iqm_interval`);
+    scores.md's lines ``more`` after the table."""
     import csv
 
     fields = ["label", "dataset", "seeds", *(f"{c}_{m}" for c in SCORE_COLUMNS for m in ("mean", "std")), *IQM_COLUMNS]
@@ -488,7 +515,7 @@ def _write_scores(out: Path, rows: list[dict]) -> list[str]:
     lines += [f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
               + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS)
               + f" | {fmt_iqm(*(r[c] for c in IQM_COLUMNS))} |" for r in rows]
-    (out / "scores.md").write_text("\n".join(lines) + "\n")
+    (out / "scores.md").write_text("\n".join([*lines, *more]) + "\n")
     return [str(out / "scores.csv"), str(out / "scores.md")]
 
 

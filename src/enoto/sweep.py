@@ -12,6 +12,7 @@ A sweep file (YAML)::
     online_steps: 20000          # optional, also offline_steps
     set: {eval_episodes: 5}      # optional, settings for every variant (a variant's own set wins)
     figures: {rules: [MinQ, REM]}  # optional, groups of labels that ``enoto plot`` also draws alone
+    states: [ENOTO, MinQ]        # optional, labels whose online states ``enoto plot`` draws (t-SNE)
     variants:
       - {label: ENOTO, method: enoto-cql}
       - {label: MinQ, method: cqln-sacn}
@@ -60,6 +61,8 @@ class SweepSpec:
     online_steps: int | None = None
     figures: tuple[tuple[str, tuple[str, ...]], ...] = ()
     """Named groups of labels that ``enoto plot`` draws on figures of their own."""
+    states: tuple[str, ...] = ()
+    """Labels whose online states ``enoto plot`` draws against the dataset's (``--states``)."""
 
 
 @dataclasses.dataclass
@@ -110,8 +113,14 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
             raise EnotoError(f"sweep file '{path}': figure '{name}' names unknown labels {unknown or '(none)'}; "
                              f"expected labels of the variants")
         figures.append((_slug(str(name)), tuple(str(label) for label in group)))
+    states = raw.get("states") or []
+    unknown = [label for label in states if str(label) not in {v.label for v in variants}] if isinstance(states, list) else None
+    if unknown is None or unknown:
+        raise EnotoError(f"sweep file '{path}': 'states' must list labels of the variants, e.g. [ENOTO, CQL-CQL]"
+                         + (f"; unknown labels {unknown}" if unknown else ""))
     return SweepSpec(str(raw.get("preset", "cpu")), seeds, tuple(datasets), tuple(variants),
-                     raw.get("offline_steps"), raw.get("online_steps"), tuple(figures))
+                     raw.get("offline_steps"), raw.get("online_steps"), tuple(figures),
+                     tuple(dict.fromkeys(str(label) for label in states)))
 
 
 def spec_from_flags(methods: str, datasets: str, seeds: int | tuple[int, ...], preset: str, offline_steps=None,
