@@ -46,3 +46,18 @@ def hopper_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("data") / "hopper-random-small.hdf5"
     write_hdf5(path, rollout_arrays(), {"env_id": "Hopper-v5"})
     return path
+
+
+@pytest.fixture(scope="session")
+def smoke_run(tmp_path_factory, hopper_file):
+    """One ENOTO-CQL run of the smoke preset (with TensorBoard files), shared by the tests that
+    only read its folder or copy its checkpoints."""
+    import subprocess
+    import sys
+
+    out = tmp_path_factory.mktemp("runs") / "enoto"
+    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", "enoto-cql", "--dataset", str(hopper_file),
+                           "--env", "Hopper-v5", "--seed", "0", "--out", str(out), "--preset", "smoke", "--no-progress",
+                           "--tensorboard"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return out

@@ -8,6 +8,8 @@ import sys
 import numpy as np
 import pytest
 
+from helpers import cli_main
+
 from enoto.logger import read_metrics
 
 
@@ -17,14 +19,6 @@ def enoto(*args, check=True):
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
     return proc
-
-
-@pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory, hopper_file):
-    out = tmp_path_factory.mktemp("runs") / "enoto"
-    enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--seed", 0, "--out", out,
-          "--preset", "smoke", "--no-progress", "--tensorboard")
-    return out
 
 
 def test_run_writes_config_metrics_checkpoints_and_curve(smoke_run):
@@ -72,24 +66,24 @@ def test_a_refused_command_leaves_nothing_that_blocks_its_retry(smoke_run, tmp_p
     assert (out / "checkpoints" / "online_final.ckpt").exists()
 
 
-def test_finetune_takes_method_env_preset_dataset_and_sizes_from_the_checkpoint(smoke_run, tmp_path):
+def test_finetune_takes_method_env_preset_dataset_and_sizes_from_the_checkpoint(smoke_run, tmp_path, capsys):
     out = tmp_path / "ft"
-    enoto("finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt", "--out", out, "--no-progress",
-          "--online-steps", 110)
+    code, _, err = cli_main(capsys, "finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt",
+                            "--out", out, "--no-progress", "--online-steps", 110)
+    assert code == 0, err
     pre, fine = (json.loads((d / "config.json").read_text())["run"] for d in (smoke_run, out))
     for key in ("method", "env_id", "preset", "dataset"):
         assert fine[key] == pre[key], key
     assert fine["online"]["hidden_dims"] == pre["online"]["hidden_dims"] == [32, 32]
     lone = tmp_path / "lone.ckpt"  # no run folder beside it: the learner's sizes still come from it
     lone.write_bytes((smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes())
-    refused = enoto("finetune", "--checkpoint", lone, "--out", tmp_path / "x", check=False)
-    assert refused.returncode == 2 and "give --method" in refused.stderr and len(refused.stderr.strip().splitlines()) == 1
-    enoto("finetune", "--checkpoint", lone, "--method", "cqln-sacn", "--env", "Hopper-v5", "--out", tmp_path / "cpu",
-          "--no-progress", "--online-steps", 110, "--set", "learning_starts=100", "eval_episodes=1", "batch_size=32")
-    run = json.loads((tmp_path / "cpu" / "config.json").read_text())["run"]
-    assert run["preset"] == "cpu" and run["online"]["hidden_dims"] == [32, 32]
-    assert run["online"]["compute_dtype"] == "float32"  # the checkpoint's, not the cpu preset's bfloat16
-
+    code, _, err = cli_main(capsys, "finetune", "--checkpoint", lone, "--out", tmp_path / "x")
+    assert code == 2 and "give --method" in err and len(err.strip().splitlines()) == 1
+    code, printed, _ = cli_main(capsys, "finetune", "--checkpoint", lone, "--method", "cqln-sacn", "--env", "Hopper-v5",
+                                "--out", tmp_path / "cpu", "--print-config")
+    lines = printed.splitlines()
+    assert code == 0 and "preset = 'cpu'" in lines and "online.hidden_dims = (32, 32)  # checkpoint" in lines
+    assert "online.compute_dtype = 'float32'  # checkpoint" in lines  # not the cpu preset's bfloat16
 
 def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):
     out = tmp_path / "again"
@@ -348,9 +342,16 @@ def test_sigterm_stops_a_run_as_ctrl_c_does_and_it_resumes(tmp_path, hopper_file
     assert (out / "checkpoints" / "online_final.ckpt").exists()
 
 
-def test_resume_with_more_steps_extends_a_finished_run(tmp_path, hopper_file):
+def test_resume_with_more_steps_extends_a_finished_run(tmp_path, hopper_file, capsys):
     """Only step counts may grow: online steps at any time, offline steps before the switch; the
-    extended run continues from its final checkpoint (and, online, the replay saved beside it)."""
+    extended run continues from its final checkpoint (and, online, the replay saved beside it).
+    In this process, so that its six commands compile once."""
+
+    def enoto(*args, check=True):
+        code, out, err = cli_main(capsys, *args)
+        assert code == 0 or not check, err
+        return subprocess.CompletedProcess(args, code, out, err)
+
     pre = tmp_path / "pre"
     common = ["--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--preset", "smoke", "--no-progress"]
     enoto("pretrain", *common, "--out", pre, "--offline-steps", 20)

@@ -7,7 +7,6 @@ import sys
 
 import gymnasium as gym
 import pytest
-from test_cli import smoke_run  # noqa: F401  (the smoke run's folder: reused, not trained again)
 
 from enoto import cli, envs, video
 from enoto.logger import read_metrics

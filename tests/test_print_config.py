@@ -1,6 +1,5 @@
 """Methods as records, one merge with a documented precedence, and `--print-config` (issue 22 item 3)."""
 
-import pytest
 from helpers import cli_main
 
 from enoto.methods import METHODS, Method, build_run_config, explained, resolve
@@ -42,19 +41,9 @@ def test_print_config_prints_and_runs_nothing(capsys, tmp_path):
     assert code == 0 and "eval_episodes = 3  # --set" in out.splitlines() and not (tmp_path / "r").exists()
 
 
-@pytest.fixture(scope="module")
-def smoke_checkpoint(tmp_path_factory, hopper_file):
-    from enoto.experiment import run_experiment
-
-    out = tmp_path_factory.mktemp("pre") / "pre"
-    run_experiment(build_run_config("cql-sac", "Hopper-v5", str(hopper_file), preset="smoke"), out,
-                   phases=("offline",), progress=False)
-    return out / "checkpoints" / "offline_final.ckpt"
-
-
-def test_finetunes_config_says_which_values_its_checkpoint_gave(capsys, tmp_path, smoke_checkpoint):
-    code, out, _ = cli_main(capsys, "finetune", "--checkpoint", smoke_checkpoint, "--out", tmp_path / "f",
-                            "--print-config", "--set", "online.num_critics=2")
+def test_finetunes_config_says_which_values_its_checkpoint_gave(capsys, tmp_path, smoke_run):
+    code, out, _ = cli_main(capsys, "finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt",
+                            "--out", tmp_path / "f", "--print-config", "--set", "online.ucb_lambda=2")
     lines = out.splitlines()
-    assert code == 0 and "online.hidden_dims = (32, 32)  # checkpoint" in lines and "method = 'cql-sac'" in lines
-    assert "online.num_critics = 2  # --set" in lines
+    assert code == 0 and "online.hidden_dims = (32, 32)  # checkpoint" in lines and "method = 'enoto-cql'" in lines
+    assert "online.ucb_lambda = 2.0  # --set" in lines and "online.num_critics = 10  # checkpoint" in lines
