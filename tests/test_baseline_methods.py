@@ -54,8 +54,10 @@ def test_api_fits_offline_then_online_and_round_trips(method, hopper_file, tmp_p
 
 
 def test_sweep_short_form_runs_the_baselines_beside_sac(tmp_path, hopper_file):
+    """Through a sweep: a baseline that keeps the dataset in its buffer (IQL), one of several
+    agents (BR) and SAC from scratch; every method's own run is tested above, two seeds at once."""
     out = tmp_path / "grid"
-    methods = sorted(EXPECTED) + ["sac"]
+    methods = ["br", "iql", "sac"]
     proc = subprocess.run([sys.executable, "-m", "enoto.cli", "sweep", "--methods", ",".join(methods), "--datasets",
                            str(hopper_file), "--env", "Hopper-v5", "--seeds", "2", "--preset", "smoke",
                            "--online-steps", "150", "--out", str(out), "--no-progress"],
