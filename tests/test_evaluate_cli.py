@@ -82,6 +82,10 @@ def _unset(monkeypatch, name):
 def test_video_records_the_first_episode_to_an_mp4(smoke_run, capsys, tmp_path, monkeypatch):
     import imageio.v2 as imageio
 
+    import ctypes.util
+
+    if ctypes.util.find_library("EGL") is None:
+        pytest.skip("no EGL library here for MuJoCo's off-screen rendering")
     _unset(monkeypatch, "MUJOCO_GL")  # off-screen EGL by default
     _unset(monkeypatch, "PYOPENGL_PLATFORM")
     _short_episodes(monkeypatch)
