@@ -69,8 +69,9 @@ Outputs = Annotated[Output, tyro.conf.OmitArgPrefixes]
 
 
 def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides,
-           switches: OnlineSwitches = OnlineSwitches(), defaults: dict | None = None, print_config: bool = False):
-    """The RunConfig a command line asks for; ``defaults`` are settings that ``--set`` overrides.
+           switches: OnlineSwitches = OnlineSwitches(), checkpoint: dict | None = None, print_config: bool = False):
+    """The RunConfig a command line asks for; ``checkpoint``: the settings a pre-trained checkpoint
+    fixes, which ``--set`` overrides (:func:`enoto.methods.resolve`).
     ``print_config``: print it with each value's source (:func:`enoto.methods.explained`) and stop."""
     from enoto.methods import explained, parse_overrides, resolve
 
@@ -81,17 +82,13 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
         if env is None:
             raise EnotoError(f"--env is needed: {'no --dataset given' if not dataset else f'dataset {dataset!r} names no environment'}")
 
-    settings = {**(defaults or {}), **parse_overrides([item for group in overrides for item in group])}
+    settings = parse_overrides([item for group in overrides for item in group])
     for field in dataclasses.fields(OnlineSwitches):
         if getattr(switches, field.name) is not None:
             settings[f"online.{field.name}"] = getattr(switches, field.name)
     run, sources = resolve(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
-                           online_steps=online_steps, overrides=settings)
+                           online_steps=online_steps, overrides=settings, checkpoint=checkpoint)
     if print_config:
-        given = {item.partition("=")[0].strip().rpartition(".")[2] for group in overrides for item in group}
-        for key, source in sources.items():  # the checkpoint's sizes reach resolve as settings
-            if source == "--set" and key.rpartition(".")[2] in (defaults or {}) and key.rpartition(".")[2] not in given:
-                sources[key] = "checkpoint"
         print("\n".join(explained(run, sources)))
         raise _Printed
     return run
@@ -244,7 +241,7 @@ def finetune(
     from enoto.experiment import run_experiment
 
     method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
-    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches, defaults=sizes,
+    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
                     print_config=print_config)
     if dataset is None:
         config = dataclasses.replace(config, dataset=None)

@@ -99,6 +99,14 @@ def scalars(kind: str, phase: str, record: dict[str, Any]) -> dict[str, float]:
             and k not in ("step", "total_step")}
 
 
+def record_head(kind: str, phase: str, step: int, total_step: int | None = None) -> dict[str, Any]:
+    """The fields every record starts with: ``kind``, ``phase``, ``step`` and, when known, ``total_step``."""
+    head = {"kind": kind, "phase": phase, "step": int(step)}
+    if total_step is not None:
+        head["total_step"] = int(total_step)
+    return head
+
+
 class MetricsLogger:
     """Each record carries ``kind`` ("train" or "eval"), ``phase`` ("offline"/"online"), ``step``
     and ``time``, the wall-clock time it was written (ISO 8601, UTC, seconds). ``config`` (the
@@ -122,10 +130,7 @@ class MetricsLogger:
         self._wandb = _open_wandb(self.out_dir, config) if wandb else None
 
     def log(self, kind: str, phase: str, step: int, values: dict[str, Any], total_step: int | None = None) -> None:
-        record = {"kind": kind, "phase": phase, "step": int(step)}
-        if total_step is not None:
-            record["total_step"] = int(total_step)
-        record.update({k: _jsonable(v) for k, v in values.items()})
+        record = {**record_head(kind, phase, step, total_step), **{k: _jsonable(v) for k, v in values.items()}}
         record["time"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
         self._jsonl.write(json.dumps(record) + "\n")
         self._jsonl.flush()
@@ -160,10 +165,8 @@ class CallbackLogger:
     def log(self, kind: str, phase: str, step: int, values: dict[str, Any], total_step: int | None = None) -> None:
         if self.inner is not None:
             self.inner.log(kind, phase, step, values, total_step=total_step)
-        record = {"kind": kind, "phase": phase, "step": int(step)}
-        if total_step is not None:
-            record["total_step"] = int(total_step)
-        self.callback({**record, **{k: v.item() if hasattr(v, "item") else v for k, v in values.items()}})
+        values = {k: v.item() if hasattr(v, "item") else v for k, v in values.items()}
+        self.callback({**record_head(kind, phase, step, total_step), **values})
 
     def close(self) -> None:
         if self.inner is not None:

@@ -160,20 +160,22 @@ def resolve(
     offline_steps: int | None = None,
     online_steps: int | None = None,
     overrides: dict[str, Any] | None = None,
+    checkpoint: dict[str, Any] | None = None,
 ) -> tuple[RunConfig, dict[str, str]]:
     """The RunConfig of a method on a task, and where each value came from.
 
     Precedence, each layer over the one before (docs/algorithms.md, "Methods"): the learner's and
     RunConfig's defaults < the preset (its sizes for every learner, then its settings for this
     learner, then its loop) < the method < the task family's settings for this learner
-    (``TASK_SETTINGS``) < the arguments (``--offline-steps``, ``--online-steps``) < ``--set``.
-    ``overrides`` maps ``offline.<field>`` / ``online.<field>`` (one learner), a bare learner field
+    (``TASK_SETTINGS``) < the arguments (``--offline-steps``, ``--online-steps``) < the settings a
+    pre-trained ``checkpoint`` fixes (``enoto finetune``: its network sizes) < ``--set``.
+    ``overrides`` and ``checkpoint`` map ``offline.<field>`` / ``online.<field>`` (one learner), a bare learner field
     (both), or a RunConfig field (``eval_episodes``, …) to a value. Two values follow from others
     unless ``--set`` gives them: ``random_steps: None`` becomes ``learning_starts``, and a
     ``decay_actor_lr_offline`` method's offline ``actor_lr_decay_steps`` the offline steps.
 
     The sources map ``offline.<field>``, ``online.<field>`` and loop fields to "default",
-    "preset cpu", "method iql", "task antmaze", "argument", "--set" or "derived"."""
+    "preset cpu", "method iql", "task antmaze", "argument", "checkpoint", "--set" or "derived"."""
     if method not in METHODS:
         raise EnotoError(f"unknown method '{method}'; expected one of {', '.join(METHODS)}")
     if preset not in PRESETS:
@@ -195,10 +197,11 @@ def resolve(
         put("loop", {"offline_steps": offline_steps}, "argument")
     if online_steps is not None:
         put("loop", {"online_steps": online_steps}, "argument")
-    for key, raw in (overrides or {}).items():
-        side, name, value = _override(key, raw, method, learner, spec.offline is not None)
-        for one in ("offline", "online") if side == "both" else (side,):
-            put(one, {name: value}, "--set")
+    for source, settings in (("checkpoint", checkpoint), ("--set", overrides)):
+        for key, raw in (settings or {}).items():
+            side, name, value = _override(key, raw, method, learner, spec.offline is not None)
+            for one in ("offline", "online") if side == "both" else (side,):
+                put(one, {name: value}, source)
     fields, sources = layers.fields, layers.sources
     if spec.decay_actor_lr_offline and "offline.actor_lr_decay_steps" not in sources:
         put("offline", {"actor_lr_decay_steps": fields["loop"]["offline_steps"]}, "derived")

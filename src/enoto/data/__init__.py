@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from enoto.choices import DATA_PRESETS
 from enoto.data import download, minari_source
 from enoto.data.d4rl import from_arrays, read_hdf5, slice_episodes, write_hdf5
 from enoto.data.dataset import TRANSITION_KEYS, Dataset
@@ -62,6 +63,8 @@ FULL_SIZE_PRESET = "paper"
 """The generation preset whose files take a dataset's bare name (D4RL's sizes); every other
 preset's files are named ``NAME-PRESET`` (``hopper-medium-v5-cpu``), so that a smaller file
 never answers for the full-size name (the shipped ``hopper-medium-v5-demo`` follows the rule)."""
+SMALLER_PRESETS = tuple(p for p in DATA_PRESETS if p != FULL_SIZE_PRESET)
+"""The generation presets whose files carry their name as a suffix."""
 
 
 def preset_name(name: str, preset: str) -> str:
@@ -102,7 +105,7 @@ def resolve(path_or_name: str | os.PathLike) -> Path:
         for folder in (cache_dir(), shipped_dir()):
             candidate = folder / f"{name}.hdf5"
             if candidate.exists():
-                if folder == cache_dir() and not name.endswith(tuple(f"-{p}" for p in ("smoke", "demo", "cpu"))):
+                if folder == cache_dir() and not name.endswith(tuple(f"-{p}" for p in SMALLER_PRESETS)):
                     _note_smaller_preset(name, candidate)
                 return candidate
         raise EnotoError(f"dataset '{name}' not found: no such file, nor a cached or shipped dataset of that name "
@@ -118,7 +121,7 @@ def _how_to_get(name: str) -> str:
     if made:
         return f"the cache holds {', '.join(made)} (a smaller preset's file); name it, or make this one with " \
                f"`enoto data make {name} --preset {FULL_SIZE_PRESET}`"
-    for preset in ("smoke", "demo", "cpu"):
+    for preset in SMALLER_PRESETS:
         suffix = f"-{preset}"
         if name.endswith(suffix):
             return f"make it with `enoto data make {name[: -len(suffix)]} --preset {preset}`"
