@@ -2,6 +2,8 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# test processes (pytest-xdist): one per core of the 2-core machines the suite is sized for
+TEST_WORKERS ?= 2
 
 $(BIN)/enoto: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,7 +19,7 @@ demo: $(BIN)/enoto
 
 test: $(BIN)/enoto
 	$(BIN)/pip install -q -e '.[test]'
-	$(BIN)/python -m pytest tests --durations=30
+	$(BIN)/python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup --durations=30
 
 bench: $(BIN)/enoto
 	$(BIN)/python benchmarks/compare_d3rlpy.py

@@ -6,8 +6,11 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 # One persistent compilation cache for the whole suite, its subprocesses included: the CLI and
 # sweep tests compile the same smoke-sized programs again and again (an `enoto run` of the
 # smoke preset measured 23 s cold, 10 s with the cache warm). Keys hash the programs, so a cache
-# left by other code can only miss, never serve a wrong program.
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"enoto-tests-jax-cache-{os.getuid()}"))
+# left by other code can only miss, never serve a wrong program. One cache per pytest-xdist worker
+# (PYTEST_XDIST_WORKER, e.g. gw0): two processes never write one entry at once.
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
+                      os.path.join(tempfile.gettempdir(), f"enoto-tests-jax-cache-{os.getuid()}-{_worker}"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 

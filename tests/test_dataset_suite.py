@@ -13,6 +13,9 @@ from enoto import data
 from enoto import generation as generate
 from enoto.errors import EnotoError
 
+# one pytest-xdist worker runs this file's tests, so its module fixture is built once (`make test`: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("dataset-suite")
+
 KINDS = ("medium", "medium-replay", "expert", "medium-expert", "random")
 
 

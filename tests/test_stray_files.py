@@ -2,9 +2,9 @@
 gymnasium-robotics' maze model files (issue 21 item 14)."""
 
 import glob
+import os
 import subprocess
 import sys
-import tempfile
 
 import pytest
 
@@ -27,14 +27,15 @@ def test_environments_leave_no_file_in_the_working_directory_or_tmp(tmp_path):
         env_ids += ["PointMaze_UMaze-v3", "AntMaze_UMaze-v4"]
     except ImportError:
         pass
-    pattern = f"{tempfile.gettempdir()}/ant_maze*.xml"
-    before = set(glob.glob(pattern))
-    proc = subprocess.run([sys.executable, "-W", "always", "-c", SCRIPT.format(env_ids=env_ids)], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)
+    # the subprocess's own temporary folder: another test process's mazes cannot show up in it
+    private_tmp, cwd = tmp_path / "tmp", tmp_path / "cwd"
+    private_tmp.mkdir(), cwd.mkdir()
+    proc = subprocess.run([sys.executable, "-W", "always", "-c", SCRIPT.format(env_ids=env_ids)], cwd=cwd,
+                          env={**os.environ, "TMPDIR": str(private_tmp)}, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT
+    assert list(cwd.iterdir()) == []  # no MUJOCO_LOG.TXT
     assert "settotalmass" not in proc.stdout + proc.stderr  # Gymnasium's own model, nothing the user can act on
-    assert set(glob.glob(pattern)) <= before
+    assert glob.glob(str(private_tmp / "ant_maze*.xml")) == []
 
 
 def test_other_mujoco_warnings_reach_pythons_warnings():

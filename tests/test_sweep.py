@@ -9,6 +9,9 @@ from pathlib import Path
 
 from enoto.logger import read_metrics
 
+# one pytest-xdist worker runs this file's tests, so its module fixture is built once (`make test`: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("sweep")
+
 
 def enoto(*args, check=True):
     proc = subprocess.run([sys.executable, "-m", "enoto.cli", *map(str, args)], capture_output=True, text=True, timeout=900)

@@ -15,6 +15,9 @@ import pytest
 
 from pins.update_pins import ALGOS, PIN_FILE
 
+# one pytest-xdist worker runs this file's tests, so its module fixture is built once (`make test`: --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("pins")
+
 _SCRIPT = """
 import sys
 import jax
