@@ -67,6 +67,17 @@ def test_a_refused_command_leaves_nothing_that_blocks_its_retry(smoke_run, tmp_p
     assert (out / "checkpoints" / "online_final.ckpt").exists()
 
 
+@pytest.mark.parametrize("steps", [None, 0])
+def test_a_method_that_pre_trains_without_a_dataset_is_one_line(tmp_path, capsys, steps):
+    """Refused before any folder exists, with 0 offline steps too (those still start from the data);
+    only a fine-tuning of a given checkpoint runs without one."""
+    extra = [] if steps is None else ["--offline-steps", steps]
+    code, _, err = cli_main(capsys, "run", "--method", "cql-sac", "--env", "Hopper-v5", "--out", tmp_path / "r",
+                            "--preset", "smoke", "--no-progress", *extra)
+    assert code == 2 and err.strip().splitlines()[-1] == "enoto: error: method 'cql-sac' pre-trains offline: it needs --dataset"
+    assert not (tmp_path / "r").exists()
+
+
 def test_finetune_takes_method_env_preset_dataset_and_sizes_from_the_checkpoint(smoke_run, tmp_path, capsys):
     out = tmp_path / "ft"
     code, _, err = cli_main(capsys, "finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt",
@@ -124,6 +135,11 @@ def test_pretrain_then_finetune_from_checkpoint(tmp_path, hopper_file):
     assert all(" left" in line and "step/s" in line for line in lines if line.startswith("online"))
     assert any("critic" in line and "score" in line for line in lines)
     assert {r["phase"] for r in read_metrics(fine / "metrics.jsonl")} == {"online"}
+    # the loaded agent is scored first, as online step 0: on the same evaluation seeds as the
+    # pre-training's last evaluation, so the same deterministic episodes
+    first = [r for r in read_metrics(fine / "metrics.jsonl") if r["kind"] == "eval"][0]
+    last_offline = [r for r in read_metrics(pre / "metrics.jsonl") if r["kind"] == "eval"][-1]
+    assert (first["step"], first["phase"]) == (0, "online") and first["return"] == last_offline["return"]
 
 
 def test_divergence_stops_with_the_phase_and_step_and_keeps_the_last_checkpoint(tmp_path, hopper_file):
@@ -268,11 +284,32 @@ def test_several_seeds_in_one_process_match_separate_runs(smoke_run, tmp_path, h
     assert evals(out / "seed1") != together  # the seeds differ
 
 
-def test_demo_prints_its_offline_lowest_and_final_scores(tmp_path):
-    proc = enoto("demo", "--out", tmp_path / "demo", "--offline-steps", 20, "--online-steps", 200, "--no-progress")
+def test_demo_fine_tunes_the_shipped_agent_and_prints_its_three_scores(tmp_path):
+    from enoto import checkpoints
+    from enoto.cli import demo_agent
+
+    proc = enoto("demo", "--out", tmp_path / "demo", "--online-steps", 200, "--no-progress")
+    assert "of the shipped agent at the switch" in proc.stdout and "lowest online" in proc.stdout
+    assert "final online" in proc.stdout
+    config = json.loads((tmp_path / "demo" / "config.json").read_text())["run"]
+    assert config["method"] == "enoto-cql" and config["random_steps"] == 0 and config["offline_steps"] == 0
+    records = read_metrics(tmp_path / "demo" / "metrics.jsonl")
+    assert {r["phase"] for r in records} == {"online"} and (tmp_path / "demo" / "curve.png").exists()
+    # the shipped agent as its pre-training left it: N = 10 critics of the `cpu` sizes
+    _, agent_config, meta = checkpoints.load(demo_agent())
+    assert (meta["learner"], agent_config.num_critics, tuple(agent_config.hidden_dims)) == ("sacn", 10, (128, 128))
+    card = (demo_agent().parents[1] / "CARD.md").read_text()
+    assert "sha256" in card and "enoto pretrain" in card
+
+
+def test_demo_pretrain_runs_the_whole_pipeline_on_the_shipped_data(tmp_path):
+    proc = enoto("demo", "--pretrain", "--out", tmp_path / "demo", "--offline-steps", 20, "--online-steps", 200,
+                 "--no-progress")
     assert "end of pre-training" in proc.stdout and "lowest online" in proc.stdout and "final online" in proc.stdout
     config = json.loads((tmp_path / "demo" / "config.json").read_text())["run"]
     assert config["dataset"] == "hopper-medium-v5-demo" and config["random_steps"] == 0
+    bad = enoto("demo", "--out", tmp_path / "d2", "--offline-steps", 20, check=False)
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("enoto: error: --offline-steps")
 
 
 

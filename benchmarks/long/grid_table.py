@@ -2,7 +2,8 @@
 last offline score, the lowest online score in the first 5,000 steps, the final score and the
 mean of the last five evaluations, as Markdown rows; and one figure of the online curves.
 
-    python benchmarks/long/grid_table.py [--root ~/enoto-long] [--figure docs/results/cpu-long/grid-curves.png]
+    python benchmarks/long/grid_table.py [--root ~/enoto-long | docs/results/cpu-long/runs]
+        [--figure docs/results/cpu-long/grid-curves.png]
 """
 
 from __future__ import annotations
@@ -18,10 +19,8 @@ METHODS = {"cql-sac": "CQL→SAC (N = 2)", "cql-cql": "CQL→CQL (N = 2)", "cqln
 
 
 def pretraining(root: Path, method: str, seed: int) -> Path:
-    """The run folder whose ``offline_final.ckpt`` the method fine-tuned (benchmarks/long/queue-grid.sh)."""
-    if method in ("cql-sac", "cql-cql"):
-        return root / "cql2-bfloat16" / f"seed{seed}"
-    return root / "cql10-bfloat16" / "enoto" / "cql-10" / f"seed{seed}"
+    """The run folder whose ``offline_final.ckpt`` the method fine-tuned (benchmarks/long/queue-jobs.sh)."""
+    return root / ("cql2-bfloat16" if method in ("cql-sac", "cql-cql") else "cql10-bfloat16") / f"seed{seed}"
 
 
 def scores(folder: Path, phase: str) -> list[tuple[int, float]]:
@@ -33,7 +32,7 @@ def scores(folder: Path, phase: str) -> list[tuple[int, float]]:
 
 
 def row(root: Path, method: str, seed: int) -> dict | None:
-    online = scores(root / "grid" / method / f"seed{seed}", "online")
+    online = [(step, s) for step, s in scores(root / "grid" / method / f"seed{seed}", "online") if step > 0]
     offline = scores(pretraining(root, method, seed), "offline")
     if not online or not offline:
         return None

@@ -1,5 +1,7 @@
-"""The long runs' curves (docs/results/cpu-long.md) from their output folders in ~/enoto-long:
-    python benchmarks/long/plot_long.py [--root ~/enoto-long] [--out docs/results/cpu-long/cql-seed0-curves.png]
+"""The long runs' curves (docs/results/cpu-long.md) from their output folders in ~/enoto-long, or
+from their records kept in the repository (benchmarks/long/archive.sh):
+    python benchmarks/long/plot_long.py [--root ~/enoto-long | docs/results/cpu-long/runs] [--seed 0]
+        [--out docs/results/cpu-long/cql-seed0-curves.png]
 Prints the table rows (normalised score at each evaluation) it draws."""
 
 import argparse
@@ -13,9 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 HOPPER_REF = (-20.272305, 3234.3)  # D4RL's random and expert returns (enoto.envs)
-CURVES = {  # label -> (kind, path under the root)
-    "CQL-10 enoto float32": ("csv", "cql10-float32/enoto/cql-10/seed{seed}/evaluations.csv"),
-    "CQL-10 enoto bfloat16": ("csv", "cql10-bfloat16/enoto/cql-10/seed{seed}/evaluations.csv"),
+CURVES = {  # label -> (kind, path under the root; benchmarks/long/queue-jobs.sh's layout)
+    "CQL-10 enoto float32": ("csv", "cql10-float32/seed{seed}/evaluations.csv"),
+    "CQL-10 enoto bfloat16": ("csv", "cql10-bfloat16/seed{seed}/evaluations.csv"),
     "CQL-10 d3rlpy 2.8.1": ("jsonl", "peer/cql10/seed{seed}.jsonl"),
     "CQL-2 enoto bfloat16": ("csv", "cql2-bfloat16/seed{seed}/evaluations.csv"),
     "CQL-10 sum enoto bfloat16": ("csv", "cql10sum-bfloat16/seed{seed}/evaluations.csv"),

@@ -241,10 +241,8 @@ def finetune(
     from enoto.experiment import run_experiment
 
     method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
-    config = _build(method, env, dataset or "", seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
+    config = _build(method, env, dataset, seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
                     print_config=print_config)
-    if dataset is None:
-        config = dataclasses.replace(config, dataset=None)
     _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output)))
     _draw([out])
 
@@ -276,15 +274,18 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
     return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), sizes
 
 
-def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_steps: int | None = None,
-         progress: bool = True) -> None:
-    """ENOTO-CQL on the small Hopper-v5 dataset shipped with enoto (about 5 minutes on 2 cores):
-    CQL-N pre-training, the switch, SAC-N + WeightedMinPair + SUNRISE fine-tuning.
+def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain: bool = False,
+         offline_steps: int | None = None, progress: bool = True) -> None:
+    """ENOTO-CQL fine-tuning the pre-trained CQL-N agent shipped with enoto on Hopper-v5 (about 5
+    minutes on 2 cores): the switch, then SAC-N + WeightedMinPair + SUNRISE online. Prints the
+    agent's score at the switch, the lowest online score and the final one, and draws curve.png.
 
     Args:
         out: Output folder (replaced if it holds an earlier demo).
-        offline_steps: Offline gradient steps (default 1,500).
         online_steps: Online environment steps (default 8,000).
+        pretrain: Pre-train a CQL-N agent first, on the small hopper-medium-v5-demo dataset shipped
+            with enoto, instead of starting from the shipped agent (its offline steps: --offline-steps).
+        offline_steps: Offline gradient steps with --pretrain (default 1,500).
         progress: Show progress bars.
     """
     import shutil
@@ -293,26 +294,48 @@ def demo(out: Path = Path("demo-run"), offline_steps: int | None = None, online_
     from enoto.methods import build_run_config
     from enoto.run_folder import RunFolder
 
+    if offline_steps is not None and not pretrain:
+        raise EnotoError("--offline-steps is for --pretrain: the shipped agent is already pre-trained")
     folder = RunFolder(out)
     if folder.config.exists():
         shutil.rmtree(out)
-    config = build_run_config("enoto-cql", "Hopper-v5", "hopper-medium-v5-demo", seed=0, preset="cpu",
-                              offline_steps=DEMO_OFFLINE_STEPS if offline_steps is None else offline_steps,
-                              online_steps=DEMO_ONLINE_STEPS if online_steps is None else online_steps,
-                              overrides=DEMO_OVERRIDES)
-    summary = run_experiment(config, out, progress=True if progress else "lines")
+    steps = DEMO_ONLINE_STEPS if online_steps is None else online_steps
+    if pretrain:
+        config = build_run_config("enoto-cql", "Hopper-v5", "hopper-medium-v5-demo", seed=0, preset="cpu",
+                                  offline_steps=DEMO_OFFLINE_STEPS if offline_steps is None else offline_steps,
+                                  online_steps=steps, overrides=DEMO_OVERRIDES)
+        summary = run_experiment(config, out, progress=True if progress else "lines")
+        start, start_label = summary["offline"]["normalized_score"], "at the end of pre-training"
+    else:
+        agent = demo_agent()
+        _, _, _, _, sizes = _checkpoint_defaults(agent, "enoto-cql", "Hopper-v5", None, "cpu")
+        config = _build("enoto-cql", "Hopper-v5", None, 0, "cpu", 0, steps,  # its online phase needs no data
+                        [[f"{k}={v}" for k, v in DEMO_OVERRIDES.items()]], checkpoint=sizes)
+        summary = run_experiment(config, out, phases=("online",), checkpoint=agent,
+                                 progress=True if progress else "lines")
+        start, start_label = folder.records("eval")[0]["normalized_score"], "of the shipped agent at the switch"
     _draw([out])
-    online = [r["normalized_score"] for r in folder.records("eval") if r["phase"] == "online"]
+    online = [r["normalized_score"] for r in folder.records("eval") if r["phase"] == "online" and r["step"] > 0]
     print(f"demo finished: metrics, checkpoints and curve.png in {out}/\n"
-          f"  normalised score at the end of pre-training: {summary['offline']['normalized_score']:.1f}\n"
-          f"  lowest online:                               {min(online):.1f}\n"
-          f"  final online:                                {online[-1]:.1f}")
+          f"  normalised score {start_label}: {start:.1f}\n"
+          f"  lowest online:  {min(online):.1f}\n"
+          f"  final online:   {online[-1]:.1f}")
     _report(summary)
 
 
+def demo_agent() -> Path:
+    """The pre-trained CQL-N agent shipped with enoto (its run folder's checkpoint; CARD.md beside
+    it says how it was made)."""
+    from importlib import resources
+
+    return Path(str(resources.files("enoto") / "assets" / "agents" / DEMO_AGENT / "checkpoints" / "offline_final.ckpt"))
+
+
+DEMO_AGENT = "hopper-medium-v5-cqln-seed0"
+"""The shipped agent's run folder under ``enoto/assets/agents/``."""
 DEMO_OFFLINE_STEPS = 1500
 DEMO_ONLINE_STEPS = 8000
-DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 1000, "log_interval": 250}
+DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 1000, "log_interval": 250, "eval_episodes": 10}
 
 
 def bench(

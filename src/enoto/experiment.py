@@ -61,6 +61,8 @@ def run_experiments(
     run, starts = runs[0], _starts(runs, checkpoint)
     folders = [RunFolder(d) for d in out_dirs]
     phases = [p for p in PHASES if p in phases and (p != "offline" or run.pretrained)]
+    if "offline" in phases and not run.dataset and starts[0] is None:  # 0 offline steps still start from the data
+        raise EnotoError(f"method '{run.method}' pre-trains offline: it needs --dataset")
     dataset = data.load(run.dataset) if run.dataset else None
     task = task_kwargs(dataset.metadata, run.env_id) if dataset is not None else {}  # e.g. a maze's fixed goal
     envs = [make_env(r.env_id, seed=r.seed, kwargs=task) for r in runs]
@@ -91,7 +93,8 @@ def run_experiments(
         if "online" in phases:
             if states is None and run.pretrained:
                 states = _load_each(ctxs, "offline_final")
-            _online_phase(train_runs, ctxs, envs, spec, states, start_points)
+            _online_phase(train_runs, ctxs, envs, spec, states, start_points,
+                          from_checkpoint=starts[0] is not None and "offline" not in phases)
     except BaseException:
         for folder in folders:  # refused or failed before its first checkpoint: nothing may block the retry
             folder.discard_if_unstarted()
@@ -191,7 +194,10 @@ def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict) ->
     return pretrain_seeds(_fresh(runs, spec, config), config, ctxs)
 
 
-def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_points: dict) -> None:
+def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_points: dict,
+                  from_checkpoint: bool = False) -> None:
+    """``from_checkpoint``: ``states`` are a given pre-trained checkpoint's, fine-tuned here without
+    this folder's offline phase, so the loop scores them first as online step 0."""
     run = runs[0]
     if "online_final" in resume_points:
         if resume_points["online_final"] >= run.online_steps:
@@ -211,7 +217,7 @@ def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_poi
     else:
         states = learners.stack([switch_to_online(learners.unstack(states, k), run.online, run.switch_optimizers)
                              for k in range(len(runs))])
-    finetune_seeds(states, run.online, envs, ctxs)
+    finetune_seeds(states, run.online, envs, ctxs, evaluate_start=True if from_checkpoint else None)
 
 
 def _load_pretrained(path: str | Path, run: RunConfig, spec) -> Any:

@@ -101,7 +101,7 @@ class RunConfig:
             mismatched = [f for f in SHAPE_FIELDS if getattr(self.offline, f, None) != getattr(self.online, f, None)]
             if mismatched:
                 raise EnotoError(f"offline and online learners must share {', '.join(mismatched)} to load the pre-trained networks")
-            if self.dataset is None:
+            if self.dataset is None and self.offline_steps > 0:  # 0: fine-tuning a given checkpoint
                 raise EnotoError(f"method '{self.method}' pre-trains offline: it needs --dataset")
         if not self.dataset and (self.offline_ratio > 0 or self.online_buffer == "offline"):
             raise EnotoError(f"method '{self.method}' draws online batches from the offline dataset (offline_ratio "

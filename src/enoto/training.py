@@ -155,13 +155,16 @@ def finetune_seeds(
     ctxs: list[PhaseContext],
     start_step: int = 0,
     saved_replays: list[dict] | None = None,
+    evaluate_start: bool | None = None,
 ) -> Any:
     """Online phase: ``run.online_steps`` environment steps, updating after ``learning_starts``,
     for K seeds stacked along the state's leading axis, each with its own environment, replay
     and context; acting and updating are one vmapped call for all seeds. Each step: act
     (:func:`_act`), step the environments and store (:func:`_step_envs`), update and feed back
     (:func:`_update`), log and evaluate-and-save on their intervals. ``saved_replays``: each
-    seed's replay as its last checkpoint saved it (a resume)."""
+    seed's replay as its last checkpoint saved it (a resume). ``evaluate_start``: evaluate the
+    starting agent as online step 0 (default: only a run without pre-training; a fine-tuning from a
+    given checkpoint passes True, since no offline evaluation of that agent is in its folder)."""
     run, dataset = ctxs[0].run, ctxs[0].dataset
     learner = learners.learner_for(config)
     states = jax.tree_util.tree_map(lambda x: x.copy(), states)  # the loop donates its state: keep the caller's
@@ -171,7 +174,7 @@ def finetune_seeds(
     base_keys = _seed_keys(ctxs, 2)
     infos: list[dict] = []
     bar = _Progress("online", ctxs, run.online_steps, start_step, "step")
-    if start_step == 0 and not run.pretrained:
+    if start_step == 0 and (not run.pretrained if evaluate_start is None else evaluate_start):
         for k, st in enumerate(streams):
             st.ctx.evaluate(learners.unstack(states, k), "online", 0, 0)
     meter, updates, actions = _Rate(start_step), 0, None
