@@ -35,18 +35,38 @@ def read(kind: str, path: Path) -> list[tuple[int, float]]:
     return [(r["step"], 100 * (r["return"] - low) / (high - low)) for r in map(json.loads, path.read_text().splitlines())]
 
 
+EARLIER = Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu-long" / "intel-2026-12-15-stage1.csv"
+"""Seed 0's scores of 2026-12-13..15 on an Intel Xeon (family 6, model 167), as cpu-long.md's table
+printed them: their run folders were lost with the home directory, these numbers are all that is left."""
+
+
+def earlier() -> dict[str, list[tuple[int, float]]]:
+    out: dict[str, list[tuple[int, float]]] = {}
+    with open(EARLIER) as f:
+        for r in csv.DictReader(f):
+            out.setdefault(r["run"], []).append((int(r["step"]), float(r["normalized_score"])))
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--root", type=Path, default=Path.home() / "enoto-long")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("docs/results/cpu-long/cql-seed0-curves.png"))
+    p.add_argument("--machine", default="AMD EPYC", help="the machine of the runs under --root, for the legend")
+    p.add_argument("--earlier", action="store_true", help="also draw seed 0's 2026-12-15 Intel numbers, dashed")
     a = p.parse_args()
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for label, (kind, rel) in CURVES.items():
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    old = earlier() if a.earlier else {}
+    for i, (label, (kind, rel)) in enumerate(CURVES.items()):
         points = read(kind, a.root / rel.format(seed=a.seed))
         if points:
-            ax.plot([s for s, _ in points], [v for _, v in points], marker="o", ms=3, label=label)
+            ax.plot([s for s, _ in points], [v for _, v in points], marker="o", ms=3, color=f"C{i}",
+                    label=f"{label}, {a.machine}")
             print(f"| {label} | " + " | ".join(f"{v:.1f}" for _, v in points) + f" |  (to {points[-1][0]:,})")
+        if label in old:
+            ax.plot([s for s, _ in old[label]], [v for _, v in old[label]], ls="--", lw=1, color=f"C{i}", alpha=0.6,
+                    label=f"{label}, Intel Xeon (2026-12-15)")
     ax.axhline(29.2, color="gray", ls=":", lw=1, label="dataset mean (29.2)")
     ax.axhline(19.5, color="gray", ls="--", lw=1, label="2/3 of it (19.5)")
     ax.set_xlabel("offline: gradient steps")

@@ -231,11 +231,8 @@ def resolve(
             side, name, value = _override(key, raw, method, learner, spec.offline is not None)
             for one in ("offline", "online") if side == "both" else (side,):
                 put(one, {name: value}, source)
+    _put_derived(layers, spec)
     fields, sources = layers.fields, layers.sources
-    if spec.decay_actor_lr_offline and "offline.actor_lr_decay_steps" not in sources:
-        put("offline", {"actor_lr_decay_steps": fields["loop"]["offline_steps"]}, "derived")
-    if fields["loop"].get("random_steps", 0) is None:
-        put("loop", {"random_steps": fields["loop"]["learning_starts"]}, "derived")
     run = RunConfig(
         method=method, preset=preset, env_id=env_id, dataset=dataset if spec.offline is not None or dataset else None,
         seed=seed, offline=learner.config_type(**fields["offline"]) if fields["offline"] is not None else None,
@@ -243,6 +240,15 @@ def resolve(
     )
     run.validate()
     return run, sources
+
+
+def _put_derived(layers: "_Layers", spec: Method) -> None:
+    """The two values that follow from others unless ``--set`` gave them (:func:`resolve`)."""
+    fields, sources = layers.fields, layers.sources
+    if spec.decay_actor_lr_offline and "offline.actor_lr_decay_steps" not in sources:
+        layers.put("offline", {"actor_lr_decay_steps": fields["loop"]["offline_steps"]}, "derived")
+    if fields["loop"].get("random_steps", 0) is None:
+        layers.put("loop", {"random_steps": fields["loop"]["learning_starts"]}, "derived")
 
 
 class _Layers:
