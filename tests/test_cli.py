@@ -290,7 +290,7 @@ def test_demo_fine_tunes_the_shipped_agent_and_prints_its_three_scores(tmp_path)
 
     proc = enoto("demo", "--out", tmp_path / "demo", "--online-steps", 200, "--no-progress")
     assert "of the shipped agent at the switch" in proc.stdout and "lowest online" in proc.stdout
-    assert "final online" in proc.stdout
+    assert "final online" in proc.stdout and "enoto: note" not in proc.stderr  # it needs no dataset: nothing to say
     config = json.loads((tmp_path / "demo" / "config.json").read_text())["run"]
     assert config["method"] == "enoto-cql" and config["random_steps"] == 0 and config["offline_steps"] == 0
     records = read_metrics(tmp_path / "demo" / "metrics.jsonl")

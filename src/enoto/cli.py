@@ -252,7 +252,6 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
     (:func:`enoto.checkpoints.origin`); and its network sizes as settings of both learners (which
     must match to load it), which ``--set`` still overrides."""
     from enoto import checkpoints, data
-    from enoto.methods import METHODS, SHAPE_FIELDS
 
     known = checkpoints.origin(checkpoint)
     method = method or known.get("method")
@@ -267,11 +266,18 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
         except EnotoError:
             print(f"enoto: note: the checkpoint's dataset '{known['dataset']}' is not found; fine-tuning without it "
                   "(give --dataset if the method needs it)", file=sys.stderr)
-    sizes = {}
-    if method in METHODS and METHODS[method].learner == known["learner"]:
-        sizes = {name: tuple(value) if isinstance(value, list) else value
-                 for name, value in known["config"].items() if name in SHAPE_FIELDS}
-    return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), sizes
+    return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), _sizes(known, method)
+
+
+def _sizes(known: dict, method: str) -> dict:
+    """The network sizes a checkpoint (:func:`enoto.checkpoints.origin`) fixes for ``method``'s
+    learners, empty when the method's learner is another (refused later, with the reason)."""
+    from enoto.methods import METHODS, SHAPE_FIELDS
+
+    if method not in METHODS or METHODS[method].learner != known["learner"]:
+        return {}
+    return {name: tuple(value) if isinstance(value, list) else value
+            for name, value in known["config"].items() if name in SHAPE_FIELDS}
 
 
 def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain: bool = False,
@@ -282,7 +288,7 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
 
     Args:
         out: Output folder (replaced if it holds an earlier demo).
-        online_steps: Online environment steps (default 8,000).
+        online_steps: Online environment steps (default 20,000, the `cpu` preset's).
         pretrain: Pre-train a CQL-N agent first, on the small hopper-medium-v5-demo dataset shipped
             with enoto, instead of starting from the shipped agent (its offline steps: --offline-steps).
         offline_steps: Offline gradient steps with --pretrain (default 1,500).
@@ -307,8 +313,10 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
         summary = run_experiment(config, out, progress=True if progress else "lines")
         start, start_label = summary["offline"]["normalized_score"], "at the end of pre-training"
     else:
+        from enoto import checkpoints
+
         agent = demo_agent()
-        _, _, _, _, sizes = _checkpoint_defaults(agent, "enoto-cql", "Hopper-v5", None, "cpu")
+        sizes = _sizes(checkpoints.origin(agent), "enoto-cql")
         config = _build("enoto-cql", "Hopper-v5", None, 0, "cpu", 0, steps,  # its online phase needs no data
                         [[f"{k}={v}" for k, v in DEMO_OVERRIDES.items()]], checkpoint=sizes)
         summary = run_experiment(config, out, phases=("online",), checkpoint=agent,
@@ -334,7 +342,7 @@ def demo_agent() -> Path:
 DEMO_AGENT = "hopper-medium-v5-cqln-seed0"
 """The shipped agent's run folder under ``enoto/assets/agents/``."""
 DEMO_OFFLINE_STEPS = 1500
-DEMO_ONLINE_STEPS = 8000
+DEMO_ONLINE_STEPS = 20_000  # the cpu preset's online steps
 DEMO_OVERRIDES = {"offline_eval_interval": 500, "online_eval_interval": 1000, "log_interval": 250, "eval_episodes": 10}
 
 

@@ -1,0 +1,52 @@
+"""The drop after the switch, one setting at a time: the shipped agent (the demo's) fine-tuned
+for a few thousand online steps by ENOTO-CQL and by variants that change one of its online
+switches, several seeds vmapped from the same checkpoint; prints each variant's evaluations.
+
+    python benchmarks/long/switch_drop.py --out ~/enoto-long/switch-drop [--seeds 3] [--steps 5000]
+"""
+
+import argparse
+import csv
+import dataclasses
+from pathlib import Path
+
+from enoto import checkpoints, cli
+from enoto.experiment import run_experiments
+
+VARIANTS = {
+    "enoto-cql": ("enoto-cql", []),
+    "target_rule=min": ("enoto-cql", ["target_rule=min"]),
+    "exploration=none": ("enoto-cql", ["exploration=none"]),
+    "sunrise_weighting=none": ("enoto-cql", ["sunrise_weighting=none"]),
+    "cqln-sacn": ("cqln-sacn", []),
+}
+"""label -> (method, --set items): the demo's method and one switch changed at a time, and
+CQL-N→SAC-N (all three switches off)."""
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--eval-interval", type=int, default=1000)
+    p.add_argument("--variants", default=",".join(VARIANTS))
+    a = p.parse_args()
+    agent = cli.demo_agent()
+    for label in a.variants.split(","):
+        method, sets = VARIANTS[label]
+        sizes = cli._sizes(checkpoints.origin(agent), method)
+        items = [f"online_eval_interval={a.eval_interval}", "eval_episodes=10", *sets]
+        base = cli._build(method, "Hopper-v5", None, 0, "cpu", 0, a.steps, [items], checkpoint=sizes)
+        runs = [dataclasses.replace(base, seed=s) for s in range(a.seeds)]
+        outs = [a.out / label / f"seed{s}" for s in range(a.seeds)]
+        run_experiments(runs, outs, phases=("online",), checkpoint=agent, resume=all((o / "config.json").exists() for o in outs),
+                        progress=False)
+        for s, out in enumerate(outs):
+            with open(out / "evaluations.csv") as f:
+                scores = [f"{float(r['normalized_score']):.1f}" for r in csv.DictReader(f)]
+            print(f"{label} seed {s}: {', '.join(scores)}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
