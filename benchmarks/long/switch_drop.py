@@ -19,9 +19,11 @@ VARIANTS = {
     "exploration=none": ("enoto-cql", ["exploration=none"]),
     "sunrise_weighting=none": ("enoto-cql", ["sunrise_weighting=none"]),
     "cqln-sacn": ("cqln-sacn", []),
+    "cqln-sacn+penalty": ("cqln-sacn", ["online.conservative_weight=5.0", "online.backup=deterministic"]),
 }
-"""label -> (method, --set items): the demo's method and one switch changed at a time, and
-CQL-N→SAC-N (all three switches off)."""
+"""label -> (method, --set items): the demo's method and one switch changed at a time,
+CQL-N→SAC-N (all three switches off), and CQL-N→SAC-N keeping the offline phase's CQL penalty
+and backup online (CQL-N→CQL-N: what CQL→CQL is to CQL→SAC)."""
 
 
 def main() -> None:
