@@ -17,6 +17,8 @@ import platform
 import shutil
 from pathlib import Path
 
+from enoto.logger import read_metrics
+
 ASSETS = Path(__file__).resolve().parents[2] / "src" / "enoto" / "assets" / "agents"
 
 
@@ -50,8 +52,7 @@ def main() -> None:
     run = stored["run"]
     data_path = Path(run["dataset"])
     data_sha = sha256(data_path)
-    evals = [json.loads(line) for line in (args.run / "metrics.jsonl").read_text().splitlines()
-             if '"kind": "eval"' in line]
+    evals = [r for r in read_metrics(args.run / "metrics.jsonl") if r["kind"] == "eval"]
     out = ASSETS / args.name
     if out.exists():
         shutil.rmtree(out)

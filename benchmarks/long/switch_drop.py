@@ -12,6 +12,7 @@ from pathlib import Path
 
 from enoto import checkpoints, cli
 from enoto.experiment import run_experiments
+from enoto.methods import build_run_config
 
 VARIANTS = {
     "enoto-cql": ("enoto-cql", []),
@@ -38,8 +39,9 @@ def main() -> None:
     for label in a.variants.split(","):
         method, sets = VARIANTS[label]
         sizes = cli._sizes(checkpoints.origin(agent), method)
-        items = [f"online_eval_interval={a.eval_interval}", "eval_episodes=10", *sets]
-        base = cli._build(method, "Hopper-v5", None, 0, "cpu", 0, a.steps, [items], checkpoint=sizes)
+        overrides = {"online_eval_interval": a.eval_interval, "eval_episodes": 10, **dict(x.split("=", 1) for x in sets)}
+        base = build_run_config(method, "Hopper-v5", None, seed=0, preset="cpu", offline_steps=0, online_steps=a.steps,
+                                overrides=overrides, checkpoint=sizes)
         runs = [dataclasses.replace(base, seed=s) for s in range(a.seeds)]
         outs = [a.out / label / f"seed{s}" for s in range(a.seeds)]
         run_experiments(runs, outs, phases=("online",), checkpoint=agent, resume=all((o / "config.json").exists() for o in outs),

@@ -317,8 +317,8 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
 
         agent = demo_agent()
         sizes = _sizes(checkpoints.origin(agent), "enoto-cql")
-        config = _build("enoto-cql", "Hopper-v5", None, 0, "cpu", 0, steps,  # its online phase needs no data
-                        [[f"{k}={v}" for k, v in DEMO_OVERRIDES.items()]], checkpoint=sizes)
+        config = build_run_config("enoto-cql", "Hopper-v5", None, seed=0, preset="cpu", offline_steps=0,
+                                  online_steps=steps, overrides=DEMO_OVERRIDES, checkpoint=sizes)  # no data needed
         summary = run_experiment(config, out, phases=("online",), checkpoint=agent,
                                  progress=True if progress else "lines")
         start, start_label = folder.records("eval")[0]["normalized_score"], "of the shipped agent at the switch"
