@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Keep the long runs' records in the repository (the home directory was wiped between sessions once):
 # archive.sh [ROOT] copies config.json, metrics.jsonl and evaluations.csv of every run folder under ROOT
-# (default ~/enoto-long) into docs/results/cpu-long/runs/, in the same layout; checkpoints stay behind.
+# (default ~/enoto-long) into docs/results/cpu-long/records/, in the same layout; checkpoints stay behind.
 set -eu
 ROOT=${1:-$HOME/enoto-long}
-DEST=$(cd "$(dirname "$0")/../.." && pwd)/docs/results/cpu-long/runs
+DEST=$(cd "$(dirname "$0")/../.." && pwd)/docs/results/cpu-long/records
 cd "$ROOT"
 find . -path ./wt -prune -o -name config.json -print | while read -r cfg; do
   dir=$(dirname "$cfg"); mkdir -p "$DEST/$dir"

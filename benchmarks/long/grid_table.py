@@ -2,7 +2,7 @@
 last offline score, the lowest online score in the first 5,000 steps, the final score and the
 mean of the last five evaluations, as Markdown rows; and one figure of the online curves.
 
-    python benchmarks/long/grid_table.py [--root ~/enoto-long | docs/results/cpu-long/runs]
+    python benchmarks/long/grid_table.py [--root ~/enoto-long | docs/results/cpu-long/records]
         [--figure docs/results/cpu-long/grid-curves.png]
 """
 

@@ -1,6 +1,6 @@
 """The long runs' curves (docs/results/cpu-long.md) from their output folders in ~/enoto-long, or
 from their records kept in the repository (benchmarks/long/archive.sh):
-    python benchmarks/long/plot_long.py [--root ~/enoto-long | docs/results/cpu-long/runs] [--seed 0]
+    python benchmarks/long/plot_long.py [--root ~/enoto-long | docs/results/cpu-long/records] [--seed 0]
         [--out docs/results/cpu-long/cql-seed0-curves.png]
 Prints the table rows (normalised score at each evaluation) it draws."""
 
