@@ -136,7 +136,8 @@ def test_cql_methods_use_the_reference_definitions():
 def test_defaults_are_the_reference_codes():
     cfg, run = sacn.SACNConfig(), RunConfig("m", "cpu", "Hopper-v5", None, 0, None, sacn.SACNConfig(), 0, 0)
     assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == ("mean", "soft", 1, "first")
-    assert (run.switch_optimizers, run.eval_seed_stride, run.random_steps) == ("restore", 1000, 0)
+    assert (run.switch_optimizers, run.eval_seed_stride, run.random_steps, run.offline_step_keys) == (
+        "restore", 1000, 0, "per_step")
 
 
 # --- the temperature's place in the update -------------------------------------------------
@@ -277,7 +278,8 @@ def test_old_run_configs_keep_their_switch_eval_seeds_and_warm_up():
     assert not set(methods.LEGACY_RUN_DEFAULTS) & set(saved)
     assert not set(sacn.LEGACY_DEFAULTS) & (set(saved["offline"]) | set(saved["online"]))
     old = run_config_from_json(json.loads(json.dumps(saved)))
-    assert (old.switch_optimizers, old.eval_seed_stride, old.random_steps) == ("reset", 1, run.learning_starts)
+    assert (old.switch_optimizers, old.eval_seed_stride, old.random_steps, old.offline_step_keys) == (
+        "reset", 1, run.learning_starts, "per_chunk")
     assert (old.offline.conservative_reduction, old.offline.backup) == ("sum", "soft")
     assert old != run  # so a resume or a sweep with today's settings refuses that folder
 

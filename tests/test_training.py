@@ -225,9 +225,9 @@ def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypat
     calls = {"chunks": [], "device_get": 0}
     real_many, real_get = learners.update_many_seeds, jax.device_get
 
-    def many(learner, states, data_, keys, config, num_steps):
+    def many(learner, states, data_, keys, config, num_steps, *first_step):
         calls["chunks"].append(num_steps)
-        return real_many(learner, states, data_, keys, config, num_steps)
+        return real_many(learner, states, data_, keys, config, num_steps, *first_step)
 
     def get(x):
         calls["device_get"] += 1
@@ -245,6 +245,26 @@ def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypat
         assert calls["chunks"] == [steps // 2, steps // 2]
         counts.append(calls["device_get"])
     assert counts[0] == counts[1] > 0
+
+
+def test_the_log_and_evaluation_intervals_do_not_change_offline_training(hopper_file):
+    """Update t's batch and noise come from fold_in(seed key, t): cutting the fused updates into
+    other chunks (log_interval 7 against 20, an evaluation at 30) gives the same parameters. The
+    per_chunk keys that configs written before offline_step_keys keep do depend on the chunks."""
+    ds = data.load(hopper_file)
+
+    def params(keys, log_interval, eval_interval):
+        run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=40,
+                               overrides={"log_interval": log_interval, "offline_eval_interval": eval_interval,
+                                          "offline_step_keys": keys, "eval_episodes": 1})
+        state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
+        return jax.device_get(pretrain(state, run.offline, PhaseContext(run, None, None, make_env("Hopper-v5"), ds,
+                                                                        progress=False)))
+
+    reference = params("per_step", 20, 40)
+    assert checkpoints.params_equal(params("per_step", 7, 40), reference)
+    assert checkpoints.params_equal(params("per_step", 20, 30), reference)
+    assert not checkpoints.params_equal(params("per_chunk", 7, 40), params("per_chunk", 20, 40))
 
 
 def test_the_state_given_to_the_online_loop_stays_usable():

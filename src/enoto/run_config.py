@@ -70,6 +70,11 @@ class RunConfig:
     field existed: seeds 0, 1, 2 then shared most start states)."""
     log_interval: int = 1000
     """Log training metrics every this many steps (offline updates are fused in chunks of it)."""
+    offline_step_keys: Literal["per_step", "per_chunk"] = "per_step"
+    """Random keys of the offline updates: "per_step", update t draws its batch and noise from
+    fold_in(seed key, t), so log_interval and offline_eval_interval do not change training;
+    "per_chunk", each fused chunk splits one key into its updates (enoto before this field
+    existed, where changing log_interval changed the run)."""
 
     @property
     def pretrained(self) -> bool:
@@ -112,6 +117,8 @@ class RunConfig:
             raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
         if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
             raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
+        if self.offline_step_keys not in ("per_step", "per_chunk"):
+            raise EnotoError(f"offline_step_keys {self.offline_step_keys!r}: expected 'per_step' or 'per_chunk'")
         if self.switch_optimizers not in ("restore", "reset"):
             raise EnotoError(f"switch_optimizers {self.switch_optimizers!r}: expected 'restore' or 'reset'")
         if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
@@ -121,7 +128,7 @@ class RunConfig:
             raise EnotoError("offline_steps and online_steps must be non-negative")
 
 
-LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1}
+LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1, "offline_step_keys": "per_chunk"}
 """RunConfig fields added after config.json files were first written, read as the behaviour
 such a file was made with (``random_steps`` was always written, so its warm-up is kept too)."""
 

@@ -106,7 +106,9 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext],
                    start_step: int = 0) -> Any:
     """Offline phase: ``run.offline_steps`` gradient steps on the dataset, for K seeds stacked
     along the state's leading axis (one context each; the loop settings are shared). Updates
-    run in fused chunks of ``log_interval`` that end at every evaluation."""
+    run in fused chunks of ``log_interval`` that end at every evaluation; update t's batch and
+    noise come from fold_in(seed key, t) (``run.offline_step_keys``), so the chunks change
+    nothing but when the host looks."""
     run, dataset = ctxs[0].run, ctxs[0].dataset
     learner = learners.learner_for(config)
     data = {k: jnp.asarray(v) for k, v in learner.dataset_arrays(config, dataset).items()}
@@ -118,7 +120,11 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext],
     while step < total:
         next_eval = (step // run.offline_eval_interval + 1) * run.offline_eval_interval
         chunk = min(run.log_interval, total - step, next_eval - step)
-        states, info = learners.update_many_seeds(learner, states, data, _fold_in_seeds(base_keys, step), config, chunk)
+        if run.offline_step_keys == "per_step":
+            states, info = learners.update_many_seeds(learner, states, data, base_keys, config, chunk, step)
+        else:
+            states, info = learners.update_many_seeds(learner, states, data, _fold_in_seeds(base_keys, step), config,
+                                                      chunk, None)
         step += chunk
         info = jax.device_get(info)
         _check_finite(np.asarray(info.pop("finite")), "offline", step, ctxs, bar)
