@@ -2,7 +2,7 @@
 for a few thousand online steps by ENOTO-CQL and by variants that change one of its online
 switches, several seeds vmapped from the same checkpoint; prints each variant's evaluations.
 
-    python benchmarks/long/switch_drop.py --out ~/enoto-long/switch-drop [--seeds 3] [--steps 5000]
+    python benchmarks/long/switch_drop.py --out ~/enoto-long/switch-drop [--seeds 3] [--steps 5000] [--dataset F]
 """
 
 import argparse
@@ -21,10 +21,16 @@ VARIANTS = {
     "sunrise_weighting=none": ("enoto-cql", ["sunrise_weighting=none"]),
     "cqln-sacn": ("cqln-sacn", []),
     "cqln-sacn+penalty": ("cqln-sacn", ["online.conservative_weight=5.0", "online.backup=deterministic"]),
+    "cqln-sacn+conservative_weight=5": ("cqln-sacn", ["online.conservative_weight=5.0"]),
+    "cqln-sacn+backup=deterministic": ("cqln-sacn", ["online.backup=deterministic"]),
+    "online_buffer=offline": ("enoto-cql", ["online_buffer=offline"]),
+    "switch_optimizers=reset": ("enoto-cql", ["switch_optimizers=reset"]),
 }
 """label -> (method, --set items): the demo's method and one switch changed at a time,
 CQL-N→SAC-N (all three switches off), and CQL-N→SAC-N keeping the offline phase's CQL penalty
-and backup online (CQL-N→CQL-N: what CQL→CQL is to CQL→SAC)."""
+and backup online (CQL-N→CQL-N: what CQL→CQL is to CQL→SAC), and each of those two alone;
+ENOTO with the offline data in its online buffer (the paper's ENOTO-CQL_buffer) and with fresh
+optimisers at the switch."""
 
 
 def main() -> None:
@@ -34,13 +40,15 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--eval-interval", type=int, default=1000)
     p.add_argument("--variants", default=",".join(VARIANTS))
+    p.add_argument("--dataset", default=None, help="the offline data (needed by online_buffer=offline; give it to "
+                   "every variant compared, so that only the named switch differs)")
     a = p.parse_args()
     agent = cli.demo_agent()
     for label in a.variants.split(","):
         method, sets = VARIANTS[label]
         sizes = cli._sizes(checkpoints.origin(agent), method)
         overrides = {"online_eval_interval": a.eval_interval, "eval_episodes": 10, **dict(x.split("=", 1) for x in sets)}
-        base = build_run_config(method, "Hopper-v5", None, seed=0, preset="cpu", offline_steps=0, online_steps=a.steps,
+        base = build_run_config(method, "Hopper-v5", a.dataset, seed=0, preset="cpu", offline_steps=0, online_steps=a.steps,
                                 overrides=overrides, checkpoint=sizes)
         runs = [dataclasses.replace(base, seed=s) for s in range(a.seeds)]
         outs = [a.out / label / f"seed{s}" for s in range(a.seeds)]
