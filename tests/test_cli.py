@@ -175,6 +175,14 @@ def test_bench_times_k_seeds_of_other_learners(algo, fused):
     assert result["seed_updates_per_sec"] > 0 and result["gflop_per_update"] > 0
 
 
+def test_bench_times_cal_ql_with_the_observation_normalisation_a_run_has():
+    from enoto.bench import bench_config, prepared_on_synthetic_data
+
+    config, data = prepared_on_synthetic_data(bench_config("calql", 2, 16, (16, 16), "float32"), 17, 6, size=500)
+    assert config.normalize_observations and len(config.observation_mean) == 17
+    np.testing.assert_allclose(config.observation_mean, data["observations"].mean(0), atol=1e-6)
+
+
 def test_xla_cost_of_an_update_grows_with_the_batch():
     import jax
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from enoto import checkpoints, cli
 from enoto.experiment import run_experiments
-from enoto.methods import build_run_config
+from enoto.methods import build_run_config, checkpoint_settings
 
 VARIANTS = {
     "enoto-cql": ("enoto-cql", []),
@@ -46,7 +46,7 @@ def main() -> None:
     agent = cli.demo_agent()
     for label in a.variants.split(","):
         method, sets = VARIANTS[label]
-        sizes = cli._sizes(checkpoints.origin(agent), method)
+        sizes = checkpoint_settings(checkpoints.origin(agent), method)
         overrides = {"online_eval_interval": a.eval_interval, "eval_episodes": 10, **dict(x.split("=", 1) for x in sets)}
         base = build_run_config(method, "Hopper-v5", a.dataset, seed=0, preset="cpu", offline_steps=0, online_steps=a.steps,
                                 overrides=overrides, checkpoint=sizes)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+import types
 from typing import Any
 
 import jax
@@ -52,6 +53,15 @@ def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int =
     }
 
 
+def prepared_on_synthetic_data(config: Any, observation_dim: int, action_dim: int,
+                               size: int = 100_000) -> tuple[Any, dict[str, np.ndarray]]:
+    """The benchmark's data and ``config`` with its learner's data-dependent settings drawn from
+    it (``Learner.prepare``), so that what a run computes from its dataset (Cal-QL's observation
+    normalisation) is timed too."""
+    data = synthetic_data(size, observation_dim, action_dim)
+    return learners.learner_for(config).prepare(config, types.SimpleNamespace(**data)), data
+
+
 def update_cost(learner, state: Any, batch: dict, config: Any) -> dict:
     """XLA's own count of one compiled update: floating-point operations and bytes accessed.
     Hardware-independent, so ``flops × updates_per_sec`` tells how close a machine runs to its peak."""
@@ -80,9 +90,9 @@ def time_updates(config: Any, steps: int, observation_dim: int, action_dim: int,
     lax.scan chunks sampling on device (the offline loop's path). ``seed_updates_per_sec`` =
     seeds × updates_per_sec."""
     learner, batch_size = learners.learner_for(config), config.batch_size
+    config, data = prepared_on_synthetic_data(config, observation_dim, action_dim)
     states = learners.stack([learner.create(jax.random.PRNGKey(k), observation_dim, action_dim, config)
                              for k in range(seeds)])
-    data = synthetic_data(100_000, observation_dim, action_dim)
     keys = jax.random.split(jax.random.PRNGKey(1), seeds)
     if fused > 1:
         dev = {k: jnp.asarray(v) for k, v in data.items()}

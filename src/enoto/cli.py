@@ -252,6 +252,7 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
     (:func:`enoto.checkpoints.origin`); and its network sizes as settings of both learners (which
     must match to load it), which ``--set`` still overrides."""
     from enoto import checkpoints, data
+    from enoto.methods import checkpoint_settings
 
     known = checkpoints.origin(checkpoint)
     method = method or known.get("method")
@@ -266,18 +267,8 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
         except EnotoError:
             print(f"enoto: note: the checkpoint's dataset '{known['dataset']}' is not found; fine-tuning without it "
                   "(give --dataset if the method needs it)", file=sys.stderr)
-    return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), _sizes(known, method)
-
-
-def _sizes(known: dict, method: str) -> dict:
-    """The network sizes a checkpoint (:func:`enoto.checkpoints.origin`) fixes for ``method``'s
-    learners, empty when the method's learner is another (refused later, with the reason)."""
-    from enoto.methods import METHODS, SHAPE_FIELDS
-
-    if method not in METHODS or METHODS[method].learner != known["learner"]:
-        return {}
-    return {name: tuple(value) if isinstance(value, list) else value
-            for name, value in known["config"].items() if name in SHAPE_FIELDS}
+    return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), \
+        checkpoint_settings(known, method)
 
 
 def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain: bool = False,
@@ -297,7 +288,7 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
     import shutil
 
     from enoto.experiment import run_experiment
-    from enoto.methods import build_run_config
+    from enoto.methods import build_run_config, checkpoint_settings
     from enoto.run_folder import RunFolder
 
     if offline_steps is not None and not pretrain:
@@ -316,7 +307,7 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
         from enoto import checkpoints
 
         agent = demo_agent()
-        sizes = _sizes(checkpoints.origin(agent), "enoto-cql")
+        sizes = checkpoint_settings(checkpoints.origin(agent), "enoto-cql")
         config = build_run_config("enoto-cql", "Hopper-v5", None, seed=0, preset="cpu", offline_steps=0,
                                   online_steps=steps, overrides=DEMO_OVERRIDES, checkpoint=sizes)  # no data needed
         summary = run_experiment(config, out, phases=("online",), checkpoint=agent,

@@ -21,7 +21,7 @@ from enoto.errors import EnotoError
 from enoto.logger import MetricsLogger, require_extras
 from enoto.methods import SHAPE_FIELDS, RunConfig
 from enoto.run_folder import PHASES, RunFolder
-from enoto.training import PhaseContext, finetune_seeds, load_replay, pretrain_seeds
+from enoto.training import PhaseContext, finetune_seeds, load_replay, pretrain_seeds, scores_the_start
 
 
 def switch_to_online(state: Any, online: Any, optimizers: str = "restore") -> Any:
@@ -217,7 +217,7 @@ def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_poi
     else:
         states = learners.stack([switch_to_online(learners.unstack(states, k), run.online, run.switch_optimizers)
                              for k in range(len(runs))])
-    finetune_seeds(states, run.online, envs, ctxs, evaluate_start=True if from_checkpoint else None)
+    finetune_seeds(states, run.online, envs, ctxs, evaluate_start=scores_the_start(run, from_checkpoint))
 
 
 def _load_pretrained(path: str | Path, run: RunConfig, spec) -> Any:

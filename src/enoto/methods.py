@@ -172,6 +172,17 @@ NOT_OVERRIDABLE = ("offline", "online", "method", "preset", "env_id", "dataset",
 """RunConfig fields that have their own arguments (--method, --env, --seed, …) instead of --set."""
 
 
+def checkpoint_settings(origin: dict[str, Any], method: str) -> dict[str, Any]:
+    """The settings a pre-trained checkpoint fixes for ``method`` (``resolve``'s ``checkpoint``):
+    the network sizes in its config (``SHAPE_FIELDS``), which both learners must share to load
+    it; empty when ``method``'s learner is not the checkpoint's (refused later, with the reason).
+    ``origin`` is :func:`enoto.checkpoints.origin` of the checkpoint."""
+    if method not in METHODS or METHODS[method].learner != origin["learner"]:
+        return {}
+    return {name: tuple(value) if isinstance(value, list) else value
+            for name, value in origin["config"].items() if name in SHAPE_FIELDS}
+
+
 def build_run_config(*args, **kwargs) -> RunConfig:
     """Resolve a method and a preset into a RunConfig: :func:`resolve`'s arguments, its sources
     dropped."""

@@ -88,7 +88,15 @@ def finetune(state: Any, config: Any, env: gym.Env, ctx: PhaseContext, start_ste
              saved_replay: dict | None = None) -> Any:
     """Online phase of one seed (:func:`finetune_seeds` with K = 1)."""
     saved = None if saved_replay is None else [saved_replay]
-    return learners.unstack(finetune_seeds(learners.stack([state]), config, [env], [ctx], start_step, saved), 0)
+    return learners.unstack(finetune_seeds(learners.stack([state]), config, [env], [ctx], start_step, saved,
+                                           evaluate_start=scores_the_start(ctx.run)), 0)
+
+
+def scores_the_start(run: RunConfig, from_checkpoint: bool = False) -> bool:
+    """Whether the online phase scores its starting agent as online step 0: when no offline
+    evaluation of that agent is in the run's records, i.e. a run without pre-training, or a
+    fine-tuning from a given checkpoint (a run that pre-trained ends its offline phase with one)."""
+    return from_checkpoint or not run.pretrained
 
 
 def _seed_keys(ctxs: list[PhaseContext], phase: int) -> jax.Array:
@@ -161,7 +169,7 @@ def finetune_seeds(
     ctxs: list[PhaseContext],
     start_step: int = 0,
     saved_replays: list[dict] | None = None,
-    evaluate_start: bool | None = None,
+    evaluate_start: bool = False,
 ) -> Any:
     """Online phase: ``run.online_steps`` environment steps, updating after ``learning_starts``,
     for K seeds stacked along the state's leading axis, each with its own environment, replay
@@ -169,8 +177,7 @@ def finetune_seeds(
     (:func:`_act`), step the environments and store (:func:`_step_envs`), update and feed back
     (:func:`_update`), log and evaluate-and-save on their intervals. ``saved_replays``: each
     seed's replay as its last checkpoint saved it (a resume). ``evaluate_start``: evaluate the
-    starting agent as online step 0 (default: only a run without pre-training; a fine-tuning from a
-    given checkpoint passes True, since no offline evaluation of that agent is in its folder)."""
+    starting agent as online step 0 (:func:`scores_the_start` says when)."""
     run, dataset = ctxs[0].run, ctxs[0].dataset
     learner = learners.learner_for(config)
     states = jax.tree_util.tree_map(lambda x: x.copy(), states)  # the loop donates its state: keep the caller's
@@ -180,7 +187,7 @@ def finetune_seeds(
     base_keys = _seed_keys(ctxs, 2)
     infos: list[dict] = []
     bar = _Progress("online", ctxs, run.online_steps, start_step, "step")
-    if start_step == 0 and (not run.pretrained if evaluate_start is None else evaluate_start):
+    if start_step == 0 and evaluate_start:
         for k, st in enumerate(streams):
             st.ctx.evaluate(learners.unstack(states, k), "online", 0, 0)
     meter, updates, actions = _Rate(start_step), 0, None
