@@ -43,6 +43,23 @@ def run_experiment(
     return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress, wandb=wandb)[0]
 
 
+def _data_and_envs(runs: Sequence[RunConfig]):
+    """The dataset (None without one), each seed's training and evaluation environments on the
+    dataset's task (a maze's fixed goal), their spec, checked against the data, and the dataset card."""
+    run = runs[0]
+    dataset = data.load(run.dataset) if run.dataset else None
+    task = task_kwargs(dataset.metadata, run.env_id) if dataset is not None else {}
+    envs = [make_env(r.env_id, seed=r.seed, kwargs=task) for r in runs]
+    eval_envs = [make_env(r.env_id, kwargs=task) for r in runs]
+    spec = env_spec(envs[0])
+    if dataset is not None:
+        data.check_compatible(dataset, spec)
+    card = _dataset_card(dataset, run.env_id)
+    if card is not None and task:
+        card["task_kwargs"] = task  # the evaluation and online task, in the folder's dataset card
+    return dataset, envs, eval_envs, spec, card
+
+
 def run_experiments(
     runs: Sequence[RunConfig],
     out_dirs: Sequence[str | Path],
@@ -63,17 +80,8 @@ def run_experiments(
     phases = [p for p in PHASES if p in phases and (p != "offline" or run.pretrained)]
     if "offline" in phases and not run.dataset and starts[0] is None:  # 0 offline steps still start from the data
         raise EnotoError(f"method '{run.method}' pre-trains offline: it needs --dataset")
-    dataset = data.load(run.dataset) if run.dataset else None
-    task = task_kwargs(dataset.metadata, run.env_id) if dataset is not None else {}  # e.g. a maze's fixed goal
-    envs = [make_env(r.env_id, seed=r.seed, kwargs=task) for r in runs]
-    eval_envs = [make_env(r.env_id, kwargs=task) for r in runs]
-    spec = env_spec(envs[0])
-    if dataset is not None:
-        data.check_compatible(dataset, spec)
+    dataset, envs, eval_envs, spec, card = _data_and_envs(runs)
     ctxs, points = [], []
-    card = _dataset_card(dataset, run.env_id)
-    if card is not None and task:
-        card["task_kwargs"] = task  # the evaluation and online task, in the folder's dataset card
     train_runs = [prepare_run(r, dataset) for r in runs]  # refused here, before any folder exists
     try:
         for r, folder, eval_env in zip(runs, folders, eval_envs):

@@ -205,13 +205,11 @@ def resolve(
     Precedence, each layer over the one before (docs/algorithms.md, "Methods"): the learner's and
     RunConfig's defaults < the preset (its sizes for every learner, then its settings for this
     learner, then its loop) < the method (its ``loop``, then its ``preset_loop`` for this preset)
-    < the task family's settings for this learner
-    (``TASK_SETTINGS``) < the arguments (``--offline-steps``, ``--online-steps``) < the settings a
-    pre-trained ``checkpoint`` fixes (``enoto finetune``: its network sizes) < ``--set``.
-    ``overrides`` and ``checkpoint`` map ``offline.<field>`` / ``online.<field>`` (one learner), a bare learner field
-    (both), or a RunConfig field (``eval_episodes``, …) to a value. Two values follow from others
-    unless ``--set`` gives them: ``random_steps: None`` becomes ``learning_starts``, and a
-    ``decay_actor_lr_offline`` method's offline ``actor_lr_decay_steps`` the offline steps.
+    < the task family's settings for this learner (``TASK_SETTINGS``) < the arguments
+    (``--offline-steps``, ``--online-steps``) < the settings a pre-trained ``checkpoint`` fixes
+    (:func:`checkpoint_settings`) < ``--set``. ``overrides`` and ``checkpoint`` map ``offline.<field>`` /
+    ``online.<field>`` (one learner), a bare learner field (both), or a RunConfig field to a value.
+    Two values follow from others unless ``--set`` gives them (:func:`_put_derived`).
 
     The sources map ``offline.<field>``, ``online.<field>`` and loop fields to "default",
     "preset cpu", "method iql", "task antmaze", "argument", "checkpoint", "--set" or "derived"."""
@@ -254,7 +252,9 @@ def resolve(
 
 
 def _put_derived(layers: "_Layers", spec: Method) -> None:
-    """The two values that follow from others unless ``--set`` gave them (:func:`resolve`)."""
+    """The two values that follow from others unless ``--set`` gave them: ``random_steps: None``
+    becomes ``learning_starts``, and a ``decay_actor_lr_offline`` method's offline
+    ``actor_lr_decay_steps`` the offline steps."""
     fields, sources = layers.fields, layers.sources
     if spec.decay_actor_lr_offline and "offline.actor_lr_decay_steps" not in sources:
         layers.put("offline", {"actor_lr_decay_steps": fields["loop"]["offline_steps"]}, "derived")

@@ -1,0 +1,48 @@
+"""The code's shape as docs/architecture.md promises it: no function over 60 lines, no module
+outside ``enoto/agents/`` importing a specific learner (they speak to the registry), no import
+cycle through the learners."""
+
+import ast
+from pathlib import Path
+
+import enoto
+
+PACKAGE = Path(enoto.__file__).parent
+
+
+def _modules():
+    return [(p, ast.parse(p.read_text())) for p in sorted(PACKAGE.rglob("*.py"))]
+
+
+def test_no_function_is_longer_than_60_lines():
+    long = [f"{p.relative_to(PACKAGE)}:{n.name} ({n.end_lineno - n.lineno + 1})" for p, tree in _modules()
+            for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and n.end_lineno - n.lineno + 1 > 60]
+    assert not long
+
+
+def _imported_learners(tree) -> set[str]:
+    names = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.ImportFrom) and n.module == "enoto.agents":
+            names |= {a.name for a in n.names} - {"learner", "base"}
+        elif isinstance(n, ast.ImportFrom) and (n.module or "").startswith("enoto.agents."):
+            names.add(n.module.split(".")[2])
+    return names - {"learner", "base"}
+
+
+def test_only_the_agents_package_and_dataset_generation_import_a_learner():
+    importers = {str(p.relative_to(PACKAGE)): _imported_learners(tree) for p, tree in _modules()
+                 if p.parent.name != "agents"}
+    # generation.py's behaviour SAC still runs its own loop (docs/architecture.md, "Not yet")
+    assert {p: names for p, names in importers.items() if names} == {"generation.py": {"sacn"}}
+
+
+def test_learner_files_import_the_base_never_the_registry():
+    for p in sorted((PACKAGE / "agents").glob("*.py")):
+        if p.name in ("learner.py", "base.py", "__init__.py"):
+            continue
+        tree = ast.parse(p.read_text())
+        imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module == "enoto.agents"
+                    for a in n.names}
+        assert "learner" not in imported, p.name
