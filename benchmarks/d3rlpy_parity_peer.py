@@ -71,9 +71,9 @@ def baseline(a, d3rlpy, encoder):
                   critic_encoder_factory=encoder, actor_learning_rate=a.actor_lr, critic_learning_rate=a.critic_lr,
                   gamma=0.99, tau=0.005)
     if a.algo == "iql":
-        cfg = d3rlpy.algos.IQLConfig(value_encoder_factory=encoder, expectile=0.7, weight_temp=3.0, max_weight=100.0,
-                                     reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0),
-                                     **shared)
+        scaler = d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0) if a.iql_return_scale else None
+        cfg = d3rlpy.algos.IQLConfig(value_encoder_factory=encoder, expectile=a.expectile, weight_temp=a.weight_temp,
+                                     max_weight=100.0, reward_scaler=scaler, **shared)
     elif a.algo == "awac":
         # d3rlpy's actor loss is the batch size times enoto's (a sum of B · softmax weights), so the
         # same relative L2 needs the weight decay times B.
@@ -109,6 +109,12 @@ def main():
     p.add_argument("--awac-lambda", type=float, default=2.0)
     p.add_argument("--weight-decay", type=float, default=0.0, help="the actor's coupled L2 (AWAC)")
     p.add_argument("--buffer-capacity", type=int, default=200_000)
+    p.add_argument("--expectile", type=float, default=0.7, help="iql: τ")
+    p.add_argument("--weight-temp", type=float, default=3.0, help="iql: β")
+    p.add_argument("--iql-return-scale", type=int, default=1, help="iql: rewards × 1000 / the return range (1) or as they are (0)")
+    p.add_argument("--online-mix", type=float, default=0.0,
+                   help="iql, awac: online batches draw this share from the dataset, the rest from an online FIFO "
+                        "that starts empty (0: one FIFO holding the dataset)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-interval", type=int, default=1000)
     p.add_argument("--eval-episodes", type=int, default=10)
@@ -170,10 +176,11 @@ def main():
                     evaluations.append({"step": offset + total_step, "phase": "online",
                                         "return": evaluate(algo, a.env, a.eval_episodes, a.eval_seed)})
 
-            if a.algo == "calql":
+            if a.algo == "calql" or a.online_mix > 0:
                 online = d3rlpy.dataset.create_fifo_replay_buffer(limit=a.buffer_capacity, env=env,
-                                                                  write_at_termination=True)
-                buffer = d3rlpy.dataset.MixedReplayBuffer(online, dataset, secondary_mix_ratio=0.5)
+                                                                  write_at_termination=a.algo == "calql")
+                buffer = d3rlpy.dataset.MixedReplayBuffer(online, dataset,
+                                                          secondary_mix_ratio=0.5 if a.algo == "calql" else a.online_mix)
             else:
                 buffer = d3rlpy.dataset.create_fifo_replay_buffer(limit=2_000_000, episodes=dataset.episodes, env=env)
             algo.fit_online(env, buffer=buffer, n_steps=a.online_steps, n_steps_per_epoch=min(1000, a.online_steps),

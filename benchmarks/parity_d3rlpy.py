@@ -34,9 +34,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CASES = {"cql-2": ("cql-sac", 2), "cql-10": ("cqln-sacn", 10), "sac": ("sac", 2), "iql": ("iql", 2),
-         "awac": ("awac", 2), "calql": ("calql", 2)}
+         "awac": ("awac", 2), "calql": ("calql", 2), "iql-pex": ("iql", 2)}
 """case -> (enoto method, number of critics)."""
-BASELINES = ("iql", "awac", "calql")
+BASELINES = ("iql", "awac", "calql", "iql-pex")
 """Cases trained offline, then online for ``--baseline-online-steps``."""
 PARITY_OVERRIDES = {
     "iql": {"log_std_parameterization": "sigmoid", "offline.actor_lr_decay_steps": "0",
@@ -45,6 +45,14 @@ PARITY_OVERRIDES = {
             "expectile": "0.7", "advantage_temperature": "3.0", "reward_normalization": "return_range",
             "critic_target_value": "updated", "advantage_value": "updated", "clip_sample": "true",
             "switch_target": "keep", "online_buffer": "offline", "offline_ratio": "0", "switch_optimizers": "restore"},
+    # the iql method's defaults since 2026-12-15 (PEX's code: τ 0.9, β 10, rewards unscaled, the
+    # critics' target from V before its step, which is d3rlpy's joint Q/V step too, online batches
+    # half dataset), with d3rlpy's choices where it has no option: its sigmoid log σ, a constant
+    # actor rate, the actor's advantage from the stepped V, the clamped sample, targets and
+    # optimisers kept at the switch
+    "iql-pex": {"log_std_parameterization": "sigmoid", "offline.actor_lr_decay_steps": "0",
+                "advantage_value": "updated", "clip_sample": "true", "switch_target": "keep",
+                "switch_optimizers": "restore"},
     "calql": {  # the settings d3rlpy's CalQL is given (fixed β = 5 per member, the max backup), as on 2026-12-13
         "conservative_weight": "5.0", "backup": "max", "normalize_observations": "false",
         "critic_hidden_layers": "none", "temperature_lr": "1e-4", "temperature_loss_form": "alpha",
@@ -78,7 +86,7 @@ def run_peer(a, case: str, seed: int) -> dict:
         extra = ["sac", "--steps", str(a.online_steps), "--eval-interval", str(a.online_eval_interval),
                  "--learning-starts", str(run.learning_starts), "--buffer-capacity", str(run.buffer_capacity)]
     elif case in BASELINES:
-        extra = [case, "--dataset", a.dataset, "--steps", str(a.offline_steps), "--eval-interval",
+        extra = [case.split("-")[0], "--dataset", a.dataset, "--steps", str(a.offline_steps), "--eval-interval",
                  str(a.offline_eval_interval), "--online-steps", str(a.baseline_online_steps),
                  "--online-eval-interval", str(a.online_eval_interval), "--learning-starts", str(run.learning_starts),
                  "--buffer-capacity", str(run.buffer_capacity)]
@@ -88,6 +96,10 @@ def run_peer(a, case: str, seed: int) -> dict:
             per = learner.batch_size if learner.actor_loss_reduction == "sum" else 1
             extra += ["--awac-lambda", str(learner.awac_lambda),
                       "--weight-decay", str(learner.actor_weight_decay / per)]
+        if case == "iql-pex":
+            extra += ["--expectile", str(learner.expectile), "--weight-temp", str(learner.advantage_temperature),
+                      "--iql-return-scale", str(int(learner.reward_normalization == "return_range")),
+                      "--online-mix", str(run.offline_ratio)]
         if case == "calql":
             extra += ["--conservative-weight", str(learner.conservative_weight), "--num-samples",
                       str(learner.cql_num_samples)]
