@@ -70,6 +70,8 @@ def baseline(a, d3rlpy, encoder):
     shared = dict(batch_size=a.batch_size, n_critics=a.num_critics, actor_encoder_factory=encoder,
                   critic_encoder_factory=encoder, actor_learning_rate=a.actor_lr, critic_learning_rate=a.critic_lr,
                   gamma=0.99, tau=0.005)
+    if a.normalize_observations:  # (s − mean) / (std + 10⁻³) of the dataset, as enoto's normalize_observations
+        shared["observation_scaler"] = d3rlpy.preprocessing.StandardObservationScaler()
     if a.algo == "iql":
         scaler = d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0) if a.iql_return_scale else None
         cfg = d3rlpy.algos.IQLConfig(value_encoder_factory=encoder, expectile=a.expectile, weight_temp=a.weight_temp,
@@ -83,7 +85,7 @@ def baseline(a, d3rlpy, encoder):
     else:
         # alpha_learning_rate 0, initial_alpha 1: Cal-QL's fixed penalty weight (its MuJoCo setting).
         cfg = d3rlpy.algos.CalQLConfig(conservative_weight=a.conservative_weight, n_action_samples=a.num_samples,
-                                       alpha_learning_rate=0.0, initial_alpha=1.0, max_q_backup=True,
+                                       alpha_learning_rate=0.0, initial_alpha=1.0, max_q_backup=bool(a.max_q_backup),
                                        soft_q_backup=False, temp_learning_rate=a.temperature_lr,
                                        initial_temperature=1.0, **shared)
     return cfg.create(device="cpu:0")
@@ -109,6 +111,8 @@ def main():
     p.add_argument("--awac-lambda", type=float, default=2.0)
     p.add_argument("--weight-decay", type=float, default=0.0, help="the actor's coupled L2 (AWAC)")
     p.add_argument("--buffer-capacity", type=int, default=200_000)
+    p.add_argument("--max-q-backup", type=int, default=1, help="calql: the max backup (1) or the deterministic one (0)")
+    p.add_argument("--normalize-observations", type=int, default=0, help="iql, awac, calql: the dataset's z-scoring")
     p.add_argument("--expectile", type=float, default=0.7, help="iql: τ")
     p.add_argument("--weight-temp", type=float, default=3.0, help="iql: β")
     p.add_argument("--iql-return-scale", type=int, default=1, help="iql: rewards × 1000 / the return range (1) or as they are (0)")

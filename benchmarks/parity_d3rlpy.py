@@ -34,9 +34,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CASES = {"cql-2": ("cql-sac", 2), "cql-10": ("cqln-sacn", 10), "sac": ("sac", 2), "iql": ("iql", 2),
-         "awac": ("awac", 2), "calql": ("calql", 2), "iql-pex": ("iql", 2)}
+         "awac": ("awac", 2), "calql": ("calql", 2), "iql-pex": ("iql", 2), "calql-corl": ("calql", 2)}
 """case -> (enoto method, number of critics)."""
-BASELINES = ("iql", "awac", "calql", "iql-pex")
+BASELINES = ("iql", "awac", "calql", "iql-pex", "calql-corl")
 """Cases trained offline, then online for ``--baseline-online-steps``."""
 PARITY_OVERRIDES = {
     "iql": {"log_std_parameterization": "sigmoid", "offline.actor_lr_decay_steps": "0",
@@ -53,6 +53,12 @@ PARITY_OVERRIDES = {
     "iql-pex": {"log_std_parameterization": "sigmoid", "offline.actor_lr_decay_steps": "0",
                 "advantage_value": "updated", "clip_sample": "true", "switch_target": "keep",
                 "switch_optimizers": "restore"},
+    # the calql method's defaults since 2026-12-15 (CORL's: β = 10 on each member's penalty, the
+    # dataset's z-scoring, 2-layer critics, α lr 5e-3), with d3rlpy's choices where it has no
+    # option: its deterministic backup (CORL: a sampled a' without entropy), α's loss on α, α
+    # stepped before the actor, which reads the stepped critics (CORL: log α, all from before the step)
+    "calql-corl": {"backup": "deterministic", "temperature_loss_form": "alpha", "temperature_order": "first",
+                   "actor_q_params": "updated"},
     "calql": {  # the settings d3rlpy's CalQL is given (fixed β = 5 per member, the max backup), as on 2026-12-13
         "conservative_weight": "5.0", "backup": "max", "normalize_observations": "false",
         "critic_hidden_layers": "none", "temperature_lr": "1e-4", "temperature_loss_form": "alpha",
@@ -73,8 +79,8 @@ def done(results: Path) -> set[tuple]:
 def run_peer(a, case: str, seed: int) -> dict:
     from enoto.methods import build_run_config
 
-    method, n = CASES[case]
-    run = build_run_config(method, a.env, a.dataset, seed=seed, preset="cpu")
+    method, n = CASES[case]  # the settings enoto's side runs with, so both sides read the same values
+    run = build_run_config(method, a.env, a.dataset, seed=seed, preset="cpu", overrides=PARITY_OVERRIDES.get(case, {}))
     learner = run.offline if run.pretrained else run.online
     common = ["--env", a.env, "--num-critics", str(n), "--seed", str(seed), "--eval-seed", str(run.eval_seed),
               "--eval-episodes", str(a.eval_episodes), "--hidden-dims", ",".join(map(str, learner.hidden_dims)),
@@ -100,7 +106,9 @@ def run_peer(a, case: str, seed: int) -> dict:
             extra += ["--expectile", str(learner.expectile), "--weight-temp", str(learner.advantage_temperature),
                       "--iql-return-scale", str(int(learner.reward_normalization == "return_range")),
                       "--online-mix", str(run.offline_ratio)]
-        if case == "calql":
+        if case == "calql-corl":
+            extra += ["--max-q-backup", "0", "--normalize-observations", str(int(learner.normalize_observations))]
+        if case.startswith("calql"):
             extra += ["--conservative-weight", str(learner.conservative_weight), "--num-samples",
                       str(learner.cql_num_samples)]
     else:
