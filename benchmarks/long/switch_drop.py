@@ -24,6 +24,7 @@ VARIANTS = {
     "cqln-sacn+conservative_weight=5": ("cqln-sacn", ["online.conservative_weight=5.0"]),
     "cqln-sacn+backup=deterministic": ("cqln-sacn", ["online.backup=deterministic"]),
     "online_buffer=offline": ("enoto-cql", ["online_buffer=offline"]),
+    "cqln-sacn+online_buffer=offline": ("cqln-sacn", ["online_buffer=offline"]),
     "switch_optimizers=reset": ("enoto-cql", ["switch_optimizers=reset"]),
 }
 """label -> (method, --set items): the demo's method and one switch changed at a time,
