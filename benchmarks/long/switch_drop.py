@@ -26,6 +26,7 @@ VARIANTS = {
     "online_buffer=offline": ("enoto-cql", ["online_buffer=offline"]),
     "cqln-sacn+online_buffer=offline": ("cqln-sacn", ["online_buffer=offline"]),
     "switch_optimizers=reset": ("enoto-cql", ["switch_optimizers=reset"]),
+    "backup=deterministic": ("enoto-cql", ["online.backup=deterministic"]),
 }
 """label -> (method, --set items): the demo's method and one switch changed at a time,
 CQL-N→SAC-N (all three switches off), and CQL-N→SAC-N keeping the offline phase's CQL penalty
