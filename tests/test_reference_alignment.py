@@ -263,6 +263,15 @@ def test_evaluation_episodes_of_different_seeds_do_not_overlap(monkeypatch):
         build_run_config("sac", "Hopper-v5", None, overrides={"eval_episodes": 20, "eval_seed_stride": 10})
 
 
+@pytest.mark.parametrize("field", ["online_buffer", "switch_optimizers", "offline_step_keys"])
+def test_a_run_setting_outside_its_choices_is_refused(field):
+    from enoto.errors import EnotoError
+
+    run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
+    with pytest.raises(EnotoError, match=f"{field} 'neither': expected one of"):
+        dataclasses.replace(run, **{field: "neither"}).validate()
+
+
 # --- configs written before these fields existed --------------------------------------------
 
 

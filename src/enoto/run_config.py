@@ -10,6 +10,7 @@ import typing
 from typing import Any, Literal
 
 from enoto.agents import learner as learners
+from enoto.agents.base import check_choices
 from enoto.errors import EnotoError
 
 
@@ -94,6 +95,10 @@ class RunConfig:
         return d
 
     def validate(self) -> None:
+        try:
+            check_choices(self)  # online_buffer, switch_optimizers, offline_step_keys
+        except ValueError as e:
+            raise EnotoError(str(e)) from None
         for name, cfg in (("offline", self.offline), ("online", self.online)):
             if cfg is not None:
                 try:
@@ -111,16 +116,10 @@ class RunConfig:
         if not self.dataset and (self.offline_ratio > 0 or self.online_buffer == "offline"):
             raise EnotoError(f"method '{self.method}' draws online batches from the offline dataset (offline_ratio "
                              f"{self.offline_ratio}, online_buffer '{self.online_buffer}'): it needs --dataset")
-        if self.online_buffer not in ("empty", "offline"):
-            raise EnotoError(f"online_buffer {self.online_buffer!r}: expected 'empty' or 'offline'")
         if not 0.0 <= self.offline_ratio <= 1.0:
             raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
         if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
             raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
-        if self.offline_step_keys not in ("per_step", "per_chunk"):
-            raise EnotoError(f"offline_step_keys {self.offline_step_keys!r}: expected 'per_step' or 'per_chunk'")
-        if self.switch_optimizers not in ("restore", "reset"):
-            raise EnotoError(f"switch_optimizers {self.switch_optimizers!r}: expected 'restore' or 'reset'")
         if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
             raise EnotoError(f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
                              f"({self.eval_episodes}), or the seeds' evaluation episodes overlap")

@@ -84,16 +84,22 @@ class ConfigBase:
         """Raise ValueError naming the field when a shared setting cannot work, or when a field
         typed as a ``Literal`` holds none of its choices (every learner's choice lists checked
         from their one declaration)."""
-        hints = typing.get_type_hints(type(self))
-        for field in dataclasses.fields(self):
-            choices = typing.get_args(hints[field.name]) if typing.get_origin(hints[field.name]) is Literal else None
-            if choices and getattr(self, field.name) not in choices:
-                raise ValueError(f"{field.name} {getattr(self, field.name)!r}: expected one of {list(choices)}")
+        check_choices(self)
         if self.num_critics < 1:
             raise ValueError(f"num_critics must be at least 1, got {self.num_critics}")
         if not 0 < self.tau <= 1 or not 0 <= self.discount <= 1 or self.batch_size < 1:
             raise ValueError("tau must be in (0, 1], discount in [0, 1] and batch_size >= 1")
 
+
+
+def check_choices(obj: Any) -> None:
+    """Raise ValueError naming the field when a field of the dataclass ``obj`` typed as a
+    ``Literal`` holds none of its choices (learner configs and ``RunConfig`` alike)."""
+    hints = typing.get_type_hints(type(obj))
+    for field in dataclasses.fields(obj):
+        choices = typing.get_args(hints[field.name]) if typing.get_origin(hints[field.name]) is Literal else None
+        if choices and getattr(obj, field.name) not in choices:
+            raise ValueError(f"{field.name} {getattr(obj, field.name)!r}: expected one of {list(choices)}")
 
 
 def stack(states: list[Any]) -> Any:
