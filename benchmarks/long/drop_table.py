@@ -7,6 +7,7 @@ start, their lowest and mean, and the variant's mean against the baseline's with
 import argparse
 import csv
 import math
+import statistics
 from pathlib import Path
 
 
@@ -19,15 +20,13 @@ def seed_scores(folder: Path, after: int) -> dict[int, list[float]]:
     return out
 
 
-def mean_std(xs: list[float]) -> tuple[float, float]:
-    m = sum(xs) / len(xs)
-    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) if len(xs) > 1 else 0.0
+def _variance(xs: list[float]) -> float:
+    return statistics.variance(xs) if len(xs) > 1 else 0.0
 
 
 def welch_t(a: list[float], b: list[float]) -> float:
-    (ma, sa), (mb, sb) = mean_std(a), mean_std(b)
-    se = math.sqrt(sa ** 2 / len(a) + sb ** 2 / len(b))
-    return (ma - mb) / se if se > 0 else float("nan")
+    se = math.sqrt(_variance(a) / len(a) + _variance(b) / len(b))
+    return (statistics.mean(a) - statistics.mean(b)) / se if se > 0 else float("nan")
 
 
 def main() -> None:
@@ -38,13 +37,13 @@ def main() -> None:
     a = p.parse_args()
     variants = {d.name: seed_scores(d, a.after) for d in sorted(a.root.iterdir()) if d.is_dir()}
     variants = {k: v for k, v in variants.items() if v and all(v.values())}
-    base = [sum(s) / len(s) for s in variants[a.baseline].values()]
+    base = [statistics.mean(s) for s in variants[a.baseline].values()]
     print(f"| variant | seeds | each seed's mean after step {a.after} | mean ± std | lowest (mean over seeds) "
           f"| Welch t against {a.baseline} |\n|---|---|---|---|---|---|")
     for name, seeds in variants.items():
-        means = [sum(s) / len(s) for s in seeds.values()]
-        m, sd = mean_std(means)
-        low = sum(min(s) for s in seeds.values()) / len(seeds)
+        means = [statistics.mean(s) for s in seeds.values()]
+        m, sd = statistics.mean(means), math.sqrt(_variance(means))
+        low = statistics.mean(min(s) for s in seeds.values())
         t = "" if name == a.baseline else f"{welch_t(means, base):+.2f}"
         print(f"| {name} | {len(seeds)} | {', '.join(f'{x:.1f}' for x in means)} | {m:.1f} ± {sd:.1f} | {low:.1f} | {t} |")
 

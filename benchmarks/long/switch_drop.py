@@ -46,9 +46,10 @@ def main() -> None:
                    "every variant compared, so that only the named switch differs)")
     a = p.parse_args()
     agent = cli.demo_agent()
+    origin = checkpoints.origin(agent)
     for label in a.variants.split(","):
         method, sets = VARIANTS[label]
-        sizes = checkpoint_settings(checkpoints.origin(agent), method)
+        sizes = checkpoint_settings(origin, method)
         overrides = {"online_eval_interval": a.eval_interval, "eval_episodes": 10, **dict(x.split("=", 1) for x in sets)}
         base = build_run_config(method, "Hopper-v5", a.dataset, seed=0, preset="cpu", offline_steps=0, online_steps=a.steps,
                                 overrides=overrides, checkpoint=sizes)

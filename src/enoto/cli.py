@@ -267,8 +267,8 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
         except EnotoError:
             print(f"enoto: note: the checkpoint's dataset '{known['dataset']}' is not found; fine-tuning without it "
                   "(give --dataset if the method needs it)", file=sys.stderr)
-    return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), \
-        checkpoint_settings(known, method)
+    sizes = checkpoint_settings(known, method)
+    return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), sizes
 
 
 def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain: bool = False,
