@@ -31,11 +31,10 @@ def _imported_learners(tree) -> set[str]:
     return names - {"learner", "base"}
 
 
-def test_only_the_agents_package_and_dataset_generation_import_a_learner():
+def test_no_module_outside_the_agents_package_imports_a_learner():
     importers = {str(p.relative_to(PACKAGE)): _imported_learners(tree) for p, tree in _modules()
                  if p.parent.name != "agents"}
-    # generation.py's behaviour SAC still runs its own loop (docs/architecture.md, "Not yet")
-    assert {p: names for p, names in importers.items() if names} == {"generation.py": {"sacn"}}
+    assert {p: names for p, names in importers.items() if names} == {}
 
 
 def test_learner_files_import_the_base_never_the_registry():

@@ -44,6 +44,18 @@ def test_one_behaviour_run_serves_every_kind(suite):
     assert not list(root.rglob("*.partial*"))
 
 
+def test_the_same_command_makes_the_same_bytes(suite, tmp_path, monkeypatch):
+    # the docs give each file's sha256 with the command that makes it: a second behaviour run from
+    # an empty cache must write an identical file
+    import hashlib
+
+    paths, _, _ = suite
+    monkeypatch.setenv("ENOTO_DATA_DIR", str(tmp_path))
+    again = generate.make("hopper-medium-replay-v5", preset="smoke", progress=False)
+    digest = [hashlib.sha256(p.read_bytes()).hexdigest() for p in (paths["medium-replay"], again)]
+    assert digest[0] == digest[1]
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_generated_layout_caps_and_metadata(suite, kind):
     path = suite[0][kind]

@@ -280,24 +280,13 @@ def test_the_state_given_to_the_online_loop_stays_usable():
     assert checkpoints.params_equal(jax.device_get(states), before)
 
 
-def test_the_pipeline_and_the_loops_import_no_plotting_and_no_learner_imports_the_registry():
-    """Layers (docs/architecture.md): drawing is the hosts'; learners import agents/base only."""
-    import ast
-    import pathlib
+def test_the_pipeline_and_the_loops_import_no_plotting():
+    """Layers (docs/architecture.md): drawing is the hosts' (the learners' imports: tests/test_code_shape.py)."""
     import subprocess
     import sys
 
     code = "import sys, enoto.experiment, enoto.training, enoto.api; print('matplotlib' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
-    agents = pathlib.Path(learners.__file__).parent
-    for path in agents.glob("*.py"):
-        imported = {n.module for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.ImportFrom) and n.module}
-        imported |= {f"{n.module}.{a.name}" for n in ast.walk(ast.parse(path.read_text()))
-                     if isinstance(n, ast.ImportFrom) and n.module for a in n.names}
-        assert "enoto.agents.learner" not in imported, path.name
-    outside = [p for p in agents.parent.glob("*.py") if "from enoto.agents import " in p.read_text()
-               and any(f"from enoto.agents import {name}" in p.read_text() for name in ("sacn", "iql", "awac", "pex", "br", "lapo"))]
-    assert [p.name for p in outside] == ["generation.py"]  # its behaviour SAC: to run on the same loop (issue 22)
 
 
 def test_a_progress_bar_shows_the_losses_and_the_last_score_together(monkeypatch):

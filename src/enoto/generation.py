@@ -28,7 +28,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from enoto import checkpoints
-from enoto.agents import sacn
+from enoto.agents import learner as learners
 from enoto.replay import ReplayBuffer
 from enoto.data.d4rl import from_arrays, write_hdf5
 from enoto.envs import TASKS, make_env, normalized_score
@@ -81,8 +81,12 @@ def parse_name(name: str) -> tuple[str, str, str]:
     return m.group(1), m.group(2), TASKS[m.group(1)]
 
 
+BEHAVIOUR_LEARNER = "sacn"
+"""The behaviour run's learner (N = 2, MinQ: SAC), reached through the registry."""
+
+
 @jax.jit
-def _sample_with_log_prob(state: sacn.AgentState, obs: jax.Array, key: jax.Array):
+def _sample_with_log_prob(state: Any, obs: jax.Array, key: jax.Array):
     mean, log_std = state.actor.apply_fn(state.actor.params, obs)
     return tanh_gaussian_sample(key, mean, log_std)
 
@@ -125,9 +129,10 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     on the task; returns the snapshots, their returns, and the replay buffer as a recorder."""
     env, eval_env = make_env(env_id, seed=seed), make_env(env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    config = sacn.SACNConfig(num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4,
+    sac = learners.get(BEHAVIOUR_LEARNER)
+    config = sac.config_type(num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4,
                              temperature_order="last")  # as the files were first made (rlkit's order too)
-    state = sacn.create_agent(jax.random.PRNGKey(seed), obs_dim, act_dim, config)
+    state = sac.create(jax.random.PRNGKey(seed), obs_dim, act_dim, config)
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed + 1)
     recorder = _Recorder()  # the D4RL-layout record of every step (medium-replay is cut from it)
@@ -150,7 +155,7 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
         if terminated or truncated:
             obs, _ = env.reset()
         if step > cfg.learning_starts:
-            state, _ = sacn.update_jit(state, replay.sample(rng, config.batch_size), k_upd, config)
+            state, _ = learners.update(sac, state, replay.sample(rng, config.batch_size), k_upd, config)
         if step % cfg.snapshot_interval == 0:
             snapshots.append({"step": step, "state": state,
                               "return": evaluate(state, eval_env, cfg.eval_episodes, 50_000 + seed, env_id)["return"]})
@@ -159,7 +164,7 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     return {"snapshots": snapshots, "buffer": recorder, "config": config}
 
 
-def rollout(env_id: str, state: sacn.AgentState | None, transitions: int, seed: int, progress: bool, desc: str):
+def rollout(env_id: str, state: Any, transitions: int, seed: int, progress: bool, desc: str):
     """Stochastic-policy samples (uniform actions when ``state`` is None)."""
     env = make_env(env_id, seed=seed)
     act_dim = env.action_space.shape[0]
@@ -216,7 +221,7 @@ class BehaviourRun:
         tmp.write_text(json.dumps(info, indent=2))
         tmp.replace(self.info_path)
 
-    def policy(self, snapshot: dict) -> sacn.AgentState:
+    def policy(self, snapshot: dict) -> Any:
         return checkpoints.load(self.folder / f"snapshot-{snapshot['step']}.ckpt")[0]
 
     def samples(self, which: str) -> dict[str, np.ndarray]:

@@ -7,6 +7,7 @@ the registry finds every such module in the package, so adding a learner is addi
 The training loops, the switch, checkpoints, sweeps, the API and the CLI speak only to that
 record, through the transforms below, which build every jitted variant once for all learners:
 
+- ``update``: one update of one state (dataset generation's behaviour SAC);
 - ``update_seeds``: one update for K seeds at once (vmapped over a leading seed axis);
 - ``update_many_seeds``: ``num_steps`` updates fused in one ``lax.scan`` per seed, each on a
   batch drawn uniformly from device-resident data, vmapped over seeds;
@@ -107,6 +108,12 @@ def update_many_seeds(learner: Learner, states: Any, data: Batch, keys: jax.Arra
                       first_step: Any = 0):
     """:func:`update_many` for K seeds sharing one dataset: states and keys carry axis K."""
     return jax.vmap(lambda s, k: _update_many(learner, s, data, k, config, num_steps, first_step))(states, keys)
+
+
+@functools.partial(jax.jit, static_argnames=("learner", "config"))
+def update(learner: Learner, state: Any, batch: Batch, key: jax.Array, config: Any):
+    """One update of one state: ``learner.update`` jitted."""
+    return learner.update(state, batch, key, config)
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "config"))
