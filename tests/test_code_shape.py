@@ -45,3 +45,34 @@ def test_learner_files_import_the_base_never_the_registry():
         imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module == "enoto.agents"
                     for a in n.names}
         assert "learner" not in imported, p.name
+
+
+SHARED_FIELDS = {"discount": "float", "tau": "float", "num_critics": "int", "hidden_dims": "tuple[int, ...]",
+                 "actor_lr": "float", "critic_lr": "float", "batch_size": "int"}
+"""Settings every learner has: one name and one type everywhere (each learner's default is its source's)."""
+
+
+def test_every_learner_config_has_the_shared_fields_under_one_name_and_type():
+    import dataclasses
+
+    from enoto.agents import learner as learners
+
+    found = learners.all_learners()
+    assert {"sacn", "iql", "awac", "pex", "br", "lapo"} <= set(found)
+    for name, learner in found.items():
+        types = {f.name: str(f.type) for f in dataclasses.fields(learner.config_type)}
+        assert {f: types.get(f) for f in SHARED_FIELDS} == SHARED_FIELDS, name
+
+
+def test_every_config_field_has_a_docstring():
+    missing = []
+    for p, tree in _modules():
+        for cls in (n for n in ast.walk(tree) if isinstance(n, ast.ClassDef) and n.name.endswith("Config")):
+            body = cls.body
+            for i, node in enumerate(body):
+                if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+                    after = body[i + 1] if i + 1 < len(body) else None
+                    if not (isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
+                            and isinstance(after.value.value, str)):
+                        missing.append(f"{p.relative_to(PACKAGE)}:{cls.name}.{node.target.id}")
+    assert not missing

@@ -116,10 +116,13 @@ class LAPOConfig(ConfigBase):
     normalize: bool = True
     """z-score states and actions with the dataset's statistics (the official code)."""
     observation_mean: tuple[float, ...] | None = None
-    """Statistics of the z-scoring, set by :func:`prepare` (stored in the state too, for acting)."""
+    """The dataset's state means (obs,), set by :func:`prepare` (stored in the state too, for acting)."""
     observation_std: tuple[float, ...] | None = None
+    """The dataset's state standard deviations (obs,), set by :func:`prepare`."""
     action_mean: tuple[float, ...] | None = None
+    """The dataset's action means (act,), set by :func:`prepare`."""
     action_std: tuple[float, ...] | None = None
+    """The dataset's action standard deviations (act,), set by :func:`prepare`."""
     sunrise_weighting: SunriseWeighting = "none"
     """SUNRISE's weighted backup on the critics' TD errors (ENOTO-LAPO online)."""
     sunrise_temperature: float = 10.0
