@@ -1,0 +1,120 @@
+"""Issue 24's long parity: enoto's CQL-10 in float32 and in bfloat16 against d3rlpy 2.8.1's CQL-10,
+per evaluation, from the long runs' folders (benchmarks/long/queue-jobs.sh, queue-peer.sh) or their
+records in the repository (benchmarks/long/archive.sh):
+
+    python benchmarks/long/parity_long.py [--root ~/enoto-long | docs/results/cpu-long/records]
+        [--steps 40000] [--out docs/results/cpu-long/parity-long.png]
+
+The criterion (issue 24), for each enoto dtype against d3rlpy, over the seeds both sides have
+reached: at each evaluation from the first one where either side's mean exceeds 15, enoto's mean
+is no lower than d3rlpy's by more than max(3, d3rlpy's std over seeds); and the same for each
+seed's mean over the evaluations of the second half, (steps/2, steps]. Prints a markdown table
+per dtype and draws mean ± std with each seed's curve."""
+
+import argparse
+import statistics
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from plot_long import CURVES, read  # noqa: E402  (the same layout and score reading)
+
+PEER = "CQL-10 d3rlpy 2.8.1"
+ARMS = ("CQL-10 enoto float32", "CQL-10 enoto bfloat16")
+SEEDS = (0, 1, 2)
+
+
+def curves(root: Path, label: str, steps: int) -> dict[int, dict[int, float]]:
+    """seed -> {evaluation step -> normalised score} up to ``steps``, for the seeds that have any."""
+    kind, rel = CURVES[label]
+    out = {}
+    for seed in SEEDS:
+        points = {s: v for s, v in read(kind, root / rel.format(seed=seed)) if 0 < s <= steps}
+        if points:
+            out[seed] = points
+    return out
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    return statistics.mean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def _holds(ours: float, peer: float, peer_std: float) -> bool:
+    return ours >= peer - max(3.0, peer_std)
+
+
+def criterion(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]], steps: int) -> list[str]:
+    """The markdown rows: one per evaluation both sides reached with a common seed, then the
+    second half's mean where every common seed has all its evaluations."""
+    rows, started = [], False
+    evaluations = sorted({s for c in peer.values() for s in c} & {s for c in arm.values() for s in c})
+    for step in evaluations:
+        seeds = [k for k in SEEDS if step in arm.get(k, {}) and step in peer.get(k, {})]
+        if not seeds:
+            continue
+        (m, sd), (pm, psd) = _mean_std([arm[k][step] for k in seeds]), _mean_std([peer[k][step] for k in seeds])
+        started = started or m > 15 or pm > 15
+        verdict = ("**holds**" if _holds(m, pm, psd) else "**fails**") if started else "(before either exceeds 15)"
+        rows.append(f"| {step:,} | {len(seeds)} | {m:.1f} ± {sd:.1f} | {pm:.1f} ± {psd:.1f} | {verdict} |")
+    half = [s for s in evaluations if s > steps / 2]
+    complete = [k for k in SEEDS if half and all(s in arm.get(k, {}) and s in peer.get(k, {}) for s in half)]
+    if half and half[-1] == steps and complete:
+        (m, sd) = _mean_std([statistics.mean(arm[k][s] for s in half) for k in complete])
+        (pm, psd) = _mean_std([statistics.mean(peer[k][s] for s in half) for k in complete])
+        verdict = "**holds**" if _holds(m, pm, psd) else "**fails**"
+        rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | {len(complete)} | {m:.1f} ± {sd:.1f} | "
+                    f"{pm:.1f} ± {psd:.1f} | {verdict} |")
+    else:
+        rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | 0 | | | not reached by a common seed |")
+    return rows
+
+
+def draw(root: Path, steps: int, out: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    peer = curves(root, PEER, steps)
+    for ax, label in zip(axes, ARMS):
+        for i, (name, runs) in enumerate(((label, curves(root, label, steps)), (PEER, peer))):
+            color = f"C{i}"
+            for seed, points in runs.items():
+                ax.plot(list(points), list(points.values()), color=color, lw=0.8, alpha=0.35)
+            common = sorted(set.intersection(*(set(p) for p in runs.values()))) if runs else []
+            if common:
+                stats = [_mean_std([p[s] for p in runs.values()]) for s in common]
+                ax.plot(common, [m for m, _ in stats], color=color, marker="o", ms=3,
+                        label=f"{name}: mean of {len(runs)} seed(s)")
+                ax.fill_between(common, [m - sd for m, sd in stats], [m + sd for m, sd in stats], color=color,
+                                alpha=0.15)
+        ax.axhline(29.2, color="gray", ls=":", lw=1, label="dataset mean (29.2)")
+        ax.set_title(f"{label.removeprefix('CQL-10 ')} against d3rlpy")
+        ax.set_xlabel("offline: gradient steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("normalised return (10 episodes)")
+    fig.suptitle("CQL-10 on the cpu hopper-medium-v5 data: mean ± std over seeds, thin lines each seed")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--root", type=Path, default=Path.home() / "enoto-long")
+    p.add_argument("--steps", type=int, default=40_000)
+    p.add_argument("--out", type=Path, default=Path("docs/results/cpu-long/parity-long.png"))
+    a = p.parse_args()
+    peer = curves(a.root, PEER, a.steps)
+    for label in ARMS:
+        arm = curves(a.root, label, a.steps)
+        reached = ", ".join(f"seed {k} to {max(c):,}" for k, c in arm.items()) or "none"
+        print(f"\n**{label}** ({reached}) against **{PEER}** "
+              f"({', '.join(f'seed {k} to {max(c):,}' for k, c in peer.items()) or 'none'})\n")
+        print("| step | seeds | enoto | d3rlpy | criterion |\n|---|---|---|---|---|")
+        print("\n".join(criterion(arm, peer, a.steps)))
+    draw(a.root, a.steps, a.out)
+    print(f"\n{a.out}")
+
+
+if __name__ == "__main__":
+    main()
