@@ -4,9 +4,10 @@
 #   queue-jobs.sh CORE JOB ...   with JOB one of
 #     pre:NAME:METHOD:SEED:STEPS[:KEY=VALUE,...]  `enoto pretrain` (cpu preset, bfloat16, evaluations every
 #                                                 2,500 steps with 10 episodes) into NAME/seedS/
-#     ft:METHOD:PRE:SEED                          `enoto finetune` (30,000 online steps, evaluations every
+#     ft:METHOD:PRE:SEED[:KEY=VALUE,...[:NAME]]   `enoto finetune` (30,000 online steps, evaluations every
 #                                                 2,000 with 10 episodes) from PRE/seedS's offline_final.ckpt
-#                                                 into grid/METHOD/seedS/; waits until that checkpoint exists
+#                                                 into grid/NAME/seedS/ (NAME: METHOD), the settings added to
+#                                                 --set with --dataset given; waits until that checkpoint exists
 # A finished job (its final checkpoint exists) is skipped; an interrupted one resumes from its last
 # evaluation's checkpoint, so rerun the same command after an interruption.
 set -u
@@ -32,13 +33,14 @@ for job in "$@"; do
       run "$out" pretrain --method "$b" --dataset "$DATA" --env Hopper-v5 --preset cpu --seed "$c" \
         --offline-steps "$d" --set offline_eval_interval=2500 eval_episodes=10 "${extra[@]}"
       echo "$(date -Is) end $job rc $?" ;;
-    ft)  # METHOD PRE SEED
-      out=$L/grid/$a/seed$c; ckpt=$L/$b/seed$c/checkpoints/offline_final.ckpt
+    ft)  # METHOD PRE SEED [SETS [NAME]]
+      out=$L/grid/${e:-$a}/seed$c; ckpt=$L/$b/seed$c/checkpoints/offline_final.ckpt
+      extra=(); data=(); [ -n "${d:-}" ] && IFS=, read -r -a extra <<< "$d" && data=(--dataset "$DATA")
       [ -f "$out/checkpoints/online_final.ckpt" ] && continue
       until [ -f "$ckpt" ]; do sleep 60; done
       echo "$(date -Is) start $job core $CORE"
-      run "$out" finetune --checkpoint "$ckpt" --method "$a" \
-        --set online_steps=30000 online_eval_interval=2000 eval_episodes=10
+      run "$out" finetune --checkpoint "$ckpt" --method "$a" "${data[@]}" \
+        --set online_steps=30000 online_eval_interval=2000 eval_episodes=10 "${extra[@]}"
       echo "$(date -Is) end $job rc $?" ;;
     *) echo "unknown job $job"; exit 2 ;;
   esac
