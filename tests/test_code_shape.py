@@ -21,14 +21,28 @@ def test_no_function_is_longer_than_60_lines():
     assert not long
 
 
-def _imported_learners(tree) -> set[str]:
+def _imported_agents_modules(tree) -> set[str]:
+    """The modules of ``enoto.agents`` a file imports, in any of the import forms."""
     names = set()
     for n in ast.walk(tree):
         if isinstance(n, ast.ImportFrom) and n.module == "enoto.agents":
-            names |= {a.name for a in n.names} - {"learner", "base"}
+            names |= {a.name for a in n.names}
         elif isinstance(n, ast.ImportFrom) and (n.module or "").startswith("enoto.agents."):
             names.add(n.module.split(".")[2])
-    return names - {"learner", "base"}
+        elif isinstance(n, ast.Import):
+            names |= {a.name.split(".")[2] for a in n.names if a.name.startswith("enoto.agents.")}
+    return names
+
+
+def _imported_learners(tree) -> set[str]:
+    return _imported_agents_modules(tree) - {"learner", "base"}
+
+
+def test_the_import_check_sees_every_import_form():
+    forms = ["from enoto.agents import sacn", "from enoto.agents.sacn import update", "import enoto.agents.sacn",
+             "import enoto.agents.sacn as s"]
+    assert all(_imported_learners(ast.parse(code)) == {"sacn"} for code in forms)
+    assert _imported_learners(ast.parse("from enoto.agents import base, learner")) == set()
 
 
 def test_no_module_outside_the_agents_package_imports_a_learner():
@@ -41,27 +55,30 @@ def test_learner_files_import_the_base_never_the_registry():
     for p in sorted((PACKAGE / "agents").glob("*.py")):
         if p.name in ("learner.py", "base.py", "__init__.py"):
             continue
-        tree = ast.parse(p.read_text())
-        imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module == "enoto.agents"
-                    for a in n.names}
-        assert "learner" not in imported, p.name
+        assert "learner" not in _imported_agents_modules(ast.parse(p.read_text())), p.name
 
-
-SHARED_FIELDS = {"discount": "float", "tau": "float", "num_critics": "int", "hidden_dims": "tuple[int, ...]",
-                 "actor_lr": "float", "critic_lr": "float", "batch_size": "int"}
+SHARED_FIELDS = {"num_critics": int, "hidden_dims": tuple[int, ...], "actor_lr": float, "critic_lr": float,
+                 "batch_size": int}
 """Settings every learner has: one name and one type everywhere (each learner's default is its source's)."""
 
 
 def test_every_learner_config_has_the_shared_fields_under_one_name_and_type():
     import dataclasses
+    import typing
 
     from enoto.agents import learner as learners
+    from enoto.agents.base import ConfigBase
 
     found = learners.all_learners()
     assert {"sacn", "iql", "awac", "pex", "br", "lapo"} <= set(found)
+    base = {f.name: f.default for f in dataclasses.fields(ConfigBase)}
     for name, learner in found.items():
-        types = {f.name: str(f.type) for f in dataclasses.fields(learner.config_type)}
-        assert {f: types.get(f) for f in SHARED_FIELDS} == SHARED_FIELDS, name
+        config = learner.config_type
+        assert issubclass(config, ConfigBase), name
+        hints = typing.get_type_hints(config)
+        assert {f: hints.get(f) for f in SHARED_FIELDS} == SHARED_FIELDS, name
+        # γ, τ and the compute dtype keep ConfigBase's one default (presets and methods set them)
+        assert {f.name: f.default for f in dataclasses.fields(config) if f.name in base} == base, name
 
 
 def test_every_config_field_has_a_docstring():

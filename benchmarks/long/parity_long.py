@@ -7,9 +7,11 @@ records in the repository (benchmarks/long/archive.sh):
 
 The criterion (issue 24), for each enoto dtype against d3rlpy, over the seeds both sides have
 reached: at each evaluation from the first one where either side's mean exceeds 15, enoto's mean
-is no lower than d3rlpy's by more than max(3, d3rlpy's std over seeds); and the same for each
-seed's mean over the evaluations of the second half, (steps/2, steps]. Prints a markdown table
-per dtype and draws mean ± std with each seed's curve."""
+is no lower than d3rlpy's by more than max(3, d3rlpy's population std over seeds, as
+docs/benchmarks.md's parity criterion defines it); and the same for each seed's mean over the
+evaluations of the second half, (steps/2, steps]. Prints a markdown table per dtype (std "–"
+for one seed, where the margin is 3) and draws each side's mean ± std over its own seeds with
+each seed's curve."""
 
 import argparse
 import statistics
@@ -39,7 +41,13 @@ def curves(root: Path, label: str, steps: int) -> dict[int, dict[int, float]]:
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
-    return statistics.mean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+    """Mean and population std (0 for one value)."""
+    return statistics.mean(values), statistics.pstdev(values)
+
+
+def _fmt(values: list[float]) -> str:
+    m, sd = _mean_std(values)
+    return f"{m:.1f} ± {sd:.1f}" if len(values) > 1 else f"{m:.1f} ± –"
 
 
 def _holds(ours: float, peer: float, peer_std: float) -> bool:
@@ -55,18 +63,20 @@ def criterion(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]
         seeds = [k for k in SEEDS if step in arm.get(k, {}) and step in peer.get(k, {})]
         if not seeds:
             continue
-        (m, sd), (pm, psd) = _mean_std([arm[k][step] for k in seeds]), _mean_std([peer[k][step] for k in seeds])
+        ours, theirs = [arm[k][step] for k in seeds], [peer[k][step] for k in seeds]
+        (m, _), (pm, psd) = _mean_std(ours), _mean_std(theirs)
         started = started or m > 15 or pm > 15
         verdict = ("**holds**" if _holds(m, pm, psd) else "**fails**") if started else "(before either exceeds 15)"
-        rows.append(f"| {step:,} | {len(seeds)} | {m:.1f} ± {sd:.1f} | {pm:.1f} ± {psd:.1f} | {verdict} |")
+        rows.append(f"| {step:,} | {len(seeds)} | {_fmt(ours)} | {_fmt(theirs)} | {verdict} |")
     half = [s for s in evaluations if s > steps / 2]
     complete = [k for k in SEEDS if half and all(s in arm.get(k, {}) and s in peer.get(k, {}) for s in half)]
     if half and half[-1] == steps and complete:
-        (m, sd) = _mean_std([statistics.mean(arm[k][s] for s in half) for k in complete])
-        (pm, psd) = _mean_std([statistics.mean(peer[k][s] for s in half) for k in complete])
+        ours = [statistics.mean(arm[k][s] for s in half) for k in complete]
+        theirs = [statistics.mean(peer[k][s] for s in half) for k in complete]
+        (m, _), (pm, psd) = _mean_std(ours), _mean_std(theirs)
         verdict = "**holds**" if _holds(m, pm, psd) else "**fails**"
-        rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | {len(complete)} | {m:.1f} ± {sd:.1f} | "
-                    f"{pm:.1f} ± {psd:.1f} | {verdict} |")
+        rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | {len(complete)} | {_fmt(ours)} | {_fmt(theirs)} | "
+                    f"{verdict} |")
     else:
         rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | 0 | | | not reached by a common seed |")
     return rows

@@ -6,8 +6,9 @@
 #                                                 2,500 steps with 10 episodes) into NAME/seedS/
 #     ft:METHOD:PRE:SEED[:KEY=VALUE,...[:NAME]]   `enoto finetune` (30,000 online steps, evaluations every
 #                                                 2,000 with 10 episodes) from PRE/seedS's offline_final.ckpt
-#                                                 into grid/NAME/seedS/ (NAME: METHOD), the settings added to
-#                                                 --set with --dataset given; waits until that checkpoint exists
+#                                                 into grid/NAME/seedS/ (NAME: METHOD; required with settings),
+#                                                 the settings (no commas inside a value) added to --set with
+#                                                 --dataset given; waits until that checkpoint exists
 # A finished job (its final checkpoint exists) is skipped; an interrupted one resumes from its last
 # evaluation's checkpoint, so rerun the same command after an interruption.
 set -u
@@ -32,8 +33,9 @@ for job in "$@"; do
       echo "$(date -Is) start $job core $CORE"
       run "$out" pretrain --method "$b" --dataset "$DATA" --env Hopper-v5 --preset cpu --seed "$c" \
         --offline-steps "$d" --set offline_eval_interval=2500 eval_episodes=10 "${extra[@]}"
-      echo "$(date -Is) end $job rc $?" ;;
+      rc=$?; echo "$(date -Is) end $job rc $rc" ;;
     ft)  # METHOD PRE SEED [SETS [NAME]]
+      [ -n "${d:-}" ] && [ -z "${e:-}" ] && { echo "job $job: settings need a NAME (the plain job's folder is grid/$a)"; exit 2; }
       out=$L/grid/${e:-$a}/seed$c; ckpt=$L/$b/seed$c/checkpoints/offline_final.ckpt
       extra=(); data=(); [ -n "${d:-}" ] && IFS=, read -r -a extra <<< "$d" && data=(--dataset "$DATA")
       [ -f "$out/checkpoints/online_final.ckpt" ] && continue
@@ -41,7 +43,7 @@ for job in "$@"; do
       echo "$(date -Is) start $job core $CORE"
       run "$out" finetune --checkpoint "$ckpt" --method "$a" "${data[@]}" \
         --set online_steps=30000 online_eval_interval=2000 eval_episodes=10 "${extra[@]}"
-      echo "$(date -Is) end $job rc $?" ;;
+      rc=$?; echo "$(date -Is) end $job rc $rc" ;;
     *) echo "unknown job $job"; exit 2 ;;
   esac
 done

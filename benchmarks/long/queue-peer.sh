@@ -11,5 +11,5 @@ for item in $1; do
     --conservative-weight 0.5 --num-samples 10 --steps $steps --eval-interval 2500 --eval-episodes 10 \
     --seed $seed --eval-seed $((10000 + 1000 * seed)) --progress-file ~/enoto-long/peer/cql10/seed$seed.jsonl \
     > ~/enoto-long/peer/cql10/seed$seed.out 2> ~/enoto-long/peer/cql10/seed$seed.err
-  echo "$(date -Is) end peer seed $seed rc $?"
+  rc=$?; echo "$(date -Is) end peer seed $seed rc $rc"
 done
