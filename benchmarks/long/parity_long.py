@@ -10,7 +10,7 @@ reached: at each evaluation from the first one where either side's mean exceeds 
 is no lower than d3rlpy's by more than max(3, d3rlpy's population std over seeds, as
 docs/benchmarks.md's parity criterion defines it); and the same for each seed's mean over the
 evaluations of the second half, (steps/2, steps]. Prints a markdown table per dtype (std "–"
-for one seed, where the margin is 3) and draws each side's mean ± std over its own seeds with
+for one seed, where the margin is 3), then every seed's score at each evaluation, and draws each side's mean ± std over its own seeds with
 each seed's curve."""
 
 import argparse
@@ -82,6 +82,20 @@ def criterion(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]
     return rows
 
 
+def per_seed(root: Path, steps: int) -> list[str]:
+    """The markdown table of every seed's score at each evaluation, one row per side and seed."""
+    runs = {label: curves(root, label, steps) for label in (*ARMS, PEER)}
+    evaluations = sorted({s for by_seed in runs.values() for c in by_seed.values() for s in c})
+    rows = ["| seed | side | " + " | ".join(f"{s / 1000:g}k" for s in evaluations) + " |",
+            "|---|---|" + "---|" * len(evaluations)]
+    for seed in SEEDS:
+        for label, by_seed in runs.items():
+            if seed in by_seed:
+                cells = [f"{by_seed[seed][s]:.1f}" if s in by_seed[seed] else "" for s in evaluations]
+                rows.append(f"| {seed} | {label.removeprefix('CQL-10 ')} | " + " | ".join(cells) + " |")
+    return rows
+
+
 def draw(root: Path, steps: int, out: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
     peer = curves(root, PEER, steps)
@@ -122,6 +136,8 @@ def main() -> None:
               f"({', '.join(f'seed {k} to {max(c):,}' for k, c in peer.items()) or 'none'})\n")
         print("| step | seeds | enoto | d3rlpy | criterion |\n|---|---|---|---|---|")
         print("\n".join(criterion(arm, peer, a.steps)))
+    print("\nEach seed's normalised score at each evaluation:\n")
+    print("\n".join(per_seed(a.root, a.steps)))
     draw(a.root, a.steps, a.out)
     print(f"\n{a.out}")
 
