@@ -421,3 +421,41 @@ def test_resume_with_more_steps_extends_a_finished_run(tmp_path, hopper_file, ca
     assert int(buffer["size"]) == 250  # the first 150 steps' transitions were kept, not collected again
     again = enoto("run", *common, "--out", run, "--offline-steps", 20, "--online-steps", 250, "--resume")
     assert read_metrics(run / "metrics.jsonl") == records and again.returncode == 0
+
+
+def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_path, hopper_file, capsys):
+    """The long runs (docs/results/cpu-long.md) resume across sessions and branch one-switch runs
+    from their checkpoints, so a pre-training stopped at step 20 and resumed, from its final
+    checkpoint (a run extended with --offline-steps) or from its latest one (a crash), must end
+    with the uninterrupted run's parameters and write its evaluation returns and training
+    metrics. CQL-N, the long runs' learner; in this process, so that it compiles once."""
+    from enoto import checkpoints
+
+    common = ["--method", "cqln-sacn", "--dataset", hopper_file, "--env", "Hopper-v5", "--preset", "smoke",
+              "--no-progress", "--set", "offline_eval_interval=20", "eval_episodes=1"]
+
+    def pretrain(out, steps, *extra):
+        code, _, err = cli_main(capsys, "pretrain", *common, "--out", out, "--offline-steps", steps, *extra)
+        assert code == 0, err
+
+    def final(out):
+        return checkpoints.load(out / "checkpoints" / "offline_final.ckpt")[0]
+
+    def records(out):
+        return [{k: v for k, v in r.items() if k not in ("time", "wall_time", "updates_per_sec", "elapsed")}
+                for r in read_metrics(out / "metrics.jsonl")]
+
+    whole, extended, crashed = tmp_path / "whole", tmp_path / "extended", tmp_path / "crashed"
+    pretrain(whole, 40)
+    for out in (extended, crashed):
+        pretrain(out, 20)
+    (crashed / "checkpoints" / "offline_final.ckpt").rename(crashed / "checkpoints" / "offline_latest.ckpt")
+    config = json.loads((crashed / "config.json").read_text())
+    config["run"]["offline_steps"] = 40  # as if the 40-step command had stopped after step 20
+    (crashed / "config.json").write_text(json.dumps(config))
+    pretrain(extended, 40, "--resume")
+    pretrain(crashed, 40, "--resume")
+    reference = final(whole)
+    for out in (extended, crashed):
+        assert checkpoints.params_equal(final(out), reference), out.name
+        assert records(out) == records(whole), out.name
