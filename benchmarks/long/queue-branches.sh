@@ -16,7 +16,10 @@ for item in "$@"; do
   [ -f "$out/checkpoints/offline_final.ckpt" ] && continue
   if [ ! -f "$out.cmd" ]; then
     args=(); [ -n "$sets" ] && IFS=, read -r -a args <<< "$sets"
-    $PY "$TOOL" "$SRC" "$CKPT" "$out" --offline-steps "$STEPS" ${args[@]:+--set "${args[@]}"} | tail -1 > "$out.cmd" || exit 1
+    if ! $PY "$TOOL" "$SRC" "$CKPT" "$out" --offline-steps "$STEPS" ${args[@]:+--set "${args[@]}"} > "$out.cmd.new"; then
+      echo "$(date -Is) branch $name: not prepared"; rm -f "$out.cmd.new"; continue
+    fi
+    tail -1 "$out.cmd.new" > "$out.cmd" && rm "$out.cmd.new"
   fi
   echo "$(date -Is) start branch $name ($sets) core $CORE"
   eval "PYTHONPATH=$W/src XLA_FLAGS=--xla_cpu_multi_thread_eigen=false taskset -c $CORE $PY -m enoto.cli \
