@@ -2,12 +2,12 @@
 # Keep the long runs' records in the repository (the home directory was wiped between sessions once):
 # archive.sh [ROOT] copies config.json, metrics.jsonl and evaluations.csv of every run folder under ROOT
 # (default ~/enoto-long) into docs/results/cpu-long/records/, in the same layout, and the d3rlpy peer's
-# evaluations (peer/cql10/seed*.jsonl); checkpoints stay behind.
+# evaluations (peer/cql10/seed*.jsonl); checkpoints and the worktrees (wt*) stay behind.
 set -eu
 ROOT=${1:-$HOME/enoto-long}
 DEST=$(cd "$(dirname "$0")/../.." && pwd)/docs/results/cpu-long/records
 cd "$ROOT"
-find . -path ./wt -prune -o -name config.json -print | while read -r cfg; do
+find . \( -path "./wt*" -o -path ./keep \) -prune -o -name config.json -print | while read -r cfg; do
   dir=$(dirname "$cfg"); mkdir -p "$DEST/$dir"
   for f in config.json metrics.jsonl evaluations.csv; do [ -f "$dir/$f" ] && cp "$dir/$f" "$DEST/$dir/"; done
 done
