@@ -442,7 +442,7 @@ def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_pat
         return checkpoints.load(out / "checkpoints" / "offline_final.ckpt")[0]
 
     def records(out):
-        return [{k: v for k, v in r.items() if k not in ("time", "wall_time", "updates_per_sec", "elapsed")}
+        return [{k: v for k, v in r.items() if k not in ("time", "updates_per_sec")}
                 for r in read_metrics(out / "metrics.jsonl")]
 
     whole, extended, crashed = tmp_path / "whole", tmp_path / "extended", tmp_path / "crashed"

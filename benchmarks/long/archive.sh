@@ -7,7 +7,7 @@ set -eu
 ROOT=${1:-$HOME/enoto-long}
 DEST=$(cd "$(dirname "$0")/../.." && pwd)/docs/results/cpu-long/records
 cd "$ROOT"
-find . \( -path "./wt*" -o -path ./keep \) -prune -o -name config.json -print | while read -r cfg; do
+find . -path "./wt*" -prune -o -name config.json -print | while read -r cfg; do
   dir=$(dirname "$cfg"); mkdir -p "$DEST/$dir"
   for f in config.json metrics.jsonl evaluations.csv; do [ -f "$dir/$f" ] && cp "$dir/$f" "$DEST/$dir/"; done
 done

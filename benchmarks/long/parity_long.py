@@ -10,8 +10,8 @@ reached: at each evaluation from the first one where either side's mean exceeds 
 is no lower than d3rlpy's by more than max(3, d3rlpy's population std over seeds, as
 docs/benchmarks.md's parity criterion defines it); and the same for each seed's mean over the
 evaluations of the second half, (steps/2, steps]. Prints a markdown table per dtype (std "–"
-for one seed, where the margin is 3), then every seed's score at each evaluation, and draws each side's mean ± std over its own seeds with
-each seed's curve."""
+for one seed, where the margin is 3), then every seed's score at each evaluation, and draws each
+side's mean ± std over its own seeds with each seed's curve."""
 
 import argparse
 import statistics
@@ -82,9 +82,9 @@ def criterion(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]
     return rows
 
 
-def per_seed(root: Path, steps: int) -> list[str]:
-    """The markdown table of every seed's score at each evaluation, one row per side and seed."""
-    runs = {label: curves(root, label, steps) for label in (*ARMS, PEER)}
+def per_seed(runs: dict[str, dict[int, dict[int, float]]]) -> list[str]:
+    """The markdown table of every seed's score at each evaluation, one row per side (label ->
+    :func:`curves`) and seed."""
     evaluations = sorted({s for by_seed in runs.values() for c in by_seed.values() for s in c})
     rows = ["| seed | side | " + " | ".join(f"{s / 1000:g}k" for s in evaluations) + " |",
             "|---|---|" + "---|" * len(evaluations)]
@@ -129,15 +129,15 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("docs/results/cpu-long/parity-long.png"))
     a = p.parse_args()
     peer = curves(a.root, PEER, a.steps)
-    for label in ARMS:
-        arm = curves(a.root, label, a.steps)
+    runs = {label: curves(a.root, label, a.steps) for label in ARMS}
+    for label, arm in runs.items():
         reached = ", ".join(f"seed {k} to {max(c):,}" for k, c in arm.items()) or "none"
         print(f"\n**{label}** ({reached}) against **{PEER}** "
               f"({', '.join(f'seed {k} to {max(c):,}' for k, c in peer.items()) or 'none'})\n")
         print("| step | seeds | enoto | d3rlpy | criterion |\n|---|---|---|---|---|")
         print("\n".join(criterion(arm, peer, a.steps)))
     print("\nEach seed's normalised score at each evaluation:\n")
-    print("\n".join(per_seed(a.root, a.steps)))
+    print("\n".join(per_seed({**runs, PEER: peer})))
     draw(a.root, a.steps, a.out)
     print(f"\n{a.out}")
 
