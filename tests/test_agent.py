@@ -9,6 +9,7 @@ from enoto import checkpoints, exploration
 from enoto.agents import learner as learners
 from enoto.agents import sacn
 from enoto.bench import synthetic_data
+from enoto.errors import EnotoError
 from enoto.experiment import switch_to_online
 
 SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(32, 32), batch_size=64, cql_num_samples=4)
@@ -117,6 +118,22 @@ def test_checkpoint_round_trips_bit_exactly(tmp_path):
     s1, _ = sacn.update_jit(state, _batch(1), jax.random.PRNGKey(9), cfg)
     s2, _ = sacn.update_jit(loaded, _batch(1), jax.random.PRNGKey(9), cfg)
     assert checkpoints.params_equal(s1, s2)
+
+
+def test_a_checkpoint_loaded_with_another_config_trains_at_that_configs_rates(tmp_path):
+    """A resumed run loads its checkpoints with its own config (experiment._load_each): the
+    optimisers are not saved, so they must come from the config given, not the stored one."""
+    fast = dataclasses.replace(SMALL, actor_lr=0.05, critic_lr=0.02)
+    path = checkpoints.save(tmp_path / "a.ckpt", _agent(fast), SMALL, {"step": 0})  # fast's networks, SMALL's config
+    loaded, loaded_cfg, _ = checkpoints.load(path, config=fast)
+    assert loaded_cfg == fast
+    want, _ = sacn.update_jit(_agent(fast), _batch(1), jax.random.PRNGKey(9), fast)
+    got, _ = sacn.update_jit(loaded, _batch(1), jax.random.PRNGKey(9), fast)
+    assert checkpoints.params_equal(got, want)
+    stored, _ = sacn.update_jit(checkpoints.load(path)[0], _batch(1), jax.random.PRNGKey(9), fast)
+    assert not checkpoints.params_equal(stored, want)  # the stored config's rates: what the option is for
+    with pytest.raises(EnotoError, match="shapes|does not fit"):
+        checkpoints.load(path, config=dataclasses.replace(SMALL, hidden_dims=(16, 16)))
 
 
 def test_switch_keeps_pretrained_networks_and_drops_the_penalty():

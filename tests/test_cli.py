@@ -459,3 +459,13 @@ def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_pat
     for out in (extended, crashed):
         assert checkpoints.params_equal(final(out), reference), out.name
         assert records(out) == records(whole), out.name
+    # a run whose config.json changes a rate before it resumes (as benchmarks/long/branch_run.py
+    # branches one): the rest is trained at the new rate, not at the checkpoint's stored one
+    changed = tmp_path / "changed"
+    pretrain(changed, 20)
+    config = json.loads((changed / "config.json").read_text())
+    config["run"]["offline"]["actor_lr"] = 0.05
+    (changed / "config.json").write_text(json.dumps(config))
+    pretrain(changed, 40, "--set", "offline.actor_lr=0.05", "--resume")
+    assert final(changed).step == reference.step
+    assert not checkpoints.params_equal(final(changed), reference)

@@ -51,9 +51,11 @@ def continuation(command: list[str], offline_steps: int, items: list[str], out: 
 
 
 def _rebuilt(checkpoint: Path, out: Path, offline: dict) -> None:
-    """CHECKPOINT's arrays in a state built from the branch's learner config: a resumed run takes
-    its optimisers (their learning rates) from the checkpoint's config, not from the run's, so a
-    changed rate must be written into the checkpoint too."""
+    """CHECKPOINT's arrays in a state built from the branch's learner config. Up to the commit
+    that made a resumed run load its checkpoints with its own config (``checkpoints.load(...,
+    config=)``), resuming took the optimisers (their learning rates) from the checkpoint's stored
+    config, so the long runs' worktrees (3b5a191, 66fe52d) need the changed rate written into the
+    checkpoint; with newer code this is a no-op kept for them."""
     state, config, meta = checkpoints.load(checkpoint)
     config = dataclasses.replace(config, **{f.name: offline[f.name] for f in dataclasses.fields(config)
                                             if f.name in offline and offline[f.name] != getattr(config, f.name)})

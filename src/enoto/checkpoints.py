@@ -58,13 +58,31 @@ def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     return _read(path)[0]
 
 
-def load(path: str | os.PathLike) -> tuple[Any, Any, dict[str, Any]]:
-    """(state, config, meta) of a checkpoint written by :func:`save`."""
+def load(path: str | os.PathLike, config: Any = None) -> tuple[Any, Any, dict[str, Any]]:
+    """(state, config, meta) of a checkpoint written by :func:`save`.
+
+    ``config``: build the state's static parts (its optimisers, whose learning rates are not
+    saved) from this learner config instead of the one stored with the checkpoint, as a resumed
+    run does with its own; it must give the stored networks' shapes. Returned as ``config``."""
     meta, agent = _read(path)
-    config = config_from_dict(meta["config"], source=str(path), learner=meta.get("learner", "sacn"))
+    stored = config_from_dict(meta["config"], source=str(path), learner=meta.get("learner", "sacn"))
+    if config is not None and learners.learner_for(config).name != learners.learner_for(stored).name:
+        raise EnotoError(f"checkpoint '{path}' holds the {learners.learner_for(stored).name} learner, "
+                         f"not {learners.learner_for(config).name}")
+    config = stored if config is None else config
     template = learners.learner_for(config).create(jax.random.PRNGKey(0), meta["observation_dim"], meta["action_dim"], config)
-    state = flax.serialization.from_state_dict(template, agent)
+    try:
+        state = flax.serialization.from_state_dict(template, agent)
+    except ValueError as e:
+        raise EnotoError(f"checkpoint '{path}' does not fit the given learner config ({e})") from None
+    if config is not stored and not _same_shapes(state, template):
+        raise EnotoError(f"checkpoint '{path}' holds networks of other shapes than the given learner config's")
     return state, config, meta
+
+
+def _same_shapes(a: Any, b: Any) -> bool:
+    return jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b) and all(
+        np.shape(x) == np.shape(y) for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
 
 
 def _read(path: str | os.PathLike) -> tuple[dict[str, Any], Any]:

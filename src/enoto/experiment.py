@@ -100,7 +100,7 @@ def run_experiments(
             states = _offline_phase(train_runs, ctxs, spec, start_points)
         if "online" in phases:
             if states is None and run.pretrained:
-                states = _load_each(ctxs, "offline_final")
+                states = _load_each(ctxs, "offline_final", train_runs[0].offline)
             _online_phase(train_runs, ctxs, envs, spec, states, start_points,
                           from_checkpoint=starts[0] is not None and "offline" not in phases)
     except BaseException:
@@ -182,8 +182,10 @@ def _dataset_card(dataset, env_id: str) -> dict | None:
     return card
 
 
-def _load_each(ctxs: list[PhaseContext], name: str) -> Any:
-    return learners.stack([checkpoints.load(c.folder.checkpoint(name))[0] for c in ctxs])
+def _load_each(ctxs: list[PhaseContext], name: str, config: Any) -> Any:
+    """Each seed's checkpoint ``name``, its optimisers built from the run's ``config`` (the
+    checkpoint's stored config would silently keep the rates it was written with)."""
+    return learners.stack([checkpoints.load(c.folder.checkpoint(name), config=config)[0] for c in ctxs])
 
 
 def _fresh(runs: Sequence[RunConfig], spec, config: Any) -> Any:
@@ -195,10 +197,10 @@ def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict) ->
     config = runs[0].offline
     if "offline_final" in resume_points:
         if resume_points["offline_final"] < runs[0].offline_steps:  # extended: more offline steps
-            return pretrain_seeds(_load_each(ctxs, "offline_final"), config, ctxs, start_step=resume_points["offline_final"])
-        return _load_each(ctxs, "offline_final")
+            return pretrain_seeds(_load_each(ctxs, "offline_final", config), config, ctxs, start_step=resume_points["offline_final"])
+        return _load_each(ctxs, "offline_final", config)
     if "offline_latest" in resume_points:
-        return pretrain_seeds(_load_each(ctxs, "offline_latest"), config, ctxs, start_step=resume_points["offline_latest"])
+        return pretrain_seeds(_load_each(ctxs, "offline_latest", config), config, ctxs, start_step=resume_points["offline_latest"])
     return pretrain_seeds(_fresh(runs, spec, config), config, ctxs)
 
 
@@ -213,11 +215,11 @@ def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_poi
         if not all(c.folder.replay_file("buffer", "final").exists() for c in ctxs):
             raise EnotoError(f"--resume: '{ctxs[0].folder.path}' finished before enoto saved the replay at the end of "
                              "a run, so it cannot be extended; start a new run")
-        finetune_seeds(_load_each(ctxs, "online_final"), run.online, envs, ctxs, start_step=resume_points["online_final"],
+        finetune_seeds(_load_each(ctxs, "online_final", run.online), run.online, envs, ctxs, start_step=resume_points["online_final"],
                        saved_replays=[load_replay(c.folder, "final") for c in ctxs])
         return
     if "online_latest" in resume_points and all(c.folder.buffer.exists() for c in ctxs):
-        finetune_seeds(_load_each(ctxs, "online_latest"), run.online, envs, ctxs,
+        finetune_seeds(_load_each(ctxs, "online_latest", run.online), run.online, envs, ctxs,
                        start_step=resume_points["online_latest"], saved_replays=[load_replay(c.folder) for c in ctxs])
         return
     if states is None:  # from scratch
