@@ -184,6 +184,32 @@ def test_the_longest_task_is_scheduled_first(tmp_path, hopper_file):
     assert max(pretrains, key=_work).runs[0]["offline"]["num_critics"] == 10
 
 
+def test_only_runs_the_labels_it_names_and_the_pretrainings_they_read(tmp_path, hopper_file):
+    from enoto.sweep import _only, load_spec, plan
+
+    spec = load_spec(_spec(tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}"))
+    pretrains, finetunes, rows = plan(spec, tmp_path / "out")
+    labels = lambda tasks: sorted({Path(o).parts[-3] for t in tasks for o in t.outs})  # runs/<label>/<dataset>/seed<k>
+    pre, fine = _only(spec, ("SAC",), pretrains, finetunes, rows)
+    assert pre == [] and labels(fine) == ["SAC"]  # SAC reads no pre-training
+    pre, fine = _only(spec, ("REM",), pretrains, finetunes, rows)
+    assert pre == pretrains and labels(fine) == ["REM"]  # the CQL-N pre-training REM and ENOTO share
+    assert labels(_only(spec, ("REM", "SAC"), pretrains, finetunes, rows)[1]) == ["REM", "SAC"]
+
+
+def test_only_keeps_every_run_in_the_summary_and_refuses_unknown_labels(grid, tmp_path):
+    spec, out, _ = grid
+    again = json.loads(enoto("sweep", spec, "--out", out, "--only", "REM", "--no-progress").stdout.strip().splitlines()[-1])
+    assert again["runs"] == 4 and again["status"] == {"skipped": 2, "excluded": 2}
+    rows = json.loads((out / "summary.json").read_text())["runs"]
+    assert {r["label"] for r in rows if r["status"] == "excluded"} == {"ENOTO"}
+    assert all(r["final_normalized_score"] is not None for r in rows)  # excluded rows still read their folders
+    for bad in ("MinQ", ","):
+        proc = enoto("sweep", spec, "--out", tmp_path / "new", "--only", bad, "--no-progress", check=False)
+        assert proc.returncode == 2 and "--only" in proc.stderr and "Traceback" not in proc.stderr
+        assert not (tmp_path / "new").exists()
+
+
 def test_a_figure_of_unknown_labels_is_refused(tmp_path, hopper_file):
     path = _spec(tmp_path / "g.yaml", hopper_file)
     path.write_text(path.read_text().replace("rules: [REM]", "rules: [REM, MinQ]"))

@@ -386,6 +386,7 @@ def sweep(
     ray: bool = False,
     ray_address: str | None = None,
     progress: bool = True,
+    only: str | None = None,
 ) -> None:
     """Run a grid of methods × datasets × seeds; rerunning skips finished runs and resumes the rest.
 
@@ -403,6 +404,8 @@ def sweep(
         ray: Run the runs as Ray tasks (the ray extra); `--ray ADDRESS` joins a cluster.
         ray_address: Address of the Ray cluster (default: a local instance).
         progress: Show progress bars.
+        only: Comma-separated labels: run only these variants of the grid (and the pre-trainings they
+            start from); summary.json still lists every run, the others as excluded.
     """
     from enoto import sweep as sweeps
 
@@ -418,8 +421,12 @@ def sweep(
                                       env, settings)
     else:
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
+    labels = tuple(label.strip() for label in (only or "").split(",") if label.strip())
+    if only is not None and not labels:
+        raise EnotoError("--only: give comma-separated labels of the grid's variants, e.g. --only IQL,AWAC")
     summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
-                               ray_address=ray_address, progress=progress)
+                               ray_address=ray_address, progress=progress,
+                               only=labels)
     counts = collections.Counter(r["status"] for r in summary["runs"])
     print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
 

@@ -243,6 +243,20 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
     return list(pretrains.values()), list(finetunes.values()), rows
 
 
+def _only(spec: SweepSpec, only: tuple[str, ...], pretrains: list[Task], finetunes: list[Task],
+          rows: list[dict]) -> tuple[list[Task], list[Task]]:
+    """The tasks of the labels ``only`` names: their fine-tunings and the pre-trainings these read."""
+    labels = [v.label for v in spec.variants]
+    unknown = [label for label in only if label not in labels]
+    if unknown:
+        raise EnotoError(f"--only: unknown label(s) {', '.join(unknown)}; the grid's labels are {', '.join(labels)}")
+    kept = [row for row in rows if row["label"] in only]
+    outs = {row["out"] for row in kept}
+    needed = {row["pretrained"] for row in kept if row["pretrained"]}
+    return ([t for t in pretrains if needed.intersection(t.outs)],
+            [t for t in finetunes if outs.intersection(t.outs)])
+
+
 def status_of(kind: str, run_json: dict, out: str | Path) -> str:
     """done, partial (resumable) or new; raises when the folder holds another configuration (a
     pre-training is compared on the fields it depends on only)."""
@@ -275,10 +289,15 @@ def execute(task: Task) -> list[dict]:
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_address: str | None = None,
-              use_ray: bool = False, progress: bool = True) -> dict:
+              use_ray: bool = False, progress: bool = True, only: tuple[str, ...] = ()) -> dict:
+    """``only``: run these labels' fine-tunings and the pre-trainings they start from, nothing
+    else; summary.json still lists the whole grid (the other rows as ``excluded``, with the
+    scores their folders hold), so ``enoto plot`` draws every run done so far."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     pretrains, finetunes, rows = plan(spec, out_dir)
+    if only:
+        pretrains, finetunes = _only(spec, only, pretrains, finetunes, rows)
+    out_dir.mkdir(parents=True, exist_ok=True)
     for task in [*pretrains, *finetunes]:
         for run, out in zip(task.runs, task.outs):
             status_of(task.kind, run, out)  # refuse mixed configurations before any work
@@ -291,7 +310,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
 
     for row in rows:
         final = RunFolder(row["out"]).summary().get("online", {})
-        summary["runs"].append({**row, "status": results.get(row["out"], {}).get("status", "?"),
+        status = "excluded" if only and row["label"] not in only else results.get(row["out"], {}).get("status", "?")
+        summary["runs"].append({**row, "status": status,
                                 "final_normalized_score": final.get("normalized_score"),
                                 "final_return": final.get("return")})
     tmp = out_dir / "summary.json.partial"
