@@ -7,6 +7,8 @@
 #     baselines  the rest of cpu-baselines.yaml (ENOTO, Cal-QL, SAC, Scratch; hours, Cal-QL the most)
 #     br         cpu-baselines-br.yaml (BR on medium, about 1 h)
 #     maze       cpu-maze.yaml, its two PointMaze datasets made first when missing
+#     reproduction  cpu-reproduction.yaml (made before 1348fd3 stepped α first; shares ENOTO, SAC and
+#                Scratch with cpu-baselines.yaml, so run into the same folder after `baselines`)
 # Rerun the same command after an interruption: each sweep skips its finished runs and resumes the rest.
 set -u
 CORE=$1; shift
@@ -33,6 +35,7 @@ for stage in "$@"; do
         sha256sum "$L/data/$name.hdf5" >> "$R/data.log"
       done
       sweep cpu-maze docs/results/cpu-maze.yaml ;;
+    reproduction) sweep cpu-baselines docs/results/cpu-reproduction.yaml ;;
     *) echo "unknown stage $stage"; exit 2 ;;
   esac
 done
