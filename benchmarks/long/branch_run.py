@@ -19,11 +19,7 @@ import shlex
 import shutil
 from pathlib import Path
 
-import flax.serialization
-import jax
-
 from enoto import checkpoints
-from enoto.agents import learner as learners
 from enoto.run_config import run_config_from_json
 
 
@@ -51,18 +47,15 @@ def continuation(command: list[str], offline_steps: int, items: list[str], out: 
 
 
 def _rebuilt(checkpoint: Path, out: Path, offline: dict) -> None:
-    """CHECKPOINT's arrays in a state built from the branch's learner config. Up to the commit
-    that made a resumed run load its checkpoints with its own config (``checkpoints.load(...,
-    config=)``), resuming took the optimisers (their learning rates) from the checkpoint's stored
-    config, so the long runs' worktrees (3b5a191, 66fe52d) need the changed rate written into the
-    checkpoint; with newer code this is a no-op kept for them."""
-    state, config, meta = checkpoints.load(checkpoint)
+    """CHECKPOINT with the branch's learner config stored in it, its state built from that config.
+    The long runs' worktrees (3b5a191, 66fe52d) predate f48f92c, which made a resumed run load its
+    checkpoints with its own config; before it, resuming took the optimisers (their learning
+    rates) from the checkpoint's stored config, so a changed rate must be written there."""
+    meta = checkpoints.read_meta(checkpoint)
+    config = checkpoints.config_from_dict(meta["config"], source=str(checkpoint), learner=meta.get("learner", "sacn"))
     config = dataclasses.replace(config, **{f.name: offline[f.name] for f in dataclasses.fields(config)
                                             if f.name in offline and offline[f.name] != getattr(config, f.name)})
-    template = learners.learner_for(config).create(jax.random.PRNGKey(0), meta["observation_dim"], meta["action_dim"],
-                                                   config)
-    state = flax.serialization.from_state_dict(template, flax.serialization.to_state_dict(state))
-    checkpoints.save(out, state, config, meta["extra"])
+    checkpoints.save(out, checkpoints.load(checkpoint, config=config)[0], config, meta["extra"])
 
 
 def branch(src: Path, checkpoint: Path, out: Path, offline_steps: int, settings: dict[str, str]) -> int:
