@@ -371,6 +371,11 @@ def bench(
                                    compute_dtype, fused, seeds)))
 
 
+def _labels(text: str) -> list[str]:
+    """The labels of a comma-separated list (`--only`, `--states`), blanks dropped."""
+    return [label.strip() for label in text.split(",") if label.strip()]
+
+
 def sweep(
     file: tyro.conf.Positional[Path | None] = None,
     out: Path = Path("sweep"),
@@ -421,12 +426,11 @@ def sweep(
                                       env, settings)
     else:
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
-    labels = tuple(label.strip() for label in (only or "").split(",") if label.strip())
+    labels = tuple(_labels(only or ""))
     if only is not None and not labels:
         raise EnotoError("--only: give comma-separated labels of the grid's variants, e.g. --only IQL,AWAC")
     summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
-                               ray_address=ray_address, progress=progress,
-                               only=labels)
+                               ray_address=ray_address, progress=progress, only=labels)
     counts = collections.Counter(r["status"] for r in summary["runs"])
     print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
 
@@ -446,7 +450,7 @@ def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = 
     """
     from enoto.plotting import plot_sweep
 
-    labels = [label.strip() for label in states.split(",") if label.strip()] if states else None
+    labels = _labels(states) if states else None
     result = plot_sweep(list(sweep_dirs), out, fmt=format, states=labels)
     print(json.dumps({"files": result["files"]}))
 
