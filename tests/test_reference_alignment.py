@@ -332,3 +332,12 @@ def test_presets_compute_dtype(preset, method, dtype):
     run = build_run_config(method, "Hopper-v5", None if method == "scratch" else "data.hdf5", preset=preset)
     assert run.online.compute_dtype == dtype
     assert run.offline is None or run.offline.compute_dtype == dtype
+
+
+@pytest.mark.parametrize("preset,rate", [("paper", 3e-5), ("cpu", 1e-4), ("smoke", 3e-5)])
+def test_presets_actor_rate(preset, rate):
+    """The SAC-N / CQL-N actor's rate is the paper's 3e-5 except in the ``cpu`` preset, whose 1e-4
+    is a declared departure (docs/algorithms.md, "Hyperparameters and presets"), in both phases."""
+    for method in ("enoto-cql", "cqln-sacn", "cql-sac"):
+        run = build_run_config(method, "Hopper-v5", "data.hdf5", preset=preset)
+        assert (run.offline.actor_lr, run.online.actor_lr) == (rate, rate)

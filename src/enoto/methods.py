@@ -150,9 +150,10 @@ PRESETS: dict[str, dict[str, Any]] = {
                      online_eval_interval=5000, eval_episodes=10, log_interval=1000, buffer_capacity=1_000_000),
     },
     "cpu": {
-        # actor_lr: at a few thousand offline steps the paper's 3e-5 leaves the actor near its
-        # initialisation (CQL-N on hopper-medium-v5, 2,000 steps: normalised 5.3 / 4.1 / 14.9 over
-        # three seeds); 1e-4 reaches the data's level (28.5 at 3,000 steps, the data's mean 29.2).
+        # actor_lr 1e-4, a departure from the paper's 3e-5 (docs/algorithms.md, "Hyperparameters and
+        # presets"): on the cpu hopper-medium-v5 data CQL-10 first passes 15 at 15,000 offline steps
+        # with 1e-4 and at 20,000 with 3e-5 (float32, seed 0; docs/results/cpu-long.md). At this
+        # preset's own 5,000 offline steps neither rate has learnt a policy (4.3 and 2.9).
         "agent": dict(hidden_dims=(128, 128)),
         "sacn": dict(actor_lr=1e-4, **BF16_LEARNERS["sacn"]),
         "loop": dict(offline_steps=5000, online_steps=20_000, learning_starts=1000, offline_eval_interval=1000,
