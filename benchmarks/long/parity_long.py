@@ -10,7 +10,9 @@ reached: at each evaluation from the first one where either side's mean exceeds 
 is no lower than d3rlpy's by more than max(3, d3rlpy's population std over seeds, as
 docs/benchmarks.md's parity criterion defines it); and the same for each seed's mean over the
 evaluations of the second half, (steps/2, steps]. Prints a markdown table per dtype (std "–"
-for one seed, where the margin is 3), then every seed's score at each evaluation, and draws each
+for one seed, where the margin is 3) and each seed's curve read as a few numbers (its first
+evaluation above 15, its peak, its means; :data:`SUMMARIES`) with Welch's t, then every seed's
+score at each evaluation, and draws each
 side's mean ± std over its own seeds with each seed's curve."""
 
 import argparse
@@ -45,9 +47,9 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return statistics.mean(values), statistics.pstdev(values)
 
 
-def _fmt(values: list[float]) -> str:
+def _fmt(values: list[float], spec: str = ".1f") -> str:
     m, sd = _mean_std(values)
-    return f"{m:.1f} ± {sd:.1f}" if len(values) > 1 else f"{m:.1f} ± –"
+    return f"{m:{spec}} ± {sd:{spec}}" if len(values) > 1 else f"{m:{spec}} ± –"
 
 
 def _holds(ours: float, peer: float, peer_std: float) -> bool:
@@ -79,6 +81,41 @@ def criterion(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]
                     f"{verdict} |")
     else:
         rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | 0 | | | not reached by a common seed |")
+    return rows
+
+
+SUMMARIES = (  # (name, format, what it reads from one seed's curve {step -> score} up to the run's steps)
+    ("first evaluation above 15", ",.0f", lambda c, steps: next((s for s in sorted(c) if c[s] > 15), float("nan"))),
+    ("peak", ".1f", lambda c, steps: max(c.values())),
+    ("step of the peak", ",.0f", lambda c, steps: max(c, key=c.get)),
+    ("mean over all evaluations", ".1f", lambda c, steps: statistics.mean(c.values())),
+    ("mean over the second half", ".1f", lambda c, steps: statistics.mean(v for s, v in c.items() if s > steps / 2)),
+)
+"""Each seed's curve read as a few numbers, which do not hinge on when a seed takes off (the
+per-evaluation criterion compares seeds at one step, where one seed may be at its peak and another
+already fallen)."""
+
+
+def _welch(a: list[float], b: list[float]) -> float:
+    """Welch's t of mean(a) − mean(b), with sample variances; nan below two values a side."""
+    if len(a) < 2 or len(b) < 2:
+        return float("nan")
+    se = (statistics.variance(a) / len(a) + statistics.variance(b) / len(b)) ** 0.5
+    return (statistics.mean(a) - statistics.mean(b)) / se if se else float("nan")
+
+
+def summaries(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]], steps: int) -> list[str]:
+    """The markdown rows of :data:`SUMMARIES` over the seeds that reached ``steps``, on each side:
+    mean ± population std and Welch's t of enoto − d3rlpy (a seed that never passes 15 is left out
+    of the first row)."""
+    done = lambda runs: [c for c in runs.values() if max(c) >= steps]  # noqa: E731
+    ours, theirs = done(arm), done(peer)
+    rows = []
+    for name, spec, f in SUMMARIES:
+        a = [v for v in (f(c, steps) for c in ours) if v == v]
+        b = [v for v in (f(c, steps) for c in theirs) if v == v]
+        cell = lambda vs: _fmt(vs, spec) + f" ({len(vs)})" if vs else "–"  # noqa: E731
+        rows.append(f"| {name} | {cell(a)} | {cell(b)} | {_welch(a, b):.1f} |")
     return rows
 
 
@@ -136,6 +173,9 @@ def main() -> None:
               f"({', '.join(f'seed {k} to {max(c):,}' for k, c in peer.items()) or 'none'})\n")
         print("| step | seeds | enoto | d3rlpy | criterion |\n|---|---|---|---|---|")
         print("\n".join(criterion(arm, peer, a.steps)))
+        print(f"\nEach seed's curve to {a.steps:,} as numbers (mean ± std over seeds (how many); Welch's t):\n")
+        print("| per seed | enoto | d3rlpy | t |\n|---|---|---|---|")
+        print("\n".join(summaries(arm, peer, a.steps)))
     print("\nEach seed's normalised score at each evaluation:\n")
     print("\n".join(per_seed({**runs, PEER: peer})))
     draw(a.root, a.steps, a.out)
