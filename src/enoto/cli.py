@@ -273,7 +273,7 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
 
 def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain: bool = False,
          offline_steps: int | None = None, progress: bool = True) -> None:
-    """ENOTO-CQL fine-tuning the pre-trained CQL-N agent shipped with enoto on Hopper-v5 (about 5
+    """ENOTO-CQL fine-tuning the pre-trained CQL-N agent shipped with enoto on Hopper-v5 (about 3
     minutes on 2 cores): the switch, then SAC-N + WeightedMinPair + SUNRISE online. Prints the
     agent's score at the switch, the lowest online score and the final one, and draws curve.png.
 
