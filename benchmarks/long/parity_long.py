@@ -141,11 +141,12 @@ def draw(root: Path, steps: int, out: Path) -> None:
             color = f"C{i}"
             for seed, points in runs.items():
                 ax.plot(list(points), list(points.values()), color=color, lw=0.8, alpha=0.35)
-            common = sorted(set.intersection(*(set(p) for p in runs.values()))) if runs else []
+            done = [p for p in runs.values() if max(p) >= steps]  # a seed still running: its thin line only
+            common = sorted(set.intersection(*(set(p) for p in done))) if done else []
             if common:
-                stats = [_mean_std([p[s] for p in runs.values()]) for s in common]
+                stats = [_mean_std([p[s] for p in done]) for s in common]
                 ax.plot(common, [m for m, _ in stats], color=color, marker="o", ms=3,
-                        label=f"{name}: mean of {len(runs)} seed(s)")
+                        label=f"{name}: mean of {len(done)} seed(s) to {steps:,}")
                 ax.fill_between(common, [m - sd for m, sd in stats], [m + sd for m, sd in stats], color=color,
                                 alpha=0.15)
         ax.axhline(29.2, color="gray", ls=":", lw=1, label="dataset mean (29.2)")
