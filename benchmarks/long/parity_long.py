@@ -52,6 +52,11 @@ def _fmt(values: list[float], spec: str = ".1f") -> str:
     return f"{m:{spec}} ± {sd:{spec}}" if len(values) > 1 else f"{m:{spec}} ± –"
 
 
+def _finished(runs: dict[int, dict[int, float]], steps: int) -> list[dict[int, float]]:
+    """The curves of the seeds that reached ``steps`` (a seed still running is left out)."""
+    return [c for c in runs.values() if max(c) >= steps]
+
+
 def _holds(ours: float, peer: float, peer_std: float) -> bool:
     return ours >= peer - max(3.0, peer_std)
 
@@ -108,8 +113,7 @@ def summaries(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]
     """The markdown rows of :data:`SUMMARIES` over the seeds that reached ``steps``, on each side:
     mean ± population std and Welch's t of enoto − d3rlpy (a seed that never passes 15 is left out
     of the first row)."""
-    done = lambda runs: [c for c in runs.values() if max(c) >= steps]  # noqa: E731
-    ours, theirs = done(arm), done(peer)
+    ours, theirs = _finished(arm, steps), _finished(peer, steps)
     rows = []
     for name, spec, f in SUMMARIES:
         a = [v for v in (f(c, steps) for c in ours) if v == v]
@@ -141,7 +145,7 @@ def draw(root: Path, steps: int, out: Path) -> None:
             color = f"C{i}"
             for seed, points in runs.items():
                 ax.plot(list(points), list(points.values()), color=color, lw=0.8, alpha=0.35)
-            done = [p for p in runs.values() if max(p) >= steps]  # a seed still running: its thin line only
+            done = _finished(runs, steps)  # a seed still running: its thin line only
             common = sorted(set.intersection(*(set(p) for p in done))) if done else []
             if common:
                 stats = [_mean_std([p[s] for p in done]) for s in common]
