@@ -63,7 +63,7 @@ def test_runs_compute_the_same_with_and_without_it(tmp_path, hopper_file):
                                "--env", "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress",
                                "--online-steps", "200"], env=env, capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr
-        drop = {"time", "updates_per_sec", "env_steps_per_sec", "wall_time", "elapsed"}
+        drop = {"time", "updates_per_sec", "env_steps_per_sec"}  # the clock's, not the computation's
         records[malloc] = [{k: v for k, v in r.items() if k not in drop} for r in read_metrics(out / "metrics.jsonl")]
     assert any(r["kind"] == "train" and r["phase"] == "online" for r in records[""])
     assert records[""] == records["system"]
