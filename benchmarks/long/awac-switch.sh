@@ -12,6 +12,6 @@ for v in "default:" "lambda2:awac_lambda=2" "plain:backup=plain" "mean:actor_los
   [ -f "$out/seed2/checkpoints/offline_final.ckpt" ] && continue
   echo "$(date -Is) start $name"
   taskset -c 0 $PY -m enoto.cli run --method awac --dataset hopper-medium-v5 --env Hopper-v5 --preset cpu \
-    --offline-steps 3000 --online-steps 0 --seeds 0,1,2 --out $out --no-progress --set compute_dtype=float32 $sets > $out.log 2>&1
-  echo "$(date -Is) end $name rc $?"
+    --offline-steps 3000 --online-steps 0 --seeds 0,1,2 --out $out --no-progress --set compute_dtype=float32 $sets > $out.log 2>&1; rc=$?
+  echo "$(date -Is) end $name rc $rc"
 done

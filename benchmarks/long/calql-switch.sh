@@ -23,6 +23,6 @@ for v in "default:0:" "beta5:0:online.conservative_weight=5" "max:0:online.backu
   resume=(); [ -f "$out/config.json" ] && resume=(--resume)
   echo "$(date -Is) start $name"
   taskset -c $CORE $PY -m enoto.cli finetune --checkpoint $P/${PRE[$seed]}/checkpoints/offline_final.ckpt --out $out \
-    --online-steps 8000 --seed $seed --no-progress --set online_eval_interval=1000 $sets "${resume[@]}" > $out.log 2>&1
-  echo "$(date -Is) end $name rc $?"
+    --online-steps 8000 --seed $seed --no-progress --set online_eval_interval=1000 $sets "${resume[@]}" > $out.log 2>&1; rc=$?
+  echo "$(date -Is) end $name rc $rc"
 done

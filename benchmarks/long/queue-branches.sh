@@ -23,6 +23,6 @@ for item in "$@"; do
   fi
   echo "$(date -Is) start branch $name ($sets) core $CORE"
   eval "PYTHONPATH=$W/src XLA_FLAGS=--xla_cpu_multi_thread_eigen=false taskset -c $CORE $PY -m enoto.cli \
-    $(cut -d' ' -f4- "$out.cmd")" > "$out.log" 2>&1
-  echo "$(date -Is) end branch $name rc $?"
+    $(cut -d' ' -f4- "$out.cmd")" > "$out.log" 2>&1; rc=$?
+  echo "$(date -Is) end branch $name rc $rc"
 done

@@ -23,8 +23,8 @@ mkdir -p "$R"
 sweep() {  # OUT FILE [ARGS...]
   local out=$1 file=$2; shift 2
   echo "$(date -Is) start sweep $file $* core $CORE"
-  taskset -c "$CORE" "$PY" -m enoto.cli sweep "$W/$file" --out "$R/$out" --no-progress "$@" >> "$R/$out.log" 2>&1
-  echo "$(date -Is) end sweep $file $* rc $?"
+  taskset -c "$CORE" "$PY" -m enoto.cli sweep "$W/$file" --out "$R/$out" --no-progress "$@" >> "$R/$out.log" 2>&1; rc=$?
+  echo "$(date -Is) end sweep $file $* rc $rc"
 }
 for stage in "$@"; do
   case $stage in
