@@ -3,15 +3,16 @@
 #   enoto data make hopper-medium-replay-v5 --preset cpu --seed 0   # sha256 634a122bb77f637d1ca82300708c1fc643712bffb272c802bd83649db6aa8d5a
 #   enoto sweep docs/results/cpu-reproduction.yaml --out ~/runs/cpu-reproduction-v2 --workers 2
 #   enoto plot ~/runs/cpu-reproduction-v2 --out docs/results/cpu-reproduction
-# Scratch and SAC do not read the dataset: the sweep runs them once for Hopper-v5.
+# `data make --preset cpu` writes the -cpu names below. Scratch and SAC do not read the dataset:
+# the sweep runs them once for Hopper-v5.
 preset: cpu   # run in float32, before the cpu preset's bfloat16 default (pinned in set:)
 seeds: 3
 offline_steps: 3000
 online_steps: 8000
 set: {online_eval_interval: 1000, compute_dtype: float32}   # the switch is resolved to 1,000 environment steps
 datasets:
-  - {dataset: hopper-medium-v5, env: Hopper-v5}
-  - {dataset: hopper-medium-replay-v5, env: Hopper-v5}
+  - {dataset: hopper-medium-v5-cpu, env: Hopper-v5}
+  - {dataset: hopper-medium-replay-v5-cpu, env: Hopper-v5}
 variants:
   # Q-ensembles (paper Fig. 1)
   - {label: CQL-CQL, method: cql-cql}

@@ -129,8 +129,8 @@ def _how_to_get(name: str) -> str:
 
 
 def _note_smaller_preset(name: str, path: Path) -> None:
-    """A bare name whose cached file an earlier enoto made at a smaller preset (it named every
-    preset's file alike): loaded as asked, with one line saying what it is."""
+    """A bare name whose cached file was made at a smaller preset (by an earlier enoto, which named
+    every preset's file alike, or with ``--out``): loaded as asked, with one line saying what it is."""
     import sys
 
     import h5py
@@ -143,8 +143,9 @@ def _note_smaller_preset(name: str, path: Path) -> None:
         return  # an unreadable file is refused by the reader, with its own message
     preset = preset.decode() if isinstance(preset, bytes) else preset
     if preset and preset != FULL_SIZE_PRESET:
-        print(f"enoto: note: dataset '{name}' is {path}, made with --preset {preset} ({size:,} transitions) by an "
-              f"earlier enoto; today's `enoto data make` names it {preset_name(name, preset)}", file=sys.stderr)
+        print(f"enoto: note: dataset '{name}' is {path}, made with --preset {preset} ({size:,} transitions), not the "
+              f"full-size file the bare name means; `enoto data make` names such a file {preset_name(name, preset)}",
+              file=sys.stderr)
 
 
 def load(path_or_name: str | os.PathLike, max_episode_steps: int = 1000) -> Dataset:
