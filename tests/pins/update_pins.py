@@ -10,6 +10,7 @@ regenerate from the new code and say why in the commit:
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -22,12 +23,17 @@ from enoto.methods import build_run_config
 PIN_FILE = Path(__file__).with_name("update_pins.npz")
 BENCH_ALGOS = ("cql-n", "sac-n", "iql", "lapo-n", "awac")
 """Pinned through ``enoto bench``'s configs (N = 10 for every learner)."""
-METHOD_PINS = {"calql": "offline", "pex-online": "online", "br-offline": "offline", "br-online": "online"}
+METHOD_PINS = {"calql": "offline", "pex-online": "online", "br-offline": "offline", "br-online": "online",
+               "calql-online": "online", "lapo-online": "online"}
 """Pinned with the method's own offline config (its N), or its online config after one offline
-update and the switch: the methods' other update paths."""
+update and the switch: the methods' other update paths. ``calql-online`` also z-scores the
+observations (CORL's normalisation, with the fixed statistics ``OBS_STATS``); ``lapo-online`` is
+LAPO's online update (the official ``finetune`` branch's losses)."""
 ALGOS = BENCH_ALGOS + tuple(METHOD_PINS)
 SIZES = dict(num_critics=10, batch_size=64, hidden_dims=(64, 64), compute_dtype="float32")
 OBS, ACT, UPDATES = 11, 3, 3
+OBS_STATS = dict(observation_mean=tuple(0.1 * i for i in range(OBS)), observation_std=tuple(1.0 + 0.05 * i for i in range(OBS)))
+"""The dataset statistics ``calql-online`` normalises with (what ``sacn.prepare`` sets from data)."""
 
 
 def _configs(algo: str) -> tuple[object, object | None]:
@@ -36,15 +42,21 @@ def _configs(algo: str) -> tuple[object, object | None]:
         return bench.bench_config(algo, **SIZES), None
     run = build_run_config(algo.split("-")[0], "Hopper-v5", "pins.hdf5", preset="smoke",
                            overrides={"batch_size": "64", "hidden_dims": "64,64", "compute_dtype": "float32"})
-    return (run.offline, None) if METHOD_PINS[algo] == "offline" else (run.offline, run.online)
+    offline, online = run.offline, run.online
+    if algo == "calql-online":
+        offline, online = (dataclasses.replace(c, **OBS_STATS) for c in (offline, online))
+    return (offline, None) if METHOD_PINS[algo] == "offline" else (offline, online)
 
 
 def pinned_outputs(algo: str) -> dict[str, np.ndarray]:
     """A fingerprint of every floating-point state leaf (parameters, target parameters, optimiser
     moments) and every metric after ``UPDATES`` float32 updates from seed 0 on one fixed synthetic
     batch (``bench.synthetic_data``, with Balanced Replay's density-ratio samples and Cal-QL's returns-to-go), keyed
-    ``algo/path``; an online pin first takes one offline update and the switch. The fingerprint
-    (``fingerprint``) keeps the stored file small."""
+    ``algo/path``; an online pin switches the freshly created state at once. (It took one offline
+    update first until 2026-12-22: PEX's and BR's switch draw their new network's key from the bits
+    of a parameter (``base.key_from``), which one float32 update makes depend on the CPU, so the
+    pins written on one machine failed on an AMD EPYC of family 25 whose other pins all held.) The
+    fingerprint (``fingerprint``) keeps the stored file small."""
     config, online = _configs(algo)
     learner = learners.learner_for(config)
     state = learner.create(jax.random.PRNGKey(0), OBS, ACT, config)
@@ -55,7 +67,6 @@ def pinned_outputs(algo: str) -> dict[str, np.ndarray]:
     batch["returns_to_go"] = 20.0 * ratio["rewards"]  # Cal-QL's bound
     update = jax.jit(learner.update, static_argnames="config")
     if online is not None:
-        state, _ = update(state, batch, jax.random.PRNGKey(99), config=config)
         state, config = learner.switch(state, online, "reset"), online
     for i in range(UPDATES):
         state, metrics = update(state, batch, jax.random.PRNGKey(100 + i), config=config)
