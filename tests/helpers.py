@@ -21,3 +21,55 @@ def cli_main(capsys, *args) -> tuple[int, str, str]:
         raise SystemExit(0)
     out = capsys.readouterr()
     return e.value.code, out.out, out.err
+
+
+def crash_after_online_step(out, step: int = 150) -> dict:
+    """Make the run folder ``out`` look like a run killed after its online checkpoint at ``step``
+    (the smoke preset's only one before the end): everything written later is removed. Returns
+    the replay saved beside that checkpoint (``training.load_replay``), to compare with the
+    resumed run's."""
+    import json
+
+    from enoto.logger import read_metrics
+    from enoto.run_folder import RunFolder
+    from enoto.training import load_replay
+
+    folder = RunFolder(out)
+    saved = load_replay(folder, "latest")
+    folder.checkpoint("online_final").unlink()
+    for name in folder.replay_names("final"):
+        folder.replay_file(name, "final").unlink()
+    kept = [r for r in read_metrics(out / "metrics.jsonl") if r["phase"] == "offline" or r["step"] <= step]
+    (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in kept))
+    return saved
+
+
+def assert_resumed(out, saved: dict, online_steps: int = 300, step: int = 150, whole_episodes: bool = False) -> None:
+    """The run in ``out``, resumed after :func:`crash_after_online_step`, completed without logging
+    a step twice, and the replay it resumed with was ``saved``, column for column and row for row
+    (a FIFO buffer that only grows here: the saved rows are the final buffer's first rows; one
+    transition per online step, or, ``whole_episodes``, only ended episodes, as Cal-QL's bound stores them)."""
+    import numpy as np
+
+    from enoto.logger import read_metrics
+    from enoto.run_folder import RunFolder
+    from enoto.training import load_replay
+
+    resumed = read_metrics(out / "metrics.jsonl")
+    keys = [(r["kind"], r["phase"], r["step"]) for r in resumed]
+    assert len(keys) == len(set(keys)), "no step may be logged twice"
+    assert max(r["step"] for r in resumed if r["phase"] == "online") == online_steps
+    assert (out / "checkpoints" / "online_final.ckpt").exists()
+    csv_rows = (out / "evaluations.csv").read_text().strip().splitlines()[1:]
+    assert len(csv_rows) == sum(1 for r in resumed if r["kind"] == "eval")
+    final = load_replay(RunFolder(out), "final")
+    assert sorted(final) == sorted(saved) and "buffer" in saved
+    assert sorted(final["buffer"]) == sorted(saved["buffer"])
+    n, size = int(saved["buffer"]["size"]), int(final["buffer"]["size"])
+    if whole_episodes:
+        assert 0 < n <= size
+    else:
+        assert n >= step and size == n + online_steps - step
+    for column, rows in saved["buffer"].items():
+        if column not in ("size", "cursor"):
+            np.testing.assert_array_equal(final["buffer"][column][:n], rows[:n], err_msg=column)

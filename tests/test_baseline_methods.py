@@ -1,5 +1,6 @@
 """The baselines' methods from the command line, two seeds in one vmapped process, on real
-Hopper-v5 (smoke preset): their configs, both phases' evaluations, their checkpoints."""
+Hopper-v5 (smoke preset): their configs, both phases' evaluations, their checkpoints, and their
+resume after a crash in the online phase."""
 
 import json
 import subprocess
@@ -7,6 +8,8 @@ import sys
 
 import numpy as np
 import pytest
+
+from helpers import assert_resumed, crash_after_online_step
 
 from enoto import checkpoints
 from enoto.logger import read_metrics
@@ -24,11 +27,14 @@ LEARNER = {"iql": "iql", "awac": "awac", "calql": "sacn", "pex": "pex", "br": "b
 
 
 @pytest.mark.parametrize("method", sorted(EXPECTED))
-def test_cli_runs_the_method_for_two_seeds_at_once(method, tmp_path, hopper_file):
+def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_path, hopper_file):
+    """Two seeds in one process, each seed's files its own; then a crash after the online
+    checkpoint at step 150 and ``--resume``: each seed resumes with the replay it saved (its
+    columns and rows; Balanced Replay's priorities file beside it), helpers.assert_resumed."""
     out = tmp_path / method
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", method, "--dataset", str(hopper_file),
-                           "--env", "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress", "--seeds", "0,1"],
-                          capture_output=True, text=True, timeout=600)
+    args = [sys.executable, "-m", "enoto.cli", "run", "--method", method, "--dataset", str(hopper_file),
+            "--env", "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress", "--seeds", "0,1"]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     learner = LEARNER[method]
     for k in (0, 1):
@@ -40,6 +46,12 @@ def test_cli_runs_the_method_for_two_seeds_at_once(method, tmp_path, hopper_file
         assert all(np.isfinite(r["dataset_q"]) for r in records if r["kind"] == "train" and "dataset_q" in r)
         _, config, meta = checkpoints.load(out / f"seed{k}" / "checkpoints" / "online_final.ckpt")
         assert meta["learner"] == learner and EXPECTED[method](config)
+    saved = [crash_after_online_step(out / f"seed{k}") for k in (0, 1)]
+    assert all(("priorities" in s) == (method == "br") for s in saved)
+    proc = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    for k in (0, 1):
+        assert_resumed(out / f"seed{k}", saved[k])
 
 
 @pytest.mark.parametrize("method", sorted(EXPECTED))

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from helpers import cli_main
+from helpers import assert_resumed, cli_main, crash_after_online_step
 
 from enoto.logger import read_metrics
 
@@ -230,58 +230,24 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, hopper_file):
     assert not (tmp_path / "out").exists()
 
 
-RESUMED = {"cql-sac": [], "calql": [], "calql-bound": ["--set", "online.cql_lower_bound=returns_to_go"], "iql": [],
-           "awac": [], "pex": [], "br": [], "lapo": []}
-"""One case per learner and replay: SAC-N's uniform buffer (cql-sac), Cal-QL's at its default
-(the bound off online) and with the bound kept (its returns-to-go column: a crash once), IQL's
-and PEX's mixed batches (PEX's expanded policy set in the state), AWAC's buffer that holds the
-dataset, Balanced Replay's priorities, LAPO's running reward range."""
+RESUMED = {"cql-sac": [], "calql-bound": ["--set", "online.cql_lower_bound=returns_to_go"]}
+"""SAC-N's uniform buffer (cql-sac) and Cal-QL's with its bound kept online (its returns-to-go
+column: a crash once); every other learner resumes in tests/test_baseline_methods.py's two-seed run."""
 
 
 @pytest.mark.parametrize("case", list(RESUMED))
 def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file, case):
     """A run that stops after its online checkpoint at step 150 (a crash or a kill: everything
-    later is gone) resumes from it: no step logged twice, the run completed, and the replay it
-    resumed with is the one saved, column for column and row for row (a FIFO buffer only grows
-    here, so the saved rows are the final buffer's first rows)."""
-    from enoto.run_folder import RunFolder
-    from enoto.training import load_replay
-
+    later is gone) resumes from it, with the replay it saved (helpers.assert_resumed)."""
     method = "calql" if case == "calql-bound" else case
     out = tmp_path / "interrupted"
     args = ["run", "--method", method, "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
             "--preset", "smoke", "--no-progress", *RESUMED[case]]
     enoto(*args)
-    folder = RunFolder(out)
-    saved = load_replay(folder, "latest")  # beside online_latest.ckpt, step 150
-    # Simulate a crash after the online checkpoint at step 150: drop what came later.
-    (out / "checkpoints" / "online_final.ckpt").unlink()
-    for name in folder.replay_names("final"):
-        folder.replay_file(name, "final").unlink()
-    records = read_metrics(out / "metrics.jsonl")
-    kept = [r for r in records if r["phase"] == "offline" or r["step"] <= 150]
-    (out / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in kept))
-    enoto(*args, "--resume")
-    resumed = read_metrics(out / "metrics.jsonl")
-    keys = [(r["kind"], r["phase"], r["step"]) for r in resumed]
-    assert len(keys) == len(set(keys)), "no step may be logged twice"
-    assert max(r["step"] for r in resumed if r["phase"] == "online") == 300
-    assert (out / "checkpoints" / "online_final.ckpt").exists()
-    csv_rows = (out / "evaluations.csv").read_text().strip().splitlines()[1:]
-    assert len(csv_rows) == sum(1 for r in resumed if r["kind"] == "eval")
-    final = load_replay(folder, "final")
-    assert sorted(final) == sorted(saved) and "buffer" in saved
+    saved = crash_after_online_step(out)
     assert ("returns_to_go" in saved["buffer"]) == (case == "calql-bound")
-    assert ("priorities" in saved) == (method == "br")
-    assert sorted(final["buffer"]) == sorted(saved["buffer"])
-    n = int(saved["buffer"]["size"])
-    if case == "calql-bound":  # whole episodes only (their returns-to-go need the episode's end)
-        assert 0 < n <= int(final["buffer"]["size"])
-    else:  # one transition per online step, 151-300 added to the saved ones
-        assert n >= 150 and int(final["buffer"]["size"]) == n + 150
-    for column, rows in saved["buffer"].items():
-        if column not in ("size", "cursor"):
-            np.testing.assert_array_equal(final["buffer"][column][:n], rows[:n], err_msg=column)
+    enoto(*args, "--resume")
+    assert_resumed(out, saved, whole_episodes=case == "calql-bound")
     if case != "cql-sac":
         return
     other = enoto(*args, "--resume", "--seed", 1, check=False)
