@@ -362,24 +362,36 @@ def test_a_closed_pipe_ends_without_a_traceback(hopper_file):
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
 
 
-def test_sigterm_stops_a_run_as_ctrl_c_does_and_it_resumes(tmp_path, hopper_file):
+def test_sigterm_saves_where_the_run_stops_and_it_resumes_from_there(tmp_path, hopper_file):
+    """SIGTERM (a cluster's preemption) in the online phase: the step in flight ends, the
+    checkpoint and replay are saved at it (not at the last evaluation), exit 130 with one line
+    each, no traceback; ``--resume`` goes on from that step with the replay it saved."""
     import signal
     import time
+
+    from enoto.run_folder import RunFolder
+    from enoto.training import load_replay
 
     out = tmp_path / "preempted"
     args = [sys.executable, "-m", "enoto.cli", "run", "--method", "cql-sac", "--dataset", str(hopper_file), "--env",
             "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress"]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 300
-    while not (out / "checkpoints" / "offline_final.ckpt").exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
+    deadline, online = time.time() + 300, []
+    while not online and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+        if (out / "metrics.jsonl").exists():
+            online = [r for r in read_metrics(out / "metrics.jsonl") if r["phase"] == "online" and r["kind"] == "train"]
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     if proc.returncode == 0:
         pytest.skip("the run finished before the signal arrived")
-    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    step = RunFolder(out).resume_points()["online_latest"]
+    assert f"SIGTERM at online step {step}: online_latest saved" in err and "interrupted" in err, err
+    assert online[0]["step"] <= step < 300
+    saved = load_replay(RunFolder(out), "latest")
     enoto(*args[3:], "--resume")
-    assert (out / "checkpoints" / "online_final.ckpt").exists()
+    assert_resumed(out, saved, step=step)
 
 
 def test_resume_with_more_steps_extends_a_finished_run(tmp_path, hopper_file, capsys):

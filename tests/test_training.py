@@ -303,3 +303,28 @@ def test_a_progress_bar_shows_the_losses_and_the_last_score_together(monkeypatch
     bar.train({"critic_loss": 1.25, "actor_loss": -2.5})  # a later log interval keeps the last score shown
     assert "critic=1.25" in bar.bar.postfix and "actor=-2.5" in bar.bar.postfix and "score=42" in bar.bar.postfix
     bar.close()
+
+
+def test_a_signal_during_pretraining_saves_at_the_chunk_it_ends(hopper_file, tmp_path):
+    """SIGTERM (a scheduler's preemption) inside the offline loop: the chunk in flight finishes,
+    ``offline_latest`` is saved at its step (not at the last evaluation), then KeyboardInterrupt;
+    the handlers before the loop are back afterwards."""
+    import signal
+
+    ds = data.load(hopper_file)
+    run = build_run_config("cql-sac", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=60,
+                           overrides={"log_interval": 10, "offline_eval_interval": 50, "eval_episodes": 1})
+
+    class SignalAtStep20:
+        def log(self, kind, phase, step, values, total_step=None):
+            if kind == "train" and step == 20:
+                signal.raise_signal(signal.SIGTERM)
+
+    folder = RunFolder(tmp_path / "run")
+    folder.checkpoints.mkdir(parents=True)
+    before = signal.getsignal(signal.SIGTERM)
+    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
+    with pytest.raises(KeyboardInterrupt):
+        pretrain(state, run.offline, PhaseContext(run, SignalAtStep20(), folder, make_env("Hopper-v5"), ds, progress=False))
+    assert folder.resume_points() == {"offline_latest": 20}
+    assert signal.getsignal(signal.SIGTERM) is before

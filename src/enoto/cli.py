@@ -579,7 +579,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _terminated(signum, frame) -> None:
-    """SIGTERM (a cluster's preemption, ``kill``) ends a command as Ctrl-C does."""
+    """SIGTERM (a cluster's preemption, ``kill``) ends a command as Ctrl-C does; inside a
+    training loop both are deferred to the step's end and saved there (:mod:`enoto.interrupts`)."""
     raise KeyboardInterrupt
 
 

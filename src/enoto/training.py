@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from enoto import checkpoints
+from enoto import checkpoints, interrupts
 from enoto.agents import learner as learners
 from enoto.data import Dataset
 from enoto.errors import DivergedError, EnotoError
@@ -125,6 +125,18 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext],
     total, step = run.offline_steps, start_step
     bar = _Progress("offline", ctxs, total, step, "upd")
     meter = _Rate(step)
+    with interrupts.deferred():
+        states, step = _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step, bar, meter)
+    bar.close()
+    _save_final(states, config, ctxs, "offline", step)
+    return states
+
+
+def _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step: int, bar, meter):
+    """:func:`pretrain_seeds`' chunks of fused updates, from ``step`` to the run's offline steps;
+    a SIGTERM or Ctrl-C stops it after the chunk in flight, saved there (:mod:`enoto.interrupts`)."""
+    run = ctxs[0].run
+    total = run.offline_steps
     while step < total:
         next_eval = (step // run.offline_eval_interval + 1) * run.offline_eval_interval
         chunk = min(run.log_interval, total - step, next_eval - step)
@@ -142,9 +154,8 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext],
             _log_train(ctxs, "offline", step, step - total, info, {"updates_per_sec": meter.rate(step)}, bar)
         if step % run.offline_eval_interval == 0 or step == total:
             _evaluate_and_save(states, config, ctxs, "offline", step, step - total, bar)
-    bar.close()
-    _save_final(states, config, ctxs, "offline", step)
-    return states
+        _stop_if_asked(states, config, ctxs, "offline", step, bar)
+    return states, step
 
 
 @dataclasses.dataclass
@@ -185,12 +196,22 @@ def finetune_seeds(
     probes = learners.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs]) if dataset is not None else None
     streams = _open_streams(states, config, learner, envs, ctxs, start_step, saved_replays, arrays)
     base_keys = _seed_keys(ctxs, 2)
-    infos: list[dict] = []
     bar = _Progress("online", ctxs, run.online_steps, start_step, "step")
     if start_step == 0 and evaluate_start:
         for k, st in enumerate(streams):
             st.ctx.evaluate(learners.unstack(states, k), "online", 0, 0)
-    meter, updates, actions = _Rate(start_step), 0, None
+    with interrupts.deferred():
+        states = _online_loop(learner, states, streams, probes, base_keys, config, ctxs, start_step, bar)
+    bar.close()
+    _save_final(states, config, ctxs, "online", run.online_steps, streams)
+    return states
+
+
+def _online_loop(learner, states, streams: list["_Stream"], probes, base_keys, config, ctxs, start_step: int, bar):
+    """:func:`finetune_seeds`' environment steps after ``start_step``; a SIGTERM or Ctrl-C stops
+    it after the step in flight, saved there with the replays (:mod:`enoto.interrupts`)."""
+    run = ctxs[0].run
+    meter, updates, actions, infos = _Rate(start_step), 0, None, []
     for step in range(start_step + 1, run.online_steps + 1):
         if actions is None:  # else the previous step's update call computed them
             actions = _act(learner, states, streams, step, _fold_in_seeds(base_keys, step), config)
@@ -213,8 +234,8 @@ def finetune_seeds(
         if step % run.online_eval_interval == 0 or step == run.online_steps:
             _evaluate_and_save(states, config, ctxs, "online", step, step, bar,
                                streams=streams if step < run.online_steps else None)
-    bar.close()
-    _save_final(states, config, ctxs, "online", run.online_steps, streams)
+        if step < run.online_steps:
+            _stop_if_asked(states, config, ctxs, "online", step, bar, streams)
     return states
 
 
@@ -377,14 +398,33 @@ def _evaluate_and_save(states, config, ctxs, phase: str, step: int, total_step: 
     """Evaluate every seed and save its ``<phase>_latest`` checkpoint (and, online, its buffer
     replay's files: ``streams`` is None at the phase's end, which only the final checkpoint records)."""
     for k, ctx in enumerate(ctxs):
-        state = learners.unstack(states, k)
-        result = ctx.evaluate(state, phase, step, total_step)
-        if phase == "offline" or streams is not None:
-            ctx.save(f"{phase}_latest", state, config, {"phase": phase, "step": step})
-        if streams is not None and ctx.folder is not None:
-            _save_replay(ctx.folder, streams[k].replay)
+        result = ctx.evaluate(learners.unstack(states, k), phase, step, total_step)
         if k == 0:
             bar.evaluated(result)
+    if phase == "offline" or streams is not None:
+        _save_latest(states, config, ctxs, phase, step, streams)
+
+
+def _save_latest(states, config, ctxs, phase: str, step: int, streams: list[_Stream] | None = None) -> None:
+    """Each seed's ``<phase>_latest`` checkpoint at ``step`` and, online (``streams``), its
+    replay's files beside it: where ``--resume`` picks up."""
+    for k, ctx in enumerate(ctxs):
+        ctx.save(f"{phase}_latest", learners.unstack(states, k), config, {"phase": phase, "step": step})
+        if streams is not None and ctx.folder is not None:
+            _save_replay(ctx.folder, streams[k].replay)
+
+
+def _stop_if_asked(states, config, ctxs, phase: str, step: int, bar, streams: list[_Stream] | None = None) -> None:
+    """After a step: when a SIGTERM or Ctrl-C came (:func:`enoto.interrupts.requested`), save
+    there (:func:`_save_latest`), say so, and stop with ``KeyboardInterrupt``."""
+    signal_name = interrupts.requested()
+    if signal_name is None:
+        return
+    bar.close()
+    _save_latest(states, config, ctxs, phase, step, streams)
+    where = f" in {ctxs[0].folder.checkpoints}" if ctxs[0].folder is not None else " (no run folder: nothing saved)"
+    print(f"enoto: {signal_name} at {phase} step {step:,}: {phase}_latest saved{where}", file=sys.stderr)
+    raise KeyboardInterrupt
 
 
 def _save_final(states, config, ctxs, phase: str, step: int, streams: list[_Stream] | None = None) -> None:
