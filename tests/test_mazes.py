@@ -106,4 +106,7 @@ def test_enoto_lapo_on_a_minari_antmaze_dataset_takes_its_env_task_and_settings(
     assert (run["offline"]["value_lambda"], run["online"]["reward_normalization"]) == (0.7, "antmaze")
     evals = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if '"eval"' in line]
     assert {e["phase"] for e in evals} == {"offline", "online"}
-    assert all(0.0 <= e["success_rate"] <= 1.0 and e["episode_length"] <= 40 for e in evals)  # the eval spec's limit
+    n = run["eval_episodes"]  # a success rate is a mean of n booleans: k / n for a whole k in [0, n]
+    assert all(round(e["success_rate"] * n) in range(n + 1) and abs(e["success_rate"] * n - round(e["success_rate"] * n)) < 1e-9
+               for e in evals)
+    assert all(e["episode_length"] <= 40 for e in evals)  # the eval spec's limit

@@ -58,7 +58,8 @@ def test_online_updates_never_touch_the_frozen_policy_and_train_the_new_one():
     state = online
     for i in range(3):
         state, info = jax.jit(pex.update, static_argnames="config")(state, tiny_batch(10 + i), jax.random.PRNGKey(i), ONLINE)
-        assert bool(info["finite"]) and 0.0 <= float(info["new_policy_share"]) <= 1.0
+        share = float(info["new_policy_share"]) * 8  # the batch's count of π_θ's choices: a whole number in [0, 8]
+        assert bool(info["finite"]) and round(share) in range(9) and abs(share - round(share)) < 1e-5
     assert checkpoints.params_equal(state.frozen_actor_params, online.frozen_actor_params)
     for name in ("actor", "critic", "value"):
         assert not checkpoints.params_equal(getattr(state, name).params, getattr(online, name).params)
