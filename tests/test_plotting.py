@@ -23,6 +23,27 @@ def test_seed_scores_read_the_switch_the_end_and_the_best():
     assert scores["final"] == [25.0, 9.0] and scores["best"] == [30.0, 9.0]
 
 
+def test_end_of_offline_is_the_pretrainings_not_the_fine_tunings_start(tmp_path):
+    """A sweep's fine-tuning evaluates the loaded agent as its online step 0 (PEX's expanded
+    policy set, LAPO's online decoder): the score table's *end of offline* is the pre-training's
+    last evaluation whichever is larger (it took the larger until 2026-12-22)."""
+    from enoto.plotting import _eval_curve
+
+    def folder(name, records):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.jsonl").write_text("".join(json.dumps({"kind": "eval", **r}) + "\n" for r in records))
+        return tmp_path / name
+
+    pre = folder("pre", [{"phase": "offline", "step": s, "total_step": s - 2000, "normalized_score": v}
+                         for s, v in ((1000, 3.0), (2000, 4.0))])
+    for start in (9.0, 1.0):  # the online step 0 above and below the pre-training's end
+        run = folder(f"run{start}", [{"phase": "online", "step": s, "normalized_score": v}
+                                     for s, v in ((0, start), (1000, 5.0), (2000, 6.0))])
+        curve = _eval_curve(run, str(pre))
+        assert curve == [(-1000, 3.0), (0, 4.0), (0, start), (1000, 5.0), (2000, 6.0)]
+        assert _seed_scores([curve], learning_starts=1000)["offline"] == [4.0]
+
+
 def test_best_counts_only_evaluations_after_updates_start():
     scores = _seed_scores([[(0, 40.0), (1000, 40.0), (2000, 10.0), (3000, 12.0)]], learning_starts=1000)
     assert scores["best"] == [12.0]

@@ -127,7 +127,10 @@ def plot_returns_histogram(dataset, path: str | Path, env_id: str | None = None)
 def _eval_curve(run_dir: Path, pretrained: str | None) -> list[tuple[int, float]]:
     """Normalised scores against steps: the pre-training's offline evaluations at steps ≤ 0 (from
     ``pretrained``, a sweep's shared pre-training, or the run's own folder), then the online ones.
-    A folder with no online evaluation (a pre-training alone) keeps its offline gradient steps."""
+    A folder with no online evaluation (a pre-training alone) keeps its offline gradient steps.
+    At step 0 the pre-training's last evaluation comes before the fine-tuning's evaluation of the
+    loaded agent (its online step 0, which acts as the online method does: PEX's expanded policy
+    set, LAPO's online decoder), so :func:`_seed_scores` can tell them apart."""
     pts = []
     own = RunFolder(run_dir).records("eval")
     if not any(r["phase"] == "online" for r in own):
@@ -136,7 +139,7 @@ def _eval_curve(run_dir: Path, pretrained: str | None) -> list[tuple[int, float]
         pts += [(r.get("total_step", r["step"]), r["normalized_score"]) for r in RunFolder(pretrained).records("eval")
                 if r["phase"] == "offline"]
     pts += [(r["step"], r["normalized_score"]) for r in RunFolder(run_dir).records("eval") if r["phase"] == "online"]
-    return sorted(p for p in pts if p[1] is not None)
+    return sorted((p for p in pts if p[1] is not None), key=lambda p: p[0])  # stable: offline first at step 0
 
 
 def _train_curve(run_dir: Path, key: str) -> list[tuple[int, float]]:
@@ -178,10 +181,13 @@ evaluation after online updates start (before that the policy is the pre-trained
 
 def _seed_scores(curves: list[list[tuple[int, float]]], learning_starts: int = 0,
                  pretrained: bool = True) -> dict[str, list[float]]:
-    """Per seed; steps ≤ 0 are offline when ``pretrained`` (else step 0 is the untrained policy)."""
+    """Per seed; steps ≤ 0 are offline when ``pretrained`` (else step 0 is the untrained policy).
+    *end of offline* is the first evaluation at step 0 (the pre-training's last, where the run has
+    one; :func:`_eval_curve`), else the last before it: never the online step-0 evaluation of a
+    sweep's fine-tuning, which took the larger of the two until 2026-12-22."""
     out: dict[str, list[float]] = {key: [] for key in SCORE_COLUMNS}
     for curve in curves:
-        offline = [v for s, v in curve if s <= 0] if pretrained else []
+        offline = ([v for s, v in curve if s < 0] + [v for s, v in curve if s == 0][:1]) if pretrained else []
         online = [(s, v) for s, v in curve if s > 0]
         if not online:
             continue
