@@ -1,7 +1,15 @@
 import os
 import tempfile
 
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+# XLA_FLAGS: LLVM's optimisation level 0 for the suite and its subprocesses. Compiling is most of a
+# cold suite's time (an `enoto run` of the smoke preset: 17.3 s of its 26.5 s compiling at XLA's
+# default level, 7.4 s of 15.5 s at 0); the numbers differ only in rounding (the smoke run's
+# offline return 296.427758 against 296.427742). The whole suite, cold, on 2 cores of an AMD EPYC
+# family 25 model 1 (Zen 3): 813 s at the default level, 639 s at 0 (2026-12-22). The update pins compute at XLA's defaults
+# (tests/test_update_pins.py: production_xla_flags). XLA_FLAGS set outside the suite win:
+# `XLA_FLAGS= make test` runs everything at XLA's defaults.
+TEST_XLA_FLAGS = "--xla_force_host_platform_device_count=1 --xla_backend_optimization_level=0"
+os.environ.setdefault("XLA_FLAGS", TEST_XLA_FLAGS)
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 # One persistent compilation cache for the whole suite, its subprocesses included: the CLI and
 # sweep tests compile the same smoke-sized programs again and again (an `enoto run` of the
