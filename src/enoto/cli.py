@@ -73,6 +73,7 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
     """The RunConfig a command line asks for; ``checkpoint``: the settings a pre-trained checkpoint
     fixes, which ``--set`` overrides (:func:`enoto.methods.resolve`).
     ``print_config``: print it with each value's source (:func:`enoto.methods.explained`) and stop."""
+    from enoto.hardware import bfloat16_hint
     from enoto.methods import explained, parse_overrides, resolve
 
     if env is None:  # the environment the dataset names
@@ -88,6 +89,9 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
             settings[f"online.{field.name}"] = getattr(switches, field.name)
     run, sources = resolve(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
                            online_steps=online_steps, overrides=settings, checkpoint=checkpoint)
+    hint = bfloat16_hint(run, sources)
+    if hint:
+        print(hint, file=sys.stderr)
     if print_config:
         print("\n".join(explained(run, sources)))
         raise _Printed
