@@ -39,12 +39,25 @@ def test_the_hint_names_only_a_presets_bfloat16_on_a_cpu_without_it(monkeypatch,
         assert "--set compute_dtype=float32" in hint and "\n" not in hint
 
 
-def test_the_command_line_prints_the_hint_on_stderr(capsys, monkeypatch, tmp_path):
+def test_the_command_line_prints_the_hint_once_every_check_has_passed(capsys, monkeypatch, tmp_path, hopper_file):
+    """`enoto pretrain` prints the note before its first progress line; a refused command prints
+    its one error line only; --resume, which keeps the folder's settings, prints no note. The smoke
+    preset is given bfloat16 here so that the run stays small."""
+    from enoto import methods
+
     monkeypatch.setattr(hardware, "cpu_flags", lambda *a: ZEN3)
-    args = ["run", "--method", "enoto-cql", "--env", "Hopper-v5", "--dataset", "d.hdf5", "--out", tmp_path / "r",
-            "--print-config"]
-    code, out, err = cli_main(capsys, *args)
-    assert code == 0 and "offline.compute_dtype = 'bfloat16'  # preset cpu" in out
-    assert err.count("enoto: note: preset cpu computes in bfloat16") == 1
-    code, out, err = cli_main(capsys, *args, "--set", "compute_dtype=float32")
-    assert code == 0 and "compute_dtype" not in err
+    monkeypatch.setattr(hardware, "default_backend", lambda: "cpu")
+    monkeypatch.setitem(methods.PRESETS, "smoke", {**methods.PRESETS["smoke"],
+                                                   "sacn": {**methods.PRESETS["smoke"]["sacn"], "compute_dtype": "bfloat16"}})
+    args = ["pretrain", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", tmp_path / "r",
+            "--preset", "smoke", "--offline-steps", "20", "--no-progress"]
+    code, _, err = cli_main(capsys, *args)
+    lines = err.splitlines()
+    assert code == 0 and lines[0].startswith("enoto: note: preset smoke computes in bfloat16")
+    assert sum("enoto: note" in line for line in lines) == 1 and len(lines) > 1  # progress lines follow it
+    code, _, err = cli_main(capsys, *args)  # the folder exists: refused
+    assert code == 2 and len(err.splitlines()) == 1 and err.startswith("enoto: error:")
+    code, _, err = cli_main(capsys, *args, "--resume")
+    assert code == 0 and "enoto: note" not in err
+    code, out, err = cli_main(capsys, *args, "--set", "compute_dtype=float32", "--print-config")
+    assert code == 0 and "compute_dtype = 'float32'  # --set" in out and "enoto: note" not in err

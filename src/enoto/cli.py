@@ -64,14 +64,21 @@ def _writing(output: Output) -> dict:
     return {**dataclasses.asdict(output), "progress": True if output.progress else "lines"}
 
 
+def _notes(notes: list[str], output: Output) -> list[str]:
+    """A new run's notes; none for ``--resume``, which must keep the folder's settings anyway."""
+    return [] if output.resume else notes
+
+
 Switches = Annotated[OnlineSwitches, tyro.conf.OmitArgPrefixes]
 Outputs = Annotated[Output, tyro.conf.OmitArgPrefixes]
 
 
 def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides,
            switches: OnlineSwitches = OnlineSwitches(), checkpoint: dict | None = None, print_config: bool = False):
-    """The RunConfig a command line asks for; ``checkpoint``: the settings a pre-trained checkpoint
-    fixes, which ``--set`` overrides (:func:`enoto.methods.resolve`).
+    """The RunConfig a command line asks for, and the notes to print once it runs (a preset's
+    bfloat16 on a CPU without bfloat16 instructions, :func:`enoto.hardware.bfloat16_hint`);
+    ``checkpoint``: the settings a pre-trained checkpoint fixes, which ``--set`` overrides
+    (:func:`enoto.methods.resolve`).
     ``print_config``: print it with each value's source (:func:`enoto.methods.explained`) and stop."""
     from enoto.hardware import bfloat16_hint
     from enoto.methods import explained, parse_overrides, resolve
@@ -90,12 +97,10 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
     run, sources = resolve(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
                            online_steps=online_steps, overrides=settings, checkpoint=checkpoint)
     hint = bfloat16_hint(run, sources)
-    if hint:
-        print(hint, file=sys.stderr)
     if print_config:
         print("\n".join(explained(run, sources)))
         raise _Printed
-    return run
+    return run, [hint] if hint else []
 
 
 class _Printed(Exception):
@@ -150,14 +155,14 @@ def run(
 
     if seeds is not None and seed is not None:
         raise EnotoError("give --seed for one run or --seeds for several, not both")
-    config = _build(method, env, dataset, seed or 0, preset, offline_steps, online_steps, overrides, switches,
-                    print_config=print_config)
+    config, notes = _build(method, env, dataset, seed or 0, preset, offline_steps, online_steps, overrides, switches,
+                           print_config=print_config)
     if seeds is None:
         runs, outs = [config], [out]
     else:
         seed_list = parse_seeds(seeds)
         runs, outs = [dataclasses.replace(config, seed=k) for k in seed_list], [out / f"seed{k}" for k in seed_list]
-    for summary in run_experiments(runs, outs, **_writing(output)):
+    for summary in run_experiments(runs, outs, **_writing(output), notes=_notes(notes, output)):
         _report(summary)
     _draw(outs)
 
@@ -206,10 +211,10 @@ def pretrain(
     """
     from enoto.experiment import run_experiment
 
-    config = _build(method, env, dataset, seed, preset, offline_steps, None, overrides, print_config=print_config)
+    config, notes = _build(method, env, dataset, seed, preset, offline_steps, None, overrides, print_config=print_config)
     if not config.pretrained:
         raise EnotoError(f"method '{method}' has no offline phase; use `enoto run` for it")
-    _report(run_experiment(config, out, phases=("offline",), **_writing(output)))
+    _report(run_experiment(config, out, phases=("offline",), **_writing(output), notes=_notes(notes, output)))
     _draw([out])
 
 
@@ -245,9 +250,10 @@ def finetune(
     from enoto.experiment import run_experiment
 
     method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
-    config = _build(method, env, dataset, seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
-                    print_config=print_config)
-    _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output)))
+    config, notes = _build(method, env, dataset, seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
+                           print_config=print_config)
+    _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output),
+                           notes=_notes(notes, output)))
     _draw([out])
 
 

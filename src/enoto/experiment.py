@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -38,9 +39,11 @@ def run_experiment(
     tensorboard: bool = False,
     progress: bool | str = True,
     wandb: bool = False,
+    notes: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run the phases asked for into ``out_dir``; returns the last evaluation of each phase."""
-    return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress, wandb=wandb)[0]
+    return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress, wandb=wandb,
+                           notes=notes)[0]
 
 
 def _data_and_envs(runs: Sequence[RunConfig]):
@@ -69,11 +72,13 @@ def run_experiments(
     tensorboard: bool = False,
     progress: bool | str = True,
     wandb: bool = False,
+    notes: Sequence[str] = (),
 ) -> list[dict[str, Any]]:
     """Several seeds of one configuration trained together (vmapped over seeds), one output
     folder each. ``runs`` may differ in ``seed`` only; ``checkpoint`` is one pre-trained
     checkpoint for every seed, or one per seed. ``tensorboard`` and ``wandb`` add those writers
-    (:class:`MetricsLogger`), a W&B run per seed with its run's configuration."""
+    (:class:`MetricsLogger`), a W&B run per seed with its run's configuration. ``notes``: lines
+    for stderr once every check has passed, just before training (a refusal stays one line)."""
     require_extras(tensorboard, wandb)  # a writer's missing package: refused before anything is loaded or written
     run, starts = runs[0], _starts(runs, checkpoint)
     folders = [RunFolder(d) for d in out_dirs]
@@ -96,6 +101,8 @@ def run_experiments(
             raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
         start_points = points[0]
         states = None if starts[0] is None else learners.stack([_load_pretrained(c, run, spec) for c in starts])
+        for note in notes:
+            print(note, file=sys.stderr)
         if "offline" in phases:
             states = _offline_phase(train_runs, ctxs, spec, start_points)
         if "online" in phases:

@@ -39,14 +39,18 @@ def bfloat16_hint(run, sources: dict[str, str], flags: set[str] | None = None, b
                    and sources.get(f"{side}.compute_dtype", "").startswith("preset")]
     if not from_preset:
         return None
-    if backend is None:
-        import jax
-
-        backend = jax.default_backend()
     flags = cpu_flags() if flags is None else flags
-    if backend != "cpu" or flags is None or flags & set(BF16_FLAGS):
+    if flags is None or flags & set(BF16_FLAGS) or (backend or default_backend()) != "cpu":
         return None
     return (f"enoto: note: preset {run.preset} computes in bfloat16, and this CPU has no bfloat16 instructions "
-            f"({' or '.join(BF16_FLAGS)}), so float32 is faster here (CQL-N 1.2-1.4x on a Zen 3, docs/benchmarks.md): "
-            f"--set compute_dtype=float32 (the numbers then differ by bfloat16's rounding)")
+            f"({' or '.join(BF16_FLAGS)}), so float32 is faster here (updates 1.1-1.5x as fast on a Zen 3, "
+            f"docs/benchmarks.md): --set compute_dtype=float32 (the numbers then differ by bfloat16's rounding)")
+
+
+def default_backend() -> str:
+    """jax's default backend ("cpu", "gpu", …); asked only where the CPU lacks the instructions,
+    so that a bfloat16-capable machine never starts a backend here."""
+    import jax
+
+    return jax.default_backend()
 
