@@ -21,7 +21,9 @@ from pins.update_pins import ALGOS, PIN_FILE
 pytestmark = pytest.mark.xdist_group("pins")
 
 _SCRIPT = """
+import os
 import sys
+assert "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""), "the pins compute at XLA's defaults"
 import jax
 import numpy as np
 jax.config.update("jax_enable_compilation_cache", False)
