@@ -64,11 +64,6 @@ def _writing(output: Output) -> dict:
     return {**dataclasses.asdict(output), "progress": True if output.progress else "lines"}
 
 
-def _notes(notes: list[str], output: Output) -> list[str]:
-    """A new run's notes; none for ``--resume``, which must keep the folder's settings anyway."""
-    return [] if output.resume else notes
-
-
 Switches = Annotated[OnlineSwitches, tyro.conf.OmitArgPrefixes]
 Outputs = Annotated[Output, tyro.conf.OmitArgPrefixes]
 
@@ -96,10 +91,10 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
             settings[f"online.{field.name}"] = getattr(switches, field.name)
     run, sources = resolve(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
                            online_steps=online_steps, overrides=settings, checkpoint=checkpoint)
-    hint = bfloat16_hint(run, sources)
     if print_config:
         print("\n".join(explained(run, sources)))
         raise _Printed
+    hint = bfloat16_hint(run, sources)
     return run, [hint] if hint else []
 
 
@@ -162,7 +157,7 @@ def run(
     else:
         seed_list = parse_seeds(seeds)
         runs, outs = [dataclasses.replace(config, seed=k) for k in seed_list], [out / f"seed{k}" for k in seed_list]
-    for summary in run_experiments(runs, outs, **_writing(output), notes=_notes(notes, output)):
+    for summary in run_experiments(runs, outs, **_writing(output), notes=notes):
         _report(summary)
     _draw(outs)
 
@@ -214,7 +209,7 @@ def pretrain(
     config, notes = _build(method, env, dataset, seed, preset, offline_steps, None, overrides, print_config=print_config)
     if not config.pretrained:
         raise EnotoError(f"method '{method}' has no offline phase; use `enoto run` for it")
-    _report(run_experiment(config, out, phases=("offline",), **_writing(output), notes=_notes(notes, output)))
+    _report(run_experiment(config, out, phases=("offline",), **_writing(output), notes=notes))
     _draw([out])
 
 
@@ -253,7 +248,7 @@ def finetune(
     config, notes = _build(method, env, dataset, seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
                            print_config=print_config)
     _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output),
-                           notes=_notes(notes, output)))
+                           notes=notes))
     _draw([out])
 
 

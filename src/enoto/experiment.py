@@ -78,7 +78,8 @@ def run_experiments(
     folder each. ``runs`` may differ in ``seed`` only; ``checkpoint`` is one pre-trained
     checkpoint for every seed, or one per seed. ``tensorboard`` and ``wandb`` add those writers
     (:class:`MetricsLogger`), a W&B run per seed with its run's configuration. ``notes``: lines
-    for stderr once every check has passed, just before training (a refusal stays one line)."""
+    for stderr once every check has passed, just before training (a refusal stays one line); none
+    on ``resume``, whose settings are the folder's."""
     require_extras(tensorboard, wandb)  # a writer's missing package: refused before anything is loaded or written
     run, starts = runs[0], _starts(runs, checkpoint)
     folders = [RunFolder(d) for d in out_dirs]
@@ -101,7 +102,7 @@ def run_experiments(
             raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
         start_points = points[0]
         states = None if starts[0] is None else learners.stack([_load_pretrained(c, run, spec) for c in starts])
-        for note in notes:
+        for note in () if resume else notes:
             print(note, file=sys.stderr)
         if "offline" in phases:
             states = _offline_phase(train_runs, ctxs, spec, start_points)
