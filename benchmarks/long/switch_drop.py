@@ -18,6 +18,8 @@ VARIANTS = {
     "enoto-cql": ("enoto-cql", []),
     "target_rule=min": ("enoto-cql", ["target_rule=min"]),
     "exploration=none": ("enoto-cql", ["exploration=none"]),
+    "exploration=ucb,ucb_lambda=10": ("enoto-cql", ["exploration=ucb", "online.ucb_lambda=10"]),
+    "exploration=ucb,ucb_lambda=1": ("enoto-cql", ["exploration=ucb", "online.ucb_lambda=1"]),
     "sunrise_weighting=none": ("enoto-cql", ["sunrise_weighting=none"]),
     "cqln-sacn": ("cqln-sacn", []),
     "cqln-sacn+penalty": ("cqln-sacn", ["online.conservative_weight=5.0", "online.backup=deterministic"]),

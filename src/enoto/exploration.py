@@ -42,6 +42,19 @@ def sunrise_weights(q_next: jax.Array, temperature: float, mode: str, q_draws: j
     return jax.nn.sigmoid(-std * temperature) + 0.5
 
 
+SUNRISE_LOW_WEIGHT = 0.6
+"""The weight below which :func:`sunrise_weight_stats` counts a transition as down-weighted."""
+
+
+def sunrise_weight_stats(weights: jax.Array) -> dict[str, jax.Array]:
+    """The diagnostics of one batch's SUNRISE weights (B,): their mean, std, and the share below
+    :data:`SUNRISE_LOW_WEIGHT`. A weight that barely varies over the batch is a constant factor on
+    the TD loss, which Adam's normalisation cancels: the std and the low share say whether the
+    weighting does anything at a run's scale of ensemble disagreement."""
+    return {"sunrise_weight": jnp.mean(weights), "sunrise_weight_std": jnp.std(weights),
+            "sunrise_weight_low": jnp.mean((weights < SUNRISE_LOW_WEIGHT).astype(jnp.float32))}
+
+
 def ucb_scores(q: jax.Array, ucb_lambda: float, ddof: int = 1) -> jax.Array:
     """UCB score mean_i Q_i + λ std_i Q_i, the std with ``ddof`` (1: the reference's
     ``torch.std``, the sample std). q: (N, K) -> (K,)."""

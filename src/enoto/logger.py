@@ -67,7 +67,7 @@ def _open_tensorboard(out_dir: Path):
     return writer
 
 
-WANDB_SECTIONS = ("eval", "offline", "online")
+WANDB_SECTIONS = ("eval", "episode", "offline", "online")
 """The scalars' sections (:func:`scalars`); W&B draws each against ``total_step``."""
 
 
@@ -92,8 +92,9 @@ def _open_wandb(out_dir: Path, config: dict[str, Any] | None):
 
 def scalars(kind: str, phase: str, record: dict[str, Any]) -> dict[str, float]:
     """A record's numbers as the TensorBoard and W&B writers show them: ``eval/<key>`` for an
-    evaluation, ``<phase>/<key>`` for training; steps, flags, text and non-finite values left out."""
-    prefix = "eval" if kind == "eval" else phase
+    evaluation, ``episode/<key>`` for a finished exploration episode, ``<phase>/<key>`` for
+    training; steps, flags, text and non-finite values left out."""
+    prefix = kind if kind in ("eval", "episode") else phase
     return {f"{prefix}/{k}": v for k, v in record.items()
             if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
             and k not in ("step", "total_step")}
@@ -108,7 +109,8 @@ def record_head(kind: str, phase: str, step: int, total_step: int | None = None)
 
 
 class MetricsLogger:
-    """Each record carries ``kind`` ("train" or "eval"), ``phase`` ("offline"/"online"), ``step``
+    """Each record carries ``kind`` ("train", "eval", or "episode": one finished online
+    exploration episode's ``return``, ``length`` and ``terminated``), ``phase`` ("offline"/"online"), ``step``
     and ``time``, the wall-clock time it was written (ISO 8601, UTC, seconds). ``config`` (the
     run's configuration) goes to the W&B run."""
 

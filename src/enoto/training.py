@@ -170,6 +170,7 @@ class _Stream:
     head: int
     """The member Bootstrapped DQN follows in the current episode."""
     episode_return: float = 0.0
+    episode_length: int = 0
     last_return: float | None = None
 
 
@@ -215,7 +216,7 @@ def _online_loop(learner, states, streams: list["_Stream"], probes, base_keys, c
     for step in range(start_step + 1, run.online_steps + 1):
         if actions is None:  # else the previous step's update call computed them
             actions = _act(learner, states, streams, step, _fold_in_seeds(base_keys, step), config)
-        _step_envs(streams, actions, config)
+        _step_envs(streams, actions, config, step)
         actions = None
         if step > run.learning_starts and all(st.replay.ready() for st in streams):
             act_next = step < run.online_steps and step + 1 > run.random_steps
@@ -265,15 +266,21 @@ def _act(learner, states, streams: list[_Stream], step: int, keys: jax.Array, co
     return np.asarray(learners.explore_actions(learner, states, obs, keys, heads, config))
 
 
-def _step_envs(streams: list[_Stream], actions: np.ndarray, config) -> None:
-    """One environment step per seed, stored in its replay; a truncation bootstraps (d = 0)."""
+def _step_envs(streams: list[_Stream], actions: np.ndarray, config, step: int) -> None:
+    """One environment step per seed, stored in its replay; a truncation bootstraps (d = 0). Each
+    finished exploration episode is one ``episode`` record (its return, length and how it ended)."""
     for st, action in zip(streams, actions):
         next_obs, reward, terminated, truncated, _ = st.env.step(action)
         st.replay.add(st.obs, action, reward, next_obs, terminated)
         st.episode_return += float(reward)
+        st.episode_length += 1
         st.obs = next_obs
         if terminated or truncated:
             st.replay.end_episode()
+            if st.ctx.logger is not None:
+                st.ctx.logger.log("episode", "online", step, {"return": st.episode_return, "length": st.episode_length,
+                                                              "terminated": bool(terminated)}, total_step=step)
+            st.episode_length = 0
             st.last_return, st.episode_return = st.episode_return, 0.0
             st.obs, _ = st.env.reset()
             st.head = int(st.rng.integers(config.num_critics))

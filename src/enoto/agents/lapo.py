@@ -340,7 +340,8 @@ def _update_main(state: LAPOState, batch: Batch, key: jax.Array, config: LAPOCon
     vae, losses["vae_loss"] = _fit_vae(state, obs, actions, advantage_weights(advantage, config.expectile), k_vae, config)
     actor, losses["actor_loss"] = _fit_actor(state, critic, state.target_vae_params, obs)
     return _finish(state, actor, critic, value, vae, config.tau, losses,
-                   {"target_q": jnp.mean(y), "advantage_positive": jnp.mean(advantage > 0), "sunrise_weight": jnp.mean(weights_td)})
+                   {"target_q": jnp.mean(y), "advantage_positive": jnp.mean(advantage > 0),
+                    **exploration.sunrise_weight_stats(weights_td)})
 
 
 def _update_finetune(state: LAPOState, batch: Batch, key: jax.Array, config: LAPOConfig) -> tuple[LAPOState, dict]:
@@ -375,7 +376,8 @@ def _update_finetune(state: LAPOState, batch: Batch, key: jax.Array, config: LAP
     policy_noise = clipped_noise(k_policy, actions.shape, *FINETUNE_NOISE["policy_action"])
     actor, losses["actor_loss"] = _fit_actor(state, critic, vae.params, obs, policy_noise)
     return _finish(state, actor, critic, value, vae, config.tau, losses,
-                   {"target_q": jnp.mean(y), "advantage_positive": jnp.mean(advantage > 0), "sunrise_weight": jnp.mean(weights_td),
+                   {"target_q": jnp.mean(y), "advantage_positive": jnp.mean(advantage > 0),
+                    **exploration.sunrise_weight_stats(weights_td),
                     "value_clip_low": jnp.asarray(lo, jnp.float32), "value_clip_high": jnp.asarray(hi, jnp.float32)})
 
 

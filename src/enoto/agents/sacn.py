@@ -372,7 +372,7 @@ def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) 
         "entropy": -jnp.mean(log_prob),
         "q_pred": jnp.mean(q_pred),
         "target_q": jnp.mean(y),
-        "sunrise_weight": jnp.mean(weights),
+        **exploration.sunrise_weight_stats(weights),
         "finite": all_finite(td, penalty, a_loss, t_loss, critic.params, actor.params, temperature.params),
     }
     return new_state, info
