@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from enoto import checkpoints, data
+from enoto import checkpoints, data, zoo
 from enoto.agents import learner as learners
 from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.errors import EnotoError
@@ -140,7 +140,9 @@ class Agent:
         evaluation task from its dataset card). ``env_id``: act in another environment of the
         same dimensions (the dataset's task left out). A file saved before the run was stored
         keeps its saved learner config, read as the behaviour it was made with
-        (docs/algorithms.md, "Configurations written before a field existed")."""
+        (docs/algorithms.md, "Configurations written before a field existed"). ``zoo:NAME``: that
+        zoo entry's final checkpoint (:mod:`enoto.zoo`)."""
+        path = zoo.resolve(path)
         state, config, meta = checkpoints.load(path)
         extra = meta["extra"]
         agent = cls._saved(extra, config, env_id) if "method" in extra else cls._in_run_folder(Path(path), env_id)

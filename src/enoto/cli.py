@@ -231,7 +231,8 @@ def finetune(
     method, environment, preset, dataset and network sizes) is the default of each argument.
 
     Args:
-        checkpoint: A checkpoint written by the offline phase (checkpoints/offline_final.ckpt).
+        checkpoint: A checkpoint written by the offline phase (RUN/checkpoints/offline_final.ckpt), or
+            zoo:NAME for a pre-training in the zoo (`enoto zoo list`).
         out: Output folder.
         method: The online learner's method: any method with an offline phase (default: the one that pre-trained it).
         env: Gymnasium environment id (default: the checkpoint's, else the one the dataset names).
@@ -242,8 +243,10 @@ def finetune(
         print_config: Print the merged configuration, each value with where it came from (preset, method,
             task, --set), and stop without running.
     """
+    from enoto import zoo
     from enoto.experiment import run_experiment
 
+    checkpoint = zoo.resolve(checkpoint)
     method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
     config, notes = _build(method, env, dataset, seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
                            print_config=print_config)
@@ -472,7 +475,7 @@ def evaluate(
 
     Args:
         checkpoint: Any checkpoint enoto writes: a run folder's checkpoints/*.ckpt (offline_final,
-            online_latest, ...) or a file saved by the Python API's Agent.save.
+            online_latest, ...), a file saved by the Python API's Agent.save, or zoo:NAME (a zoo entry).
         episodes: Evaluation episodes (default: the run's eval_episodes).
         video: Record the first episode to this .mp4 (the video extra; MuJoCo renders off-screen,
             with MUJOCO_GL=egl unless set).
@@ -480,6 +483,7 @@ def evaluate(
             evaluation seed, as in training).
         env: Gymnasium environment to act in (default: the run's), of the same dimensions.
     """
+    from enoto import zoo
     from enoto.api import Agent
     from enoto.video import require_writer
 
@@ -492,9 +496,15 @@ def evaluate(
     agent = Agent.load(checkpoint, env_id=env)
     n = agent.run.eval_episodes if episodes is None else episodes
     result = agent.evaluate(n, seed=seed, video=video)
-    _report({"checkpoint": str(checkpoint), "method": agent.method, "env_id": agent.env_id, "phase": agent.phase,
+    _report({"checkpoint": str(zoo.resolve(checkpoint)), "method": agent.method, "env_id": agent.env_id, "phase": agent.phase,
              "episodes": n, "seed": agent.run.eval_seed if seed is None else seed, **result,
              **({"video": str(video)} if video is not None else {})})
+
+
+def zoo_commands() -> None:
+    """Pre-trainings kept for fine-tuning: `enoto zoo list` (name, method, dataset, step, score),
+    `enoto zoo add RUN --name NAME` (copy a pre-training in, with its card); `enoto zoo COMMAND --help`."""
+    raise AssertionError("main() dispatches `enoto zoo` to enoto.cli_zoo")  # listed for --help only
 
 
 def data() -> None:
@@ -504,7 +514,7 @@ def data() -> None:
 
 
 COMMANDS = {"run": run, "pretrain": pretrain, "finetune": finetune, "evaluate": evaluate, "sweep": sweep, "plot": plot,
-            "data": data, "demo": demo, "bench": bench}
+            "data": data, "zoo": zoo_commands, "demo": demo, "bench": bench}
 
 
 def _parse_only(fn):
@@ -560,6 +570,10 @@ def main(argv: list[str] | None = None) -> None:
             from enoto.cli_data import DATA_COMMANDS
 
             command = _parse(DATA_COMMANDS, "enoto data", argv[1:])
+        elif argv[:1] == ["zoo"]:
+            from enoto.cli_zoo import ZOO_COMMANDS
+
+            command = _parse(ZOO_COMMANDS, "enoto zoo", argv[1:])
         else:
             if argv[:1] == ["sweep"] and "--ray" in argv:  # `--ray ADDRESS`: the address is optional
                 i = argv.index("--ray")
