@@ -100,3 +100,32 @@ def test_sacn_batch_weight_draws_n_fresh_policy_actions_and_the_legacy_setting_t
                                rtol=1e-5)
     assert abs(float(w_old[0]) - float(w[0])) > 5e-5  # the draws differ from the backup's a'
     assert sacn.LEGACY_DEFAULTS["sunrise_batch_samples"] == 0
+
+
+def test_sacn_sample_weights_follow_each_transitions_member_disagreement():
+    """Per transition (the ``sample`` weighting), w = sigmoid(−T std_i Q̄_i(s', a')) + 0.5 at the
+    backup's a': rows where the target members disagree more get smaller weights, and the logged
+    statistics are those of these weights."""
+    import jax
+
+    from enoto.agents import sacn
+    from enoto.bench import synthetic_data
+    from enoto.networks import tanh_gaussian_sample
+
+    cfg = sacn.SACNConfig(num_critics=5, hidden_dims=(16, 16), batch_size=32, sunrise_weighting="sample",
+                          sunrise_temperature=2.0)
+    state = sacn.create_agent(jax.random.PRNGKey(3), 5, 2, cfg)
+    batch = {k: jnp.asarray(v) for k, v in synthetic_data(32, 5, 2, 4).items()}
+    batch["next_observations"] = batch["next_observations"] * jnp.linspace(0.1, 6.0, 32)[:, None]  # disagreement grows
+    k_next, k_rule = jax.random.PRNGKey(7), jax.random.PRNGKey(8)
+    _, w = sacn.bellman_target(state, batch, (k_next, k_rule), jnp.asarray(1.0), cfg)
+    mean, log_std = state.actor.apply_fn(state.actor.params, batch["next_observations"])
+    a_next, _ = tanh_gaussian_sample(k_next, mean, log_std)
+    q = np.asarray(state.critic.apply_fn(state.target_critic_params, batch["next_observations"], a_next))  # (N, B)
+    std = q.std(axis=0)
+    np.testing.assert_allclose(np.asarray(w), 1 / (1 + np.exp(2.0 * std)) + 0.5, rtol=1e-5)
+    order = np.argsort(std)
+    assert np.all(np.diff(np.asarray(w)[order]) <= 1e-7) and np.ptp(np.asarray(w)) > 0.05  # varies, against the std
+    stats = {k: float(v) for k, v in exploration.sunrise_weight_stats(w).items()}
+    assert np.isclose(stats["sunrise_weight_std"], np.asarray(w).std(), rtol=1e-5)
+    assert stats["sunrise_weight_low"] == np.mean(np.asarray(w) < exploration.SUNRISE_LOW_WEIGHT)

@@ -328,3 +328,36 @@ def test_a_signal_during_pretraining_saves_at_the_chunk_it_ends(hopper_file, tmp
         pretrain(state, run.offline, PhaseContext(run, SignalAtStep20(), folder, make_env("Hopper-v5"), ds, progress=False))
     assert folder.resume_points() == {"offline_latest": 20}
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_each_finished_exploration_episode_is_one_record_of_the_stored_transitions(smoke_run):
+    """The online loop's ``episode`` records: one per finished episode, in order, each ending at the
+    step its length adds up to, its return the sum of the rewards stored for it, ``terminated``
+    the stored flag of its last transition."""
+    from enoto.logger import read_metrics
+
+    episodes = [r for r in read_metrics(smoke_run / "metrics.jsonl") if r["kind"] == "episode"]
+    buffer = np.load(smoke_run / "checkpoints" / "online_final_buffer.npz")
+    assert len(episodes) >= 2
+    start = 0
+    for e in episodes:
+        assert e["phase"] == "online" and e["step"] == start + e["length"]
+        np.testing.assert_allclose(e["return"], buffer["rewards"][start:e["step"]].sum(), rtol=1e-5)
+        assert e["terminated"] == bool(buffer["terminals"][e["step"] - 1])
+        assert not buffer["terminals"][start:e["step"] - 1].any()
+        start = e["step"]
+
+
+def test_the_last_evaluations_offline_checkpoints_are_kept_when_asked(tmp_path, hopper_file):
+    ds = data.load(hopper_file)
+    run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=40,
+                           overrides={"log_interval": 5, "offline_eval_interval": 10, "keep_offline_checkpoints": 2})
+    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
+    folder = RunFolder(tmp_path)
+    ctx = PhaseContext(run, None, folder, make_env("Hopper-v5"), ds, progress=False)
+    new = pretrain(state, run.offline, ctx)
+    kept = folder.kept_checkpoints()
+    assert [s for s, _ in kept] == [30, 40]  # the last two evaluations', the older ones removed
+    at_30, _, meta = checkpoints.load(kept[0][1])
+    assert meta["extra"]["step"] == 30 and not checkpoints.params_equal(at_30, jax.device_get(new))
+    assert checkpoints.params_equal(checkpoints.load(kept[1][1])[0], jax.device_get(new))

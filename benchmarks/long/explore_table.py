@@ -55,7 +55,8 @@ def main() -> None:
     p.add_argument("--before", type=int, default=1000, help="the last step before the first update")
     a = p.parse_args()
     lo, hi = (int(x) for x in a.window.split(":"))
-    variants = [d for d in sorted(a.root.iterdir()) if d.is_dir() and seeds_of(d)]
+    variants = [d for d in sorted(a.root.iterdir()) if d.is_dir() and seeds_of(d)
+                and all((s / "checkpoints" / "online_final.ckpt").exists() for s in seeds_of(d))]  # finished ones
     means = {v.name: [window_mean(s, lo, hi) for s in seeds_of(v)] for v in variants}
     print(f"| variant | seeds | episodes ended by step {a.before:,} | their returns: median | share ≤ 50 "
           f"| mean score, {lo:,}–{hi:,} (mean ± std over seeds) | difference against {a.baseline} (Welch 95 %) |")

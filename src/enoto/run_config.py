@@ -71,6 +71,10 @@ class RunConfig:
     field existed: seeds 0, 1, 2 then shared most start states)."""
     log_interval: int = 1000
     """Log training metrics every this many steps (offline updates are fused in chunks of it)."""
+    keep_offline_checkpoints: int = 0
+    """Keep the offline checkpoints of the last this many evaluations beside ``offline_latest``, as
+    ``checkpoints/offline_step<N>.ckpt`` (0: none): the agents around the switch, to score them
+    again with more episodes (a switch taken at a peak of a swinging curve shows there)."""
     offline_step_keys: Literal["per_step", "per_chunk"] = "per_step"
     """Random keys of the offline updates: "per_step", update t draws its batch and noise from
     fold_in(seed key, t), so log_interval and offline_eval_interval do not change training;
@@ -120,6 +124,8 @@ class RunConfig:
             raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
         if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
             raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
+        if self.keep_offline_checkpoints < 0:
+            raise EnotoError(f"keep_offline_checkpoints must be >= 0, got {self.keep_offline_checkpoints}")
         if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
             raise EnotoError(f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
                              f"({self.eval_episodes}), or the seeds' evaluation episodes overlap")

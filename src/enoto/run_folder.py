@@ -6,7 +6,8 @@ Layout::
     config.json          every setting used (RunConfig), plus versions and the dataset card
     metrics.jsonl        one JSON object a line: kind (train/eval), phase, step, values
     evaluations.csv      the evaluation lines as a table
-    checkpoints/         offline_final.ckpt, online_final.ckpt, *_latest.ckpt, online_buffer.npz
+    checkpoints/         offline_final.ckpt, online_final.ckpt, *_latest.ckpt, offline_step<N>.ckpt
+                         (the last evaluations' with keep_offline_checkpoints), online_buffer.npz
                          beside online_latest.ckpt and online_final_buffer.npz beside
                          online_final.ckpt (and *priorities.npz for Balanced Replay)
     curve.png            normalised return against steps, the switch marked
@@ -47,6 +48,19 @@ class RunFolder:
 
     def checkpoint(self, name: str) -> Path:
         return self.checkpoints / f"{name}.ckpt"
+
+    def kept_checkpoints(self) -> list[tuple[int, Path]]:
+        """The offline checkpoints kept at evaluations (``keep_offline_checkpoints``), by step."""
+        found = [(int(p.stem[len("offline_step"):]), p) for p in self.checkpoints.glob("offline_step*.ckpt")
+                 if p.stem[len("offline_step"):].isdigit()]
+        return sorted(found)
+
+    def keep_checkpoint(self, step: int, keep: int) -> None:
+        """``offline_latest`` (just saved at step ``step``'s evaluation) kept as ``offline_step<step>``;
+        only the last ``keep`` such copies stay."""
+        shutil.copyfile(self.checkpoint("offline_latest"), self.checkpoint(f"offline_step{step}"))
+        for _, old in self.kept_checkpoints()[:-keep]:
+            old.unlink()
 
     def replay_file(self, name: str, at: str = "latest") -> Path:
         """Where the online replay's part ``name`` (``Replay.state_dict``'s keys: ``buffer``,

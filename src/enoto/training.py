@@ -410,6 +410,10 @@ def _evaluate_and_save(states, config, ctxs, phase: str, step: int, total_step: 
             bar.evaluated(result)
     if phase == "offline" or streams is not None:
         _save_latest(states, config, ctxs, phase, step, streams)
+    if phase == "offline" and ctxs[0].run.keep_offline_checkpoints:
+        for ctx in ctxs:
+            if ctx.folder is not None:
+                ctx.folder.keep_checkpoint(step, ctxs[0].run.keep_offline_checkpoints)
 
 
 def _save_latest(states, config, ctxs, phase: str, step: int, streams: list[_Stream] | None = None) -> None:
