@@ -361,3 +361,29 @@ def test_the_last_evaluations_offline_checkpoints_are_kept_when_asked(tmp_path, 
     at_30, _, meta = checkpoints.load(kept[0][1])
     assert meta["extra"]["step"] == 30 and not checkpoints.params_equal(at_30, jax.device_get(new))
     assert checkpoints.params_equal(checkpoints.load(kept[1][1])[0], jax.device_get(new))
+
+
+def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterrupted_one_does(tmp_path, hopper_file):
+    """The offline continuation (the control beside a fine-tuning): 20 steps, then 20 more from that
+    run's final checkpoint at the same seed, end where 40 steps in one go end; another seed goes
+    its own way from the same weights."""
+    import dataclasses
+
+    from enoto.experiment import run_experiments
+
+    def run(steps, seed=0):
+        return build_run_config("cqln-sacn", "Hopper-v5", str(hopper_file), seed=seed, preset="smoke",
+                                offline_steps=steps, overrides={"offline_eval_interval": 10, "log_interval": 5})
+
+    run_experiments([run(40)], [tmp_path / "whole"], phases=("offline",), progress=False)
+    run_experiments([run(20)], [tmp_path / "first"], phases=("offline",), progress=False)
+    start = tmp_path / "first" / "checkpoints" / "offline_final.ckpt"
+    on = run(40)
+    for seed in (0, 1):
+        run_experiments([dataclasses.replace(on, seed=seed)], [tmp_path / f"on{seed}"], phases=("offline",),
+                        checkpoint=start, progress=False)
+    final = lambda d: checkpoints.load(tmp_path / d / "checkpoints" / "offline_final.ckpt")[0]  # noqa: E731
+    assert checkpoints.params_equal(final("whole"), final("on0"))
+    assert not checkpoints.params_equal(final("whole"), final("on1"))
+    evals = [r["step"] for r in RunFolder(tmp_path / "on0").records("eval")]
+    assert evals == [30, 40]  # from the checkpoint's step on

@@ -105,7 +105,7 @@ def run_experiments(
         for note in () if resume else notes:
             print(note, file=sys.stderr)
         if "offline" in phases:
-            states = _offline_phase(train_runs, ctxs, spec, start_points)
+            states = _offline_phase(train_runs, ctxs, spec, start_points, None if starts[0] is None else starts)
         if "online" in phases:
             if states is None and run.pretrained:
                 states = _load_each(ctxs, "offline_final", train_runs[0].offline)
@@ -201,8 +201,21 @@ def _fresh(runs: Sequence[RunConfig], spec, config: Any) -> Any:
                        for r in runs])
 
 
-def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict) -> Any:
+def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict, continued: list | None = None) -> Any:
+    """The offline phase from scratch, from the folder's own checkpoints (a resume), or, given
+    ``continued`` (one checkpoint per seed, none of the folder's own yet), going on from those
+    checkpoints' step, their optimiser states included, to ``offline_steps``: the offline phase's own
+    course over the updates a fine-tuning would make instead (docs/results/cpu-claims.md)."""
     config = runs[0].offline
+    if continued is not None and not resume_points:
+        step = int(checkpoints.read_meta(continued[0])["extra"].get("step", 0))
+        if any(int(checkpoints.read_meta(c)["extra"].get("step", 0)) != step for c in continued):
+            raise EnotoError("the checkpoints an offline phase goes on from must share their step")
+        if step >= runs[0].offline_steps:
+            raise EnotoError(f"the checkpoint is at offline step {step:,}; going on from it needs offline_steps "
+                             f"above that (got {runs[0].offline_steps:,})")
+        return pretrain_seeds(learners.stack([checkpoints.load(c, config=config)[0] for c in continued]), config, ctxs,
+                              start_step=step)
     if "offline_final" in resume_points:
         if resume_points["offline_final"] < runs[0].offline_steps:  # extended: more offline steps
             return pretrain_seeds(_load_each(ctxs, "offline_final", config), config, ctxs, start_step=resume_points["offline_final"])
