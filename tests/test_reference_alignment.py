@@ -133,6 +133,14 @@ def test_cql_methods_use_the_reference_definitions():
     assert build_run_config("sac", "Hopper-v5", None).online.backup == "soft"
 
 
+def test_enoto_collects_online_with_the_policys_sample_as_the_reference_script():
+    """E2O-online.py calls fit_online without an explorer: d3rlpy samples π (no UCB, no warm-up)."""
+    for preset in ("paper", "cpu", "smoke"):
+        run = build_run_config("enoto-cql", "Hopper-v5", "data.hdf5", preset=preset)
+        assert (run.online.exploration, run.random_steps) == ("none", 0)
+        assert (run.online.target_rule, run.online.sunrise_weighting) == ("weighted_min_pair", "sample")
+
+
 def test_defaults_are_the_reference_codes():
     cfg, run = sacn.SACNConfig(), RunConfig("m", "cpu", "Hopper-v5", None, 0, None, sacn.SACNConfig(), 0, 0)
     assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == ("mean", "soft", 1, "first")

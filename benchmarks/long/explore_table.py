@@ -27,6 +27,11 @@ def early_episodes(seed_dir: Path, before: int) -> list[float]:
     return [r["return"] for r in read_metrics(seed_dir / "metrics.jsonl") if r["kind"] == "episode" and r["step"] <= before]
 
 
+def reached(seed_dir: Path, step: int) -> bool:
+    return (seed_dir / "metrics.jsonl").exists() and any(
+        r["kind"] == "eval" and r["phase"] == "online" and r["step"] >= step for r in read_metrics(seed_dir / "metrics.jsonl"))
+
+
 def window_mean(seed_dir: Path, lo: int, hi: int) -> float:
     scores = [r["normalized_score"] for r in read_metrics(seed_dir / "metrics.jsonl")
               if r["kind"] == "eval" and r["phase"] == "online" and lo <= r["step"] <= hi]
@@ -56,7 +61,7 @@ def main() -> None:
     a = p.parse_args()
     lo, hi = (int(x) for x in a.window.split(":"))
     variants = [d for d in sorted(a.root.iterdir()) if d.is_dir() and seeds_of(d)
-                and all((s / "checkpoints" / "online_final.ckpt").exists() for s in seeds_of(d))]  # finished ones
+                and all(reached(s, hi) for s in seeds_of(d))]  # every seed evaluated at the window's end
     means = {v.name: [window_mean(s, lo, hi) for s in seeds_of(v)] for v in variants}
     print(f"| variant | seeds | episodes ended by step {a.before:,} | their returns: median | share ≤ 50 "
           f"| mean score, {lo:,}–{hi:,} (mean ± std over seeds) | difference against {a.baseline} (Welch 95 %) |")

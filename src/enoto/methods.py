@@ -27,7 +27,11 @@ CQL = dict(target_rule="min", conservative_weight=5.0, backup="deterministic")
 """CQL as the reference code runs it: β = 5, the penalty averaged over members (the field's
 default), the deterministic backup."""
 CQL_N = dict(CQL, num_critics=10)
-ENOTO_ONLINE = dict(num_critics=10, target_rule="weighted_min_pair", sunrise_weighting="sample", exploration="ucb")
+ENOTO_ONLINE = dict(num_critics=10, target_rule="weighted_min_pair", sunrise_weighting="sample", exploration="none")
+"""ENOTO's online learner: SAC-N with WeightedMinPair and SUNRISE's weighted backups, collecting with
+π's samples as the reference's online script does (UCB, ``exploration="ucb"``, is an option:
+over ten online seeds from the shipped agent it did not score above sampling,
+docs/results/cpu-claims.md)."""
 
 IQL = dict(num_critics=2, expectile=0.9, advantage_temperature=10.0)
 """IQL as PEX's official code runs it (the paper's source): its README's locomotion example

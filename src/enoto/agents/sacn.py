@@ -31,8 +31,8 @@ docs/algorithms.md:
   (learning rate 0, value 1), so the penalty is multiplied by the constant β.
 - ``sunrise_weighting="sample"`` (SUNRISE as the paper describes it) is the default online;
   the reference code's one-scalar-per-batch weight is ``"batch"``.
-- UCB action selection is implemented and used when ``exploration="ucb"``; the released E2O
-  online script never reaches its UCB code path.
+- UCB action selection is implemented and used when ``exploration="ucb"`` (an option: the
+  released E2O online script never reaches its UCB code path, and ``enoto-cql`` samples π as it does).
 - The ``batch`` SUNRISE weight draws its N fresh next actions with enoto's own keys.
 
 The agent is an immutable pytree (:class:`AgentState`); every step is a pure function of the
