@@ -89,8 +89,11 @@ def test_the_readmes_command_list_names_real_commands_and_flags(capsys, line):
     if words[1] == "--version":
         assert _main(capsys, "--version")[0] == 0
         return
-    command = words[1:3] if words[1] == "data" else words[1:2]
-    assert command[-1] in (DATA_COMMANDS if words[1] == "data" else cli.COMMANDS), line
+    from enoto.cli_zoo import ZOO_COMMANDS
+
+    groups = {"data": DATA_COMMANDS, "zoo": ZOO_COMMANDS}
+    command = words[1:3] if words[1] in groups else words[1:2]
+    assert command[-1] in groups.get(words[1], cli.COMMANDS), line
     code, out, _ = _main(capsys, *command, "--help")
     assert code == 0
     for flag in sorted(set(re.findall(r"--[a-z][a-z0-9-]*", line))):

@@ -204,7 +204,7 @@ def test_plot_sweep_refuses_an_unknown_format(tmp_path):
 
 
 def test_iqm_is_the_mean_of_the_middle_half_of_the_scores_pooled():
-    from enoto.plotting import iqm
+    from enoto.aggregates import iqm
 
     # sorted: 0 1 | 2 3 4 5 | 6 10 — a quarter (2 of 8) cut from each end
     assert iqm([[10, 0, 3, 4, 5, 6, 1, 2]]) == pytest.approx((2 + 3 + 4 + 5) / 4)
@@ -213,7 +213,7 @@ def test_iqm_is_the_mean_of_the_middle_half_of_the_scores_pooled():
 
 
 def test_iqm_interval_is_a_reproducible_stratified_bootstrap():
-    from enoto.plotting import iqm_interval
+    from enoto.aggregates import iqm_interval
 
     rng = np.random.default_rng(1)
     strata = [rng.normal(50, 10, 5), rng.normal(20, 5, 5)]
@@ -228,7 +228,8 @@ def test_iqm_interval_is_a_reproducible_stratified_bootstrap():
 
 
 def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_path):
-    from enoto.plotting import iqm_interval, plot_sweep
+    from enoto.aggregates import iqm_interval
+    from enoto.plotting import plot_sweep
 
     maze = _seeds_folder(tmp_path / "runs" / "maze", MAZE, finals=(10.0, 30.0, 80.0))
     for seed, final in enumerate((40.0, 60.0, 70.0)):  # the same label (the folder's name) on a second dataset

@@ -12,6 +12,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from enoto.aggregates import iqm_interval, probability_of_improvement_interval  # noqa: E402
 from enoto.run_folder import RunFolder  # noqa: E402
 
 
@@ -208,42 +209,6 @@ def _offline_scores(curves: list[list[tuple[int, float]]]) -> dict[str, list[flo
     return out
 
 
-IQM_RESAMPLES = 2000
-"""Bootstrap resamples of the IQM's confidence interval (rliable's default is 2,000 too)."""
-IQM_SEED = 0
-"""The bootstrap's seed: the same runs give the same interval, so that scores.md is reproducible."""
-
-
-def iqm(scores) -> float:
-    """Interquartile mean: the mean of the middle 50 % of all the scores pooled, what is left after
-    cutting ⌊n / 4⌋ of the n scores from each end of their sorted order (rliable's
-    ``aggregate_iqm``, ``scipy.stats.trim_mean(x, 0.25)``); n < 4 cuts nothing (the mean)."""
-    import numpy as np
-    from scipy.stats import trim_mean
-
-    return float(trim_mean(np.concatenate([np.ravel(np.asarray(s, dtype=float)) for s in scores]), 0.25))
-
-
-def iqm_interval(strata, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED,
-                 level: float = 0.95) -> tuple[float, float, float] | None:
-    """(IQM, low, high): the IQM of the scores of every stratum pooled, and the percentile
-    interval at ``level`` of the IQMs of ``resamples`` stratified bootstrap resamples (rliable's
-    ``StratifiedBootstrap``: each resample draws, within every stratum apart (a label's datasets,
-    each holding its seeds' scores), as many scores as the stratum holds, with replacement), from
-    ``numpy.random.default_rng(seed)``. None when there is no score or one is NaN."""
-    import numpy as np
-    from scipy.stats import trim_mean
-
-    strata = [np.asarray(s, dtype=float).ravel() for s in strata]
-    strata = [s for s in strata if s.size]
-    if not strata or any(np.isnan(s).any() for s in strata):
-        return None
-    rng = np.random.default_rng(seed)
-    draws = np.concatenate([s[rng.integers(0, s.size, size=(resamples, s.size))] for s in strata], axis=1)
-    low, high = np.percentile(trim_mean(draws, 0.25, axis=1), [50 * (1 - level), 50 * (1 + level)])
-    return iqm(strata), float(low), float(high)
-
-
 IQM_COLUMNS = ("final_iqm", "final_iqm_low", "final_iqm_high")
 """scores.csv's IQM of the final scores over the row's runs and its 95 % interval (:func:`iqm_interval`)."""
 
@@ -308,6 +273,7 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt:
     offline_only = not any(e["phase"] == "online" for r in runs for e in RunFolder(r["out"]).records("eval"))
     curves_of: dict[tuple[str, str], list] = {}
     per_label_scores: dict[str, list] = {}
+    per_seed_of: dict[tuple[str, str], dict] = {}
     rows = []
     for dataset in datasets:
         for label in labels:
@@ -318,6 +284,7 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt:
                 per_seed = (_offline_scores(curves) if offline_only else
                             _seed_scores(curves, _learning_starts(group[0]), pretrained=bool(group[0]["pretrained"])))
                 per_label_scores.setdefault(label, []).append(per_seed)
+                per_seed_of[(label, dataset)] = per_seed
                 rows.append(_score_row(label, Path(dataset).stem, per_seed))
         if not offline_only:
             _dataset_figures(canvas, Path(dataset).stem, {label: per_label_dataset.get((label, dataset), []) for label in labels})
@@ -329,8 +296,52 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt:
         rows += _mean_over_datasets_rows(per_label_scores, len(datasets))
     state_files, state_rows = state_coverage.state_figures(out, fmt, datasets, states, per_label_dataset, canvas.colors,
                                                            _load_dataset) if states else ([], [])
-    return {"files": canvas.files + state_files + _write_scores(out, rows, state_coverage.scores_section(state_rows)),
-            "rows": rows, "figures": figures, "states": state_rows}
+    improvement = [] if offline_only else improvement_rows(labels, datasets, per_seed_of, curves_of)
+    more = [*improvement_section(improvement), *state_coverage.scores_section(state_rows)]
+    return {"files": canvas.files + state_files + _write_scores(out, rows, more),
+            "rows": rows, "figures": figures, "states": state_rows, "improvement": improvement}
+
+
+def improvement_rows(labels: list[str], datasets: list[str], per_seed_of: dict, curves_of: dict) -> list[dict]:
+    """The first label against each other one: the probability that a run of it scores above a run
+    of the other (rliable's, :func:`enoto.aggregates.probability_of_improvement_interval`), over the
+    datasets both ran, on the final score and on the mean over the online evaluations (the area
+    under the online curve over its length)."""
+    if len(labels) < 2:
+        return []
+    reference, rows = labels[0], []
+
+    def online_means(key):
+        return [sum(v for s, v in c if s > 0) / max(1, sum(1 for s, _ in c if s > 0)) for c in curves_of[key]]
+
+    for other in labels[1:]:
+        tasks = [d for d in datasets if (reference, d) in per_seed_of and (other, d) in per_seed_of]
+        if not tasks:
+            continue
+        final = probability_of_improvement_interval([per_seed_of[(reference, d)]["final"] for d in tasks],
+                                                    [per_seed_of[(other, d)]["final"] for d in tasks])
+        area = probability_of_improvement_interval([online_means((reference, d)) for d in tasks],
+                                                   [online_means((other, d)) for d in tasks])
+        rows.append({"label": reference, "against": other, "datasets": len(tasks),
+                     **dict(zip(("final_p", "final_p_low", "final_p_high"), final or (None,) * 3)),
+                     **dict(zip(("online_p", "online_p_low", "online_p_high"), area or (None,) * 3))})
+    return rows
+
+
+def improvement_section(rows: list[dict]) -> list[str]:
+    """scores.md's lines for :func:`improvement_rows`."""
+    if not rows:
+        return []
+
+    def fmt(p, low, high):
+        return "—" if p is None else f"{p:.2f} [{low:.2f}, {high:.2f}]"
+
+    lines = ["", f"Probability that a run of {rows[0]['label']} scores above a run of each other label (rliable's "
+                 "probability of improvement, ties ½, averaged over the datasets both ran; 95 % stratified bootstrap):", "",
+             "| against | datasets | final score | mean over the online evaluations |", "|---|---|---|---|"]
+    lines += [f"| {r['against']} | {r['datasets']} | {fmt(r['final_p'], r['final_p_low'], r['final_p_high'])} | "
+              f"{fmt(r['online_p'], r['online_p_low'], r['online_p_high'])} |" for r in rows]
+    return lines
 
 
 def _read_all(dirs: list[Path]) -> tuple[list[dict], dict[str, list[str]]]:

@@ -1,0 +1,47 @@
+"""Aggregates as rliable computes them: the probability of improvement against rliable's own
+function, and its stratified-bootstrap interval."""
+
+import numpy as np
+import pytest
+
+from enoto.aggregates import probability_of_improvement, probability_of_improvement_interval
+
+
+def test_probability_of_improvement_is_rliables():
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 6, size=(5, 3)).astype(float)  # (runs, tasks), integer scores: ties happen
+    y = rng.integers(0, 6, size=(4, 3)).astype(float)
+    assert probability_of_improvement(x.T, y.T) == pytest.approx(metrics.probability_of_improvement(x, y))
+    assert probability_of_improvement(y.T, x.T) == pytest.approx(1 - probability_of_improvement(x.T, y.T))
+
+
+def test_its_interval_is_a_reproducible_stratified_bootstrap():
+    x, y = [[40.0, 60.0, 80.0], [5.0, 6.0]], [[30.0, 60.0, 70.0], [5.0, 7.0]]
+    p, low, high = probability_of_improvement_interval(x, y)
+    assert p == pytest.approx((5.5 / 9 + 1.5 / 4) / 2) and low <= p <= high and high - low > 0.1
+    assert probability_of_improvement_interval(x, y) == (p, low, high)
+    assert probability_of_improvement_interval(x, y, seed=1) != (p, low, high)
+    assert probability_of_improvement_interval([[3.0] * 4], [[3.0] * 5]) == (0.5, 0.5, 0.5)  # all ties
+    assert probability_of_improvement_interval([[9.0, 8.0]], [[1.0, 2.0, 3.0]]) == (1.0, 1.0, 1.0)
+    assert probability_of_improvement_interval([[1.0, float("nan")]], [[1.0]]) is None
+    assert probability_of_improvement_interval([[]], [[1.0]]) is None
+
+
+def test_scores_md_gives_the_first_labels_probability_of_improvement(tmp_path):
+    from test_plotting import _seeds_folder
+
+    from enoto.plotting import plot_sweep
+
+    a = _seeds_folder(tmp_path / "A", finals=(40.0, 60.0, 80.0))
+    b = _seeds_folder(tmp_path / "B", finals=(30.0, 60.0, 70.0))
+    result = plot_sweep([a, b], tmp_path / "plots")
+    (row,) = result["improvement"]
+    assert (row["label"], row["against"], row["datasets"]) == ("A", "B", 1)
+    assert row["final_p"] == pytest.approx(5.5 / 9)
+    online_means = lambda finals: [(30.0 + f) / 2 for f in finals]  # noqa: E731  # online evaluations: 30, final
+    assert row["online_p"] == pytest.approx(probability_of_improvement([online_means((40, 60, 80))],
+                                                                       [online_means((30, 60, 70))]))
+    text = (tmp_path / "plots" / "scores.md").read_text()
+    assert f"| B | 1 | {row['final_p']:.2f} [{row['final_p_low']:.2f}, {row['final_p_high']:.2f}] |" in text
