@@ -5,7 +5,7 @@ import shutil
 
 import pytest
 
-from enoto import checkpoints, zoo
+from enoto import checkpoints, cli, zoo
 from enoto.logger import read_metrics
 from helpers import cli_main
 
@@ -38,7 +38,9 @@ def test_add_keeps_the_pretraining_less_its_online_files(smoke_run, zoo_dir, cap
 def test_list_and_finetune_by_name(smoke_run, hopper_file, zoo_dir, tmp_path, capsys):
     zoo.add(smoke_run, "a-seed0", folder=zoo_dir)
     code, out, _ = cli_main(capsys, "zoo", "list", "--json")
-    assert code == 0 and [json.loads(line)["name"] for line in out.splitlines()] == ["a-seed0"]
+    rows = [json.loads(line) for line in out.splitlines()]
+    assert code == 0 and [(r["name"], r["where"]) for r in rows] == [("a-seed0", "zoo"), (cli.DEMO_AGENT, "shipped")]
+    assert rows[1]["step"] == 60_000 and zoo.resolve(f"zoo:{cli.DEMO_AGENT}") == cli.demo_agent()
     assert zoo.resolve("zoo:a-seed0") == zoo_dir / "a-seed0" / "checkpoints" / "offline_final.ckpt"
     ft = tmp_path / "ft"
     code, _, err = cli_main(capsys, "finetune", "--checkpoint", "zoo:a-seed0", "--out", ft, "--online-steps", "120",

@@ -11,8 +11,9 @@ import tyro
 
 
 def zoo_list(json_output: Annotated[bool, tyro.conf.arg(name="json")] = False) -> None:
-    """List the zoo's pre-trainings ($ENOTO_ZOO, else the checkout's zoo/): name, method, dataset,
-    seed, the step reached of those planned, the last offline score; `zoo:NAME` fine-tunes one.
+    """List the zoo's pre-trainings ($ENOTO_ZOO, else the checkout's zoo/) and the agents shipped with
+    enoto: name, method, dataset, seed, the step reached of those planned, the last offline score;
+    `zoo:NAME` fine-tunes one.
 
     Args:
         json_output: One JSON object per line instead of a table.
@@ -27,11 +28,11 @@ def zoo_list(json_output: Annotated[bool, tyro.conf.arg(name="json")] = False) -
     if not found:
         print(f"no pre-trainings in {zoo.root()} (`enoto zoo add RUN --name NAME` adds one)")
         return
-    print(f"{'name':34} {'method':10} {'dataset':28} {'seed':>4} {'step':>15} {'score':>6}")
+    print(f"{'where':8} {'name':34} {'method':10} {'dataset':28} {'seed':>4} {'step':>15} {'score':>6}")
     for e in found:
         step = f"{e.step:,}" if e.finished else f"{e.step:,}/{e.offline_steps:,}"
         score = "-" if e.score is None else f"{e.score:.1f}"
-        print(f"{e.name:34} {e.method:10} {e.dataset:28} {e.seed:>4} {step:>15} {score:>6}")
+        print(f"{e.where:8} {e.name:34} {e.method:10} {e.dataset:28} {e.seed:>4} {step:>15} {score:>6}")
 
 
 def zoo_add(run: tyro.conf.Positional[Path], name: str, dataset_name: str | None = None,

@@ -14,7 +14,8 @@ finetune --checkpoint zoo:NAME``, ``enoto evaluate zoo:NAME``). An unfinished en
 latest checkpoint of a pre-training that goes on later (copy the folder out and ``--resume``).
 
 Where the zoo is: ``$ENOTO_ZOO``, else the ``zoo/`` folder of the checkout enoto runs from
-(beside ``src/``), else ``./zoo``.
+(beside ``src/``), else ``./zoo``. The agents shipped inside the package (``enoto/assets/agents/``,
+the demo's) are entries too, listed as ``shipped``; a zoo entry of the same name comes first.
 """
 
 from __future__ import annotations
@@ -64,6 +65,8 @@ class Entry:
     score: float | None
     """The normalised score of its last evaluation."""
     finished: bool
+    where: str = "zoo"
+    """"zoo", or "shipped" (inside the package)."""
 
     @property
     def checkpoint(self) -> Path:
@@ -72,10 +75,15 @@ class Entry:
     def row(self) -> dict[str, Any]:
         return {"name": self.name, "method": self.method, "env_id": self.env_id, "dataset": self.dataset,
                 "seed": self.seed, "step": self.step, "offline_steps": self.offline_steps,
-                "score": self.score, "finished": self.finished, "checkpoint": str(self.checkpoint)}
+                "score": self.score, "finished": self.finished, "where": self.where, "checkpoint": str(self.checkpoint)}
 
 
-def entry(path: Path) -> Entry:
+def shipped_root() -> Path:
+    """The package's own agents (``enoto/assets/agents/``)."""
+    return Path(__file__).resolve().parent / "assets" / "agents"
+
+
+def entry(path: Path, where: str = "zoo") -> Entry:
     """The entry in folder ``path`` (a ``ValueError`` if it is none)."""
     try:
         run = json.loads((path / "config.json").read_text())["run"]
@@ -84,18 +92,33 @@ def entry(path: Path) -> Entry:
     evals = [r for r in read_metrics(path / "metrics.jsonl") if r.get("kind") == "eval" and r.get("phase") == "offline"] \
         if (path / "metrics.jsonl").exists() else []
     finished = (path / "checkpoints" / "offline_final.ckpt").exists()
+    step = int(evals[-1]["step"]) if evals else _checkpoint_step(path, finished)
     return Entry(name=path.name, path=path, method=run["method"], env_id=run["env_id"], dataset=str(run.get("dataset")),
                  seed=int(run["seed"]), offline_steps=int(run["offline_steps"]),
-                 step=int(evals[-1]["step"]) if evals else 0,
-                 score=float(evals[-1]["normalized_score"]) if evals else None, finished=finished)
+                 step=step,
+                 score=float(evals[-1]["normalized_score"]) if evals else None, finished=finished, where=where)
 
 
-def entries(folder: Path | None = None) -> list[Entry]:
-    """Every entry of the zoo, by name."""
+def _checkpoint_step(path: Path, finished: bool) -> int:
+    """The step its checkpoint records, for an entry without records (the shipped agents)."""
+    from enoto import checkpoints
+
+    ckpt = path / "checkpoints" / ("offline_final.ckpt" if finished else "offline_latest.ckpt")
+    try:
+        return int(checkpoints.read_meta(ckpt)["extra"].get("step", 0))
+    except (OSError, KeyError, ValueError, EnotoError):
+        return 0
+
+
+def entries(folder: Path | None = None, shipped: bool = True) -> list[Entry]:
+    """Every entry of the zoo by name, then the shipped agents whose names it does not hold."""
     folder = root() if folder is None else folder
-    if not folder.is_dir():
-        return []
-    return [entry(p) for p in sorted(folder.iterdir()) if (p / "config.json").exists()]
+    found = [entry(p) for p in sorted(folder.iterdir()) if (p / "config.json").exists()] if folder.is_dir() else []
+    names = {e.name for e in found}
+    if shipped and shipped_root().is_dir():
+        found += [entry(p, "shipped") for p in sorted(shipped_root().iterdir())
+                  if (p / "config.json").exists() and p.name not in names]
+    return found
 
 
 def is_name(spec: str | os.PathLike) -> bool:
@@ -110,7 +133,9 @@ def resolve(spec: str | os.PathLike) -> Path:
     name = str(spec)[len(PREFIX):]
     folder = root()
     path = folder / name
-    if not (path / "config.json").exists():
+    if not (path / "config.json").exists() and name and (shipped_root() / name / "config.json").exists():
+        path = shipped_root() / name
+    if not name or not (path / "config.json").exists():
         known = ", ".join(e.name for e in entries(folder)) or "none"
         raise EnotoError(f"no zoo entry '{name}' in {folder} (entries: {known}; `enoto zoo list` shows them)")
     found = entry(path)
