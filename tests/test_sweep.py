@@ -302,3 +302,38 @@ def test_an_unreachable_ray_address_is_one_line_at_once(hopper_file, tmp_path):
                  "--preset", "smoke", "--out", tmp_path / "s", "--ray", "127.0.0.1:9", "--no-progress", check=False)
     assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].startswith("enoto: error: --ray: no Ray cluster")
     assert "Traceback" not in proc.stderr
+
+
+def test_a_variant_fine_tunes_the_zoos_pretrainings_named_by_dataset_and_seed(grid, tmp_path, hopper_file, monkeypatch):
+    """``pretrained: zoo:...{dataset}...{seed}``: no pre-training of the grid's own; each seed
+    fine-tunes its zoo entry, whose agent it scores first (online step 0 = the entry's last
+    offline evaluation, the same agent on the same episodes)."""
+    from enoto import sweep, zoo
+
+    _, out, _ = grid
+    monkeypatch.setenv("ENOTO_ZOO", str(tmp_path / "zoo"))
+    for pre in sorted((out / "pretrained").iterdir()):
+        seed = json.loads((pre / "config.json").read_text())["run"]["seed"]
+        zoo.add(pre, f"cqln-{Path(hopper_file).stem}-seed{seed}")
+    path = tmp_path / "zoo-grid.yaml"
+    path.write_text(f"""
+preset: smoke
+seeds: 2
+online_steps: 120
+datasets:
+  - {{dataset: {hopper_file}, env: Hopper-v5}}
+variants:
+  - {{label: ENOTO, method: enoto-cql, pretrained: "zoo:cqln-{{dataset}}-seed{{seed}}"}}
+""")
+    summary = sweep.run_sweep(sweep.load_spec(path), tmp_path / "zout", progress=False)
+    assert not (tmp_path / "zout" / "pretrained").exists()
+    for row in summary["runs"]:
+        entry = tmp_path / "zoo" / f"cqln-{Path(hopper_file).stem}-seed{row['seed']}"
+        assert row["status"] == "ran" and Path(row["pretrained"]) == entry
+        start = [r for r in read_metrics(Path(row["out"]) / "metrics.jsonl") if r["kind"] == "eval"][0]
+        last_offline = [r for r in read_metrics(entry / "metrics.jsonl") if r["kind"] == "eval"][-1]
+        assert start["step"] == 0 and start["normalized_score"] == pytest.approx(last_offline["normalized_score"])
+    missing = tmp_path / "missing.yaml"
+    missing.write_text(path.read_text().replace("seed{seed}", "nothing{seed}"))
+    with pytest.raises(Exception, match="no zoo entry"):
+        sweep.run_sweep(sweep.load_spec(missing), tmp_path / "mout", progress=False)

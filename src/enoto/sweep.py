@@ -17,6 +17,12 @@ A sweep file (YAML)::
       - {label: ENOTO, method: enoto-cql}
       - {label: MinQ, method: cqln-sacn}
       - {label: REM, method: cqln-sacn, set: {online.target_rule: rem}}
+      - {label: ENOTO (zoo), method: enoto-cql, pretrained: "zoo:cql10-{dataset}-seed{seed}"}
+
+A variant's ``pretrained`` names the checkpoint each of its runs fine-tunes instead of a
+pre-training of the grid's own: ``zoo:NAME`` or a path, with ``{dataset}`` (the dataset's file
+stem), ``{env}`` and ``{seed}`` filled in per run; the runs take the checkpoint's network sizes,
+as ``enoto finetune`` does, and the plots its offline curve.
 
 Layout of ``DIR``::
 
@@ -49,6 +55,9 @@ class Variant:
     label: str
     method: str
     overrides: tuple[tuple[str, Any], ...] = ()
+    pretrained: str | None = None
+    """The checkpoint each run fine-tunes (``zoo:NAME`` or a path, ``{dataset}``, ``{env}`` and
+    ``{seed}`` filled in), instead of a pre-training of the grid's own."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +114,8 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
             raise EnotoError(f"sweep file '{path}': variant {v} has no 'method'")
         overrides = {**common, **(v.get("set") or {})}
         variants.append(Variant(str(v.get("label", v["method"])), str(v["method"]),
-                                tuple(sorted((str(k), val) for k, val in overrides.items()))))
+                                tuple(sorted((str(k), val) for k, val in overrides.items())),
+                                None if v.get("pretrained") is None else str(v["pretrained"])))
     figures = []
     for name, group in (raw.get("figures") or {}).items():
         unknown = [label for label in group or [] if label not in {v.label for v in variants}]
@@ -209,9 +219,10 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
     for dataset, env_id in spec.datasets:
         for variant in spec.variants:
             for seed in spec.seeds:
+                given = _given_checkpoint(variant, dataset, env_id, seed)
                 run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
-                                       offline_steps=spec.offline_steps, online_steps=spec.online_steps,
-                                       overrides=dict(variant.overrides))
+                                       offline_steps=0 if given else spec.offline_steps, online_steps=spec.online_steps,
+                                       overrides=dict(variant.overrides), checkpoint=given and given[1])
                 run_dir = out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
                 if not uses_dataset(run):  # one run per environment, listed under every dataset
                     # the environment's first dataset still gives the run its score reference and
@@ -220,7 +231,10 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                     run_dir = out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}"
                 checkpoint = None
                 pre_dir = None
-                if run.pretrained:
+                if given:
+                    checkpoint = str(given[0])
+                    pre_dir = _run_folder_of(given[0])
+                elif run.pretrained:
                     key = _offline_key(run)
                     pre_dir = _existing_pretraining(out_dir, run, f"{Path(dataset).stem}-seed{seed}") or \
                         out_dir / "pretrained" / f"{Path(dataset).stem}-seed{seed}-{key}"
@@ -241,6 +255,26 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                              "seed": seed, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None,
                              "run_dataset": run.dataset})
     return list(pretrains.values()), list(finetunes.values()), rows
+
+
+def _given_checkpoint(variant: Variant, dataset: str, env_id: str, seed: int):
+    """(checkpoint path, the settings it fixes) of a variant's ``pretrained`` for one run, or None."""
+    if variant.pretrained is None:
+        return None
+    from enoto import checkpoints, zoo
+    from enoto.methods import checkpoint_settings
+
+    name = variant.pretrained.format(dataset=Path(dataset).stem, env=env_id, seed=seed)
+    path = zoo.resolve(name)
+    if not path.exists():
+        raise EnotoError(f"variant '{variant.label}': its pre-trained checkpoint '{name}' does not exist")
+    return path, checkpoint_settings(checkpoints.origin(path), variant.method)
+
+
+def _run_folder_of(checkpoint: Path) -> Path:
+    from enoto import checkpoints
+
+    return checkpoints.run_folder_of(checkpoint)
 
 
 def _only(spec: SweepSpec, only: tuple[str, ...], pretrains: list[Task], finetunes: list[Task],
@@ -381,7 +415,8 @@ def _schedule(pretrains: list[Task], finetunes: list[Task], workers: int, use_ra
     pretrains = sorted(pretrains, key=_work, reverse=True)
     finetunes = sorted(finetunes, key=_work, reverse=True)
     owner = {out: i for i, task in enumerate(pretrains) for out in task.outs}
-    needs = [{owner[str(Path(c).parent.parent)] for c in task.checkpoints if c} for task in finetunes]
+    needs = [{owner[str(Path(c).parent.parent)] for c in task.checkpoints if c and str(Path(c).parent.parent) in owner}
+             for task in finetunes]  # a variant's given checkpoints (the zoo's) need no task
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(pretrains) + len(finetunes), desc="tasks (seeds of one run together)",
