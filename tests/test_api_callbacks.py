@@ -49,3 +49,19 @@ def test_the_api_uses_the_clis_compilation_cache_without_importing_jax_first(tmp
 def test_jax_imported_before_enoto_gets_the_cache_folder_too(tmp_path):
     code = "import jax, enoto; print(jax.config.jax_compilation_cache_dir)"
     assert _python(code, tmp_path).stdout.strip() == str(tmp_path / ".cache" / "enoto" / "xla")
+
+
+def test_zero_steps_train_nothing_and_negative_ones_are_refused(hopper_file):
+    import jax
+    import pytest
+
+    from enoto import checkpoints
+
+    agent = enoto.Agent("enoto-cql", env_id="Hopper-v5", preset="smoke")
+    before = jax.device_get(agent.state)
+    agent.fit(str(hopper_file), steps=0)
+    assert checkpoints.params_equal(jax.device_get(agent.state), before)  # 0 means 0, not the preset's 40
+    agent.fit_online(steps=0)
+    assert int(jax.device_get(agent.state).step) == int(before.step)
+    with pytest.raises(ValueError, match="steps must be >= 0"):
+        agent.fit(str(hopper_file), steps=-1)

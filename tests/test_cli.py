@@ -96,6 +96,10 @@ def test_finetune_takes_method_env_preset_dataset_and_sizes_from_the_checkpoint(
     lines = printed.splitlines()
     assert code == 0 and "preset = 'cpu'" in lines and "online.hidden_dims = (32, 32)  # checkpoint" in lines
     assert "online.compute_dtype = 'float32'  # checkpoint" in lines  # not the cpu preset's bfloat16
+    for scratch in ("sac", "scratch"):  # no offline phase: nothing to fine-tune from
+        code, _, err = cli_main(capsys, "finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt",
+                                "--method", scratch, "--out", tmp_path / scratch)
+        assert code == 2 and "has no offline phase" in err and not (tmp_path / scratch).exists()
 
 def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):
     out = tmp_path / "again"
@@ -299,6 +303,12 @@ def test_demo_fine_tunes_the_shipped_agent_and_prints_its_three_scores(tmp_path)
     assert (meta["learner"], agent_config.num_critics, tuple(agent_config.hidden_dims)) == ("sacn", 10, (128, 128))
     card = (demo_agent().parents[1] / "CARD.md").read_text()
     assert "sha256" in card and "enoto pretrain" in card
+    other = tmp_path / "other"  # a folder another command wrote: never deleted
+    other.mkdir()
+    (other / "config.json").write_text(json.dumps({"command": ["enoto", "run"], "run": config}))
+    refused = enoto("demo", "--out", other, "--no-progress", check=False)
+    assert refused.returncode == 2 and "did not write" in refused.stderr and (other / "config.json").exists()
+    assert len(refused.stderr.strip().splitlines()) == 1
 
 
 def test_demo_pretrain_runs_the_whole_pipeline_on_the_shipped_data(tmp_path):

@@ -83,7 +83,7 @@ class Agent:
         dataset = data.load(dataset) if isinstance(dataset, (str, Path)) else dataset
         data.check_compatible(dataset, self.spec)
         self.dataset, self.task = dataset, task_kwargs(dataset.metadata, self.env_id)
-        ctx = self._context(out, progress, dataset, callback, offline_steps=steps or self.run.offline_steps)
+        ctx = self._context(out, progress, dataset, callback, offline_steps=_steps(steps, self.run.offline_steps))
         self.state = pretrain(self.state, prepare_run(self.run, dataset).offline, ctx)
         return self._close(ctx)
 
@@ -95,7 +95,7 @@ class Agent:
             self.state = switch_to_online(self.state, self.run.online, self.run.switch_optimizers)
             self.phase = "online"
         env = self._make_env(seed=self.seed)
-        ctx = self._context(out, progress, self.dataset, callback, online_steps=steps or self.run.online_steps)
+        ctx = self._context(out, progress, self.dataset, callback, online_steps=_steps(steps, self.run.online_steps))
         try:
             self.state = finetune(self.state, prepare_run(self.run, self.dataset).online, env, ctx)
         finally:
@@ -189,3 +189,10 @@ class Agent:
             return self
         self.run, self.task, self.dataset = dataclasses.replace(self.run, env_id=env_id), {}, None
         return self
+
+
+def _steps(steps: int | None, default: int) -> int:
+    """``steps`` as given (0 means none), the preset's when None; negative is refused."""
+    if steps is not None and steps < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    return default if steps is None else steps

@@ -267,6 +267,11 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
     if method is None:
         raise EnotoError(f"checkpoint '{checkpoint}' does not say which method trained it (no run folder's config.json "
                          "beside it); give --method")
+    from enoto.methods import METHODS
+
+    if method in METHODS and METHODS[method].offline is None:
+        raise EnotoError(f"method '{method}' has no offline phase, so it fine-tunes no pre-trained checkpoint; "
+                         f"`enoto run --method {method}` trains it from scratch")
     if dataset is None and known.get("dataset"):
         try:
             if not str(known["dataset"]).startswith("minari:"):
@@ -303,6 +308,10 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
         raise EnotoError("--offline-steps is for --pretrain: the shipped agent is already pre-trained")
     folder = RunFolder(out)
     if folder.config.exists():
+        command = json.loads(folder.config.read_text()).get("command") or []
+        if command[1:2] != ["demo"]:
+            raise EnotoError(f"output folder '{out}' holds a run that `enoto demo` did not write; the demo replaces "
+                             "only its own folders: choose another --out")
         shutil.rmtree(out)
     steps = DEMO_ONLINE_STEPS if online_steps is None else online_steps
     if pretrain:
