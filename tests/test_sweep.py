@@ -337,3 +337,30 @@ variants:
     missing.write_text(path.read_text().replace("seed{seed}", "nothing{seed}"))
     with pytest.raises(Exception, match="no zoo entry"):
         sweep.run_sweep(sweep.load_spec(missing), tmp_path / "mout", progress=False)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("online_step: 10\n", "unknown key 'online_step' at the top level; did you mean 'online_steps'?"),
+    ("sett: {eval_episodes: 1}\n", "unknown key 'sett' at the top level; did you mean 'set'?"),
+])
+def test_a_misspelled_grid_key_is_refused_with_the_closest_one(tmp_path, hopper_file, text, message):
+    from enoto.errors import EnotoError
+    from enoto.sweep import load_spec
+
+    path = _spec(tmp_path / "g.yaml", hopper_file)
+    path.write_text(text + path.read_text())
+    with pytest.raises(EnotoError, match=message.replace("?", r"\?")):
+        load_spec(path)
+    variant = _spec(tmp_path / "v.yaml", hopper_file, "  - {label: X, method: sac, sets: {eval_episodes: 1}}")
+    with pytest.raises(EnotoError, match=r"unknown key 'sets' in a variant; did you mean 'set'\?"):
+        load_spec(variant)
+
+
+def test_a_misspelled_setting_names_the_closest_one():
+    from enoto.errors import EnotoError
+    from enoto.methods import build_run_config
+
+    with pytest.raises(EnotoError, match=r"unknown setting 'num_critic'; did you mean 'num_critics'\?"):
+        build_run_config("enoto-cql", "Hopper-v5", None, preset="smoke", overrides={"num_critic": 5})
+    with pytest.raises(EnotoError, match=r"'online.ucb_lamda'; did you mean 'online.ucb_lambda'\?"):
+        build_run_config("enoto-cql", "Hopper-v5", None, preset="smoke", overrides={"online.ucb_lamda": 5})

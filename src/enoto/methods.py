@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 from enoto.agents import learner as learners
 from enoto.envs import task_family
-from enoto.errors import EnotoError
+from enoto.errors import EnotoError, did_you_mean
 from enoto.run_config import (  # noqa: F401  (the schema, re-exported where it was first imported from)
     LEGACY_RUN_DEFAULTS, SHAPE_FIELDS, RunConfig, _coerce, as_written_before_new_fields, parse_overrides,
     run_config_from_json)
@@ -295,6 +295,11 @@ def _override(key: str, raw: Any, method: str, learner, pretrained: bool) -> tup
         return "both", name, _coerce(key, raw, agent_names[name], learner.config_type)
     if not scope and name in run_names and name not in NOT_OVERRIDABLE:
         return "loop", name, _coerce(key, raw, run_names[name])
+    fields = [*agent_names, *(f"{p}.{n}" for p in ("offline", "online") for n in agent_names),
+              *(n for n in run_names if n not in NOT_OVERRIDABLE)]
+    hint = did_you_mean(key, fields)
+    if hint:
+        raise EnotoError(f"unknown setting '{key}'{hint}")
     raise EnotoError(f"unknown setting '{key}'; expected a {learner.name} learner field ({', '.join(agent_names)}), "
                      f"optionally prefixed offline./online., or a run field "
                      f"({', '.join(n for n in run_names if n not in NOT_OVERRIDABLE)})")

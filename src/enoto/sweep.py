@@ -44,7 +44,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from enoto.errors import EnotoError
+from enoto.errors import EnotoError, did_you_mean
 from enoto.methods import RunConfig, build_run_config, run_config_from_json
 from enoto.plotting import plot_run
 from enoto.run_folder import RunFolder
@@ -94,6 +94,7 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
         raise EnotoError(f"sweep file '{path}' cannot be read ({e.__class__.__name__}); expected a YAML mapping") from None
     if not isinstance(raw, dict):
         raise EnotoError(f"sweep file '{path}': expected a YAML mapping with preset, seeds, datasets, variants")
+    _known_keys(path, "at the top level", raw, GRID_KEYS)
     for key in ("seeds", "datasets", "variants"):
         if key not in raw:
             raise EnotoError(f"sweep file '{path}': missing key '{key}'")
@@ -104,6 +105,7 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
         if isinstance(d, str):
             datasets.append((d, infer_env(d)))
         else:
+            _known_keys(path, "in a dataset", d, DATASET_KEYS)
             datasets.append((str(d["dataset"]), str(d.get("env") or infer_env(d["dataset"]))))
     common = raw.get("set") or {}
     if not isinstance(common, dict):
@@ -112,6 +114,7 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
     for v in raw["variants"]:
         if not isinstance(v, dict) or "method" not in v:
             raise EnotoError(f"sweep file '{path}': variant {v} has no 'method'")
+        _known_keys(path, "in a variant", v, VARIANT_KEYS)
         overrides = {**common, **(v.get("set") or {})}
         variants.append(Variant(str(v.get("label", v["method"])), str(v["method"]),
                                 tuple(sorted((str(k), val) for k, val in overrides.items())),
@@ -131,6 +134,21 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
     return SweepSpec(str(raw.get("preset", "cpu")), seeds, tuple(datasets), tuple(variants),
                      raw.get("offline_steps"), raw.get("online_steps"), tuple(figures),
                      tuple(dict.fromkeys(str(label) for label in states)))
+
+
+GRID_KEYS = ("preset", "seeds", "datasets", "offline_steps", "online_steps", "set", "figures", "states", "variants")
+"""The keys of a sweep file's top level; the keys of each variant and of a dataset mapping follow."""
+VARIANT_KEYS = ("label", "method", "set", "pretrained")
+DATASET_KEYS = ("dataset", "env")
+
+
+def _known_keys(path, where: str, mapping: dict, known: tuple[str, ...]) -> None:
+    """A misspelled key (``sett:``, ``online_step:``) refused with the closest known one, never
+    run with the defaults."""
+    for key in mapping:
+        if key not in known:
+            raise EnotoError(f"sweep file '{path}': unknown key '{key}' {where}{did_you_mean(str(key), known)} "
+                             f"(known: {', '.join(known)})")
 
 
 def spec_from_flags(methods: str, datasets: str, seeds: int | tuple[int, ...], preset: str, offline_steps=None,
