@@ -387,3 +387,18 @@ def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterru
     assert not checkpoints.params_equal(final("whole"), final("on1"))
     evals = [r["step"] for r in RunFolder(tmp_path / "on0").records("eval")]
     assert evals == [30, 40]  # from the checkpoint's step on
+
+
+def test_offline_logs_land_on_every_multiple_of_the_log_interval_whatever_the_evaluations(tmp_path, hopper_file):
+    from enoto.logger import MetricsLogger, read_metrics
+
+    ds = data.load(hopper_file)
+    run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=60,
+                           overrides={"log_interval": 7, "offline_eval_interval": 20})
+    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
+    logger = MetricsLogger(tmp_path)
+    pretrain(state, run.offline, PhaseContext(run, logger, RunFolder(tmp_path), make_env("Hopper-v5"), ds, progress=False))
+    logger.close()
+    records = read_metrics(tmp_path / "metrics.jsonl")
+    assert [r["step"] for r in records if r["kind"] == "train"] == [7, 14, 21, 28, 35, 42, 49, 56, 60]
+    assert [r["step"] for r in records if r["kind"] == "eval"] == [20, 40, 60]

@@ -139,7 +139,8 @@ def _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step: 
     total = run.offline_steps
     while step < total:
         next_eval = (step // run.offline_eval_interval + 1) * run.offline_eval_interval
-        chunk = min(run.log_interval, total - step, next_eval - step)
+        to_log = run.log_interval - step % run.log_interval if run.offline_step_keys == "per_step" else run.log_interval
+        chunk = min(to_log, total - step, next_eval - step)  # ends at every log step and every evaluation
         if run.offline_step_keys == "per_step":
             states, info = learners.update_many_seeds(learner, states, data, base_keys, config, chunk, step)
         else:
