@@ -28,13 +28,15 @@ VARIANTS = {
     "online_buffer=offline": ("enoto-cql", ["online_buffer=offline"]),
     "cqln-sacn+online_buffer=offline": ("cqln-sacn", ["online_buffer=offline"]),
     "switch_optimizers=reset": ("enoto-cql", ["switch_optimizers=reset"]),
+    "cqln-sacn+peer-settings": ("cqln-sacn", ["switch_optimizers=reset", "compute_dtype=float32"]),
     "backup=deterministic": ("enoto-cql", ["online.backup=deterministic"]),
 }
 """label -> (method, --set items): the demo's method and one switch changed at a time,
 CQL-N→SAC-N (all three switches off), and CQL-N→SAC-N keeping the offline phase's CQL penalty
 and backup online (CQL-N→CQL-N: what CQL→CQL is to CQL→SAC), and each of those two alone;
 ENOTO with the offline data in its online buffer (the paper's ENOTO-CQL_buffer) and with fresh
-optimisers at the switch."""
+optimisers at the switch; CQL-N→SAC-N at the settings of ``benchmarks/peer_finetune.py``'s d3rlpy
+side (fresh Adam, float32)."""
 
 
 def main() -> None:
