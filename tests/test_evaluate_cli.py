@@ -148,3 +148,17 @@ def test_a_dataset_with_its_own_references_normalises_the_score(smoke_run, capsy
     (run / "checkpoints" / "online_final.ckpt").write_bytes((smoke_run / "checkpoints" / "online_final.ckpt").read_bytes())
     result = _evaluate(capsys, run / "checkpoints" / "online_final.ckpt")
     assert result["reference"] == "dataset" and result["normalized_score"] == pytest.approx(result["return"] / 10)
+
+
+def test_a_run_folder_stands_for_its_last_checkpoint(smoke_run, capsys, tmp_path):
+    result = _evaluate(capsys, smoke_run)
+    assert result["checkpoint"] == str(smoke_run / "checkpoints" / "online_final.ckpt") and result["phase"] == "online"
+    last = [r for r in read_metrics(smoke_run / "metrics.jsonl") if r["kind"] == "eval"][-1]
+    assert result["normalized_score"] == last["normalized_score"]
+    pre = tmp_path / "pre"  # a pre-training: its offline_final
+    (pre / "checkpoints").mkdir(parents=True)
+    (pre / "config.json").write_bytes((smoke_run / "config.json").read_bytes())
+    (pre / "checkpoints" / "offline_final.ckpt").write_bytes((smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes())
+    assert _evaluate(capsys, pre)["phase"] == "offline"
+    (tmp_path / "empty").mkdir()
+    assert "holds no checkpoint" in _refused(capsys, tmp_path / "empty")

@@ -364,3 +364,22 @@ def test_a_misspelled_setting_names_the_closest_one():
         build_run_config("enoto-cql", "Hopper-v5", None, preset="smoke", overrides={"num_critic": 5})
     with pytest.raises(EnotoError, match=r"'online.ucb_lamda'; did you mean 'online.ucb_lambda'\?"):
         build_run_config("enoto-cql", "Hopper-v5", None, preset="smoke", overrides={"online.ucb_lamda": 5})
+
+
+def test_ray_without_its_extra_is_one_line_and_leaves_no_folder(tmp_path, hopper_file, monkeypatch):
+    import builtins
+
+    from enoto.errors import EnotoError
+    from enoto.sweep import load_spec, run_sweep
+
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    with pytest.raises(EnotoError, match=r"pip install 'enoto\[ray\]'"):
+        run_sweep(load_spec(_spec(tmp_path / "g.yaml", hopper_file)), tmp_path / "out", use_ray=True, progress=False)
+    assert not (tmp_path / "out").exists()

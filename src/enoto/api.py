@@ -46,6 +46,8 @@ class Agent:
     def __init__(self, method: str = "enoto-cql", env_id: str = "Hopper-v5", preset: str = "cpu", seed: int = 0,
                  **overrides: Any):
         self.method, self.env_id, self.preset, self.seed = method, env_id, preset, seed
+        self.loaded_from: Path | None = None
+        """The checkpoint :meth:`load` read (None for an agent built here)."""
         self.overrides = {k.replace("__", "."): v for k, v in overrides.items()}
         self.run = build_run_config(method, env_id, "<in-memory>", seed=seed, preset=preset, overrides=self.overrides)
         env = make_env(env_id)
@@ -141,8 +143,11 @@ class Agent:
         same dimensions (the dataset's task left out). A file saved before the run was stored
         keeps its saved learner config, read as the behaviour it was made with
         (docs/algorithms.md, "Configurations written before a field existed"). ``zoo:NAME``: that
-        zoo entry's final checkpoint (:mod:`enoto.zoo`)."""
+        zoo entry's final checkpoint (:mod:`enoto.zoo`). A run folder: its last checkpoint
+        (:func:`enoto.run_folder.RunFolder.last_checkpoint`)."""
         path = zoo.resolve(path)
+        if path.is_dir():
+            path = RunFolder(path).last_checkpoint()
         state, config, meta = checkpoints.load(path)
         extra = meta["extra"]
         agent = cls._saved(extra, config, env_id) if "method" in extra else cls._in_run_folder(Path(path), env_id)
@@ -151,7 +156,9 @@ class Agent:
                              f"{state.action_dim}, expected {agent.spec.observation_dim}/{agent.spec.action_dim} "
                              f"for {agent.env_id}")
         agent.state, agent.phase = state, extra.get("phase", agent.phase)
-        return agent._moved_to(env_id)
+        agent = agent._moved_to(env_id)
+        agent.loaded_from = Path(path)
+        return agent
 
     @classmethod
     def _saved(cls, extra: dict, config: Any, env_id: str | None) -> "Agent":

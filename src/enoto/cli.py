@@ -484,7 +484,8 @@ def evaluate(
 
     Args:
         checkpoint: Any checkpoint enoto writes: a run folder's checkpoints/*.ckpt (offline_final,
-            online_latest, ...), a file saved by the Python API's Agent.save, or zoo:NAME (a zoo entry).
+            online_latest, ...), a run folder (its last checkpoint: online_final, else online_latest,
+            offline_final, offline_latest), a file saved by the Python API's Agent.save, or zoo:NAME.
         episodes: Evaluation episodes (default: the run's eval_episodes).
         video: Record the first episode to this .mp4 (the video extra; MuJoCo renders off-screen,
             with MUJOCO_GL=egl unless set).
@@ -505,7 +506,7 @@ def evaluate(
     agent = Agent.load(checkpoint, env_id=env)
     n = agent.run.eval_episodes if episodes is None else episodes
     result = agent.evaluate(n, seed=seed, video=video)
-    _report({"checkpoint": str(zoo.resolve(checkpoint)), "method": agent.method, "env_id": agent.env_id, "phase": agent.phase,
+    _report({"checkpoint": str(agent.loaded_from), "method": agent.method, "env_id": agent.env_id, "phase": agent.phase,
              "episodes": n, "seed": agent.run.eval_seed if seed is None else seed, **result,
              **({"video": str(video)} if video is not None else {})})
 

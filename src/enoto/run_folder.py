@@ -49,6 +49,14 @@ class RunFolder:
     def checkpoint(self, name: str) -> Path:
         return self.checkpoints / f"{name}.ckpt"
 
+    def last_checkpoint(self) -> Path:
+        """The checkpoint a run folder stands for: online_final, else online_latest, else
+        offline_final, else offline_latest (refused with one line when it holds none)."""
+        for name in ("online_final", "online_latest", "offline_final", "offline_latest"):
+            if self.checkpoint(name).exists():
+                return self.checkpoint(name)
+        raise EnotoError(f"'{self.path}' holds no checkpoint (checkpoints/online_final.ckpt, offline_final.ckpt, ...)")
+
     def kept_checkpoints(self) -> list[tuple[int, Path]]:
         """The offline checkpoints kept at evaluations (``keep_offline_checkpoints``), by step."""
         found = [(int(p.stem[len("offline_step"):]), p) for p in self.checkpoints.glob("offline_step*.ckpt")

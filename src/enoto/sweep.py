@@ -349,6 +349,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
     pretrains, finetunes, rows = plan(spec, out_dir)
     if only:
         pretrains, finetunes = _only(spec, only, pretrains, finetunes, rows)
+    if use_ray:
+        _require_ray()  # refused before the output folder exists
     out_dir.mkdir(parents=True, exist_ok=True)
     for task in [*pretrains, *finetunes]:
         for run, out in zip(task.runs, task.outs):
@@ -421,6 +423,15 @@ def _check_reachable(address: str | None, timeout: float = 5.0) -> None:
                          "`ray start --head` or leave out the address for a local instance") from None
 
 
+def _require_ray():
+    """The ``ray`` module, or the one line that says which extra brings it."""
+    try:
+        import ray
+    except ImportError:
+        raise EnotoError("--ray needs the ray extra: pip install 'enoto[ray]'") from None
+    return ray
+
+
 def _execute_after(task: Task, *_pretrainings) -> list[dict]:
     """A Ray task that starts once the pre-trainings passed to it (object refs) are done."""
     return execute(task)
@@ -440,10 +451,7 @@ def _schedule(pretrains: list[Task], finetunes: list[Task], workers: int, use_ra
     bar = tqdm(total=len(pretrains) + len(finetunes), desc="tasks (seeds of one run together)",
                disable=not progress, dynamic_ncols=True)
     if use_ray:
-        try:
-            import ray
-        except ImportError:
-            raise EnotoError("--ray needs the ray extra: pip install 'enoto[ray]'") from None
+        ray = _require_ray()
         if not ray.is_initialized():
             _check_reachable(ray_address)
             try:
