@@ -129,3 +129,28 @@ def test_sacn_sample_weights_follow_each_transitions_member_disagreement():
     stats = {k: float(v) for k, v in exploration.sunrise_weight_stats(w).items()}
     assert np.isclose(stats["sunrise_weight_std"], np.asarray(w).std(), rtol=1e-5)
     assert stats["sunrise_weight_low"] == np.mean(np.asarray(w) < exploration.SUNRISE_LOW_WEIGHT)
+
+
+def test_sacn_ucb_acts_with_the_candidate_of_the_highest_mean_plus_lambda_std():
+    """The learner's UCB call: over observations where λ changes the choice, its action is the
+    candidate with the largest mean + λ std (the configured λ, not 0 or another)."""
+    import dataclasses
+
+    import jax
+
+    from enoto.agents import sacn
+
+    cfg = sacn.SACNConfig(num_critics=5, hidden_dims=(16, 16), exploration="ucb", ucb_lambda=10.0)
+    state = sacn.create_agent(jax.random.PRNGKey(0), 5, 2, cfg)
+    rng = np.random.default_rng(0)
+    moved = 0
+    for i in range(20):
+        obs, key = jnp.asarray(rng.normal(size=5) * 3, jnp.float32), jax.random.PRNGKey(100 + i)
+        candidates, q = exploration._candidates(state.actor, state.critic, obs, key, 5)
+        chosen = np.asarray(sacn.explore_action(state, obs, key, cfg))
+        by_lambda = {lam: np.asarray(exploration.ucb_select(candidates, q, lam, 1)) for lam in (0.0, 10.0)}
+        np.testing.assert_allclose(chosen, by_lambda[10.0], rtol=1e-6)
+        moved += not np.allclose(by_lambda[0.0], by_lambda[10.0])
+    assert moved >= 3  # the test sees λ: at these observations the spread changes the choice
+    greedy = dataclasses.replace(cfg, ucb_lambda=0.0)
+    assert sacn.explore_action(state, obs, key, greedy).shape == (2,)
