@@ -71,3 +71,17 @@ def test_a_resumed_replay_holds_what_was_saved_and_goes_on_as_the_uninterrupted_
             assert after[key].shape == after_resumed[key].shape
         else:
             np.testing.assert_array_equal(after_resumed[key], after[key], err_msg=key)
+
+
+def test_the_ring_overwrites_its_oldest_rows_once_full_by_add_and_by_extend():
+    from enoto.replay import ReplayBuffer
+
+    buffer = ReplayBuffer(capacity=5, observation_dim=1, action_dim=1)
+    for t in range(8):  # transitions 0..7 into 5 rows: rows 0, 1, 2 now hold 5, 6, 7
+        buffer.add([t], [0.0], float(t), [t + 1], False)
+    assert len(buffer) == 5 and buffer.cursor == 3
+    assert buffer.arrays["rewards"].tolist() == [5.0, 6.0, 7.0, 3.0, 4.0]
+    buffer.extend({"observations": np.arange(3, dtype=np.float32)[:, None] + 10,
+                   "actions": np.zeros((3, 1), np.float32), "rewards": np.asarray([10.0, 11.0, 12.0], np.float32),
+                   "next_observations": np.zeros((3, 1), np.float32), "terminals": np.zeros(3, np.float32)})
+    assert buffer.arrays["rewards"].tolist() == [12.0, 6.0, 7.0, 10.0, 11.0] and buffer.cursor == 1
