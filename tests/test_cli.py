@@ -482,3 +482,37 @@ def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_pat
     pretrain(changed, 40, "--set", "offline.actor_lr=0.05", "--resume")
     assert final(changed).step == reference.step
     assert not checkpoints.params_equal(final(changed), reference)
+
+
+def test_a_half_written_or_stale_replay_is_refused_on_resume(smoke_run, tmp_path):
+    """The replay beside online_latest.ckpt carries the step it was saved at: a replay from another
+    step (a stop between the two writes, a file copied from elsewhere) and a checkpoint without its
+    replay are each refused in one line, where the run went on with them (steps written twice,
+    transitions lost)."""
+    import shutil
+
+    import numpy as np
+
+    from enoto.run_folder import RunFolder
+    from enoto.training import SAVED_AT
+
+    args = ["run", "--method", "enoto-cql", "--dataset", json.loads((smoke_run / "config.json").read_text())["run"]["dataset"],
+            "--env", "Hopper-v5", "--preset", "smoke", "--no-progress", "--resume"]
+    stale = tmp_path / "stale"
+    shutil.copytree(smoke_run, stale)
+    crash_after_online_step(stale)
+    buffer = RunFolder(stale).buffer
+    with np.load(buffer) as f:
+        arrays = dict(f)
+    assert int(arrays[SAVED_AT]) == 150
+    np.savez(buffer, **{**arrays, SAVED_AT: np.asarray(100)})
+    refused = enoto(*args, "--out", stale, check=False)
+    assert refused.returncode == 2 and "saved at online step 100" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
+    half = tmp_path / "half"
+    shutil.copytree(smoke_run, half)
+    crash_after_online_step(half)
+    RunFolder(half).buffer.unlink()
+    refused = enoto(*args, "--out", half, check=False)
+    assert refused.returncode == 2 and "without its replay" in refused.stderr
+    assert not any(r["step"] > 150 for r in read_metrics(half / "metrics.jsonl") if r["phase"] == "online")

@@ -239,7 +239,7 @@ def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_poi
         finetune_seeds(_load_each(ctxs, "online_final", run.online), run.online, envs, ctxs, start_step=resume_points["online_final"],
                        saved_replays=[load_replay(c.folder, "final") for c in ctxs])
         return
-    if "online_latest" in resume_points and all(c.folder.buffer.exists() for c in ctxs):
+    if "online_latest" in resume_points:  # its replay is checked against it (load_replay)
         finetune_seeds(_load_each(ctxs, "online_latest", run.online), run.online, envs, ctxs,
                        start_step=resume_points["online_latest"], saved_replays=[load_replay(c.folder) for c in ctxs])
         return

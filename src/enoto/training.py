@@ -421,9 +421,9 @@ def _save_latest(states, config, ctxs, phase: str, step: int, streams: list[_Str
     """Each seed's ``<phase>_latest`` checkpoint at ``step`` and, online (``streams``), its
     replay's files beside it: where ``--resume`` picks up."""
     for k, ctx in enumerate(ctxs):
+        if streams is not None and ctx.folder is not None:  # the replay first: a stop between the two leaves
+            _save_replay(ctx.folder, streams[k].replay, step=step)  # steps that disagree, refused on resume
         ctx.save(f"{phase}_latest", learners.unstack(states, k), config, {"phase": phase, "step": step})
-        if streams is not None and ctx.folder is not None:
-            _save_replay(ctx.folder, streams[k].replay)
 
 
 def _stop_if_asked(states, config, ctxs, phase: str, step: int, bar, streams: list[_Stream] | None = None) -> None:
@@ -443,9 +443,9 @@ def _save_final(states, config, ctxs, phase: str, step: int, streams: list[_Stre
     """Each seed's ``<phase>_final`` checkpoint and, online, its replay beside it (so that a
     longer ``--online-steps`` can extend the finished run)."""
     for k, ctx in enumerate(ctxs):
-        ctx.save(f"{phase}_final", learners.unstack(states, k), config, {"phase": phase, "step": step})
         if streams is not None and ctx.folder is not None:
-            _save_replay(ctx.folder, streams[k].replay, "final")
+            _save_replay(ctx.folder, streams[k].replay, "final", step=step)
+        ctx.save(f"{phase}_final", learners.unstack(states, k), config, {"phase": phase, "step": step})
 
 
 def _save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -455,19 +455,38 @@ def _save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     tmp.replace(path)
 
 
-def _save_replay(folder: RunFolder, replay: Replay, at: str = "latest") -> None:
-    """A replay's parts beside the ``online_<at>`` checkpoint (what :func:`load_replay` reads)."""
+SAVED_AT = "saved_at_step"
+"""The key of a saved replay part that holds the online step it was saved at, which its checkpoint
+must record too."""
+
+
+def _save_replay(folder: RunFolder, replay: Replay, at: str = "latest", step: int | None = None) -> None:
+    """A replay's parts beside the ``online_<at>`` checkpoint (what :func:`load_replay` reads),
+    each with the online ``step`` it was saved at."""
     for name, arrays in replay.state_dict().items():
-        _save_arrays(folder.replay_file(name, at), arrays)
+        _save_arrays(folder.replay_file(name, at), arrays if step is None else {**arrays, SAVED_AT: np.asarray(step)})
 
 
 def load_replay(folder: RunFolder, at: str = "latest") -> dict[str, dict[str, np.ndarray]]:
     """A run folder's online replay saved beside its ``online_<at>`` checkpoint (file name ->
-    arrays), as :meth:`Replay.state_dict` wrote it."""
+    arrays), as :meth:`Replay.state_dict` wrote it. A part saved at another step than the
+    checkpoint (a run stopped between the two writes, or a file copied from elsewhere) is refused
+    with one line; parts written before the step was stored are taken as they are."""
+    checkpoint = folder.checkpoint(f"online_{at}")
+    if not folder.replay_names(at):
+        raise EnotoError(f"--resume: '{folder.path}' has {checkpoint.name} without its replay (it stopped while "
+                         f"saving); delete {checkpoint} to go on from the previous checkpoint's phase, or start anew")
+    step = int(checkpoints.read_meta(checkpoint)["extra"]["step"])
     out = {}
     for name in folder.replay_names(at):
         with np.load(folder.replay_file(name, at)) as f:
-            out[name] = dict(f)
+            arrays = dict(f)
+        saved = arrays.pop(SAVED_AT, None)
+        if saved is not None and int(saved) != step:
+            raise EnotoError(f"--resume: '{folder.replay_file(name, at)}' was saved at online step {int(saved):,}, "
+                             f"{checkpoint.name} at step {step:,} (a stop while saving, or a file from another run); "
+                             f"delete {checkpoint} and the replay beside it to go on from the previous checkpoint's phase")
+        out[name] = arrays
     return out
 
 
