@@ -15,7 +15,7 @@ import msgpack
 import numpy as np
 
 from enoto.agents import learner as learners
-from enoto.errors import EnotoError
+from enoto.errors import EnotoError, write_or_explain
 
 FORMAT = "enoto-checkpoint-v1"
 
@@ -28,9 +28,8 @@ def save(path: str | os.PathLike, state: Any, config: Any, extra: dict[str, Any]
             "observation_dim": state.observation_dim,
             "action_dim": state.action_dim, "extra": extra or {}}
     payload = {"meta": json.dumps(meta), "agent": flax.serialization.to_state_dict(jax.device_get(state))}
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_bytes(flax.serialization.msgpack_serialize(payload))
-    os.replace(tmp, path)
+    data = flax.serialization.msgpack_serialize(payload)
+    write_or_explain(path, lambda tmp: tmp.write_bytes(data))
     return path
 
 

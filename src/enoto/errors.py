@@ -18,6 +18,33 @@ class EnotoError(Exception):
     exit_code = 2
 
 
+class WriteError(EnotoError):
+    """A file could not be written (a full disk, a lost mount): what was kept is complete, and the
+    run resumes once the cause is gone. Exit code 4."""
+
+    exit_code = 4
+
+
+def write_or_explain(path, write) -> None:
+    """``write(tmp)`` to ``path``'s temporary name, then rename it into place; an ``OSError``
+    removes the temporary file and becomes one :class:`WriteError` line that names the file, the
+    cause, and what stays complete (the previous file of that name)."""
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".partial" + path.suffix) if path.suffix == ".npz" else \
+        path.with_name(path.name + ".partial")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        kept = "the previous one is kept" if path.exists() else "no earlier one exists"
+        raise WriteError(f"could not write {path} ({e.strerror or e}); {kept}, and every checkpoint written before "
+                         "is complete: free the space and run the same command with --resume") from None
+
+
 class DivergedError(EnotoError):
     """Losses or parameters became NaN or infinite. Exit code 3."""
 

@@ -29,7 +29,7 @@ from tqdm.auto import tqdm
 from enoto import checkpoints, interrupts
 from enoto.agents import learner as learners
 from enoto.data import Dataset
-from enoto.errors import DivergedError, EnotoError
+from enoto.errors import DivergedError, EnotoError, write_or_explain
 from enoto.evaluation import evaluate
 from enoto.logger import MetricsLogger
 from enoto.methods import RunConfig
@@ -450,9 +450,7 @@ def _save_final(states, config, ctxs, phase: str, step: int, streams: list[_Stre
 
 def _save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write an .npz atomically (a crash leaves the previous file)."""
-    tmp = path.with_name(path.stem + ".partial.npz")
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
+    write_or_explain(path, lambda tmp: np.savez(tmp, **arrays))
 
 
 SAVED_AT = "saved_at_step"
