@@ -542,3 +542,28 @@ def test_a_full_disk_is_one_line_with_its_own_exit_code_and_the_run_resumes(tmp_
     code, _, err = cli_main(capsys, *args, "--resume")
     assert code == 0, err
     assert (out / "checkpoints" / "online_final.ckpt").exists()
+
+
+def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path, hopper_file):
+    out = tmp_path / "short"
+    enoto("run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
+          "--preset", "smoke", "--no-progress")
+    saved = crash_after_online_step(out)
+    resumed = enoto("run", "--out", out, "--resume", "--no-progress")
+    assert "resuming 1 run(s) in" in resumed.stderr and "from online step 150" in resumed.stderr
+    assert_resumed(out, saved)
+    other = enoto("run", "--out", out, "--resume", "--seed", 1, check=False)  # a flag given must agree
+    assert other.returncode == 2 and "used other settings (seed)" in other.stderr
+
+
+def test_with_stored_command_keeps_the_given_flags_and_fills_the_rest(tmp_path):
+    from enoto.cli import with_stored_command
+
+    (tmp_path / "config.json").write_text(json.dumps({"command": [
+        "/x/enoto", "run", "--method", "iql", "--set", "a=1", "b=2", "--out", str(tmp_path), "--no-progress"]}))
+    assert with_stored_command(["run", "--out", str(tmp_path), "--resume"]) == [
+        "run", "--method", "iql", "--set", "a=1", "b=2", "--no-progress", "--out", str(tmp_path), "--resume"]
+    assert with_stored_command(["run", "--out", str(tmp_path), "--resume", "--method", "awac"])[1:3] == ["--set", "a=1"]
+    assert with_stored_command(["pretrain", "--out", str(tmp_path), "--resume"])[1:] == ["--out", str(tmp_path),
+                                                                                        "--resume"]  # another command
+    assert with_stored_command(["run", "--out", str(tmp_path)]) == ["run", "--out", str(tmp_path)]  # no --resume

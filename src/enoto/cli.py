@@ -565,8 +565,42 @@ def _parse(commands: dict, prog: str, args: list[str], description: str | None =
         sys.exit(2)
 
 
+RESUMABLE = ("run", "pretrain", "finetune")
+"""The commands whose ``--out DIR --resume`` alone continues: the rest comes from DIR/config.json."""
+
+
+def _flag_groups(args: list[str]) -> list[list[str]]:
+    """A command line's flags with their values, in order (a value never starts with ``--``)."""
+    groups: list[list[str]] = []
+    for arg in args:
+        if arg.startswith("--") or not groups:
+            groups.append([arg])
+        else:
+            groups[-1].append(arg)
+    return groups
+
+
+def with_stored_command(argv: list[str]) -> list[str]:
+    """``enoto run|pretrain|finetune --out DIR --resume [flags]``: the flags of the command
+    DIR/config.json records that are not given, before those given (which the folder's
+    same-configuration check then compares with the run it holds); any other command line as it is."""
+    if argv[:1] not in [[c] for c in RESUMABLE] or "--resume" not in argv or "--out" not in argv[:-1]:
+        return argv
+    config = Path(argv[argv.index("--out") + 1]) / "config.json"
+    try:
+        stored = json.loads(config.read_text()).get("command") or []
+    except (OSError, ValueError):
+        return argv
+    if argv[0] not in stored[1:2]:
+        return argv
+    given = {group[0] for group in _flag_groups(argv[1:])}
+    kept = [arg for group in _flag_groups(stored[2:]) if group[0] not in given and group[0].startswith("--")
+            for arg in group]
+    return [argv[0], *kept, *argv[1:]]
+
+
 def main(argv: list[str] | None = None) -> None:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = with_stored_command(list(sys.argv[1:] if argv is None else argv))
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     use_compilation_cache()
     signal.signal(signal.SIGTERM, _terminated)

@@ -101,6 +101,10 @@ def run_experiments(
         if any(p != points[0] for p in points):
             raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
         start_points = points[0]
+        if resume and progress and start_points:
+            phase, step = _furthest(start_points)
+            print(f"enoto: resuming {len(folders)} run(s) in {folders[0].path}{' …' if len(folders) > 1 else ''} "
+                  f"from {phase} step {step:,}", file=sys.stderr)
         states = None if starts[0] is None else learners.stack([_load_pretrained(c, run, spec) for c in starts])
         for note in () if resume else notes:
             print(note, file=sys.stderr)
@@ -121,6 +125,13 @@ def run_experiments(
         for env in [*envs, *eval_envs]:
             env.close()
     return [folder.summary() for folder in folders]
+
+
+def _furthest(points: dict[str, int]) -> tuple[str, int]:
+    """The phase and step a resume goes on from: the online phase's point if there is one."""
+    online = {k: v for k, v in points.items() if k.startswith("online")}
+    chosen = online or points
+    return ("online" if online else "offline"), max(chosen.values())
 
 
 def _starts(runs: Sequence[RunConfig], checkpoint) -> list:
