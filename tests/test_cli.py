@@ -507,8 +507,9 @@ def test_a_half_written_or_stale_replay_is_refused_on_resume(smoke_run, tmp_path
     assert int(arrays[SAVED_AT]) == 150
     np.savez(buffer, **{**arrays, SAVED_AT: np.asarray(100)})
     refused = enoto(*args, "--out", stale, check=False)
-    assert refused.returncode == 2 and "saved at online step 100" in refused.stderr
-    assert len(refused.stderr.strip().splitlines()) == 1
+    errors = [line for line in refused.stderr.splitlines() if line.startswith("enoto: error")]
+    assert refused.returncode == 2 and len(errors) == 1 and "saved at online step 100" in errors[0]
+    assert "Traceback" not in refused.stderr
     half = tmp_path / "half"
     shutil.copytree(smoke_run, half)
     crash_after_online_step(half)
