@@ -98,3 +98,14 @@ def test_the_readmes_command_list_names_real_commands_and_flags(capsys, line):
     assert code == 0
     for flag in sorted(set(re.findall(r"--[a-z][a-z0-9-]*", line))):
         assert re.search(rf"{flag}\b", out), (line, flag)
+
+
+@pytest.mark.parametrize("args, flag, closest", [
+    (("run", "--method", "sac", "--datset", "x", "--out", "o"), "--datset", "--dataset"),
+    (("finetune", "--checkpoint", "c", "--out", "o", "--online-step", "5"), "--online-step", "--online-steps"),
+    (("data", "info", "x", "--jsn"), "--jsn", "--json"),
+])
+def test_a_misspelled_flag_is_one_short_line_with_the_closest_flag(capsys, args, flag, closest):
+    code, _, err = _main(capsys, *args)
+    (line,) = err.strip().splitlines()
+    assert code == 2 and f"unknown flag {flag}" in line and f"did you mean '{closest}'?" in line and len(line) < 160

@@ -545,6 +545,7 @@ _BOX = re.compile(r"[╭╮╰╯│─]+")
 def _parse(commands: dict, prog: str, args: list[str], description: str | None = None):
     """The chosen command, ready to run; a refused command line (unknown flag, bad choice, missing
     argument) exits with code 2 and tyro's message on one line, help prints as tyro draws it."""
+    _refuse_unknown_flags(commands, prog, args)
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):
@@ -597,6 +598,35 @@ def with_stored_command(argv: list[str]) -> list[str]:
     kept = [arg for group in _flag_groups(stored[2:]) if group[0] not in given and group[0].startswith("--")
             for arg in group]
     return [argv[0], *kept, *argv[1:]]
+
+
+def command_flags(fn) -> list[str] | None:
+    """The flags a command takes, from the parser tyro builds for it (None if tyro cannot say)."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            parser = tyro.extras.get_parser(_parse_only(fn))
+        return [o for action in parser._actions for o in action.option_strings if o.startswith("--")]
+    except Exception:  # a tyro without get_parser: tyro's own message stands
+        return None
+
+
+def _refuse_unknown_flags(commands: dict, prog: str, args: list[str]) -> None:
+    """A flag the chosen command does not take: one line naming it and the closest one it does,
+    before tyro lists every other command's flags."""
+    from enoto.errors import did_you_mean
+
+    if not args or args[0] not in commands or "--help" in args or "-h" in args:
+        return
+    unknown = [a.split("=", 1)[0] for a in args[1:] if a.startswith("--")]
+    flags = command_flags(commands[args[0]]) if unknown else None
+    for flag in unknown if flags else ():
+        if flag not in flags:
+            print(f"{prog}: error: unknown flag {flag} for `{prog} {args[0]}`{did_you_mean(flag, flags)} "
+                  f"(see {prog} {args[0]} --help)", file=sys.stderr)
+            sys.exit(2)
 
 
 def main(argv: list[str] | None = None) -> None:
