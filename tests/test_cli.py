@@ -162,6 +162,8 @@ def test_data_info_json(hopper_file):
     card = json.loads(enoto("data", "info", hopper_file, "--json").stdout)
     assert card["observation_dim"] == 11 and card["action_dim"] == 3
     assert card["transitions"] > 0 and card["episodes"] > 1
+    text = dict(line.strip().split(": ", 1) for line in enoto("data", "info", hopper_file).stdout.splitlines())
+    assert text["return_mean"] == f"{card['return_mean']:.6g}"  # six digits as text, all of them in --json
 
 
 def test_bench_prints_updates_per_sec():
@@ -568,3 +570,8 @@ def test_with_stored_command_keeps_the_given_flags_and_fills_the_rest(tmp_path):
     assert with_stored_command(["pretrain", "--out", str(tmp_path), "--resume"])[1:] == ["--out", str(tmp_path),
                                                                                         "--resume"]  # another command
     assert with_stored_command(["run", "--out", str(tmp_path)]) == ["run", "--out", str(tmp_path)]  # no --resume
+
+
+def test_negative_steps_name_their_flag(capsys):
+    code, _, err = cli_main(capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", "never", "--online-steps", -5)
+    assert code == 2 and err.strip() == "enoto: error: --online-steps -5: expected 0 or more"

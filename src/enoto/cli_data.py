@@ -40,11 +40,12 @@ def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro
     if json_output:
         print(json.dumps(card))
         return
+    shown = lambda v: f"{v:.6g}" if isinstance(v, float) else v  # noqa: E731  # --json keeps every digit
     for key, value in card.items():
         if key != "metadata":
-            print(f"{key:>24}: {value}")
+            print(f"{key:>24}: {shown(value)}")
     for key, value in card["metadata"].items():
-        print(f"{'metadata/' + key:>24}: {value}")
+        print(f"{'metadata/' + key:>24}: {shown(value)}")
 
 
 def data_make(name: tyro.conf.Positional[str], preset: DataPreset = "cpu", out: Path | None = None, seed: int = 0,

@@ -129,8 +129,9 @@ class RunConfig:
         if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
             raise EnotoError(f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
                              f"({self.eval_episodes}), or the seeds' evaluation episodes overlap")
-        if self.offline_steps < 0 or self.online_steps < 0:
-            raise EnotoError("offline_steps and online_steps must be non-negative")
+        for name in ("offline_steps", "online_steps"):
+            if getattr(self, name) < 0:
+                raise EnotoError(f"--{name.replace('_', '-')} {getattr(self, name)}: expected 0 or more")
 
 
 LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1, "offline_step_keys": "per_chunk"}
