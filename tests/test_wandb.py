@@ -95,3 +95,31 @@ def test_the_missing_tensorboard_extra_says_how_to_view_the_logs(tmp_path, monke
     with pytest.raises(EnotoError, match=r"enoto\[tensorboard\].*tensorboard --logdir OUT/tensorboard"):
         MetricsLogger(tmp_path / "run", tensorboard=True)
     assert not (tmp_path / "run").exists()
+
+
+def test_a_resumed_run_goes_on_in_the_w_and_b_run_it_opened(tmp_path, monkeypatch):
+    """W&B itself replaced by a recorder: the first opening records a new id in the folder, a
+    resumed one passes that id with resume="allow", a new run in another folder gets another id."""
+    import types
+
+    calls = []
+
+    class Run:
+        def define_metric(self, *args, **kwargs):
+            pass
+
+        def log(self, *args, **kwargs):
+            pass
+
+        def finish(self):
+            pass
+
+    fake = types.SimpleNamespace(init=lambda **kw: calls.append(kw) or Run(),
+                                 errors=types.SimpleNamespace(Error=RuntimeError))
+    monkeypatch.setitem(sys.modules, "wandb", fake)
+    MetricsLogger(tmp_path / "a", wandb=True).close()
+    MetricsLogger(tmp_path / "a", wandb=True, append=True).close()
+    MetricsLogger(tmp_path / "b", wandb=True).close()
+    first, resumed, other = calls
+    assert first["id"] == resumed["id"] == (tmp_path / "a" / "wandb-run-id").read_text().strip()
+    assert resumed["resume"] == "allow" and other["id"] != first["id"]

@@ -71,15 +71,33 @@ WANDB_SECTIONS = ("eval", "episode", "offline", "online")
 """The scalars' sections (:func:`scalars`); W&B draws each against ``total_step``."""
 
 
-def _open_wandb(out_dir: Path, config: dict[str, Any] | None):
-    """A new W&B run named after ``out_dir``, with the run's configuration; its files go to
+WANDB_ID_FILE = "wandb-run-id"
+"""The W&B run id of a run folder, so that ``--resume`` goes on in the same W&B run."""
+
+
+def wandb_run_id(out_dir: Path, resume: bool) -> str:
+    """The folder's W&B run id: the one it recorded when resuming, else a new one (recorded)."""
+    import uuid
+
+    path = out_dir / WANDB_ID_FILE
+    if resume and path.exists():
+        return path.read_text().strip()
+    run_id = uuid.uuid4().hex[:16]
+    path.write_text(run_id + "\n")
+    return run_id
+
+
+def _open_wandb(out_dir: Path, config: dict[str, Any] | None, resume: bool = False):
+    """A W&B run named after ``out_dir``, with the run's configuration; its files go to
     ``out_dir`` unless ``WANDB_DIR`` says where, its project is ``WANDB_PROJECT`` or ``enoto``
     (``WANDB_MODE=offline`` keeps it on disk for ``wandb sync``). Several runs may be open at
-    once (``--seeds``)."""
+    once (``--seeds``). A resumed folder goes on in the W&B run it opened (its id in
+    :data:`WANDB_ID_FILE`, ``resume="allow"``)."""
     wandb = _wandb_module()
     try:
         run = wandb.init(project=os.environ.get("WANDB_PROJECT") or "enoto", name=str(out_dir), config=config or {},
-                         dir=None if os.environ.get("WANDB_DIR") else str(out_dir), reinit="create_new")
+                         dir=None if os.environ.get("WANDB_DIR") else str(out_dir), reinit="create_new",
+                         id=wandb_run_id(out_dir, resume), resume="allow")
     except wandb.errors.Error as e:  # no API key, a refused login
         first = (str(e).strip().splitlines() or [""])[0]
         raise EnotoError(f"--wandb: W&B refused the run ({e.__class__.__name__}: {first}); run `wandb login`, "
@@ -129,7 +147,7 @@ class MetricsLogger:
         if new_csv:
             self._csv.writerow(self._csv_columns)
         self._tb = _open_tensorboard(self.out_dir) if tensorboard else None
-        self._wandb = _open_wandb(self.out_dir, config) if wandb else None
+        self._wandb = _open_wandb(self.out_dir, config, resume=append) if wandb else None
 
     def log(self, kind: str, phase: str, step: int, values: dict[str, Any], total_step: int | None = None) -> None:
         record = {**record_head(kind, phase, step, total_step), **{k: _jsonable(v) for k, v in values.items()}}
