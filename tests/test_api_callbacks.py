@@ -65,3 +65,22 @@ def test_zero_steps_train_nothing_and_negative_ones_are_refused(hopper_file):
     assert int(jax.device_get(agent.state).step) == int(before.step)
     with pytest.raises(ValueError, match="steps must be >= 0"):
         agent.fit(str(hopper_file), steps=-1)
+
+
+def test_a_callback_returning_false_ends_the_phase_there(tmp_path, hopper_file):
+    agent = enoto.Agent("enoto-cql", env_id="Hopper-v5", preset="smoke")
+    seen = []
+
+    def stop_at_the_first_evaluation(record):
+        seen.append(record)
+        return False if record["kind"] == "eval" else None  # None (most callbacks' return) goes on
+
+    agent.fit(str(hopper_file), steps=40, out=tmp_path / "offline", callback=stop_at_the_first_evaluation)
+    assert [(r["kind"], r["step"]) for r in seen] == [("train", 20), ("eval", 20)]
+    assert int(agent.state.step) == 20
+    from enoto import checkpoints
+
+    assert checkpoints.read_meta(tmp_path / "offline" / "checkpoints" / "offline_final.ckpt")["extra"]["step"] == 20
+    online = []
+    agent.fit_online(steps=150, callback=lambda r: online.append(r) or (False if r["kind"] == "train" else None))
+    assert [r["step"] for r in online if r["kind"] == "train"] == [20]

@@ -33,9 +33,11 @@ from enoto.training import PhaseContext, finetune, pretrain
 from enoto.video import recording_env
 
 Callback = Callable[[dict[str, Any]], Any]
-"""Called after each log interval and each evaluation with the record the loop logged: ``kind``
-("train" or "eval"), ``phase``, ``step``, ``total_step`` and the values (losses, or ``return``,
-``normalized_score``, …), as plain Python numbers."""
+"""Called after each log interval, each evaluation and each finished exploration episode with the
+record the loop logged: ``kind`` ("train", "eval" or "episode"), ``phase``, ``step``, ``total_step``
+and the values (losses, or ``return``, ``normalized_score``, …), as plain Python numbers. Returning
+``False`` ends the phase after the step in flight (Stable-Baselines3's convention), its final
+checkpoint at that step; any other value goes on."""
 
 
 class Agent:

@@ -181,12 +181,16 @@ class CallbackLogger:
 
     def __init__(self, callback: Callable[[dict[str, Any]], Any], inner: MetricsLogger | None = None):
         self.callback, self.inner = callback, inner
+        self.stop_requested = False
+        """Whether the callback returned ``False`` (Stable-Baselines3's convention): the loop
+        ends its phase after the step in flight."""
 
     def log(self, kind: str, phase: str, step: int, values: dict[str, Any], total_step: int | None = None) -> None:
         if self.inner is not None:
             self.inner.log(kind, phase, step, values, total_step=total_step)
         values = {k: v.item() if hasattr(v, "item") else v for k, v in values.items()}
-        self.callback({**record_head(kind, phase, step, total_step), **values})
+        if self.callback({**record_head(kind, phase, step, total_step), **values}) is False:
+            self.stop_requested = True
 
     def close(self) -> None:
         if self.inner is not None:

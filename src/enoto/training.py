@@ -155,7 +155,8 @@ def _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step: 
             _log_train(ctxs, "offline", step, step - total, info, {"updates_per_sec": meter.rate(step)}, bar)
         if step % run.offline_eval_interval == 0 or step == total:
             _evaluate_and_save(states, config, ctxs, "offline", step, step - total, bar)
-        _stop_if_asked(states, config, ctxs, "offline", step, bar)
+        if _stop_if_asked(states, config, ctxs, "offline", step, bar):
+            break
     return states, step
 
 
@@ -203,17 +204,18 @@ def finetune_seeds(
         for k, st in enumerate(streams):
             st.ctx.evaluate(learners.unstack(states, k), "online", 0, 0)
     with interrupts.deferred():
-        states = _online_loop(learner, states, streams, probes, base_keys, config, ctxs, start_step, bar)
+        states, end = _online_loop(learner, states, streams, probes, base_keys, config, ctxs, start_step, bar)
     bar.close()
-    _save_final(states, config, ctxs, "online", run.online_steps, streams)
+    _save_final(states, config, ctxs, "online", end, streams)
     return states
 
 
 def _online_loop(learner, states, streams: list["_Stream"], probes, base_keys, config, ctxs, start_step: int, bar):
     """:func:`finetune_seeds`' environment steps after ``start_step``; a SIGTERM or Ctrl-C stops
-    it after the step in flight, saved there with the replays (:mod:`enoto.interrupts`)."""
+    it after the step in flight, saved there with the replays (:mod:`enoto.interrupts`); a
+    callback's ``False`` ends it there. Returns the states and the last step made."""
     run = ctxs[0].run
-    meter, updates, actions, infos = _Rate(start_step), 0, None, []
+    meter, updates, actions, infos, step = _Rate(start_step), 0, None, [], start_step
     for step in range(start_step + 1, run.online_steps + 1):
         if actions is None:  # else the previous step's update call computed them
             actions = _act(learner, states, streams, step, _fold_in_seeds(base_keys, step), config)
@@ -236,9 +238,9 @@ def _online_loop(learner, states, streams: list["_Stream"], probes, base_keys, c
         if step % run.online_eval_interval == 0 or step == run.online_steps:
             _evaluate_and_save(states, config, ctxs, "online", step, step, bar,
                                streams=streams if step < run.online_steps else None)
-        if step < run.online_steps:
-            _stop_if_asked(states, config, ctxs, "online", step, bar, streams)
-    return states
+        if step < run.online_steps and _stop_if_asked(states, config, ctxs, "online", step, bar, streams):
+            break
+    return states, step
 
 
 def _open_streams(states, config, learner, envs, ctxs, start_step, saved_replays, arrays) -> list[_Stream]:
@@ -426,12 +428,14 @@ def _save_latest(states, config, ctxs, phase: str, step: int, streams: list[_Str
         ctx.save(f"{phase}_latest", learners.unstack(states, k), config, {"phase": phase, "step": step})
 
 
-def _stop_if_asked(states, config, ctxs, phase: str, step: int, bar, streams: list[_Stream] | None = None) -> None:
+def _stop_if_asked(states, config, ctxs, phase: str, step: int, bar, streams: list[_Stream] | None = None) -> bool:
     """After a step: when a SIGTERM or Ctrl-C came (:func:`enoto.interrupts.requested`), save
-    there (:func:`_save_latest`), say so, and stop with ``KeyboardInterrupt``."""
+    there (:func:`_save_latest`), say so, and stop with ``KeyboardInterrupt``. True when a
+    callback returned ``False`` (:class:`enoto.logger.CallbackLogger`): the loop ends the phase
+    there, as after its last step."""
     signal_name = interrupts.requested()
     if signal_name is None:
-        return
+        return any(getattr(c.logger, "stop_requested", False) for c in ctxs)
     bar.close()
     _save_latest(states, config, ctxs, phase, step, streams)
     where = f" in {ctxs[0].folder.checkpoints}" if ctxs[0].folder is not None else " (no run folder: nothing saved)"
