@@ -156,6 +156,8 @@ def test_divergence_stops_with_the_phase_and_step_and_keeps_the_last_checkpoint(
     assert proc.stderr.strip().splitlines()[-1] == errors[0]  # after the progress lines, one line says why
     assert (out / "checkpoints" / "offline_final.ckpt").exists()
     assert not (out / "checkpoints" / "online_final.ckpt").exists()
+    named = errors[0].split("the last good checkpoints: ")[1].split(" in ")[0].split(", ")
+    assert "offline_final.ckpt" in named and all((out / "checkpoints" / n).exists() for n in named)  # advice that holds
 
 
 def test_data_info_json(hopper_file):

@@ -664,7 +664,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"enoto: error: {e}", file=sys.stderr)
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
-        print("enoto: interrupted; the run resumes with --resume from its last checkpoint", file=sys.stderr)
+        again = "run `enoto demo` again to start over" if argv[:1] == ["demo"] else \
+            "the same command with --resume goes on from its last checkpoint" if argv[:1] in [[c] for c in RESUMABLE] else \
+            "rerun the same command: finished runs are skipped" if argv[:1] == ["sweep"] else "nothing was saved"
+        print(f"enoto: interrupted; {again}", file=sys.stderr)
         sys.exit(130)
     except BrokenPipeError:  # `enoto data info … | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

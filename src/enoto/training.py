@@ -68,7 +68,9 @@ class PhaseContext:
 
 
 def _diverged(phase: str, step: int, ctx: PhaseContext) -> DivergedError:
-    where = f"; last good checkpoint in {ctx.folder.checkpoints}" if ctx.folder else ""
+    kept = [p for p in sorted(ctx.folder.checkpoints.glob("*.ckpt"))] if ctx.folder and ctx.folder.checkpoints.is_dir() else []
+    where = f"; the last good checkpoints: {', '.join(p.name for p in kept)} in {ctx.folder.checkpoints}" if kept else \
+        "; no checkpoint was written before it" if ctx.folder else ""
     return DivergedError(f"{phase} phase diverged at step {step}: a loss or parameter became NaN or infinite{where}")
 
 
