@@ -183,3 +183,20 @@ def test_data_make_of_a_d4rl_name_points_to_the_download(cache, capsys):
 def test_the_shipped_demo_file_loads_without_a_note(cache, capsys):
     data.resolve("hopper-medium-v5-demo")  # sliced from the cpu file: its metadata says cpu
     assert capsys.readouterr().err == ""
+
+
+def test_a_missing_name_gets_advice_that_works(tmp_path, monkeypatch):
+    """A makeable name: the `data make` command that writes it; a misspelled one: the closest real
+    name, never a `data make` command that data make would refuse."""
+    import pytest
+
+    from enoto import data, generation
+    from enoto.errors import EnotoError
+
+    monkeypatch.setenv("ENOTO_DATA_DIR", str(tmp_path))
+    with pytest.raises(EnotoError, match=r"make it with `enoto data make walker2d-medium-v5 --preset cpu`"):
+        data.resolve("walker2d-medium-v5-cpu")
+    generation.parse_name("walker2d-medium-v5")  # the advised name is one data make takes
+    with pytest.raises(EnotoError) as refused:
+        data.resolve("walker2d-medum-v5-cpu")
+    assert "did you mean 'walker2d-medium-v5-cpu'?" in str(refused.value) and "data make walker2d-medum" not in str(refused.value)

@@ -26,3 +26,8 @@ SUNRISE_WEIGHTINGS = typing.get_args(SunriseWeighting)
 BENCH_ALGOS = typing.get_args(BenchAlgo)
 RUN_PRESETS = typing.get_args(RunPreset)
 DATA_PRESETS = typing.get_args(DataPreset)
+
+DATASET_KINDS = ("random", "medium", "medium-replay", "expert", "medium-expert")
+"""The kinds of locomotion dataset ``enoto data make`` generates (``<task>-<kind>-v5``)."""
+MAZE_DATASETS = ("pointmaze-umaze-v3", "pointmaze-medium-v3", "pointmaze-large-v3")
+"""The maze datasets ``enoto data make`` generates."""

@@ -33,10 +33,11 @@ from enoto.replay import ReplayBuffer
 from enoto.data.d4rl import from_arrays, write_hdf5
 from enoto.envs import TASKS, make_env, normalized_score
 from enoto.evaluation import evaluate
+from enoto.choices import DATASET_KINDS
 from enoto.errors import EnotoError
 from enoto.networks import tanh_gaussian_sample
 
-KINDS = ("random", "medium", "medium-replay", "expert", "medium-expert")
+KINDS = DATASET_KINDS
 
 
 @dataclasses.dataclass(frozen=True)

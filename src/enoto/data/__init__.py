@@ -21,7 +21,7 @@ from enoto.data import download, minari_source
 from enoto.data.d4rl import from_arrays, read_hdf5, slice_episodes, write_hdf5
 from enoto.data.dataset import TRANSITION_KEYS, Dataset
 from enoto.envs import EnvSpec, normalized_score, reference_scores
-from enoto.errors import EnotoError
+from enoto.errors import EnotoError, did_you_mean
 
 __all__ = ["Dataset", "TRANSITION_KEYS", "load", "resolve", "check_compatible", "summary", "from_arrays",
            "read_hdf5", "write_hdf5", "slice_episodes", "cache_dir", "shipped_dir", "guess_env",
@@ -121,11 +121,24 @@ def _how_to_get(name: str) -> str:
     if made:
         return f"the cache holds {', '.join(made)} (a smaller preset's file); name it, or make this one with " \
                f"`enoto data make {name} --preset {FULL_SIZE_PRESET}`"
-    for preset in SMALLER_PRESETS:
-        suffix = f"-{preset}"
-        if name.endswith(suffix):
-            return f"make it with `enoto data make {name[: -len(suffix)]} --preset {preset}`"
-    return f"make it with `enoto data make {name} --preset {FULL_SIZE_PRESET}`"
+    base, preset = name, FULL_SIZE_PRESET
+    for smaller in SMALLER_PRESETS:
+        if name.endswith(f"-{smaller}"):
+            base, preset = name[: -len(smaller) - 1], smaller
+    if base in makeable_names():
+        return f"make it with `enoto data make {base} --preset {preset}`"
+    known = [*makeable_names(), *(f"{n}-{p}" for n in makeable_names() for p in SMALLER_PRESETS),
+             *(r["name"] for r in listing())]
+    hint = did_you_mean(name, known).removeprefix("; ")
+    return hint or "`enoto data list` shows the datasets there are; `enoto data make --help` the names it makes"
+
+
+def makeable_names() -> list[str]:
+    """The names ``enoto data make`` generates."""
+    from enoto.choices import DATASET_KINDS, MAZE_DATASETS
+    from enoto.envs import TASKS
+
+    return [f"{task}-{kind}-v5" for task in TASKS for kind in DATASET_KINDS] + list(MAZE_DATASETS)
 
 
 def _note_smaller_preset(name: str, path: Path) -> None:
