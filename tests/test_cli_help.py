@@ -1,4 +1,4 @@
-"""The command line's help text and its seed arguments (issue 21 item 12)."""
+"""The command line's help text, its seed arguments and its refusals of misspelled flags."""
 
 import re
 

@@ -1,4 +1,4 @@
-"""Methods as records, one merge with a documented precedence, and `--print-config` (issue 22 item 3)."""
+"""Methods as records, one merge with a documented precedence, and `--print-config`."""
 
 from helpers import cli_main
 

@@ -1,5 +1,5 @@
 """Nothing is written outside the output folder and enoto's caches: MuJoCo's log file and
-gymnasium-robotics' maze model files (issue 21 item 14)."""
+gymnasium-robotics' maze model files."""
 
 import glob
 import os
