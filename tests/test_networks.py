@@ -75,3 +75,28 @@ def test_bf16_critic_parameter_gradients_are_close_to_float32():
     g32, g16 = grads(jnp.float32), grads(jnp.bfloat16)
     for a, b in zip(jax.tree_util.tree_leaves(g32), jax.tree_util.tree_leaves(g16)):
         assert float(jnp.max(jnp.abs(a - b))) <= 0.05 * float(jnp.max(jnp.abs(a)))
+
+
+def test_a_bfloat16_actor_returns_float32_means_accumulated_in_float32():
+    """The output layer takes bfloat16 operands and returns their product accumulated in float32
+    plus a float32 bias (a bfloat16 output rounded μ to 8 bits); float32 networks are unchanged."""
+    import flax.linen as nn
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from enoto.networks import OutputDense, TanhGaussianActor
+
+    actor = TanhGaussianActor(3, (16, 16), jnp.bfloat16)
+    x = jax.random.normal(jax.random.PRNGKey(1), (64, 11))
+    params = actor.init(jax.random.PRNGKey(0), x)
+    mean, log_std = actor.apply(params, x)
+    assert mean.dtype == log_std.dtype == jnp.float32
+    assert np.mean(np.asarray(mean) != np.asarray(mean.astype(jnp.bfloat16).astype(jnp.float32))) > 0.9  # not rounded to bf16
+    layer = OutputDense(4, jnp.bfloat16)
+    p = layer.init(jax.random.PRNGKey(2), x)
+    p = jax.tree_util.tree_map(lambda v: v + 0.0123, p)  # a bias that bfloat16 cannot hold exactly
+    exact = np.asarray(x.astype(jnp.bfloat16), np.float64) @ np.asarray(p["params"]["kernel"].astype(jnp.bfloat16), np.float64)
+    np.testing.assert_allclose(np.asarray(layer.apply(p, x)), exact + np.asarray(p["params"]["bias"]), rtol=1e-5, atol=1e-6)
+    dense = nn.Dense(4)  # float32: the same numbers as flax's Dense with the same parameters
+    np.testing.assert_array_equal(np.asarray(OutputDense(4).apply(p, x)), np.asarray(dense.apply(p, x)))

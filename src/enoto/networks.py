@@ -26,7 +26,9 @@ def torch_default_init(batch_axis=()):
 
 
 class MLP(nn.Module):
-    """ReLU multilayer perceptron with a linear output layer."""
+    """ReLU multilayer perceptron with a linear output layer. With a bfloat16 ``dtype`` the hidden
+    layers compute in bfloat16 and the output layer takes bfloat16 operands but accumulates and
+    returns float32 (:class:`OutputDense`), as the ensemble critic's layers do."""
 
     hidden_dims: Sequence[int]
     out_dim: int
@@ -36,7 +38,22 @@ class MLP(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         for width in self.hidden_dims:
             x = nn.relu(nn.Dense(width, dtype=self.dtype, kernel_init=torch_default_init())(x))
-        return nn.Dense(self.out_dim, dtype=self.dtype, kernel_init=torch_default_init())(x)
+        return OutputDense(self.out_dim, self.dtype, name=f"Dense_{len(self.hidden_dims)}")(x)
+
+
+class OutputDense(nn.Module):
+    """The last dense layer: ``x W + b`` with ``dtype`` operands, accumulated and returned in float32,
+    its bias added in float32 (the parameters and their names are ``nn.Dense``'s: kernel U(±1/√fan_in),
+    bias 0)."""
+
+    features: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        kernel = self.param("kernel", torch_default_init(), (x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return jnp.dot(x.astype(self.dtype), kernel.astype(self.dtype), preferred_element_type=jnp.float32) + bias
 
 
 class EnsembleDense(nn.Module):
