@@ -577,3 +577,14 @@ def test_with_stored_command_keeps_the_given_flags_and_fills_the_rest(tmp_path):
 def test_negative_steps_name_their_flag(capsys):
     code, _, err = cli_main(capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", "never", "--online-steps", -5)
     assert code == 2 and err.strip() == "enoto: error: --online-steps -5: expected 0 or more"
+
+
+def test_a_bfloat16_pretraining_fine_tunes_in_float32(tmp_path, hopper_file, capsys):
+    pre, out = tmp_path / "pre", tmp_path / "ft"
+    code, _, err = cli_main(capsys, "pretrain", "--method", "cqln-sacn", "--dataset", hopper_file, "--env", "Hopper-v5",
+                            "--preset", "smoke", "--out", pre, "--no-progress", "--set", "compute_dtype=bfloat16")
+    assert code == 0, err
+    code, _, err = cli_main(capsys, "finetune", "--checkpoint", pre / "checkpoints" / "offline_final.ckpt", "--out", out,
+                            "--online-steps", 110, "--no-progress", "--set", "compute_dtype=float32")
+    assert code == 0, err  # the parameters are float32 at either dtype
+    assert json.loads((out / "config.json").read_text())["run"]["online"]["compute_dtype"] == "float32"

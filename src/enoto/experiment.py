@@ -272,6 +272,8 @@ def _load_pretrained(path: str | Path, run: RunConfig, spec) -> Any:
         raise EnotoError(f"checkpoint '{path}' holds the {learners.learner_for(config).name} learner; method "
                          f"'{run.method}' fine-tunes the {want} learner")
     for field in SHAPE_FIELDS:
+        if field == "compute_dtype":  # the parameters are float32 at either dtype: any loads into any
+            continue
         if getattr(config, field, None) != getattr(run.online, field, None):
             raise EnotoError(f"checkpoint '{path}' has {field}={getattr(config, field)}, the online learner "
                              f"{getattr(run.online, field)}; pass --set {field}=... to match")
