@@ -36,13 +36,14 @@ def write_or_explain(path, write) -> None:
     tmp = path.with_name(path.stem + ".partial" + path.suffix) if path.suffix == ".npz" else \
         path.with_name(path.name + ".partial")
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
         kept = "the previous one is kept" if path.exists() else "no earlier one exists"
         raise WriteError(f"could not write {path} ({e.strerror or e}); {kept}, and every checkpoint written before "
-                         "is complete: free the space and run the same command with --resume") from None
+                         "is complete: once it can be written (space freed, the folder back), run the same command with --resume") from None
 
 
 class DivergedError(EnotoError):
