@@ -200,3 +200,11 @@ def test_a_missing_name_gets_advice_that_works(tmp_path, monkeypatch):
     with pytest.raises(EnotoError) as refused:
         data.resolve("walker2d-medum-v5-cpu")
     assert "did you mean 'walker2d-medium-v5-cpu'?" in str(refused.value) and "data make walker2d-medum" not in str(refused.value)
+
+
+def test_the_shipped_slice_lists_as_a_slice_of_its_preset():
+    from enoto import data
+
+    rows = {r["name"]: r for r in data.listing() if r["where"] == "shipped"}
+    assert rows["hopper-medium-v5-demo"]["preset"] == "cpu/slice"  # the first episodes of the cpu file
+    assert rows["hopper-medium-replay-v5-demo"]["preset"] == "demo"

@@ -100,10 +100,10 @@ def data_list(json_output: Annotated[bool, tyro.conf.arg(name="json")] = False) 
         for row in rows:
             print(json.dumps(row))
         return
-    print(f"{'where':8} {'name':36} {'preset':7} {'transitions':>11} {'episodes':>8} {'score':>6}  path")
+    print(f"{'where':8} {'name':36} {'preset':9} {'transitions':>11} {'episodes':>8} {'score':>6}  path")
     for r in rows:
         dash = lambda v, fmt: "-" if v is None else format(v, fmt)  # noqa: E731
-        print(f"{r['where']:8} {r['name']:36} {r['preset'] or '-':7} {dash(r['transitions'], ',d'):>11} "
+        print(f"{r['where']:8} {r['name']:36} {r['preset'] or '-':9} {dash(r['transitions'], ',d'):>11} "
               f"{dash(r['episodes'], ',d'):>8} {dash(r['score'], '.1f'):>6}  {r['path']}")
 
 

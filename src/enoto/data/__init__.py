@@ -243,7 +243,7 @@ def _file_card(path: Path) -> dict[str, Any]:
             ends = np.asarray(f["terminals"][()]).reshape(-1) > 0.5
             if "timeouts" in f:
                 ends |= np.asarray(f["timeouts"][()]).reshape(-1) > 0.5
-            meta = {k: f[f"metadata/{k}"][()] for k in ("preset", "env_id") if f"metadata/{k}" in f}
+            meta = {k: f[f"metadata/{k}"][()] for k in ("preset", "env_id", "sliced_from") if f"metadata/{k}" in f}
     except (OSError, KeyError) as e:
         return {"preset": None, "transitions": None, "episodes": None, "score": None,
                 "error": f"{e.__class__.__name__}: {e}"}
@@ -252,5 +252,8 @@ def _file_card(path: Path) -> dict[str, Any]:
     episode_returns = np.add.reduceat(rewards, np.concatenate([[0], np.flatnonzero(ends[:-1]) + 1]))
     env_id = str(meta.get("env_id") or "") or env_from_name(path)
     score = normalized_score(env_id, float(episode_returns.mean())) if env_id else None
-    return {"preset": meta.get("preset"), "transitions": int(rewards.size), "episodes": int(ends.sum()),
+    preset = meta.get("preset")
+    if preset and meta.get("sliced_from"):
+        preset = f"{preset}/slice"  # a slice of that preset's file, not the file itself
+    return {"preset": preset, "transitions": int(rewards.size), "episodes": int(ends.sum()),
             "score": None if score is None else round(float(score), 1)}
