@@ -136,7 +136,9 @@ def test_pretrain_then_finetune_from_checkpoint(tmp_path, hopper_file):
     # --no-progress: one line per log interval and evaluation, readable in a log file
     lines = proc.stderr.strip().splitlines()
     assert "\r" not in proc.stderr and any(line.startswith("online eval 200/200 |") for line in lines)
-    assert all(" left" in line and "step/s" in line for line in lines if line.startswith("online"))
+    online = [line for line in lines if line.startswith("online")]
+    assert online[0].startswith("online: compiling")  # before the first step, which waits for XLA
+    assert all(" left" in line and "step/s" in line for line in online[1:])
     assert any("critic" in line and "score" in line for line in lines)
     assert {r["phase"] for r in read_metrics(fine / "metrics.jsonl")} == {"online"}
     # the loaded agent is scored first, as online step 0: on the same evaluation seeds as the

@@ -335,10 +335,21 @@ class _Progress:
         desc = phase if len(ctxs) == 1 else f"{phase} ×{len(ctxs)} seeds"
         self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, disable=mode is not True or self.lines,
                         dynamic_ncols=True)
+        self.started = False
+        """Whether the first chunk or step is done: its time is mostly XLA compiling, which the rate
+        (and the time left) leaves out."""
+        if initial < total:
+            self.bar.set_postfix_str("compiling…")
+            if self.lines:
+                first = "updates wait" if unit == "upd" else "steps wait"
+                print(f"{desc}: compiling (the first {first} for XLA; later runs of these sizes read the "
+                      "compilation cache)", file=sys.stderr, flush=True)
 
     def update(self, n: int) -> None:
         self.step += n
         self.bar.update(n)
+        if not self.started:
+            self.started, self.rate = True, _Rate(self.step)  # steps/s and time left after compilation
 
     def train(self, record: dict) -> None:
         shown = {"critic": record.get("critic_loss"), "actor": record.get("actor_loss"), "q": record.get("dataset_q")}
@@ -357,8 +368,9 @@ class _Progress:
         left = (self.total - self.step) / rate if rate > 0 else float("nan")
         seeds = f" ×{self.seeds} seeds" if self.seeds > 1 else ""
         values = " ".join(f"{k} {self.shown[k]}" for k in ("critic", "actor", "q", "score") if k in self.shown)
+        speed = f"{rate:.1f} {self.unit}/s" if rate > 0 else f"- {self.unit}/s"  # nothing timed past compiling yet
         print(f"{self.phase}{seeds} {'eval' if evaluation else 'step'} {self.step}/{self.total} | {values} | "
-              f"{rate:.1f} {self.unit}/s | {_duration(left)} left", file=sys.stderr, flush=True)
+              f"{speed} | {_duration(left)} left", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         self.bar.close()
