@@ -265,3 +265,27 @@ def test_evaluations_csv_has_a_success_rate_column_and_old_files_stay_readable(t
     logger.close()
     lines = list(csv.reader(open(old / "evaluations.csv")))
     assert {len(line) for line in lines} == {5} and lines[-1] == ["online", "20", "20", "0.5", "50.0"]
+
+
+def test_curves_name_their_seeds_and_a_success_rate_band_stays_within_0_to_100(tmp_path, monkeypatch):
+    from matplotlib.axes import Axes
+
+    from enoto.plotting import plot_sweep
+
+    bands, legends = [], []
+    original_fill, original_legend = Axes.fill_between, Axes.legend
+
+    def fill(ax, x, low, high, **kwargs):
+        bands.append((np.asarray(low), np.asarray(high)))
+        return original_fill(ax, x, low, high, **kwargs)
+
+    def legend(ax, *args, **kwargs):
+        legends.append([t for t in ax.get_legend_handles_labels()[1]])
+        return original_legend(ax, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "fill_between", fill)
+    monkeypatch.setattr(Axes, "legend", legend)
+    maze = _seeds_folder(tmp_path / "maze", MAZE, finals=(0.0, 100.0, 0.0))  # a spread past both bounds
+    plot_sweep(maze, tmp_path / "plots")
+    assert bands and all(low.min() >= 0.0 and high.max() <= 100.0 for low, high in bands)
+    assert any("maze (n = 3)" in labels for labels in legends)

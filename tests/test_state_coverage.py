@@ -177,7 +177,8 @@ def test_the_figure_draws_every_source_and_the_distances_are_nearest_neighbours(
 
     # scores.md: the scores table as before, then a blank line, a heading and the distances
     text = (tmp_path / "plots" / "scores.md").read_text()
-    table, section = text.split("\n\n## Online states against the offline data\n", 1)
+    before, section = text.split("\n\n## Online states against the offline data\n", 1)
+    table = before.split("\n\n")[0]  # the scores' table (the probability of improvement follows it)
     assert all(line.startswith("| ") and line.split(" | ")[0].strip("| ") in ("label", "near", "far")
                for line in table.splitlines()[2:])
     assert f"| {stem} | far | 2 | {n} (80) | {float(rows['far']['online_nn_distance']):.3f} |" in section

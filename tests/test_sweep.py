@@ -121,7 +121,7 @@ def test_plot_draws_run_folders_seeds_folders_and_pretrainings(grid, tmp_path):
     seeds_dir = next((out / "runs" / "ENOTO").iterdir())
     pretrained = next(d for d in (out / "pretrained").rglob("config.json")).parent
     enoto("plot", seeds_dir, seeds_dir / "seed0", "--out", tmp_path / "runs")
-    table = (tmp_path / "runs" / "scores.md").read_text().splitlines()
+    table = (tmp_path / "runs" / "scores.md").read_text().split("\n\n")[0].splitlines()  # the scores' table
     rows = {line.split(" | ")[0].strip("| "): line for line in table[2:]}
     assert set(rows) == {seeds_dir.name, "seed0"} and rows[seeds_dir.name].split(" | ")[2] == "2"
     assert " ± " in rows[seeds_dir.name] and " ± " not in rows["seed0"]  # one seed has no spread

@@ -425,9 +425,19 @@ class _Canvas:
         self.colors = {label: plt.get_cmap("tab10")(i % 10) for i, label in enumerate(labels)}
         self.dashes = {label: ("-", "--", ":")[i // 10 % 3] for i, label in enumerate(labels)}  # past ten labels
 
-    def band(self, ax, steps, mean, std, label):
-        ax.plot(steps, mean, color=self.colors[label], ls=self.dashes[label], label=label, lw=1.6)
-        ax.fill_between(steps, mean - std, mean + std, color=self.colors[label], alpha=0.18)
+    def band(self, ax, steps, mean, std, label, n: int | None = None, bounds: tuple[float, float] | None = None):
+        """One label's mean curve and its ± std band, the band's edges drawn thin so that
+        overlapping bands stay apart; ``n`` (its seeds) in the legend; ``bounds`` clip the band
+        (a success rate stays within 0–100 %)."""
+        low, high = mean - std, mean + std
+        if bounds is not None:
+            low, high = low.clip(*bounds), high.clip(*bounds)
+        color = self.colors[label]
+        ax.plot(steps, mean, color=color, ls=self.dashes[label], lw=1.6,
+                label=label if n is None else f"{label} (n = {n})")
+        ax.fill_between(steps, low, high, color=color, alpha=0.12, lw=0)
+        for edge in (low, high):
+            ax.plot(steps, edge, color=color, lw=0.5, alpha=0.6)
 
     def finish(self, ax, fig, title, ylabel, name, xlabel, switch=True):
         """Label, put the legend outside the axes and save as ``name``.<format>, legend included."""
@@ -479,7 +489,8 @@ def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curve
         for label in group:
             if (label, dataset) in curves_of:
                 steps, table = _table(curves_of[(label, dataset)])
-                canvas.band(ax, steps, table.mean(0), table.std(0), label)
+                canvas.band(ax, steps, table.mean(0), table.std(0), label, n=len(table),
+                            bounds=(0.0, 100.0) if canvas.mazes.get(dataset, False) else None)
                 drawn += list(steps)
         ylabel = score_axis_label([canvas.mazes.get(dataset, False)])
         canvas.finish(ax, fig, f"{Path(dataset).stem}{what}: {ylabel} (mean ± std over seeds)", ylabel,
@@ -493,7 +504,9 @@ def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curve
         if per_dataset:
             steps, per_seed = _table(_mean_over_datasets(per_dataset))
             if len(steps):
-                canvas.band(ax, steps, per_seed.mean(0), per_seed.std(0), label)
+                mazes = all(canvas.mazes.get(d, False) for d in datasets if (label, d) in curves_of)
+                canvas.band(ax, steps, per_seed.mean(0), per_seed.std(0), label, n=len(per_seed),
+                            bounds=(0.0, 100.0) if mazes else None)
                 drawn += list(steps)
     ylabel = score_axis_label([canvas.mazes.get(d, False) for d in dict.fromkeys(drawn_datasets)])
     canvas.finish(ax, fig, f"aggregated over {len(datasets)} dataset(s){what}", ylabel, f"{prefix}aggregate",
