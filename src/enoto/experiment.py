@@ -102,9 +102,7 @@ def run_experiments(
             raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
         start_points = points[0]
         if resume and progress and start_points:
-            phase, step = _furthest(start_points)
-            print(f"enoto: resuming {len(folders)} run(s) in {folders[0].path}{' …' if len(folders) > 1 else ''} "
-                  f"from {phase} step {step:,}", file=sys.stderr)
+            _say_resuming(folders, start_points)
         states = None if starts[0] is None else learners.stack([_load_pretrained(c, run, spec) for c in starts])
         for note in () if resume else notes:
             print(note, file=sys.stderr)
@@ -125,6 +123,12 @@ def run_experiments(
         for env in [*envs, *eval_envs]:
             env.close()
     return [folder.summary() for folder in folders]
+
+
+def _say_resuming(folders: list[RunFolder], points: dict[str, int]) -> None:
+    phase, step = _furthest(points)
+    print(f"enoto: resuming {len(folders)} run(s) in {folders[0].path}{' …' if len(folders) > 1 else ''} "
+          f"from {phase} step {step:,}", file=sys.stderr)
 
 
 def _furthest(points: dict[str, int]) -> tuple[str, int]:

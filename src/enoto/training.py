@@ -492,13 +492,13 @@ def load_replay(folder: RunFolder, at: str = "latest") -> dict[str, dict[str, np
     if not folder.replay_names(at):
         raise EnotoError(f"--resume: '{folder.path}' has {checkpoint.name} without its replay (it stopped while "
                          f"saving); delete {checkpoint} to go on from the previous checkpoint's phase, or start anew")
-    step = int(checkpoints.read_meta(checkpoint)["extra"]["step"])
+    step = int(checkpoints.read_meta(checkpoint)["extra"]["step"]) if checkpoint.exists() else None
     out = {}
     for name in folder.replay_names(at):
         with np.load(folder.replay_file(name, at)) as f:
             arrays = dict(f)
         saved = arrays.pop(SAVED_AT, None)
-        if saved is not None and int(saved) != step:
+        if saved is not None and step is not None and int(saved) != step:
             raise EnotoError(f"--resume: '{folder.replay_file(name, at)}' was saved at online step {int(saved):,}, "
                              f"{checkpoint.name} at step {step:,} (a stop while saving, or a file from another run); "
                              f"delete {checkpoint} and the replay beside it to go on from the previous checkpoint's phase")
