@@ -29,6 +29,11 @@ import numpy as np
 
 
 def evaluate(algo, env_id: str, episodes: int, first_seed: int) -> float:
+    return float(np.mean(episode_returns(algo, env_id, episodes, first_seed)))
+
+
+def episode_returns(algo, env_id: str, episodes: int, first_seed: int) -> list[float]:
+    """The returns of ``episodes`` deterministic episodes, episode e reset with ``first_seed + e``."""
     import gymnasium as gym
 
     env = gym.make(env_id)
@@ -43,7 +48,7 @@ def evaluate(algo, env_id: str, episodes: int, first_seed: int) -> float:
             done = terminated or truncated
         returns.append(total)
     env.close()
-    return float(np.mean(returns))
+    return returns
 
 
 def load_d4rl(path: str):

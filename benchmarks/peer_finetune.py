@@ -378,20 +378,10 @@ def seed_first_reset(env, seed: int):
 
 
 def evaluate(algo, env_id: str, episodes: int, first_seed: int) -> tuple[float, float]:
-    import gymnasium as gym
+    """Mean and std of the returns of d3rlpy_parity_peer's evaluation (the same episodes as enoto's)."""
+    from d3rlpy_parity_peer import episode_returns
 
-    env = gym.make(env_id)
-    returns = []
-    for e in range(episodes):
-        obs, _ = env.reset(seed=first_seed + e)
-        done, total = False, 0.0
-        while not done:
-            action = algo.predict(np.asarray(obs, np.float32)[None])[0]
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    env.close()
+    returns = episode_returns(algo, env_id, episodes, first_seed)
     return float(np.mean(returns)), float(np.std(returns))
 
 

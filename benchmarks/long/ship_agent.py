@@ -11,31 +11,14 @@ evaluations, the machine and the files' sha256.
 
 import argparse
 import datetime
-import hashlib
 import json
-import platform
 import shutil
 from pathlib import Path
 
 from enoto.logger import read_metrics
+from enoto.zoo import cpu_model, sha256
 
 ASSETS = Path(__file__).resolve().parents[2] / "src" / "enoto" / "assets" / "agents"
-
-
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def cpu_model() -> str:
-    fields = {}
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        key, _, value = line.partition(":")
-        fields.setdefault(key.strip(), value.strip())
-    return f"{fields.get('model name', platform.processor())} (family {fields.get('cpu family')}, model {fields.get('model')})"
 
 
 def main() -> None:
