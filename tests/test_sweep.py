@@ -383,3 +383,9 @@ def test_ray_without_its_extra_is_one_line_and_leaves_no_folder(tmp_path, hopper
     with pytest.raises(EnotoError, match=r"pip install 'enoto\[ray\]'"):
         run_sweep(load_spec(_spec(tmp_path / "g.yaml", hopper_file)), tmp_path / "out", use_ray=True, progress=False)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_sweep_writing_to_a_log_file_prints_lines_not_bars(grid):
+    spec, out, _ = grid
+    proc = enoto("sweep", spec, "--out", out)  # progress on, stderr a pipe (a log file): the finished grid again
+    assert "\r" not in proc.stderr and proc.stderr.count("sweep: skipped") == 6  # 4 fine-tunings, 2 pre-trainings

@@ -394,6 +394,9 @@ def run_line(result: dict, out_dir: Path) -> str:
 
 def _say_done(result: dict, out_dir: Path) -> None:
     """:func:`run_line` on stderr, above the sweep's progress bar when there is one."""
+    if not sys.stderr.isatty():  # a log file: plain lines
+        print(run_line(result, out_dir), file=sys.stderr, flush=True)
+        return
     from tqdm.auto import tqdm
 
     tqdm.write(run_line(result, out_dir), file=sys.stderr)
@@ -449,7 +452,7 @@ def _schedule(pretrains: list[Task], finetunes: list[Task], workers: int, use_ra
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(pretrains) + len(finetunes), desc="tasks (seeds of one run together)",
-               disable=not progress, dynamic_ncols=True)
+               disable=not progress or not sys.stderr.isatty(), dynamic_ncols=True)  # a log file gets the run lines only
     if use_ray:
         ray = _require_ray()
         if not ray.is_initialized():
