@@ -385,7 +385,11 @@ def test_ray_without_its_extra_is_one_line_and_leaves_no_folder(tmp_path, hopper
     assert not (tmp_path / "out").exists()
 
 
-def test_a_sweep_writing_to_a_log_file_prints_lines_not_bars(grid):
-    spec, out, _ = grid
-    proc = enoto("sweep", spec, "--out", out)  # progress on, stderr a pipe (a log file): the finished grid again
-    assert "\r" not in proc.stderr and proc.stderr.count("sweep: skipped") == 6  # 4 fine-tunings, 2 pre-trainings
+def test_a_sweep_writing_to_a_log_file_prints_lines_not_bars(tmp_path, hopper_file):
+    spec = tmp_path / "small.yaml"
+    spec.write_text(f"preset: smoke\nseeds: 1\nonline_steps: 60\ndatasets:\n  - {{dataset: {hopper_file}, env: Hopper-v5}}\n"
+                    "set: {learning_starts: 20, random_steps: 20, online_eval_interval: 60}\n"
+                    "variants:\n  - {label: SAC, method: sac}\n")
+    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "sweep", str(spec), "--out", str(tmp_path / "out")],
+                          capture_output=True, timeout=900)  # progress on, stderr a pipe (a log file); bytes: \r kept
+    assert proc.returncode == 0 and b"\r" not in proc.stderr and proc.stderr.count(b"sweep: ran") == 1
