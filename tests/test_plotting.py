@@ -289,3 +289,23 @@ def test_curves_name_their_seeds_and_a_success_rate_band_stays_within_0_to_100(t
     plot_sweep(maze, tmp_path / "plots")
     assert bands and all(low.min() >= 0.0 and high.max() <= 100.0 for low, high in bands)
     assert any("maze (n = 3)" in labels for labels in legends)
+
+
+def test_one_seed_is_not_called_a_spread_and_an_unevaluated_run_says_so(tmp_path, monkeypatch):
+    from matplotlib.axes import Axes
+
+    from enoto.plotting import plot_run, plot_sweep
+
+    titles, texts = [], []
+    original_title, original_text = Axes.set_title, Axes.text
+    monkeypatch.setattr(Axes, "set_title", lambda ax, t, *a, **k: titles.append(t) or original_title(ax, t, *a, **k))
+    monkeypatch.setattr(Axes, "text", lambda ax, x, y, s, *a, **k: texts.append(s) or original_text(ax, x, y, s, *a, **k))
+    one = _run_folder(tmp_path / "one")
+    plot_sweep(one, tmp_path / "plots")
+    assert any(t.endswith("(one seed)") for t in titles) and not any("over seeds" in t for t in titles)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "config.json").write_text((one / "config.json").read_text())
+    (empty / "metrics.jsonl").write_text("")
+    plot_run(empty)
+    assert "no evaluation yet" in texts

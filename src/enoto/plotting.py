@@ -43,6 +43,8 @@ def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
     ax.set_ylabel(score_axis_label([_is_maze((RunFolder(out_dir).stored_json() or {}).get("env_id"))])
                   if use_score else "return")
     ax.set_title(_run_title(out_dir))
+    if not records:  # a run stopped before its first evaluation: say so rather than draw empty axes
+        ax.text(0.5, 0.5, "no evaluation yet", transform=ax.transAxes, ha="center", va="center", color="0.4")
     ax.grid(alpha=0.3)
     if ax.has_data():
         legend_outside(ax, fontsize=8)
@@ -485,15 +487,17 @@ def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curve
     ± std over seeds (against offline gradient steps from 0 when no run has an online phase)."""
     for dataset in datasets:
         fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-        drawn = []
+        drawn, most_seeds = [], 0
         for label in group:
             if (label, dataset) in curves_of:
                 steps, table = _table(curves_of[(label, dataset)])
                 canvas.band(ax, steps, table.mean(0), table.std(0), label, n=len(table),
                             bounds=(0.0, 100.0) if canvas.mazes.get(dataset, False) else None)
                 drawn += list(steps)
+                most_seeds = max(most_seeds, len(table))
         ylabel = score_axis_label([canvas.mazes.get(dataset, False)])
-        canvas.finish(ax, fig, f"{Path(dataset).stem}{what}: {ylabel} (mean ± std over seeds)", ylabel,
+        spread = "mean ± std over seeds" if most_seeds > 1 else "one seed"
+        canvas.finish(ax, fig, f"{Path(dataset).stem}{what}: {ylabel} ({spread})", ylabel,
                       f"{prefix}{Path(dataset).stem}", step_axis_label(_drawn_phases(drawn, offline_only)),
                       switch=not offline_only)
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
