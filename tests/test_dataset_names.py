@@ -208,3 +208,32 @@ def test_the_shipped_slice_lists_as_a_slice_of_its_preset():
     rows = {r["name"]: r for r in data.listing() if r["where"] == "shipped"}
     assert rows["hopper-medium-v5-demo"]["preset"] == "cpu/slice"  # the first episodes of the cpu file
     assert rows["hopper-medium-replay-v5-demo"]["preset"] == "demo"
+
+
+def test_minari_ids_and_downloads_fail_in_one_line_that_names_the_cause(monkeypatch, tmp_path):
+    """An id without a version is refused before any download; minari's download without
+    huggingface_hub names the extra; a connection error says no network reached the server."""
+    import types
+
+    import pytest
+
+    from enoto.data import minari_source
+    from enoto.errors import EnotoError
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    calls = []
+    with pytest.raises(EnotoError, match="not a Minari dataset id"):
+        minari_source.download(types.SimpleNamespace(download_dataset=calls.append), "nonsense")
+    assert not calls  # refused before minari is asked
+
+    def no_hub(dataset_id):
+        raise ModuleNotFoundError("No module named 'huggingface_hub'", name="huggingface_hub")
+
+    with pytest.raises(EnotoError, match=r"without huggingface_hub: pip install 'enoto\[minari\]'"):
+        minari_source.download(types.SimpleNamespace(download_dataset=no_hub), "D4RL/door/human-v2")
+
+    def offline(dataset_id):
+        raise ConnectionError("Max retries exceeded with url")
+
+    with pytest.raises(EnotoError, match="no network reached the dataset server"):
+        minari_source.download(types.SimpleNamespace(download_dataset=offline), "D4RL/door/human-v2")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -55,17 +56,29 @@ def is_local(dataset_id: str) -> bool:
     return folder.exists() or (folder.parent.is_dir() and any(folder.parent.glob(f"{folder.name}-v*")))
 
 
+MINARI_ID = re.compile(r"([\w.-]+/)*[\w.-]+-v\d+")
+"""A Minari dataset id: optional namespaces, then a name ending in its version (``D4RL/door/human-v2``)."""
+
+
 def download(minari, dataset_id: str) -> None:
-    """Minari's own download of a dataset that is not on disk; without a network (or for an id
-    the server does not know), one line saying so."""
+    """Minari's own download of a dataset that is not on disk; an id without a version, a missing
+    download package, no network or an id the server does not know: one line saying which."""
+    if not MINARI_ID.fullmatch(dataset_id):
+        raise EnotoError(f"'minari:{dataset_id}' is not a Minari dataset id: one ends with its version, e.g. "
+                         "minari:D4RL/door/human-v2 (`minari list remote` lists them)")
     print(f"enoto: minari:{dataset_id} is not under {datasets_root()}; downloading it with minari", file=sys.stderr)
     try:
         minari.download_dataset(dataset_id)
+    except ImportError as e:  # minari's remote storage needs huggingface_hub (minari[hf])
+        raise EnotoError(f"minari cannot download without {e.name or 'its download extra'}: "
+                         "pip install 'enoto[minari]' (it brings minari[hf])") from None
     except Exception as e:  # requests' connection errors, minari's ValueError for unknown ids, ...
         first = str(e).splitlines()[0] if str(e) else ""
+        offline = isinstance(e, (ConnectionError, OSError, TimeoutError)) or "connect" in type(e).__name__.lower()
+        cause = "no network reached the dataset server" if offline else "the server does not give it"
         raise EnotoError(f"dataset 'minari:{dataset_id}' is not on disk under {datasets_root()} and minari could not "
-                         f"download it ({e.__class__.__name__}: {first}); without a network, copy the dataset folder "
-                         "there or set MINARI_DATASETS_PATH") from None
+                         f"download it: {cause} ({e.__class__.__name__}: {first}); copy the dataset folder there "
+                         "or set MINARI_DATASETS_PATH") from None
 
 
 def load_minari(dataset_id: str) -> Dataset:
