@@ -166,7 +166,7 @@ def test_minari_downloads_a_dataset_that_is_not_on_disk(tmp_path, monkeypatch):
         raise ConnectionError("Failed to resolve 'storage.googleapis.com'\nsecond line")
 
     monkeypatch.setattr(minari, "download_dataset", offline)
-    with pytest.raises(EnotoError, match="could not download it .*ConnectionError: Failed to resolve") as e:
+    with pytest.raises(EnotoError, match="could not download it: no network .*ConnectionError: Failed to resolve") as e:
         data.load("minari:D4RL/door/human-v2")
     assert asked == ["D4RL/door/human-v2"] and "\n" not in str(e.value)
     (tmp_path / "D4RL" / "door" / "human-v2").mkdir(parents=True)  # on disk: no download asked
