@@ -545,7 +545,6 @@ _BOX = re.compile(r"[╭╮╰╯│─]+")
 def _parse(commands: dict, prog: str, args: list[str], description: str | None = None):
     """The chosen command, ready to run; a refused command line (unknown flag, bad choice, missing
     argument) exits with code 2 and tyro's message on one line, help prints as tyro draws it."""
-    _refuse_unknown_flags(commands, prog, args)
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):
@@ -556,6 +555,7 @@ def _parse(commands: dict, prog: str, args: list[str], description: str | None =
         if e.code in (0, None) or not text.strip():
             sys.stderr.write(text)
             raise
+        _refuse_unknown_flags(commands, prog, args)  # on the refusal path only: tyro's parser built once more
         lines = [line for line in (_BOX.sub(" ", line).strip() for line in text.splitlines()) if line]
         if len(lines) > 1 and lines[1].lower().startswith(lines[0].lower()):
             lines = lines[1:]  # the box's title, repeated by its first line
