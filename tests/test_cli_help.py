@@ -68,18 +68,18 @@ def test_the_sweep_short_form_takes_seeds_lists_and_set(capsys, monkeypatch, tmp
 
 
 def _readme_commands():
-    """The `enoto …` lines of the README's command list."""
+    """The `enoto …` lines of the command lists of the README and docs/usage.md."""
     from pathlib import Path
 
-    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    block = text.split("## Command line", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
-    lines, current = [], ""
-    for line in block.splitlines():
-        if line.startswith("enoto "):
-            current = line
-            lines.append(current)
-        elif line.startswith(" ") and lines:  # a continued line
-            lines[-1] += " " + line.strip()
+    root = Path(__file__).resolve().parent.parent
+    lines = []
+    for doc in (root / "README.md", root / "docs" / "usage.md"):
+        block = doc.read_text().split("## Command line", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+        for line in block.splitlines():
+            if line.startswith("enoto "):
+                lines.append(line)
+            elif line.startswith(" ") and lines:  # a continued line
+                lines[-1] += " " + line.strip()
     return lines
 
 

@@ -1,0 +1,82 @@
+"""The README's results figure, drawn from docs/results/cpu-claims/records/ (no run needed).
+
+    python benchmarks/long/headline_figure.py [--records DIR] [--out FILE.png]
+
+Left: the shipped CQL-N agent fine-tuned by `enoto-cql` (online seeds 0-9, `explore/exploration=none`)
+against the same agent's offline training continued from the same checkpoint (seeds 0-4,
+`offline-control/`), both against gradient updates since the switch (online updates start after
+1,000 environment steps, so online step t has made t - 1,000 of them). Right: SAC-10 (MinQ)
+fine-tuning the same weights in enoto and in d3rlpy 2.8.1 (seeds 0-4, `peer-control/`), against
+online steps. Lines are means over seeds, bands one standard deviation.
+"""
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+LEARNING_STARTS = 1000
+"""Online steps before the first update in the runs the records hold."""
+SWITCH_STEP = 60_000
+"""The shipped agent's offline step, where both the fine-tuning and the continuation start (the
+continuation's first evaluation is 500 updates later)."""
+
+
+def csv_curve(path: Path, phase: str) -> dict[int, float]:
+    with path.open() as f:
+        return {int(r["step"]): float(r["normalized_score"]) for r in csv.DictReader(f) if r["phase"] == phase}
+
+
+def jsonl_curve(path: Path) -> dict[int, float]:
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return {r["step"]: r["normalized_score"] for r in rows if "step" in r}
+
+
+def band(ax, curves: list[dict[int, float]], shift: int, label: str, color: str) -> None:
+    steps = sorted(set.intersection(*(set(c) for c in curves)))
+    steps = [s for s in steps if s - shift >= 0]
+    values = np.array([[c[s] for s in steps] for c in curves])
+    x = np.array(steps) - shift
+    mean, std = values.mean(0), values.std(0)
+    ax.plot(x, mean, color=color, label=f"{label} ({len(curves)} seeds)")
+    ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--records", type=Path, default=Path("docs/results/cpu-claims/records"))
+    p.add_argument("--out", type=Path, default=Path("docs/results/cpu-claims/headline.png"))
+    a = p.parse_args()
+    r = a.records
+    online = [csv_curve(d / "evaluations.csv", "online") for d in sorted((r / "explore/exploration=none").glob("seed*"))]
+    offline = [csv_curve(d / "evaluations.csv", "offline") for d in sorted((r / "offline-control").glob("seed*"))]
+    enoto_peer = [csv_curve(d / "evaluations.csv", "online") for d in sorted((r / "peer-control/enoto").glob("seed*"))]
+    d3rlpy = [jsonl_curve(f) for f in sorted((r / "peer-control").glob("d3rlpy-seed*.jsonl"))]
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    band(left, online, LEARNING_STARTS, "fine-tuned online (enoto-cql)", "tab:red")
+    band(left, offline, SWITCH_STEP, "offline training continued", "tab:blue")
+    left.set_xlabel("gradient updates since the switch")
+    left.set_ylabel("normalised return")
+    left.set_title("the shipped CQL-10 agent (Hopper-v5, cpu data)")
+    band(right, enoto_peer, 0, "enoto", "tab:red")
+    band(right, d3rlpy, 0, "d3rlpy 2.8.1", "tab:green")
+    right.axvline(LEARNING_STARTS, color="grey", lw=0.8, ls=":")
+    right.set_xlabel("online environment steps (updates from 1,000)")
+    right.set_title("SAC-10 (MinQ) fine-tuning the same weights")
+    for ax in (left, right):
+        ax.legend(loc="lower right", fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(a.out, dpi=110)
+    print(a.out)
+
+
+if __name__ == "__main__":
+    main()
