@@ -184,17 +184,24 @@ def test_the_longest_task_is_scheduled_first(tmp_path, hopper_file):
     assert max(pretrains, key=_work).runs[0]["offline"]["num_critics"] == 10
 
 
-def test_only_runs_the_labels_it_names_and_the_pretrainings_they_read(tmp_path, hopper_file):
-    from enoto.sweep import _only, load_spec, plan
+def test_a_selection_plans_the_runs_it_picks_and_the_pretrainings_they_read(tmp_path, hopper_file):
+    from enoto.sweep import Selection, load_spec, plan
 
     spec = load_spec(_spec(tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}"))
     pretrains, finetunes, rows = plan(spec, tmp_path / "out")
     labels = lambda tasks: sorted({Path(o).parts[-3] for t in tasks for o in t.outs})  # runs/<label>/<dataset>/seed<k>
-    pre, fine = _only(spec, ("SAC",), pretrains, finetunes, rows)
-    assert pre == [] and labels(fine) == ["SAC"]  # SAC reads no pre-training
-    pre, fine = _only(spec, ("REM",), pretrains, finetunes, rows)
-    assert pre == pretrains and labels(fine) == ["REM"]  # the CQL-N pre-training REM and ENOTO share
-    assert labels(_only(spec, ("REM", "SAC"), pretrains, finetunes, rows)[1]) == ["REM", "SAC"]
+    pick = lambda **kw: plan(spec, tmp_path / "out", Selection(**kw))
+    pre, fine, picked_rows = pick(labels=("SAC",))
+    assert pre == [] and labels(fine) == ["SAC"] and picked_rows == rows  # SAC reads no pre-training
+    outs = lambda tasks: sorted(o for t in tasks for o in t.outs)
+    pre, fine, _ = pick(labels=("REM",))
+    assert outs(pre) == outs(pretrains) and labels(fine) == ["REM"]  # the CQL-N pre-training REM and ENOTO share
+    assert labels(pick(labels=("REM", "SAC"))[1]) == ["REM", "SAC"]
+    pre, fine, _ = pick(seeds=(1,))
+    assert labels(fine) == ["ENOTO", "REM", "SAC"] and all(o.endswith("/seed1") for o in outs(fine))
+    assert outs(pre) == [o for o in outs(pretrains) if "-seed1-" in o] and len(outs(pre)) == 1
+    assert pick(datasets=(Path(hopper_file).stem,))[:2] == (pretrains, finetunes)
+    assert pick(datasets=(str(hopper_file),))[:2] == (pretrains, finetunes)
 
 
 def test_only_keeps_every_run_in_the_summary_and_refuses_unknown_labels(grid, tmp_path):
@@ -337,6 +344,12 @@ variants:
     missing.write_text(path.read_text().replace("seed{seed}", "nothing{seed}"))
     with pytest.raises(Exception, match="no zoo entry"):
         sweep.run_sweep(sweep.load_spec(missing), tmp_path / "mout", progress=False)
+    three = tmp_path / "three.yaml"  # seed 2 has no zoo entry: a selection without it plans
+    three.write_text(path.read_text().replace("seeds: 2", "seeds: 3"))
+    with pytest.raises(Exception, match="no zoo entry"):
+        sweep.plan(sweep.load_spec(three), tmp_path / "tout")
+    _, finetunes, rows = sweep.plan(sweep.load_spec(three), tmp_path / "tout", sweep.Selection(seeds=(0, 1)))
+    assert sorted(Path(o).name for t in finetunes for o in t.outs) == ["seed0", "seed1"] and len(rows) == 3
 
 
 @pytest.mark.parametrize("text, message", [

@@ -162,9 +162,9 @@ def run(
     _draw(outs)
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``--seeds`` of `run` and `sweep`: a count K means seeds 0..K-1, a comma list (``0,1,2``,
-    or ``5,`` for seed 5 alone) the seeds themselves."""
+def parse_seeds(text: str, flag: str = "--seeds") -> list[int]:
+    """``--seeds`` of `run` and `sweep` (and sweep's ``--only-seeds``): a count K means seeds
+    0..K-1, a comma list (``0,1,2``, or ``5,`` for seed 5 alone) the seeds themselves."""
     try:
         if "," not in text:
             count = int(text)
@@ -175,7 +175,7 @@ def parse_seeds(text: str) -> list[int]:
     except ValueError:
         seeds = []
     if not seeds or len(set(seeds)) != len(seeds):
-        raise EnotoError(f"--seeds '{text}': expected a count such as 3 (seeds 0, 1, 2) or distinct seeds such as 0,1,2")
+        raise EnotoError(f"{flag} '{text}': expected a count such as 3 (seeds 0, 1, 2) or distinct seeds such as 0,1,2")
     return seeds
 
 
@@ -409,6 +409,8 @@ def sweep(
     ray_address: str | None = None,
     progress: bool = True,
     only: str | None = None,
+    only_datasets: str | None = None,
+    only_seeds: str | None = None,
 ) -> None:
     """Run a grid of methods × datasets × seeds; rerunning skips finished runs and resumes the rest.
 
@@ -428,6 +430,10 @@ def sweep(
         progress: Show progress bars.
         only: Comma-separated labels: run only these variants of the grid (and the pre-trainings they
             start from); summary.json still lists every run, the others as excluded.
+        only_datasets: Comma-separated datasets of the grid (as it names them, or their file names
+            without .hdf5): run only these, as --only does for labels.
+        only_seeds: Seeds of the grid, as --seeds writes them (a count K: seeds 0..K-1, or a list such
+            as 0,1,2; 4, for seed 4 alone): run only these, as --only does for labels.
     """
     from enoto import sweep as sweeps
 
@@ -443,11 +449,14 @@ def sweep(
                                       env, settings)
     else:
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
-    labels = tuple(_labels(only or ""))
+    labels, names = tuple(_labels(only or "")), tuple(_labels(only_datasets or ""))
     if only is not None and not labels:
         raise EnotoError("--only: give comma-separated labels of the grid's variants, e.g. --only IQL,AWAC")
+    if only_datasets is not None and not names:
+        raise EnotoError("--only-datasets: give comma-separated datasets of the grid, e.g. --only-datasets hopper-medium-v5")
+    selection = sweeps.Selection(labels, names, tuple(parse_seeds(only_seeds, "--only-seeds")) if only_seeds else ())
     summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
-                               ray_address=ray_address, progress=progress, only=labels)
+                               ray_address=ray_address, progress=progress, selection=selection)
     counts = collections.Counter(r["status"] for r in summary["runs"])
     print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
 

@@ -85,6 +85,38 @@ class Task:
     checkpoints: list[str | None]
 
 
+@dataclasses.dataclass(frozen=True)
+class Selection:
+    """The part of a grid to run (``--only``, ``--only-datasets``, ``--only-seeds``): the runs of
+    these labels, datasets and seeds, and the pre-trainings they start from. An empty field
+    selects all; the runs left out stay in summary.json as ``excluded``."""
+
+    labels: tuple[str, ...] = ()
+    datasets: tuple[str, ...] = ()
+    """Datasets as the grid names them, or their file names without the suffix."""
+    seeds: tuple[int, ...] = ()
+
+    def __bool__(self) -> bool:
+        return bool(self.labels or self.datasets or self.seeds)
+
+    def check(self, spec: SweepSpec) -> None:
+        """Refuse, in one line, a label, dataset or seed the grid does not have."""
+        for flag, noun, given, known in (("--only", "labels", self.labels, [v.label for v in spec.variants]),
+                                         ("--only-datasets", "datasets", self.datasets,
+                                          [Path(d).stem for d, _ in spec.datasets]),
+                                         ("--only-seeds", "seeds", self.seeds, list(spec.seeds))):
+            names = {str(k) for k in known} | ({d for d, _ in spec.datasets} if noun == "datasets" else set())
+            unknown = [str(g) for g in given if str(g) not in names]
+            if unknown:
+                raise EnotoError(f"{flag}: {', '.join(unknown)} not in the grid, whose {noun} are "
+                                 f"{', '.join(str(k) for k in known)}")
+
+    def picks(self, label: str, dataset: str, seed: int) -> bool:
+        return ((not self.labels or label in self.labels)
+                and (not self.datasets or dataset in self.datasets or Path(dataset).stem in self.datasets)
+                and (not self.seeds or seed in self.seeds))
+
+
 def load_spec(path: str | os.PathLike) -> SweepSpec:
     import yaml
 
@@ -221,9 +253,10 @@ def uses_dataset(run: RunConfig) -> bool:
     return run.pretrained or run.online_buffer == "offline" or run.offline_ratio > 0
 
 
-def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[dict]]:
-    """(pre-training tasks, fine-tuning tasks, summary rows) for the whole grid; a task holds the
-    seeds of one configuration on one dataset."""
+def plan(spec: SweepSpec, out_dir: Path, selection: Selection = Selection()) -> tuple[list[Task], list[Task], list[dict]]:
+    """(pre-training tasks, fine-tuning tasks, summary rows): a row for every run of the grid, the
+    tasks for the runs ``selection`` picks (a run left out is not planned: a pre-trained checkpoint
+    it names need not exist yet). A task holds the seeds of one configuration on one dataset."""
     pretrains: dict[str, Task] = {}  # by offline key without the seed
     finetunes: dict[tuple, Task] = {}
     rows, seen = [], set()
@@ -237,6 +270,13 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
     for dataset, env_id in spec.datasets:
         for variant in spec.variants:
             for seed in spec.seeds:
+                row = {"label": variant.label, "method": variant.method, "dataset": dataset, "env_id": env_id,
+                       "seed": seed}
+                if variant.pretrained and not selection.picks(variant.label, dataset, seed):
+                    # left out: its checkpoint is not looked up (a zoo entry still to come)
+                    out = out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
+                    rows.append({**row, "out": str(out), "pretrained": None, "run_dataset": dataset})
+                    continue
                 given = _given_checkpoint(variant, dataset, env_id, seed)
                 run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
                                        offline_steps=0 if given else spec.offline_steps, online_steps=spec.online_steps,
@@ -249,6 +289,7 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                     run_dir = out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}"
                 checkpoint = None
                 pre_dir = None
+                picked = selection.picks(variant.label, dataset, seed)
                 if given:
                     checkpoint = str(given[0])
                     pre_dir = _run_folder_of(given[0])
@@ -256,7 +297,7 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                     key = _offline_key(run)
                     pre_dir = _existing_pretraining(out_dir, run, f"{Path(dataset).stem}-seed{seed}") or \
                         out_dir / "pretrained" / f"{Path(dataset).stem}-seed{seed}-{key}"
-                    if key not in seen:
+                    if picked and key not in seen:
                         seen.add(key)
                         group = pretrains.setdefault(_offline_key(dataclasses.replace(run, seed=0)),
                                                      Task("pretrain", [], [], []))
@@ -264,14 +305,16 @@ def plan(spec: SweepSpec, out_dir: Path) -> tuple[list[Task], list[Task], list[d
                         group.outs.append(str(pre_dir))
                         group.checkpoints.append(None)
                     checkpoint = str(RunFolder(pre_dir).checkpoint("offline_final"))
+                row = {**row, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None,
+                       "run_dataset": run.dataset}
+                rows.append(row)
+                if not picked:
+                    continue
                 group = finetunes.setdefault((str(run_dir.parent), variant.label), Task("finetune", [], [], []))
                 if str(run_dir) not in group.outs:
                     group.runs.append(run.to_json())
                     group.outs.append(str(run_dir))
                     group.checkpoints.append(checkpoint)
-                rows.append({"label": variant.label, "method": variant.method, "dataset": dataset, "env_id": env_id,
-                             "seed": seed, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None,
-                             "run_dataset": run.dataset})
     return list(pretrains.values()), list(finetunes.values()), rows
 
 
@@ -293,20 +336,6 @@ def _run_folder_of(checkpoint: Path) -> Path:
     from enoto import checkpoints
 
     return checkpoints.run_folder_of(checkpoint)
-
-
-def _only(spec: SweepSpec, only: tuple[str, ...], pretrains: list[Task], finetunes: list[Task],
-          rows: list[dict]) -> tuple[list[Task], list[Task]]:
-    """The tasks of the labels ``only`` names: their fine-tunings and the pre-trainings these read."""
-    labels = [v.label for v in spec.variants]
-    unknown = [label for label in only if label not in labels]
-    if unknown:
-        raise EnotoError(f"--only: unknown label(s) {', '.join(unknown)}; the grid's labels are {', '.join(labels)}")
-    kept = [row for row in rows if row["label"] in only]
-    outs = {row["out"] for row in kept}
-    needed = {row["pretrained"] for row in kept if row["pretrained"]}
-    return ([t for t in pretrains if needed.intersection(t.outs)],
-            [t for t in finetunes if outs.intersection(t.outs)])
 
 
 def status_of(kind: str, run_json: dict, out: str | Path) -> str:
@@ -341,14 +370,13 @@ def execute(task: Task) -> list[dict]:
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_address: str | None = None,
-              use_ray: bool = False, progress: bool = True, only: tuple[str, ...] = ()) -> dict:
-    """``only``: run these labels' fine-tunings and the pre-trainings they start from, nothing
-    else; summary.json still lists the whole grid (the other rows as ``excluded``, with the
-    scores their folders hold), so ``enoto plot`` draws every run done so far."""
+              use_ray: bool = False, progress: bool = True, selection: Selection = Selection()) -> dict:
+    """``selection``: run only the runs it picks and the pre-trainings they start from;
+    summary.json still lists the whole grid (the other rows as ``excluded``, with the scores
+    their folders hold), so ``enoto plot`` draws every run done so far."""
     out_dir = Path(out_dir)
-    pretrains, finetunes, rows = plan(spec, out_dir)
-    if only:
-        pretrains, finetunes = _only(spec, only, pretrains, finetunes, rows)
+    selection.check(spec)
+    pretrains, finetunes, rows = plan(spec, out_dir, selection)
     if use_ray:
         _require_ray()  # refused before the output folder exists
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -364,7 +392,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
 
     for row in rows:
         final = RunFolder(row["out"]).summary().get("online", {})
-        status = "excluded" if only and row["label"] not in only else results.get(row["out"], {}).get("status", "?")
+        picked = selection.picks(row["label"], row["dataset"], row["seed"])
+        status = results.get(row["out"], {}).get("status", "?") if picked else "excluded"
         summary["runs"].append({**row, "status": status,
                                 "final_normalized_score": final.get("normalized_score"),
                                 "final_return": final.get("return")})
