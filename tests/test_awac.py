@@ -99,11 +99,7 @@ def test_log_std_starts_at_the_middle_of_its_sigmoid_range():
     np.testing.assert_allclose(log_std, -3.0)
 
 
-def test_a_config_written_before_the_d3rlpy_fields_keeps_the_rlkit_update():
-    old = {k: v for k, v in dataclasses.asdict(SMALL).items() if k not in awac.LEGACY_DEFAULTS}
-    config = checkpoints.config_from_dict(old, learner="awac")
-    assert (config.backup, config.actor_loss_reduction, config.clip_value_actions, config.reward_shift) == (
-        "plain", "mean", False, 0.0)
+def test_a_config_reads_back_as_itself():
     assert checkpoints.config_from_dict(dataclasses.asdict(SMALL), learner="awac") == SMALL
 
 

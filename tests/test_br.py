@@ -174,4 +174,3 @@ def test_the_online_temperature_step_is_the_official_log_alpha_loss_by_default(f
     (g,) = jax.tree_util.tree_leaves(grad)
     assert float(g) == pytest.approx(gap * (1.0 if form == "log_alpha" else 0.5), rel=1e-5)
     assert br.BRConfig().temperature_loss_form == "log_alpha" and br.BRConfig().switch_target == "critic"
-    assert br.LEGACY_DEFAULTS == {"temperature_loss_form": "alpha", "switch_target": "keep", "temperature_order": "last"}

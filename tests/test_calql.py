@@ -206,6 +206,3 @@ def test_checkpoints_keep_the_statistics_and_old_ones_load_unnormalised(tmp_path
     old = flax.serialization.to_state_dict(plain)
     del old["observation_stats"]  # a state written before the field existed
     assert flax.serialization.from_state_dict(plain, old).observation_stats is None
-    legacy = checkpoints.config_from_dict({"num_critics": 2})
-    assert (legacy.normalize_observations, legacy.critic_hidden_layers, legacy.temperature_loss_form,
-            legacy.actor_q_params) == (False, None, "alpha", "updated")

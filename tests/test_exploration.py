@@ -99,7 +99,6 @@ def test_sacn_batch_weight_draws_n_fresh_policy_actions_and_the_legacy_setting_t
     np.testing.assert_allclose(np.asarray(w_old), np.full(8, 1 / (1 + np.exp(3.0 * np.std(q.mean(axis=1)))) + 0.5),
                                rtol=1e-5)
     assert abs(float(w_old[0]) - float(w[0])) > 5e-5  # the draws differ from the backup's a'
-    assert sacn.LEGACY_DEFAULTS["sunrise_batch_samples"] == 0
 
 
 def test_sacn_sample_weights_follow_each_transitions_member_disagreement():

@@ -80,12 +80,9 @@ def test_one_update_computes_each_loss_with_the_chosen_v(advantage_value, critic
     assert int(new.step) == 1
 
 
-def test_the_defaults_are_pex_codes_update_and_old_configs_keep_theirs():
+def test_the_defaults_are_pex_codes_update():
     assert (SMALL.advantage_value, SMALL.critic_target_value) == ("before_step", "before_step")
     assert (SMALL.clip_sample, SMALL.switch_target, SMALL.reward_normalization) == (False, "critic", "none")
-    saved = {k: v for k, v in dataclasses.asdict(SMALL).items() if k not in iql.LEGACY_DEFAULTS}  # written before them
-    old = checkpoints.config_from_dict(saved, learner="iql")
-    assert (old.advantage_value, old.clip_sample, old.switch_target) == ("updated", True, "keep")
 
 
 def test_return_range_normalisation_reads_the_dataset():

@@ -156,8 +156,5 @@ def test_the_method_follows_the_official_locomotion_settings():
     assert run.learning_starts == 5000 and build_run_config("pex", "Hopper-v5", "d", preset="smoke").learning_starts == 100
     assert (run.online.clip_sample, run.online.switch_target) == (False, "keep")
     assert (run.offline.advantage_value, run.offline.critic_target_value) == ("before_step", "before_step")
-    old = checkpoints.config_from_dict({k: v for k, v in dataclasses.asdict(ONLINE).items()
-                                        if k not in iql.LEGACY_DEFAULTS}, learner="pex")  # written before the fields
-    assert (old.advantage_value, old.clip_sample, old.switch_target) == ("updated", True, "keep")
     with pytest.raises(ValueError, match="inv_temperature"):
         dataclasses.replace(ONLINE, inv_temperature=0.0).validate()

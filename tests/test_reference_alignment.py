@@ -1,16 +1,14 @@
 """The learner as the reference code computes it (docs/algorithms.md): the online warm-up, CQL's
-penalty reduction and backup, the switch's optimiser states, UCB's std, evaluation seeds, and
-configs written before these fields existed."""
+penalty reduction and backup, the switch's optimiser states, UCB's std and evaluation seeds."""
 
 import dataclasses
-import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto import checkpoints, exploration, methods
+from enoto import checkpoints, exploration, methods, migration
 from enoto.agents import learner as learners
 from enoto.agents import sacn
 from enoto.bench import synthetic_data
@@ -144,8 +142,7 @@ def test_enoto_collects_online_with_the_policys_sample_as_the_reference_script()
 def test_defaults_are_the_reference_codes():
     cfg, run = sacn.SACNConfig(), RunConfig("m", "cpu", "Hopper-v5", None, 0, None, sacn.SACNConfig(), 0, 0)
     assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == ("mean", "soft", 1, "first")
-    assert (run.switch_optimizers, run.eval_seed_stride, run.random_steps, run.offline_step_keys) == (
-        "restore", 1000, 0, "per_step")
+    assert (run.switch_optimizers, run.eval_seed_stride, run.random_steps) == ("restore", 1000, 0)
 
 
 # --- the temperature's place in the update -------------------------------------------------
@@ -197,8 +194,8 @@ def test_temperature_last_uses_the_old_alpha_and_the_actor_steps_log_prob():
 
 def test_non_d3rlpy_sources_keep_their_temperature_order():
     """Cal-QL (CORL) and the dataset generator's behaviour SAC keep α from before its step; BR's
-    offline agents are CQL as d3rlpy and the reference code step it (α first), a BR config written
-    before the field existed keeps "last"."""
+    offline agents are CQL as d3rlpy and the reference code step it (α first), a BR config of
+    format 1 keeps "last"."""
     import inspect
 
     from enoto import generation
@@ -206,7 +203,7 @@ def test_non_d3rlpy_sources_keep_their_temperature_order():
 
     assert build_run_config("calql", "Hopper-v5", "data.hdf5").offline.temperature_order == "last"
     assert br.agent_config(br.BRConfig()).temperature_order == "first"
-    assert br.agent_config(br.BRConfig(**br.LEGACY_DEFAULTS)).temperature_order == "last"
+    assert br.agent_config(br.BRConfig(**migration.FORMAT1_LEARNERS["br"])).temperature_order == "last"
     assert 'temperature_order="last"' in inspect.getsource(generation)
     for method in ("enoto-cql", "cqln-sacn", "cql-sac", "cql-cql", "sac", "scratch"):
         run = build_run_config(method, "Hopper-v5", None if method in ("sac", "scratch") else "data.hdf5")
@@ -271,64 +268,13 @@ def test_evaluation_episodes_of_different_seeds_do_not_overlap(monkeypatch):
         build_run_config("sac", "Hopper-v5", None, overrides={"eval_episodes": 20, "eval_seed_stride": 10})
 
 
-@pytest.mark.parametrize("field", ["online_buffer", "switch_optimizers", "offline_step_keys"])
+@pytest.mark.parametrize("field", ["online_buffer", "switch_optimizers"])
 def test_a_run_setting_outside_its_choices_is_refused(field):
     from enoto.errors import EnotoError
 
     run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
     with pytest.raises(EnotoError, match=f"{field} 'neither': expected one of"):
         dataclasses.replace(run, **{field: "neither"}).validate()
-
-
-# --- configs written before these fields existed --------------------------------------------
-
-
-def test_old_learner_configs_keep_the_behaviour_they_were_made_with():
-    old = {k: v for k, v in dataclasses.asdict(SMALL).items() if k not in sacn.LEGACY_DEFAULTS}
-    cfg = checkpoints.config_from_dict(old)
-    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == ("sum", "soft", 0, "last")
-
-
-def test_old_run_configs_keep_their_switch_eval_seeds_and_warm_up():
-    run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
-    saved = methods.as_written_before_new_fields(run.to_json())
-    assert not set(methods.LEGACY_RUN_DEFAULTS) & set(saved)
-    assert not set(sacn.LEGACY_DEFAULTS) & (set(saved["offline"]) | set(saved["online"]))
-    old = run_config_from_json(json.loads(json.dumps(saved)))
-    assert (old.switch_optimizers, old.eval_seed_stride, old.random_steps, old.offline_step_keys) == (
-        "reset", 1, run.learning_starts, "per_chunk")
-    assert (old.offline.conservative_reduction, old.offline.backup) == ("sum", "soft")
-    assert old != run  # so a resume or a sweep with today's settings refuses that folder
-
-
-def test_resuming_an_old_folder_with_new_settings_is_refused(tmp_path):
-    from enoto.errors import EnotoError
-    from enoto.run_folder import RunFolder
-
-    run = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
-    saved = methods.as_written_before_new_fields(run.to_json())
-    (tmp_path / "config.json").write_text(json.dumps({"run": saved}))
-    with pytest.raises(EnotoError, match="other settings"):
-        RunFolder(tmp_path).open(run, resume=True, dataset_card=None, versions={})
-
-
-def test_an_api_agent_reloads_with_its_own_settings_and_an_old_one_with_its_old_behaviour(tmp_path):
-    import flax.serialization
-
-    import enoto
-
-    agent = enoto.Agent("cql-sac", env_id="Hopper-v5", preset="smoke", seed=1, switch_optimizers="reset")
-    path = agent.save(tmp_path / "a.ckpt")
-    assert enoto.Agent.load(path).run == agent.run
-    payload = flax.serialization.msgpack_restore(path.read_bytes())  # as saved before the run was stored
-    meta = json.loads(payload["meta"])
-    meta["extra"].pop("run")
-    meta["config"] = {k: v for k, v in meta["config"].items() if k not in sacn.LEGACY_DEFAULTS}
-    payload["meta"] = json.dumps(meta)
-    path.write_bytes(flax.serialization.msgpack_serialize(payload))
-    old = enoto.Agent.load(path).run
-    assert (old.offline.conservative_reduction, old.offline.backup, old.switch_optimizers, old.random_steps) == (
-        "sum", "soft", "reset", old.learning_starts)
 
 
 @pytest.mark.parametrize("preset,method,dtype", [("cpu", "enoto-cql", "bfloat16"), ("paper", "enoto-cql", "bfloat16"),

@@ -249,22 +249,21 @@ def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypat
 
 def test_the_log_and_evaluation_intervals_do_not_change_offline_training(hopper_file):
     """Update t's batch and noise come from fold_in(seed key, t): cutting the fused updates into
-    other chunks (log_interval 7 against 20, an evaluation at 30) gives the same parameters. The
-    per_chunk keys that configs written before offline_step_keys keep do depend on the chunks."""
+    other chunks (log_interval 7 against 20, an evaluation at 30) gives the same parameters."""
     ds = data.load(hopper_file)
 
-    def params(keys, log_interval, eval_interval):
-        run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=40,
+    def params(log_interval, eval_interval, steps=40):
+        run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=steps,
                                overrides={"log_interval": log_interval, "offline_eval_interval": eval_interval,
-                                          "offline_step_keys": keys, "eval_episodes": 1})
+                                          "eval_episodes": 1})
         state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
         return jax.device_get(pretrain(state, run.offline, PhaseContext(run, None, None, make_env("Hopper-v5"), ds,
                                                                         progress=False)))
 
-    reference = params("per_step", 20, 40)
-    assert checkpoints.params_equal(params("per_step", 7, 40), reference)
-    assert checkpoints.params_equal(params("per_step", 20, 30), reference)
-    assert not checkpoints.params_equal(params("per_chunk", 7, 40), params("per_chunk", 20, 40))
+    reference = params(20, 40)
+    assert checkpoints.params_equal(params(7, 40), reference)
+    assert checkpoints.params_equal(params(20, 30), reference)
+    assert not checkpoints.params_equal(params(20, 40, steps=39), reference)  # each update counts
 
 
 def test_the_state_given_to_the_online_loop_stays_usable():

@@ -20,14 +20,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from enoto import checkpoints, data, zoo
+from enoto import checkpoints, data, migration, zoo
 from enoto.agents import learner as learners
 from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.errors import EnotoError
 from enoto.evaluation import evaluate
 from enoto.experiment import prepare_run, switch_to_online
 from enoto.logger import CallbackLogger, MetricsLogger
-from enoto.methods import as_written_before_new_fields, build_run_config, run_config_from_json
+from enoto.methods import build_run_config, run_config_from_json
 from enoto.run_folder import RunFolder
 from enoto.training import PhaseContext, finetune, pretrain
 from enoto.video import recording_env
@@ -142,9 +142,8 @@ class Agent:
         same method, preset, phase and settings), or a run folder's ``checkpoints/*.ckpt``
         (``offline_final``, ``online_latest``, …; the run read from the folder's config.json, the
         evaluation task from its dataset card). ``env_id``: act in another environment of the
-        same dimensions (the dataset's task left out). A file saved before the run was stored
-        keeps its saved learner config, read as the behaviour it was made with
-        (docs/algorithms.md, "Configurations written before a field existed"). ``zoo:NAME``: that
+        same dimensions (the dataset's task left out). A file of an older format is upgraded
+        first (:mod:`enoto.migration`). ``zoo:NAME``: that
         zoo entry's final checkpoint (:mod:`enoto.zoo`). A run folder: its last checkpoint
         (:func:`enoto.run_folder.RunFolder.last_checkpoint`)."""
         path = zoo.resolve(path)
@@ -169,9 +168,9 @@ class Agent:
                     **{k.replace(".", "__"): v for k, v in extra.get("overrides", {}).items()})
         if "run" in extra:
             agent.run = run_config_from_json(extra["run"])
-        else:
-            old = as_written_before_new_fields(agent.run.to_json())
-            agent.run = run_config_from_json({**old, extra["phase"]: dataclasses.asdict(config)})
+        else:  # a format-1 save that kept only its method, preset and seed
+            agent.run = run_config_from_json(migration.saved_agent_run(agent.run.to_json(), extra["phase"],
+                                                                       dataclasses.asdict(config)))
         agent.task = dict(extra.get("task") or {})
         return agent
 

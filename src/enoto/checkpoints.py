@@ -14,10 +14,11 @@ import jax
 import msgpack
 import numpy as np
 
+from enoto import migration
 from enoto.agents import learner as learners
 from enoto.errors import EnotoError, write_or_explain
 
-FORMAT = "enoto-checkpoint-v1"
+FORMAT = migration.CHECKPOINT_FORMAT
 
 
 def save(path: str | os.PathLike, state: Any, config: Any, extra: dict[str, Any] | None = None) -> Path:
@@ -33,19 +34,13 @@ def save(path: str | os.PathLike, state: Any, config: Any, extra: dict[str, Any]
     return path
 
 
-RENAMED_FIELDS = {"ucb_num_candidates": "num_candidates"}
-"""Config fields renamed since checkpoints were first written: old name -> new name."""
-
-
 def config_from_dict(cfg: dict[str, Any], source: str = "config", learner: str = "sacn") -> Any:
-    """A learner's config from its saved dict, reading renamed fields under their new names and
-    fields added since it was written as the behaviour it was made with (the learner's
-    ``legacy_defaults``). Files written before a second learner existed hold SAC-N / CQL-N."""
+    """A learner's config from its current-format dict (a file's goes through
+    :mod:`enoto.migration` first, which :func:`read_meta` and ``RunFolder`` do)."""
     try:
         owner = learners.get(learner)
     except KeyError as e:
         raise EnotoError(f"{source}: {e.args[0]}; written by a newer enoto?") from None
-    cfg = {**owner.legacy_defaults, **{RENAMED_FIELDS.get(k, k): v for k, v in cfg.items()}}
     known = {f.name for f in dataclasses.fields(owner.config_type)}
     unknown = sorted(set(cfg) - known)
     if unknown:
@@ -64,7 +59,7 @@ def load(path: str | os.PathLike, config: Any = None) -> tuple[Any, Any, dict[st
     saved) from this learner config instead of the one stored with the checkpoint, as a resumed
     run does with its own; it must give the stored networks' shapes. Returned as ``config``."""
     meta, agent = _read(path)
-    stored = config_from_dict(meta["config"], source=str(path), learner=meta.get("learner", "sacn"))
+    stored = config_from_dict(meta["config"], source=str(path), learner=meta["learner"])
     if config is not None and learners.learner_for(config).name != learners.learner_for(stored).name:
         raise EnotoError(f"checkpoint '{path}' holds the {learners.learner_for(stored).name} learner, "
                          f"not {learners.learner_for(config).name}")
@@ -93,9 +88,7 @@ def _read(path: str | os.PathLike) -> tuple[dict[str, Any], Any]:
         meta = json.loads(payload["meta"])
     except (ValueError, KeyError, TypeError, msgpack.exceptions.ExtraData) as e:
         raise EnotoError(f"checkpoint '{path}' is not an enoto checkpoint ({e.__class__.__name__})") from None
-    if meta.get("format") != FORMAT:
-        raise EnotoError(f"checkpoint '{path}' has format {meta.get('format')!r}, expected {FORMAT!r}")
-    return meta, payload["agent"]
+    return migration.checkpoint_meta(meta, str(path)), payload["agent"]
 
 
 def run_folder_of(path: str | os.PathLike) -> Path:
@@ -109,13 +102,13 @@ def origin(path: str | os.PathLike) -> dict[str, Any]:
     the run config that an API save keeps in its ``extra``, else from the ``config.json`` of the run
     folder it sits in (``RUN/checkpoints/NAME.ckpt``), else absent."""
     meta = read_meta(path)
-    known: dict[str, Any] = {"learner": meta.get("learner", "sacn"), "config": meta["config"]}
+    known: dict[str, Any] = {"learner": meta["learner"], "config": meta["config"]}
     run = (meta.get("extra") or {}).get("run")
     if isinstance(run, str):
         run = json.loads(run)
     if not isinstance(run, dict):
         stored = run_folder_of(path) / "config.json"
-        try:
+        try:  # method, env_id, preset and dataset: the same keys in every format
             run = json.loads(stored.read_text()).get("run")
         except (OSError, ValueError, AttributeError):
             run = None

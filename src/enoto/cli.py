@@ -393,6 +393,18 @@ def _labels(text: str) -> list[str]:
     return [label.strip() for label in text.split(",") if label.strip()]
 
 
+def _selection(only: str | None, only_datasets: str | None, only_seeds: str | None):
+    """The part of a grid ``--only``, ``--only-datasets`` and ``--only-seeds`` name."""
+    from enoto.sweep import Selection
+
+    labels, names = tuple(_labels(only or "")), tuple(_labels(only_datasets or ""))
+    if only is not None and not labels:
+        raise EnotoError("--only: give comma-separated labels of the grid's variants, e.g. --only IQL,AWAC")
+    if only_datasets is not None and not names:
+        raise EnotoError("--only-datasets: give comma-separated datasets of the grid, e.g. --only-datasets hopper-medium-v5")
+    return Selection(labels, names, tuple(parse_seeds(only_seeds, "--only-seeds")) if only_seeds else ())
+
+
 def sweep(
     file: tyro.conf.Positional[Path | None] = None,
     out: Path = Path("sweep"),
@@ -430,13 +442,12 @@ def sweep(
         progress: Show progress bars.
         only: Comma-separated labels: run only these variants of the grid (and the pre-trainings they
             start from); summary.json still lists every run, the others as excluded.
-        only_datasets: Comma-separated datasets of the grid (as it names them, or their file names
-            without .hdf5): run only these, as --only does for labels.
+        only_datasets: Comma-separated datasets of the grid (as it names them, or without .hdf5): run
+            only these, as --only does for labels.
         only_seeds: Seeds of the grid, as --seeds writes them (a count K: seeds 0..K-1, or a list such
             as 0,1,2; 4, for seed 4 alone): run only these, as --only does for labels.
     """
     from enoto import sweep as sweeps
-
     from enoto.methods import parse_overrides
 
     if file is not None and (methods or datasets or env or overrides):
@@ -449,14 +460,9 @@ def sweep(
                                       env, settings)
     else:
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
-    labels, names = tuple(_labels(only or "")), tuple(_labels(only_datasets or ""))
-    if only is not None and not labels:
-        raise EnotoError("--only: give comma-separated labels of the grid's variants, e.g. --only IQL,AWAC")
-    if only_datasets is not None and not names:
-        raise EnotoError("--only-datasets: give comma-separated datasets of the grid, e.g. --only-datasets hopper-medium-v5")
-    selection = sweeps.Selection(labels, names, tuple(parse_seeds(only_seeds, "--only-seeds")) if only_seeds else ())
     summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
-                               ray_address=ray_address, progress=progress, selection=selection)
+                               ray_address=ray_address, progress=progress,
+                               selection=_selection(only, only_datasets, only_seeds))
     counts = collections.Counter(r["status"] for r in summary["runs"])
     print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
 

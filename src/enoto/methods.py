@@ -16,8 +16,7 @@ from enoto.agents import learner as learners
 from enoto.envs import task_family
 from enoto.errors import EnotoError, did_you_mean
 from enoto.run_config import (  # noqa: F401  (the schema, re-exported where it was first imported from)
-    LEGACY_RUN_DEFAULTS, SHAPE_FIELDS, RunConfig, _coerce, as_written_before_new_fields, parse_overrides,
-    run_config_from_json)
+    SHAPE_FIELDS, RunConfig, _coerce, parse_overrides, run_config_from_json)
 
 
 # ---------------------------------------------------------------------------------------------

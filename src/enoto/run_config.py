@@ -1,5 +1,4 @@
-"""The run configuration schema (:class:`RunConfig`, written to config.json), its checks, how
-files written before a field existed are read, and the coercion of ``--set`` values; the
+"""The run configuration schema (:class:`RunConfig`, written to config.json), its checks and the coercion of ``--set`` values; the
 methods and presets that fill it are :mod:`enoto.methods`."""
 
 from __future__ import annotations
@@ -50,7 +49,7 @@ class RunConfig:
     without pre-training (SAC's usual warm-up)."""
     switch_optimizers: Literal["restore", "reset"] = "restore"
     """At the offline → online switch: keep the pre-trained optimiser states (the reference code,
-    d3rlpy's ``load_model``) or start them fresh ("reset", enoto before this field existed)."""
+    d3rlpy's ``load_model``) or start them fresh ("reset")."""
     utd_ratio: int = 1
     """Gradient updates per online environment step."""
     online_buffer: Literal["empty", "offline"] = "empty"
@@ -67,19 +66,14 @@ class RunConfig:
     """Episodes per evaluation, deterministic policy."""
     eval_seed_stride: int = 1000
     """Evaluation episode e of training seed s resets with seed 10,000 + s · stride + e, so that
-    the seeds' evaluation episodes do not overlap while eval_episodes <= stride (1 before this
-    field existed: seeds 0, 1, 2 then shared most start states)."""
+    the seeds' evaluation episodes do not overlap while eval_episodes <= stride (with 1, seeds
+    0, 1, 2 share most start states)."""
     log_interval: int = 1000
     """Log training metrics every this many steps (offline updates are fused in chunks of it)."""
     keep_offline_checkpoints: int = 0
     """Keep the offline checkpoints of the last this many evaluations beside ``offline_latest``, as
     ``checkpoints/offline_step<N>.ckpt`` (0: none): the agents around the switch, to score them
     again with more episodes (a switch taken at a peak of a swinging curve shows there)."""
-    offline_step_keys: Literal["per_step", "per_chunk"] = "per_step"
-    """Random keys of the offline updates: "per_step", update t draws its batch and noise from
-    fold_in(seed key, t), so log_interval and offline_eval_interval do not change training;
-    "per_chunk", each fused chunk splits one key into its updates (enoto before this field
-    existed, where changing log_interval changed the run)."""
 
     @property
     def pretrained(self) -> bool:
@@ -100,7 +94,7 @@ class RunConfig:
 
     def validate(self) -> None:
         try:
-            check_choices(self)  # online_buffer, switch_optimizers, offline_step_keys
+            check_choices(self)  # online_buffer, switch_optimizers
         except ValueError as e:
             raise EnotoError(str(e)) from None
         for name, cfg in (("offline", self.offline), ("online", self.online)):
@@ -134,26 +128,10 @@ class RunConfig:
                 raise EnotoError(f"--{name.replace('_', '-')} {getattr(self, name)}: expected 0 or more")
 
 
-LEGACY_RUN_DEFAULTS = {"switch_optimizers": "reset", "eval_seed_stride": 1, "offline_step_keys": "per_chunk"}
-"""RunConfig fields added after config.json files were first written, read as the behaviour
-such a file was made with (``random_steps`` was always written, so its warm-up is kept too)."""
-
-
-def as_written_before_new_fields(d: dict[str, Any]) -> dict[str, Any]:
-    """A RunConfig dict as enoto wrote it before the fields of ``LEGACY_RUN_DEFAULTS`` and
-    ``sacn.LEGACY_DEFAULTS`` existed, warm-up included (``random_steps = learning_starts`` for
-    every method): for files that hold no run of their own, and for tests of the legacy path."""
-    legacy = learners.get("sacn").legacy_defaults
-    d = {k: v for k, v in d.items() if k not in LEGACY_RUN_DEFAULTS}
-    d["random_steps"] = d["learning_starts"]
-    for side in ("offline", "online"):
-        if d.get(side) is not None:
-            d[side] = {k: v for k, v in d[side].items() if k not in legacy and k != "learner"}
-    return d
-
-
 def run_config_from_json(d: dict[str, Any]) -> RunConfig:
-    d = {**LEGACY_RUN_DEFAULTS, **d}
+    """A RunConfig from its current-format dict (``to_json``'s; a file's goes through
+    ``enoto.migration.run_json`` first)."""
+    d = dict(d)
     from enoto.checkpoints import config_from_dict
 
     for k in ("offline", "online"):

@@ -23,6 +23,7 @@ import shutil
 from pathlib import Path
 from typing import Any, Iterable
 
+from enoto import migration
 from enoto.errors import EnotoError
 from enoto.logger import EVAL_CSV_COLUMNS, read_metrics
 from enoto.methods import RunConfig, run_config_from_json
@@ -88,13 +89,16 @@ class RunFolder:
     # --- the configuration --------------------------------------------------------------------
 
     def stored_run(self) -> RunConfig | None:
-        """The run config.json describes (older files read as the behaviour they were made with)."""
-        if not self.config.exists():
-            return None
-        return run_config_from_json(json.loads(self.config.read_text())["run"])
+        """The run config.json describes (an older format's upgraded, :mod:`enoto.migration`)."""
+        stored = self.stored_json()
+        return None if stored is None else run_config_from_json(stored)
 
     def stored_json(self) -> dict | None:
-        return json.loads(self.config.read_text())["run"] if self.config.exists() else None
+        """config.json's run in the current format, or None without a config.json."""
+        if not self.config.exists():
+            return None
+        config = json.loads(self.config.read_text())
+        return migration.run_json(config["run"], migration.run_format(config))
 
     def open(self, run: RunConfig, resume: bool, dataset_card: dict | None, versions: dict[str, str]) -> None:
         """Create the folder and its config.json, or, with ``resume``, check that it holds this
@@ -114,11 +118,13 @@ class RunFolder:
                                  "--online-steps may grow), or choose another --out")
             if grown:  # a longer run: config.json says what the folder now holds
                 stored = json.loads(self.config.read_text())
-                self.config.write_text(json.dumps({**stored, "run": run.to_json()}, indent=2))
+                self.config.write_text(json.dumps({**stored, "format": migration.RUN_FORMAT, "run": run.to_json()},
+                                                  indent=2))
             return
         self.created = "folder" if not self.path.exists() else "files"
         self.path.mkdir(parents=True, exist_ok=True)
-        config = {"run": run.to_json(), **versions, "python": platform.python_version(), "dataset_card": dataset_card}
+        config = {"format": migration.RUN_FORMAT, "run": run.to_json(), **versions, "python": platform.python_version(),
+                  "dataset_card": dataset_card}
         self.config.write_text(json.dumps(config, indent=2))
 
     def discard_if_unstarted(self) -> None:

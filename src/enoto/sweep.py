@@ -231,9 +231,8 @@ def _offline_key(run: RunConfig) -> str:
 
 def _existing_pretraining(out_dir: Path, run: RunConfig, prefix: str) -> Path | None:
     """A pre-training folder already in the sweep whose run equals this one on the fields a
-    pre-training depends on, under another key: a folder written before a config field existed
-    hashes differently but reads as the behaviour it was made with (methods.py), so it is reused,
-    not trained again. None when there is none."""
+    pre-training depends on, under another key: a folder of an older format hashes differently but reads, upgraded
+    (:mod:`enoto.migration`), as the same pre-training, so it is reused, not trained again. None when there is none."""
     key = _offline_key(run)
     if (out_dir / "pretrained" / f"{prefix}-{key}").exists():
         return None  # the folder of this very key
@@ -278,15 +277,7 @@ def plan(spec: SweepSpec, out_dir: Path, selection: Selection = Selection()) -> 
                     rows.append({**row, "out": str(out), "pretrained": None, "run_dataset": dataset})
                     continue
                 given = _given_checkpoint(variant, dataset, env_id, seed)
-                run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
-                                       offline_steps=0 if given else spec.offline_steps, online_steps=spec.online_steps,
-                                       overrides=dict(variant.overrides), checkpoint=given and given[1])
-                run_dir = out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
-                if not uses_dataset(run):  # one run per environment, listed under every dataset
-                    # the environment's first dataset still gives the run its score reference and
-                    # its diagnostics (Q and action distance on dataset samples)
-                    run = dataclasses.replace(run, dataset=first_dataset[env_id])
-                    run_dir = out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}"
+                run, run_dir = _run_of(spec, variant, dataset, env_id, seed, given, first_dataset[env_id], out_dir)
                 checkpoint = None
                 pre_dir = None
                 picked = selection.picks(variant.label, dataset, seed)
@@ -316,6 +307,20 @@ def plan(spec: SweepSpec, out_dir: Path, selection: Selection = Selection()) -> 
                     group.outs.append(str(run_dir))
                     group.checkpoints.append(checkpoint)
     return list(pretrains.values()), list(finetunes.values()), rows
+
+
+def _run_of(spec: SweepSpec, variant: Variant, dataset: str, env_id: str, seed: int, given, first_dataset: str,
+            out_dir: Path) -> tuple[RunConfig, Path]:
+    """(the run, its folder) of one grid cell. A run that reads no dataset is one run per
+    environment, listed under every dataset; the environment's first dataset still gives it its
+    score reference and its diagnostics (Q and action distance on dataset samples)."""
+    run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
+                           offline_steps=0 if given else spec.offline_steps, online_steps=spec.online_steps,
+                           overrides=dict(variant.overrides), checkpoint=given and given[1])
+    if not uses_dataset(run):
+        return (dataclasses.replace(run, dataset=first_dataset),
+                out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}")
+    return run, out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
 
 
 def _given_checkpoint(variant: Variant, dataset: str, env_id: str, seed: int):

@@ -117,7 +117,7 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext],
     """Offline phase: ``run.offline_steps`` gradient steps on the dataset, for K seeds stacked
     along the state's leading axis (one context each; the loop settings are shared). Updates
     run in fused chunks of ``log_interval`` that end at every evaluation; update t's batch and
-    noise come from fold_in(seed key, t) (``run.offline_step_keys``), so the chunks change
+    noise come from fold_in(seed key, t), so the chunks change
     nothing but when the host looks."""
     run, dataset = ctxs[0].run, ctxs[0].dataset
     learner = learners.learner_for(config)
@@ -141,13 +141,9 @@ def _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step: 
     total = run.offline_steps
     while step < total:
         next_eval = (step // run.offline_eval_interval + 1) * run.offline_eval_interval
-        to_log = run.log_interval - step % run.log_interval if run.offline_step_keys == "per_step" else run.log_interval
+        to_log = run.log_interval - step % run.log_interval
         chunk = min(to_log, total - step, next_eval - step)  # ends at every log step and every evaluation
-        if run.offline_step_keys == "per_step":
-            states, info = learners.update_many_seeds(learner, states, data, base_keys, config, chunk, step)
-        else:
-            states, info = learners.update_many_seeds(learner, states, data, _fold_in_seeds(base_keys, step), config,
-                                                      chunk, None)
+        states, info = learners.update_many_seeds(learner, states, data, base_keys, config, chunk, step)
         step += chunk
         info = jax.device_get(info)
         _check_finite(np.asarray(info.pop("finite")), "offline", step, ctxs, bar)

@@ -34,12 +34,6 @@ from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_
                                   gaussian_explore, gaussian_mean_action, keep_networks, soft_update)
 from enoto.networks import MLP, EnsembleCritic, GaussianActor, gaussian_log_prob, tanh_gaussian_sample
 
-LEGACY_DEFAULTS = {"backup": "plain", "actor_loss_reduction": "mean", "clip_value_actions": False,
-                   "reward_shift": 0.0}
-"""Values of fields added after configs were first saved, for a config written without them: the
-rlkit-style update that enoto computed before it followed d3rlpy."""
-
-
 @dataclasses.dataclass(frozen=True)
 class AWACConfig(ConfigBase):
     """Hyperparameters of AWAC; defaults are d3rlpy 2.8.1's and the paper's table."""
@@ -234,5 +228,4 @@ def switch_to_online(state: AWACState, online: AWACConfig, optimizers: str = "re
 LEARNER = Learner(
     name="awac", config_type=AWACConfig, state_type=AWACState, create=create_agent, update=update,
     eval_action=gaussian_mean_action, explore=gaussian_explore, diagnostics=diagnostics, switch=switch_to_online,
-    legacy_defaults=LEGACY_DEFAULTS,
 )

@@ -47,8 +47,6 @@ class Learner:
     """(state, batch) -> mean Q(s, a_data), ensemble std, distance of π's action to the data's."""
     switch: Callable[..., Any]
     """(state, online_config, optimizers: "restore" | "reset") -> the online learner's state."""
-    legacy_defaults: dict[str, Any] = dataclasses.field(default_factory=dict)
-    """Values of config fields added after configs were first saved (for files without them)."""
     dataset_arrays: Callable[[Any, Any], dict[str, np.ndarray]] = lambda config, dataset: dataset.transitions()
     """(config, dataset) -> the dataset's transitions as the update reads them, columns beyond the
     five of ``Batch`` included (Cal-QL's ``returns_to_go``): the offline phase's data and the

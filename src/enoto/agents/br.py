@@ -44,10 +44,6 @@ from enoto.networks import (LOG_STD_MAX, LOG_STD_MIN, Temperature, deterministic
                             torch_default_init)
 
 
-LEGACY_DEFAULTS = {"temperature_loss_form": "alpha", "switch_target": "keep", "temperature_order": "last"}
-"""What a config written before these fields existed computed (2026-12-15)."""
-
-
 @dataclasses.dataclass(frozen=True)
 class BRConfig(ConfigBase):
     """Hyperparameters of BR; defaults are the official code's (lr 3e-4 everywhere, batch 256,
@@ -311,5 +307,5 @@ def make_replay(config: BRConfig, run: Any, observation_dim: int, action_dim: in
 LEARNER = Learner(
     name="br", config_type=BRConfig, state_type=BRState, create=create_agent, update=update,
     eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online,
-    make_replay=make_replay, legacy_defaults=LEGACY_DEFAULTS,
+    make_replay=make_replay,
 )

@@ -42,11 +42,6 @@ from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_
 from enoto.networks import EnsembleCritic, GaussianActor, ValueNetwork, gaussian_log_prob
 
 
-LEGACY_DEFAULTS = {"advantage_value": "updated", "clip_sample": True, "switch_target": "keep"}
-"""Values of fields added after configs were first saved, for a config written without them: the
-behaviour it was made with (ikostrikov's order and clipping, the target critics kept)."""
-
-
 @dataclasses.dataclass(frozen=True)
 class IQLConfig(ConfigBase):
     """Hyperparameters of IQL; defaults are PEX's code's, but τ and β (ikostrikov's locomotion)."""
@@ -291,6 +286,6 @@ def switch_to_online(state: IQLState, online: IQLConfig, optimizers: str = "rest
 
 LEARNER = Learner(
     name="iql", config_type=IQLConfig, state_type=IQLState, create=create_agent, update=update,
-    eval_action=gaussian_mean_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online, prepare=prepare,
-    legacy_defaults=LEGACY_DEFAULTS,
+    eval_action=gaussian_mean_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online,
+    prepare=prepare,
 )

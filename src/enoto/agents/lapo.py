@@ -56,10 +56,6 @@ from enoto.choices import SunriseWeighting, TargetRuleName
 from enoto.networks import MLP, EnsembleCritic, ValueNetwork
 
 
-LEGACY_DEFAULTS = {"losses": "main"}
-"""Values of fields added after configs were first saved, for a config written without them: the
-behaviour it was made with (enoto ran branch main's losses in both phases before ``losses``)."""
-
 FINETUNE_NOISE = {"value_target": (0.2, 0.5), "data_action": (0.1, 0.3), "policy_action": (0.02, 0.05)}
 """(std, clip) of the finetune branch's three clipped Gaussian noises (``algos_vae_finetune.py``
 lines 218, 238, 268): on π̄'s latent in V's target, on the data action the CVAE and Â read, on the
@@ -541,5 +537,5 @@ def make_replay(config: LAPOConfig, run: Any, observation_dim: int, action_dim: 
 LEARNER = Learner(
     name="lapo", config_type=LAPOConfig, state_type=LAPOState, create=create_agent, update=update,
     eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online, prepare=prepare,
-    legacy_defaults=LEGACY_DEFAULTS, make_replay=make_replay,
+    make_replay=make_replay,
 )

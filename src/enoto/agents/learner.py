@@ -81,10 +81,8 @@ def _update_many(learner: Learner, state: Any, data: Batch, key: jax.Array, conf
         idx = jax.random.randint(k_idx, (config.batch_size,), 0, size)
         return learner.update(state, jax.tree_util.tree_map(lambda x: x[idx], data), k_update, config)
 
-    if first_step is None:  # one split of the chunk's key: a run's keys depend on its chunks
-        step_keys = jax.random.split(key, num_steps)
-    else:  # update t of the run: fold_in(key, t), however the run is cut into chunks
-        step_keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, first_step + jnp.arange(num_steps))
+    # update t of the run: fold_in(key, t), however the run is cut into chunks
+    step_keys = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, first_step + jnp.arange(num_steps))
     state, infos = jax.lax.scan(body, state, step_keys)
     info = {k: jnp.mean(v) for k, v in infos.items() if k != "finite"}
     info["finite"] = jnp.all(infos["finite"])
@@ -97,9 +95,8 @@ def update_many(learner: Learner, state: Any, data: Batch, key: jax.Array, confi
     """``num_steps`` updates fused in one ``lax.scan``, each on a batch drawn uniformly (with
     replacement) from the device-resident arrays ``data``. Update i draws its batch and noise
     from ``fold_in(key, first_step + i)``, so a run cut into chunks at any places (log and
-    evaluation intervals) makes the same updates; ``first_step=None`` splits ``key`` into the
-    chunk's keys instead (the offline loop before ``RunConfig.offline_step_keys``). Returns the
-    mean of each metric and whether every step stayed finite."""
+    evaluation intervals) makes the same updates. Returns the mean of each metric and whether
+    every step stayed finite."""
     return _update_many(learner, state, data, key, config, num_steps, first_step)
 
 

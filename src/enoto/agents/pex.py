@@ -207,5 +207,4 @@ def switch_to_online(state: PEXState, online: PEXConfig, optimizers: str = "rese
 LEARNER = Learner(
     name="pex", config_type=PEXConfig, state_type=PEXState, create=create_agent, update=update,
     eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online, prepare=iql.prepare,
-    legacy_defaults=iql.LEGACY_DEFAULTS,
 )

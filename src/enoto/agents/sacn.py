@@ -22,7 +22,7 @@ With ``normalize_observations`` every network sees (s − μ)/σ, μ and σ the 
 Cal-QL); the replay keeps the environment's observations.
 Order of one update (``temperature_order``): first (the reference code, d3rlpy 1.x's
 ``_update``) steps α on a fresh a ~ π(·|s), then the critics and the actor use the new α;
-last (enoto before that field existed, and rlkit's/CORL's use of α) steps the critics and the
+last (rlkit's and CORL's use of α) steps the critics and the
 actor with α from before the update, then α on the actor step's log π.
 
 Departures from the reference code (E2O, a d3rlpy 1.x fork), each deliberate and listed in
@@ -59,12 +59,6 @@ from enoto.choices import Exploration, SunriseWeighting, TargetRuleName
 from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, soft_update)
 from enoto.networks import EnsembleCritic, TanhGaussianActor, Temperature, deterministic_action, tanh_gaussian_sample
 
-LEGACY_DEFAULTS = {"conservative_reduction": "sum", "backup": "soft", "ucb_std_ddof": 0, "temperature_order": "last",
-                   "sunrise_batch_samples": 0, "normalize_observations": False, "critic_hidden_layers": None,
-                   "temperature_loss_form": "alpha", "actor_q_params": "updated"}
-"""Values of fields added after configs were first saved, for a config written without them: the
-behaviour it was made with (a resumed or reloaded run never changes its loss silently)."""
-
 @dataclasses.dataclass(frozen=True)
 class SACNConfig(ConfigBase):
     """Hyperparameters of SAC-N / CQL-N. Defaults are the paper's and the reference code's
@@ -87,8 +81,8 @@ class SACNConfig(ConfigBase):
     temperature_order: Literal["first", "last"] = "first"
     """When α takes its step: first, on a fresh sample a ~ π(·|s), so the critic target and the
     actor loss use the new α (the reference code, d3rlpy 1.x); or last, after the actor, on the
-    actor step's log π, the critics and the actor using α from before the update (enoto before
-    this field existed; the behaviour SAC of ``enoto data make``; CORL's Cal-QL)."""
+    actor step's log π, the critics and the actor using α from before the update (the behaviour
+    SAC of ``enoto data make``; CORL's Cal-QL)."""
     temperature_loss_form: Literal["alpha", "log_alpha"] = "alpha"
     """The temperature loss's factor: α · mean[−log π − H̄] (the reference code, d3rlpy 1.x) or
     log α · mean[−log π − H̄] (CORL's Cal-QL, ``−log α · (log π + H̄)``): the same sign of gradient
@@ -113,7 +107,7 @@ class SACNConfig(ConfigBase):
     conservative_reduction: Literal["mean", "sum"] = "mean"
     """How CQL's penalty is reduced over the N members: mean (the reference code, d3rlpy 1.x:
     each member's penalty weighs β/N while its TD term weighs 1) or sum (each weighs β; d3rlpy
-    2.x, and enoto before this field existed)."""
+    2.x)."""
     backup: Literal["soft", "deterministic", "sampled", "max"] = "soft"
     """Bellman backup of the critic target: soft (SAC's, with a' ~ π(·|s') and the entropy term),
     deterministic (CQL's ``soft_q_backup=False``: a' = tanh μ(s'), no entropy term), sampled
@@ -136,7 +130,7 @@ class SACNConfig(ConfigBase):
     sunrise_batch_samples: int | None = None
     """The ``batch`` weight's std: the mean over this many fresh draws a'_j ~ π(·|s') of the std
     over members of the batch-mean target value (None: N draws, the reference code); 0 takes the
-    backup's own next action instead (enoto before this field existed)."""
+    backup's own next action instead."""
     sunrise_temperature: float = 10.0
     """T_w of the SUNRISE weight (reference code 10; SUNRISE's own code 20)."""
     exploration: Exploration = "none"
@@ -147,7 +141,7 @@ class SACNConfig(ConfigBase):
     """λ of the UCB score mean + λ·std (reference code 10; SUNRISE's default 0)."""
     ucb_std_ddof: int = 1
     """Delta degrees of freedom of UCB's std over members: 1, the reference's ``torch.std``
-    (0 before this field existed). The SUNRISE weight's std always uses 0 (``np.std``)."""
+    (0: ``np.std``'s). The SUNRISE weight's std always uses 0 (``np.std``)."""
     num_candidates: int | None = None
     """K candidate actions drawn from π for UCB and Bootstrapped DQN; None means K = num_critics
     (reference code)."""
@@ -609,5 +603,5 @@ def make_replay(config: SACNConfig, run: Any, observation_dim: int, action_dim: 
 LEARNER = Learner(
     name="sacn", config_type=SACNConfig, state_type=AgentState, create=create_agent, update=update,
     eval_action=eval_action, explore=_explore, diagnostics=diagnostics, switch=switch_to_online,
-    legacy_defaults=LEGACY_DEFAULTS, dataset_arrays=dataset_arrays, make_replay=make_replay, prepare=prepare,
+    dataset_arrays=dataset_arrays, make_replay=make_replay, prepare=prepare,
 )
