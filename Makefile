@@ -11,7 +11,7 @@ $(BIN)/enoto: pyproject.toml
 	$(BIN)/pip install -q -e .
 	@touch $@
 
-.PHONY: demo test install bench
+.PHONY: demo test install bench format
 install: $(BIN)/enoto
 
 demo: $(BIN)/enoto
@@ -19,7 +19,13 @@ demo: $(BIN)/enoto
 
 test: $(BIN)/enoto
 	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup --durations=30
+
+format: $(BIN)/enoto
+	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/ruff format src tests benchmarks
 
 bench: $(BIN)/enoto
 	$(BIN)/python benchmarks/compare_d3rlpy.py

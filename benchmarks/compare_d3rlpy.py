@@ -48,11 +48,35 @@ def enoto_pretrain_rate(algo: str, dataset: str, env: str, compute_dtype: str) -
     """Steps per second of ``enoto pretrain`` between its first and last log line."""
     settings, (steps, interval), _ = END_TO_END[algo]
     with tempfile.TemporaryDirectory() as out:
-        subprocess.run([sys.executable, "-m", "enoto", "pretrain", "--method", "enoto-cql", "--dataset", dataset,
-                        "--env", env, "--preset", "paper", "--offline-steps", str(steps), "--out", out,
-                        "--no-progress", "--set", f"offline_eval_interval={10 * steps}", f"log_interval={interval}",
-                        f"compute_dtype={compute_dtype}", *settings],
-                       check=True, capture_output=True, text=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "enoto",
+                "pretrain",
+                "--method",
+                "enoto-cql",
+                "--dataset",
+                dataset,
+                "--env",
+                env,
+                "--preset",
+                "paper",
+                "--offline-steps",
+                str(steps),
+                "--out",
+                out,
+                "--no-progress",
+                "--set",
+                f"offline_eval_interval={10 * steps}",
+                f"log_interval={interval}",
+                f"compute_dtype={compute_dtype}",
+                *settings,
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         logs = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
     train = [r for r in logs if r.get("kind") == "train" and r.get("phase") == "offline"]
     return {"updates_per_sec": steady_rate(train, "updates_per_sec"), "steps": train[-1]["step"] - train[0]["step"]}
@@ -64,13 +88,36 @@ def end_to_end(a):
         ratios = []
         for r in range(a.rounds):
             ours = enoto_pretrain_rate(algo, a.dataset, a.env, a.compute_dtype)
-            peer = run_json([a.peer_python, str(HERE / "d3rlpy_peer.py"), "--algo", algo, "--num-critics",
-                             str(a.num_critics), "--steps", str(END_TO_END[algo][2]), "--dataset", a.dataset])
+            peer = run_json(
+                [
+                    a.peer_python,
+                    str(HERE / "d3rlpy_peer.py"),
+                    "--algo",
+                    algo,
+                    "--num-critics",
+                    str(a.num_critics),
+                    "--steps",
+                    str(END_TO_END[algo][2]),
+                    "--dataset",
+                    a.dataset,
+                ]
+            )
             ratio = ours["updates_per_sec"] / peer["updates_per_sec"]
             ratios.append(ratio)
-            print(json.dumps({"round": r, "mode": "end-to-end", "algo": algo, "compute_dtype": a.compute_dtype,
-                              "enoto": ours["updates_per_sec"], "d3rlpy": peer["updates_per_sec"], "ratio": ratio}),
-                  flush=True)
+            print(
+                json.dumps(
+                    {
+                        "round": r,
+                        "mode": "end-to-end",
+                        "algo": algo,
+                        "compute_dtype": a.compute_dtype,
+                        "enoto": ours["updates_per_sec"],
+                        "d3rlpy": peer["updates_per_sec"],
+                        "ratio": ratio,
+                    }
+                ),
+                flush=True,
+            )
         summary[algo] = {"median_ratio": statistics.median(ratios), "ratios": ratios}
     print(json.dumps({"summary": summary, "mode": "end-to-end"}))
 
@@ -97,14 +144,47 @@ def main():
         ours_steps, peer_steps = steps[algo]
         ratios = []
         for r in range(a.rounds):
-            ours = run_json([sys.executable, "-m", "enoto.cli", "bench", "--algo", algo, "--num-critics", str(a.num_critics),
-                             "--steps", str(ours_steps), *a.enoto_args.split()])
-            peer = run_json([a.peer_python, str(HERE / "d3rlpy_peer.py"), "--algo", algo, "--num-critics",
-                             str(a.num_critics), "--steps", str(peer_steps)])
+            ours = run_json(
+                [
+                    sys.executable,
+                    "-m",
+                    "enoto.cli",
+                    "bench",
+                    "--algo",
+                    algo,
+                    "--num-critics",
+                    str(a.num_critics),
+                    "--steps",
+                    str(ours_steps),
+                    *a.enoto_args.split(),
+                ]
+            )
+            peer = run_json(
+                [
+                    a.peer_python,
+                    str(HERE / "d3rlpy_peer.py"),
+                    "--algo",
+                    algo,
+                    "--num-critics",
+                    str(a.num_critics),
+                    "--steps",
+                    str(peer_steps),
+                ]
+            )
             ratio = ours["updates_per_sec"] / peer["updates_per_sec"]
             ratios.append(ratio)
-            print(json.dumps({"round": r, "algo": algo, "enoto": ours["updates_per_sec"], "d3rlpy": peer["updates_per_sec"],
-                              "ratio": ratio}), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "round": r,
+                        "algo": algo,
+                        "enoto": ours["updates_per_sec"],
+                        "d3rlpy": peer["updates_per_sec"],
+                        "ratio": ratio,
+                    }
+                ),
+                flush=True,
+            )
         summary[algo] = {"median_ratio": statistics.median(ratios), "ratios": ratios}
     print(json.dumps({"summary": summary}))
 

@@ -62,37 +62,63 @@ def load_d4rl(path: str):
     timeouts = arrays["timeouts"].reshape(-1).astype(bool)
     timeouts[-1] = timeouts[-1] or not bool(arrays["terminals"].reshape(-1)[-1])  # the file's last episode ends
     return d3rlpy.dataset.MDPDataset(
-        observations=arrays["observations"].astype(np.float32), actions=arrays["actions"].astype(np.float32),
+        observations=arrays["observations"].astype(np.float32),
+        actions=arrays["actions"].astype(np.float32),
         rewards=arrays["rewards"].reshape(-1, 1).astype(np.float32),
-        terminals=arrays["terminals"].reshape(-1).astype(np.float32), timeouts=timeouts,
-        action_space=d3rlpy.constants.ActionSpace.CONTINUOUS)
+        terminals=arrays["terminals"].reshape(-1).astype(np.float32),
+        timeouts=timeouts,
+        action_space=d3rlpy.constants.ActionSpace.CONTINUOUS,
+    )
 
 
 def baseline(a, d3rlpy, encoder):
     """IQL, AWAC or Cal-QL at enoto's settings (docs/algorithms.md says where d3rlpy differs)."""
     from d3rlpy.optimizers import AdamFactory
 
-    shared = dict(batch_size=a.batch_size, n_critics=a.num_critics, actor_encoder_factory=encoder,
-                  critic_encoder_factory=encoder, actor_learning_rate=a.actor_lr, critic_learning_rate=a.critic_lr,
-                  gamma=0.99, tau=0.005)
+    shared = dict(
+        batch_size=a.batch_size,
+        n_critics=a.num_critics,
+        actor_encoder_factory=encoder,
+        critic_encoder_factory=encoder,
+        actor_learning_rate=a.actor_lr,
+        critic_learning_rate=a.critic_lr,
+        gamma=0.99,
+        tau=0.005,
+    )
     if a.normalize_observations:  # (s − mean) / (std + 10⁻³) of the dataset, as enoto's normalize_observations
         shared["observation_scaler"] = d3rlpy.preprocessing.StandardObservationScaler()
     if a.algo == "iql":
         scaler = d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0) if a.iql_return_scale else None
-        cfg = d3rlpy.algos.IQLConfig(value_encoder_factory=encoder, expectile=a.expectile, weight_temp=a.weight_temp,
-                                     max_weight=100.0, reward_scaler=scaler, **shared)
+        cfg = d3rlpy.algos.IQLConfig(
+            value_encoder_factory=encoder,
+            expectile=a.expectile,
+            weight_temp=a.weight_temp,
+            max_weight=100.0,
+            reward_scaler=scaler,
+            **shared,
+        )
     elif a.algo == "awac":
         # d3rlpy's actor loss is the batch size times enoto's (a sum of B · softmax weights), so the
         # same relative L2 needs the weight decay times B.
-        cfg = d3rlpy.algos.AWACConfig(lam=a.awac_lambda, n_action_samples=1,
-                                      actor_optim_factory=AdamFactory(weight_decay=a.weight_decay * a.batch_size),
-                                      **shared)
+        cfg = d3rlpy.algos.AWACConfig(
+            lam=a.awac_lambda,
+            n_action_samples=1,
+            actor_optim_factory=AdamFactory(weight_decay=a.weight_decay * a.batch_size),
+            **shared,
+        )
     else:
         # alpha_learning_rate 0, initial_alpha 1: Cal-QL's fixed penalty weight (its MuJoCo setting).
-        cfg = d3rlpy.algos.CalQLConfig(conservative_weight=a.conservative_weight, n_action_samples=a.num_samples,
-                                       alpha_learning_rate=0.0, initial_alpha=1.0, max_q_backup=bool(a.max_q_backup),
-                                       soft_q_backup=False, temp_learning_rate=a.temperature_lr,
-                                       initial_temperature=1.0, **shared)
+        cfg = d3rlpy.algos.CalQLConfig(
+            conservative_weight=a.conservative_weight,
+            n_action_samples=a.num_samples,
+            alpha_learning_rate=0.0,
+            initial_alpha=1.0,
+            max_q_backup=bool(a.max_q_backup),
+            soft_q_backup=False,
+            temp_learning_rate=a.temperature_lr,
+            initial_temperature=1.0,
+            **shared,
+        )
     return cfg.create(device="cpu:0")
 
 
@@ -120,10 +146,16 @@ def main():
     p.add_argument("--normalize-observations", type=int, default=0, help="iql, awac, calql: the dataset's z-scoring")
     p.add_argument("--expectile", type=float, default=0.7, help="iql: τ")
     p.add_argument("--weight-temp", type=float, default=3.0, help="iql: β")
-    p.add_argument("--iql-return-scale", type=int, default=1, help="iql: rewards × 1000 / the return range (1) or as they are (0)")
-    p.add_argument("--online-mix", type=float, default=0.0,
-                   help="iql, awac: online batches draw this share from the dataset, the rest from an online FIFO "
-                        "that starts empty (0: one FIFO holding the dataset)")
+    p.add_argument(
+        "--iql-return-scale", type=int, default=1, help="iql: rewards × 1000 / the return range (1) or as they are (0)"
+    )
+    p.add_argument(
+        "--online-mix",
+        type=float,
+        default=0.0,
+        help="iql, awac: online batches draw this share from the dataset, the rest from an online FIFO "
+        "that starts empty (0: one FIFO holding the dataset)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-interval", type=int, default=1000)
     p.add_argument("--eval-episodes", type=int, default=10)
@@ -142,9 +174,18 @@ def main():
     torch.set_num_threads(a.threads)
     d3rlpy.seed(a.seed)
     encoder = VectorEncoderFactory([int(x) for x in a.hidden_dims.split(",")])
-    common = dict(batch_size=a.batch_size, n_critics=a.num_critics, actor_encoder_factory=encoder,
-                  critic_encoder_factory=encoder, actor_learning_rate=a.actor_lr, critic_learning_rate=a.critic_lr,
-                  temp_learning_rate=a.temperature_lr, gamma=0.99, tau=0.005, initial_temperature=1.0)
+    common = dict(
+        batch_size=a.batch_size,
+        n_critics=a.num_critics,
+        actor_encoder_factory=encoder,
+        critic_encoder_factory=encoder,
+        actor_learning_rate=a.actor_lr,
+        critic_learning_rate=a.critic_lr,
+        temp_learning_rate=a.temperature_lr,
+        gamma=0.99,
+        tau=0.005,
+        initial_temperature=1.0,
+    )
     evaluations, done = [], 0
     progress = None if a.progress_file is None else Path(a.progress_file)
     if progress is not None and progress.exists() and Path(f"{progress}.d3").exists():
@@ -164,17 +205,37 @@ def main():
 
     if a.algo == "cql":
         # alpha_learning_rate 0 and initial_alpha 1: the fixed Lagrange multiplier of the reference code.
-        cfg = d3rlpy.algos.CQLConfig(conservative_weight=a.conservative_weight, n_action_samples=a.num_samples,
-                                     alpha_learning_rate=0.0, initial_alpha=1.0, soft_q_backup=False, **common)
+        cfg = d3rlpy.algos.CQLConfig(
+            conservative_weight=a.conservative_weight,
+            n_action_samples=a.num_samples,
+            alpha_learning_rate=0.0,
+            initial_alpha=1.0,
+            soft_q_backup=False,
+            **common,
+        )
         algo = d3rlpy.load_learnable(f"{progress}.d3", device="cpu:0") if done else cfg.create(device="cpu:0")
         if a.steps > done:
-            algo.fit(load_d4rl(a.dataset), n_steps=a.steps - done, n_steps_per_epoch=min(1000, a.steps - done),
-                     save_interval=10**9, logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
+            algo.fit(
+                load_d4rl(a.dataset),
+                n_steps=a.steps - done,
+                n_steps_per_epoch=min(1000, a.steps - done),
+                save_interval=10**9,
+                logger_adapter=NoopAdapterFactory(),
+                show_progress=False,
+                callback=callback,
+            )
     elif a.algo in ("iql", "awac", "calql"):
         algo = baseline(a, d3rlpy, encoder)
         dataset = load_d4rl(a.dataset)
-        algo.fit(dataset, n_steps=a.steps, n_steps_per_epoch=min(1000, a.steps), save_interval=10**9,
-                 logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
+        algo.fit(
+            dataset,
+            n_steps=a.steps,
+            n_steps_per_epoch=min(1000, a.steps),
+            save_interval=10**9,
+            logger_adapter=NoopAdapterFactory(),
+            show_progress=False,
+            callback=callback,
+        )
         if a.online_steps:
             env = gymnasium.make(a.env)
             env.reset(seed=a.seed)
@@ -182,32 +243,68 @@ def main():
 
             def online_callback(algo, epoch, total_step):
                 if total_step % a.online_eval_interval == 0 or total_step == a.online_steps:
-                    evaluations.append({"step": offset + total_step, "phase": "online",
-                                        "return": evaluate(algo, a.env, a.eval_episodes, a.eval_seed)})
+                    evaluations.append(
+                        {
+                            "step": offset + total_step,
+                            "phase": "online",
+                            "return": evaluate(algo, a.env, a.eval_episodes, a.eval_seed),
+                        }
+                    )
 
             if a.algo == "calql" or a.online_mix > 0:
-                online = d3rlpy.dataset.create_fifo_replay_buffer(limit=a.buffer_capacity, env=env,
-                                                                  write_at_termination=a.algo == "calql")
-                buffer = d3rlpy.dataset.MixedReplayBuffer(online, dataset,
-                                                          secondary_mix_ratio=0.5 if a.algo == "calql" else a.online_mix)
+                online = d3rlpy.dataset.create_fifo_replay_buffer(
+                    limit=a.buffer_capacity, env=env, write_at_termination=a.algo == "calql"
+                )
+                buffer = d3rlpy.dataset.MixedReplayBuffer(
+                    online, dataset, secondary_mix_ratio=0.5 if a.algo == "calql" else a.online_mix
+                )
             else:
                 buffer = d3rlpy.dataset.create_fifo_replay_buffer(limit=2_000_000, episodes=dataset.episodes, env=env)
-            algo.fit_online(env, buffer=buffer, n_steps=a.online_steps, n_steps_per_epoch=min(1000, a.online_steps),
-                            update_interval=1, update_start_step=a.learning_starts, random_steps=0,
-                            save_interval=10**9, logger_adapter=NoopAdapterFactory(), show_progress=False,
-                            callback=online_callback)
+            algo.fit_online(
+                env,
+                buffer=buffer,
+                n_steps=a.online_steps,
+                n_steps_per_epoch=min(1000, a.online_steps),
+                update_interval=1,
+                update_start_step=a.learning_starts,
+                random_steps=0,
+                save_interval=10**9,
+                logger_adapter=NoopAdapterFactory(),
+                show_progress=False,
+                callback=online_callback,
+            )
     else:
         algo = d3rlpy.algos.SACConfig(**common).create(device="cpu:0")
         env = gymnasium.make(a.env)
         env.reset(seed=a.seed)
         env.action_space.seed(a.seed)
         buffer = d3rlpy.dataset.create_fifo_replay_buffer(limit=a.buffer_capacity, env=env)
-        algo.fit_online(env, buffer=buffer, n_steps=a.steps, n_steps_per_epoch=min(1000, a.steps), update_interval=1,
-                        update_start_step=a.learning_starts, random_steps=a.learning_starts, save_interval=10**9,
-                        logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
-    print(json.dumps({"peer": f"d3rlpy {d3rlpy.__version__}", "torch": torch.__version__,
-                      "gymnasium": gymnasium.__version__, "mujoco": mujoco.__version__, "settings": vars(a),
-                      "evaluations": evaluations}), flush=True)
+        algo.fit_online(
+            env,
+            buffer=buffer,
+            n_steps=a.steps,
+            n_steps_per_epoch=min(1000, a.steps),
+            update_interval=1,
+            update_start_step=a.learning_starts,
+            random_steps=a.learning_starts,
+            save_interval=10**9,
+            logger_adapter=NoopAdapterFactory(),
+            show_progress=False,
+            callback=callback,
+        )
+    print(
+        json.dumps(
+            {
+                "peer": f"d3rlpy {d3rlpy.__version__}",
+                "torch": torch.__version__,
+                "gymnasium": gymnasium.__version__,
+                "mujoco": mujoco.__version__,
+                "settings": vars(a),
+                "evaluations": evaluations,
+            }
+        ),
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

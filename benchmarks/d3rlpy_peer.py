@@ -36,8 +36,15 @@ def main():
     if a.threads:
         torch.set_num_threads(a.threads)
     enc = VectorEncoderFactory(list(a.hidden_dims))
-    common = dict(batch_size=a.batch_size, n_critics=a.num_critics, actor_encoder_factory=enc, critic_encoder_factory=enc,
-                  actor_learning_rate=3e-5, critic_learning_rate=3e-4, temp_learning_rate=1e-4)
+    common = dict(
+        batch_size=a.batch_size,
+        n_critics=a.num_critics,
+        actor_encoder_factory=enc,
+        critic_encoder_factory=enc,
+        actor_learning_rate=3e-5,
+        critic_learning_rate=3e-4,
+        temp_learning_rate=1e-4,
+    )
     if a.algo == "cql-n":
         cfg = d3rlpy.algos.CQLConfig(conservative_weight=5.0, n_action_samples=10, alpha_learning_rate=0.0, **common)
     else:
@@ -59,9 +66,15 @@ def main():
     def batch():
         idx = rng.integers(0, n, a.batch_size)
         return TransitionMiniBatch(
-            observations=data["observations"][idx], actions=data["actions"][idx], rewards=data["rewards"][idx],
-            next_observations=data["next_observations"][idx], next_actions=data["actions"][idx],
-            terminals=data["terminals"][idx], intervals=np.ones((a.batch_size, 1), np.float32), transitions=[])
+            observations=data["observations"][idx],
+            actions=data["actions"][idx],
+            rewards=data["rewards"][idx],
+            next_observations=data["next_observations"][idx],
+            next_actions=data["actions"][idx],
+            terminals=data["terminals"][idx],
+            intervals=np.ones((a.batch_size, 1), np.float32),
+            transitions=[],
+        )
 
     for _ in range(3):
         algo.update(batch())
@@ -69,9 +82,18 @@ def main():
     for _ in range(a.steps):
         algo.update(batch())
     elapsed = time.perf_counter() - start
-    print(json.dumps({"peer": f"d3rlpy {d3rlpy.__version__} torch {torch.__version__}", "algo": a.algo,
-                      "num_critics": a.num_critics, "steps": a.steps, "updates_per_sec": a.steps / elapsed,
-                      "torch_threads": torch.get_num_threads()}))
+    print(
+        json.dumps(
+            {
+                "peer": f"d3rlpy {d3rlpy.__version__} torch {torch.__version__}",
+                "algo": a.algo,
+                "num_critics": a.num_critics,
+                "steps": a.steps,
+                "updates_per_sec": a.steps / elapsed,
+                "torch_threads": torch.get_num_threads(),
+            }
+        )
+    )
 
 
 def fit_rate(a, algo, d3rlpy, torch):
@@ -85,13 +107,29 @@ def fit_rate(a, algo, d3rlpy, torch):
     from d3rlpy_parity_peer import load_d4rl
 
     stamps = []
-    algo.fit(load_d4rl(a.dataset), n_steps=a.steps, n_steps_per_epoch=a.steps, save_interval=10**9,
-             logger_adapter=NoopAdapterFactory(), show_progress=False,
-             callback=lambda algo, epoch, step: stamps.append(time.perf_counter()))
+    algo.fit(
+        load_d4rl(a.dataset),
+        n_steps=a.steps,
+        n_steps_per_epoch=a.steps,
+        save_interval=10**9,
+        logger_adapter=NoopAdapterFactory(),
+        show_progress=False,
+        callback=lambda algo, epoch, step: stamps.append(time.perf_counter()),
+    )
     timed = a.steps - a.warmup
-    print(json.dumps({"peer": f"d3rlpy {d3rlpy.__version__} torch {torch.__version__}", "algo": a.algo, "mode": "fit",
-                      "num_critics": a.num_critics, "steps": timed, "updates_per_sec": timed / (stamps[-1] - stamps[a.warmup - 1]),
-                      "torch_threads": torch.get_num_threads()}))
+    print(
+        json.dumps(
+            {
+                "peer": f"d3rlpy {d3rlpy.__version__} torch {torch.__version__}",
+                "algo": a.algo,
+                "mode": "fit",
+                "num_critics": a.num_critics,
+                "steps": timed,
+                "updates_per_sec": timed / (stamps[-1] - stamps[a.warmup - 1]),
+                "torch_threads": torch.get_num_threads(),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

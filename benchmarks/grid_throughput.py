@@ -28,15 +28,47 @@ PEER = {"sac-n": "sac-n", "cql-n": "cql-n"}
 def enoto_cmd(algo, seeds, a):
     fused = 1 if algo == "sac-n" else a.fused
     batch = 512 if algo == "lapo-n" else 256
-    return [sys.executable, "-m", "enoto.cli", "bench", "--algo", algo, "--num-critics", str(a.num_critics),
-            "--steps", str(STEPS[algo] * a.scale), "--fused", str(fused), "--seeds", str(seeds), "--batch-size",
-            str(batch), "--hidden-dims", *a.hidden_dims.split(","), "--observation-dim", "17", "--action-dim", "6"]
+    return [
+        sys.executable,
+        "-m",
+        "enoto.cli",
+        "bench",
+        "--algo",
+        algo,
+        "--num-critics",
+        str(a.num_critics),
+        "--steps",
+        str(STEPS[algo] * a.scale),
+        "--fused",
+        str(fused),
+        "--seeds",
+        str(seeds),
+        "--batch-size",
+        str(batch),
+        "--hidden-dims",
+        *a.hidden_dims.split(","),
+        "--observation-dim",
+        "17",
+        "--action-dim",
+        "6",
+    ]
 
 
 def peer_cmd(algo, a, threads):
-    return [a.peer_python, str(HERE / "d3rlpy_peer.py"), "--algo", PEER[algo], "--num-critics", str(a.num_critics),
-            "--steps", str(max(5, STEPS[algo] * a.scale // 4)), "--hidden-dims", *a.hidden_dims.split(","),
-            "--threads", str(threads)]
+    return [
+        a.peer_python,
+        str(HERE / "d3rlpy_peer.py"),
+        "--algo",
+        PEER[algo],
+        "--num-critics",
+        str(a.num_critics),
+        "--steps",
+        str(max(5, STEPS[algo] * a.scale // 4)),
+        "--hidden-dims",
+        *a.hidden_dims.split(","),
+        "--threads",
+        str(threads),
+    ]
 
 
 def run_at_once(cmds, cores):
@@ -58,7 +90,9 @@ def run_at_once(cmds, cores):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--peer-python", default=None, help="a Python with d3rlpy 2.8.1 (the bench extra); omit to skip the peer")
+    p.add_argument(
+        "--peer-python", default=None, help="a Python with d3rlpy 2.8.1 (the bench extra); omit to skip the peer"
+    )
     p.add_argument("--algos", default="sac-n,cql-n,iql,lapo-n")
     p.add_argument("--seeds", default="1,3,5")
     p.add_argument("--num-critics", type=int, default=10)
@@ -73,12 +107,17 @@ def main():
             start = time.perf_counter()
             vmapped = run_at_once([enoto_cmd(algo, k, a)], cores)[0]["seed_updates_per_sec"]
             separate = sum(r["seed_updates_per_sec"] for r in run_at_once([enoto_cmd(algo, 1, a)] * k, cores))
-            row = {"algo": algo, "seeds": k, "vmapped_seed_updates_per_sec": vmapped,
-                   "separate_processes_seed_updates_per_sec": separate}
+            row = {
+                "algo": algo,
+                "seeds": k,
+                "vmapped_seed_updates_per_sec": vmapped,
+                "separate_processes_seed_updates_per_sec": separate,
+            }
             if a.peer_python and algo in PEER:
                 threads = max(1, len(cores) // k)
                 row["d3rlpy_processes_seed_updates_per_sec"] = sum(
-                    r["updates_per_sec"] for r in run_at_once([peer_cmd(algo, a, threads)] * k, cores))
+                    r["updates_per_sec"] for r in run_at_once([peer_cmd(algo, a, threads)] * k, cores)
+                )
             row["seconds"] = time.perf_counter() - start
             rows.append(row)
             print(json.dumps(row), flush=True)
@@ -86,9 +125,11 @@ def main():
     print("|---|---|---|---|---|---|")
     for r in rows:
         peer = r.get("d3rlpy_processes_seed_updates_per_sec")
-        print(f"| {r['algo']} | {r['seeds']} | {r['vmapped_seed_updates_per_sec']:.1f} | "
-              f"{r['separate_processes_seed_updates_per_sec']:.1f} | {'—' if peer is None else f'{peer:.1f}'} | "
-              f"{r['vmapped_seed_updates_per_sec'] / r['separate_processes_seed_updates_per_sec']:.2f} |")
+        print(
+            f"| {r['algo']} | {r['seeds']} | {r['vmapped_seed_updates_per_sec']:.1f} | "
+            f"{r['separate_processes_seed_updates_per_sec']:.1f} | {'—' if peer is None else f'{peer:.1f}'} | "
+            f"{r['vmapped_seed_updates_per_sec'] / r['separate_processes_seed_updates_per_sec']:.2f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -24,8 +24,20 @@ def main():
     p.add_argument("--method", default="scratch")
     a = p.parse_args()
     tmp = Path(tempfile.mkdtemp())
-    common = ["--method", a.method, "--env", "Hopper-v5", "--preset", "cpu", "--online-steps", str(a.online_steps),
-              "--no-progress", "--set", "eval_episodes=1", f"online_eval_interval={a.online_steps}"]
+    common = [
+        "--method",
+        a.method,
+        "--env",
+        "Hopper-v5",
+        "--preset",
+        "cpu",
+        "--online-steps",
+        str(a.online_steps),
+        "--no-progress",
+        "--set",
+        "eval_episodes=1",
+        f"online_eval_interval={a.online_steps}",
+    ]
 
     def enoto(*args):
         start = time.perf_counter()
@@ -35,9 +47,18 @@ def main():
     separate = sum(enoto("--seed", str(k), "--out", str(tmp / f"alone{k}")) for k in range(a.seeds))
     together = enoto("--seeds", ",".join(map(str, range(a.seeds))), "--out", str(tmp / "together"))
     shutil.rmtree(tmp)
-    print(json.dumps({"method": a.method, "seeds": a.seeds, "online_steps": a.online_steps,
-                      "separate_processes_s": separate, "one_process_vmapped_s": together,
-                      "speedup": separate / together}))
+    print(
+        json.dumps(
+            {
+                "method": a.method,
+                "seeds": a.seeds,
+                "online_steps": a.online_steps,
+                "separate_processes_s": separate,
+                "one_process_vmapped_s": together,
+                "speedup": separate / together,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -21,9 +21,18 @@ from enoto.methods import build_run_config
 
 
 def loop_rate(method: str, env: str, steps: int, seeds: int, log_interval: int) -> tuple[float, object]:
-    runs = [build_run_config(method, env, None, seed=s, preset="cpu", online_steps=steps,
-                             overrides={"online_eval_interval": 10 * steps, "log_interval": log_interval,
-                                        "eval_episodes": 1}) for s in range(seeds)]
+    runs = [
+        build_run_config(
+            method,
+            env,
+            None,
+            seed=s,
+            preset="cpu",
+            online_steps=steps,
+            overrides={"online_eval_interval": 10 * steps, "log_interval": log_interval, "eval_episodes": 1},
+        )
+        for s in range(seeds)
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         outs = [Path(tmp) / f"s{s}" for s in range(seeds)]
         run_experiments(runs, outs, phases=("online",), progress=False)
@@ -48,9 +57,19 @@ def main():
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     loop, run = loop_rate(a.method, a.env, a.steps, a.seeds, a.log_interval)
     pure = bench.time_updates(run.online, a.updates, obs_dim, act_dim, seeds=a.seeds)["updates_per_sec"]
-    print(json.dumps({"method": a.method, "env": a.env, "seeds": a.seeds, "loop_env_steps_per_sec": round(loop, 1),
-                      "pure_updates_per_sec": round(pure, 1), "ratio": round(loop / pure, 3),
-                      "utd_ratio": run.utd_ratio}))
+    print(
+        json.dumps(
+            {
+                "method": a.method,
+                "env": a.env,
+                "seeds": a.seeds,
+                "loop_env_steps_per_sec": round(loop, 1),
+                "pure_updates_per_sec": round(pure, 1),
+                "ratio": round(loop / pure, 3),
+                "utd_ratio": run.utd_ratio,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

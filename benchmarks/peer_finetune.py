@@ -100,10 +100,20 @@ CHECK_SIZE = 256
 ACTION_TOL, Q_RTOL, Q_ATOL = 1e-5, 1e-5, 1e-4
 
 # d3rlpy's SAC, fine-tuned: the online learner's settings it reproduces (field -> allowed value).
-SAC_EQUAL = {"learner": "sacn", "target_rule": "min", "backup": "soft", "conservative_weight": 0.0,
-             "actor_q_reduction": "min", "sunrise_weighting": "none", "exploration": "none",
-             "bootstrap_masks": False, "normalize_observations": False, "temperature_loss_form": "alpha",
-             "actor_q_params": "updated", "critic_hidden_layers": None}
+SAC_EQUAL = {
+    "learner": "sacn",
+    "target_rule": "min",
+    "backup": "soft",
+    "conservative_weight": 0.0,
+    "actor_q_reduction": "min",
+    "sunrise_weighting": "none",
+    "exploration": "none",
+    "bootstrap_masks": False,
+    "normalize_observations": False,
+    "temperature_loss_form": "alpha",
+    "actor_q_params": "updated",
+    "critic_hidden_layers": None,
+}
 LOOP_EQUAL = {"utd_ratio": 1, "random_steps": 0, "online_buffer": "empty", "offline_ratio": 0.0}
 
 
@@ -145,8 +155,17 @@ def export(a) -> None:
     preset = a.preset or known.get("preset", "cpu")
     overrides = methods.parse_overrides(a.set or [])
     # the RunConfig of `enoto finetune CKPT --method M --preset P --set ...` (cli.finetune)
-    run, _ = methods.resolve(method, env_id, None, seed=a.seed, preset=preset, offline_steps=0, online_steps=None,
-                             overrides=overrides, checkpoint=methods.checkpoint_settings(known, method))
+    run, _ = methods.resolve(
+        method,
+        env_id,
+        None,
+        seed=a.seed,
+        preset=preset,
+        offline_steps=0,
+        online_steps=None,
+        overrides=overrides,
+        checkpoint=methods.checkpoint_settings(known, method),
+    )
     online = run.online
     online_d = {"learner": meta.get("learner", "sacn"), **dataclasses.asdict(online)}
     unlike = {k: online_d.get(k) for k, v in SAC_EQUAL.items() if online_d.get(k) != v}
@@ -157,8 +176,10 @@ def export(a) -> None:
     if state.observation_stats is not None:
         unlike["observation_stats"] = "the checkpoint's networks read normalised observations"
     if unlike:
-        sys.exit(f"method '{method}': the online learner differs from d3rlpy's SAC in {unlike}; "
-                 f"use a SAC-N/MinQ method (cqln-sacn) or --set those fields")
+        sys.exit(
+            f"method '{method}': the online learner differs from d3rlpy's SAC in {unlike}; "
+            f"use a SAC-N/MinQ method (cqln-sacn) or --set those fields"
+        )
 
     arrays: dict[str, np.ndarray] = {}
     arrays.update(_flatten(state.actor.params, "actor"))
@@ -188,11 +209,17 @@ def export(a) -> None:
         policy = jax.jit(lambda p, o: actor.apply(p, o))
         q_fn = jax.jit(lambda p, o, u: critic.apply(p, o, u))
         mean, log_std = policy(state.actor.params, jnp.asarray(obs))
-        arrays.update({"check/observations": obs, "check/actions": act,
-                       "check/eval_actions": np.asarray(jnp.tanh(mean)), "check/mean": np.asarray(mean),
-                       "check/log_std": np.asarray(log_std),
-                       "check/q": np.asarray(q_fn(state.critic.params, obs, act)),  # (N, B)
-                       "check/target_q": np.asarray(q_fn(state.target_critic_params, obs, act))})
+        arrays.update(
+            {
+                "check/observations": obs,
+                "check/actions": act,
+                "check/eval_actions": np.asarray(jnp.tanh(mean)),
+                "check/mean": np.asarray(mean),
+                "check/log_std": np.asarray(log_std),
+                "check/q": np.asarray(q_fn(state.critic.params, obs, act)),  # (N, B)
+                "check/target_q": np.asarray(q_fn(state.target_critic_params, obs, act)),
+            }
+        )
         # one episode from the first evaluation seed under enoto's float32 policy, and every reset
         env = envs.make_env(env_id)
         resets = [env.reset(seed=run.eval_seed + e)[0] for e in range(run.eval_episodes)]
@@ -205,8 +232,14 @@ def export(a) -> None:
             if terminated or truncated:
                 break
         env.close()
-    arrays.update({"env/resets": np.asarray(resets, np.float64), "env/observations": np.asarray(traj_obs, np.float64),
-                   "env/actions": np.asarray(traj_act, np.float32), "env/rewards": np.asarray(traj_rew, np.float64)})
+    arrays.update(
+        {
+            "env/resets": np.asarray(resets, np.float64),
+            "env/observations": np.asarray(traj_obs, np.float64),
+            "env/actions": np.asarray(traj_act, np.float32),
+            "env/rewards": np.asarray(traj_rew, np.float64),
+        }
+    )
 
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -214,26 +247,73 @@ def export(a) -> None:
     ref = envs.reference_scores(env_id)
     hidden = [int(x) for x in online.hidden_dims]
     info = {
-        "format": FORMAT, "checkpoint": str(ckpt), "checkpoint_sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest(),
-        "checkpoint_step": int(state.step), "method": method, "preset": preset, "env_id": env_id,
-        "observation_dim": obs_dim, "action_dim": act_dim, "num_critics": int(online.num_critics),
-        "hidden_dims": hidden, "critic_hidden_dims": [int(x) for x in sacn.critic_hidden_dims(online)],
+        "format": FORMAT,
+        "checkpoint": str(ckpt),
+        "checkpoint_sha256": hashlib.sha256(ckpt.read_bytes()).hexdigest(),
+        "checkpoint_step": int(state.step),
+        "method": method,
+        "preset": preset,
+        "env_id": env_id,
+        "observation_dim": obs_dim,
+        "action_dim": act_dim,
+        "num_critics": int(online.num_critics),
+        "hidden_dims": hidden,
+        "critic_hidden_dims": [int(x) for x in sacn.critic_hidden_dims(online)],
         "temperature": float(np.exp(arrays["temperature/params/log_alpha"])),
-        "online": {k: online_d[k] for k in ("actor_lr", "critic_lr", "temperature_lr", "batch_size", "discount", "tau",
-                                            "temperature_order", "compute_dtype", "target_rule", "backup")}
-                  | {"target_entropy": -float(act_dim) if online.target_entropy is None else online.target_entropy},
-        "loop": {k: getattr(run, k) for k in ("learning_starts", "random_steps", "buffer_capacity", "utd_ratio",
-                                              "online_steps", "online_eval_interval", "eval_episodes",
-                                              "eval_seed_stride", "switch_optimizers")},
-        "check_eval_seed": run.eval_seed, "check_seed": a.seed, "check_dataset": a.dataset,
+        "online": {
+            k: online_d[k]
+            for k in (
+                "actor_lr",
+                "critic_lr",
+                "temperature_lr",
+                "batch_size",
+                "discount",
+                "tau",
+                "temperature_order",
+                "compute_dtype",
+                "target_rule",
+                "backup",
+            )
+        }
+        | {"target_entropy": -float(act_dim) if online.target_entropy is None else online.target_entropy},
+        "loop": {
+            k: getattr(run, k)
+            for k in (
+                "learning_starts",
+                "random_steps",
+                "buffer_capacity",
+                "utd_ratio",
+                "online_steps",
+                "online_eval_interval",
+                "eval_episodes",
+                "eval_seed_stride",
+                "switch_optimizers",
+            )
+        },
+        "check_eval_seed": run.eval_seed,
+        "check_seed": a.seed,
+        "check_dataset": a.dataset,
         "reference": None if ref is None else {"min": ref[0], "max": ref[1], "name": ref[2]},
-        "versions": {"enoto": enoto.__version__, "jax": jax.__version__, "gymnasium": gym.__version__,
-                     "mujoco": mujoco.__version__},
+        "versions": {
+            "enoto": enoto.__version__,
+            "jax": jax.__version__,
+            "gymnasium": gym.__version__,
+            "mujoco": mujoco.__version__,
+        },
     }
     out.with_suffix(".json").write_text(json.dumps(info, indent=1) + "\n")
-    print(json.dumps({"wrote": [str(out), str(out.with_suffix(".json"))], "arrays": len(arrays),
-                      "env_check_steps": len(traj_act), "method": method, "online": info["online"],
-                      "loop": info["loop"]}))
+    print(
+        json.dumps(
+            {
+                "wrote": [str(out), str(out.with_suffix(".json"))],
+                "arrays": len(arrays),
+                "env_check_steps": len(traj_act),
+                "method": method,
+                "online": info["online"],
+                "loop": info["loop"],
+            }
+        )
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -262,8 +342,12 @@ def _sources(w: dict, info: dict, algo, tree: str, kind: str = "params") -> list
         for lin, name in zip(linears(mods.policy._encoder._layers), layers[:-1]):
             pairs += [(lin.weight, w[f"{name}/kernel"].T), (lin.bias, w[f"{name}/bias"])]
         k, b = w[f"{layers[-1]}/kernel"], w[f"{layers[-1]}/bias"]  # (hidden, 2A): [mean | log σ]
-        pairs += [(mods.policy._mu.weight, k[:, :act].T), (mods.policy._mu.bias, b[:act]),
-                  (mods.policy._logstd.weight, k[:, act:].T), (mods.policy._logstd.bias, b[act:])]
+        pairs += [
+            (mods.policy._mu.weight, k[:, :act].T),
+            (mods.policy._mu.bias, b[:act]),
+            (mods.policy._logstd.weight, k[:, act:].T),
+            (mods.policy._logstd.bias, b[act:]),
+        ]
     elif tree in ("critic", "target"):
         q_funcs = mods.q_funcs if tree == "critic" else mods.targ_q_funcs
         layers = [f"{pre}/params/EnsembleDense_{j}" for j in range(len(info["critic_hidden_dims"]) + 1)]
@@ -292,9 +376,11 @@ def transplant(algo, w: dict, info: dict, adam: str) -> None:
             mu = _sources(w, info, algo, tree, f"adam/{tree}/mu")
             nu = _sources(w, info, algo, tree, f"adam/{tree}/nu")
             for (param, m), (_, v) in zip(mu, nu):
-                opt.optim.state[param] = {"step": torch.tensor(count, dtype=torch.float32),
-                                          "exp_avg": torch.tensor(np.ascontiguousarray(m, np.float32)),
-                                          "exp_avg_sq": torch.tensor(np.ascontiguousarray(v, np.float32))}
+                opt.optim.state[param] = {
+                    "step": torch.tensor(count, dtype=torch.float32),
+                    "exp_avg": torch.tensor(np.ascontiguousarray(m, np.float32)),
+                    "exp_avg_sq": torch.tensor(np.ascontiguousarray(v, np.float32)),
+                }
 
 
 def build(info: dict, env, seed: int, adam: str, w: dict):
@@ -307,10 +393,17 @@ def build(info: dict, env, seed: int, adam: str, w: dict):
     o = info["online"]
     encoder = VectorEncoderFactory(info["hidden_dims"])
     cfg = d3rlpy.algos.SACConfig(
-        batch_size=o["batch_size"], gamma=o["discount"], tau=o["tau"], n_critics=info["num_critics"],
-        actor_encoder_factory=encoder, critic_encoder_factory=encoder, actor_learning_rate=o["actor_lr"],
-        critic_learning_rate=o["critic_lr"], temp_learning_rate=o["temperature_lr"],
-        initial_temperature=info["temperature"])
+        batch_size=o["batch_size"],
+        gamma=o["discount"],
+        tau=o["tau"],
+        n_critics=info["num_critics"],
+        actor_encoder_factory=encoder,
+        critic_encoder_factory=encoder,
+        actor_learning_rate=o["actor_lr"],
+        critic_learning_rate=o["critic_lr"],
+        temp_learning_rate=o["temperature_lr"],
+        initial_temperature=info["temperature"],
+    )
     algo = cfg.create(device="cpu:0")
     algo.build_with_env(env)
     transplant(algo, w, info, adam)
@@ -330,12 +423,15 @@ def check(algo, w: dict, info: dict) -> dict:
         q = np.stack([qf(o, u).q_value[:, 0].numpy() for qf in mods.q_funcs])
         tq = np.stack([qf(o, u).q_value[:, 0].numpy() for qf in mods.targ_q_funcs])
     pred = algo.predict(obs)
-    res = {"action": float(np.abs(pred - w["check/eval_actions"]).max()),
-           "mean": float(np.abs(out.mu.numpy() - w["check/mean"]).max()),
-           "log_std": float(np.abs(out.logstd.numpy() - w["check/log_std"]).max()),
-           "q": float(np.abs(q - w["check/q"]).max()), "target_q": float(np.abs(tq - w["check/target_q"]).max()),
-           "q_members": [float(x) for x in np.abs(q - w["check/q"]).max(axis=1)],
-           "q_scale": float(np.abs(w["check/q"]).max())}  # float32's spacing there: ~6e-5
+    res = {
+        "action": float(np.abs(pred - w["check/eval_actions"]).max()),
+        "mean": float(np.abs(out.mu.numpy() - w["check/mean"]).max()),
+        "log_std": float(np.abs(out.logstd.numpy() - w["check/log_std"]).max()),
+        "q": float(np.abs(q - w["check/q"]).max()),
+        "target_q": float(np.abs(tq - w["check/target_q"]).max()),
+        "q_members": [float(x) for x in np.abs(q - w["check/q"]).max(axis=1)],
+        "q_scale": float(np.abs(w["check/q"]).max()),
+    }  # float32's spacing there: ~6e-5
     env = gym.make(info["env_id"])
     resets = np.asarray([env.reset(seed=info["check_eval_seed"] + e)[0] for e in range(len(w["env/resets"]))])
     ob, _ = env.reset(seed=info["check_eval_seed"])
@@ -345,16 +441,26 @@ def check(algo, w: dict, info: dict) -> dict:
         traj.append(ob), rews.append(r)
     env.close()
     traj = np.asarray(traj)
-    res.update({"env_resets": float(np.abs(resets - w["env/resets"]).max()),
-                "env_observations": float(np.abs(traj - w["env/observations"]).max()),
-                "env_rewards": float(np.abs(np.asarray(rews) - w["env/rewards"]).max()),
-                "env_steps": len(rews),
-                # the peer's own policy along that episode against enoto's actions there
-                "env_actions": float(np.abs(algo.predict(traj[:-1].astype(np.float32)) - w["env/actions"]).max())})
-    ok = (res["action"] <= ACTION_TOL and res["mean"] <= ACTION_TOL and res["log_std"] <= ACTION_TOL
-          and np.allclose(q, w["check/q"], rtol=Q_RTOL, atol=Q_ATOL)
-          and np.allclose(tq, w["check/target_q"], rtol=Q_RTOL, atol=Q_ATOL)
-          and res["env_resets"] <= 1e-9 and res["env_observations"] <= 1e-6 and res["env_actions"] <= 1e-4)
+    res.update(
+        {
+            "env_resets": float(np.abs(resets - w["env/resets"]).max()),
+            "env_observations": float(np.abs(traj - w["env/observations"]).max()),
+            "env_rewards": float(np.abs(np.asarray(rews) - w["env/rewards"]).max()),
+            "env_steps": len(rews),
+            # the peer's own policy along that episode against enoto's actions there
+            "env_actions": float(np.abs(algo.predict(traj[:-1].astype(np.float32)) - w["env/actions"]).max()),
+        }
+    )
+    ok = (
+        res["action"] <= ACTION_TOL
+        and res["mean"] <= ACTION_TOL
+        and res["log_std"] <= ACTION_TOL
+        and np.allclose(q, w["check/q"], rtol=Q_RTOL, atol=Q_ATOL)
+        and np.allclose(tq, w["check/target_q"], rtol=Q_RTOL, atol=Q_ATOL)
+        and res["env_resets"] <= 1e-9
+        and res["env_observations"] <= 1e-6
+        and res["env_actions"] <= 1e-4
+    )
     res["ok"] = bool(ok)
     return res
 
@@ -396,8 +502,13 @@ def peer(a) -> None:
     env = gym.make(info["env_id"])
     algo = build(info, env, a.seed, a.adam, w)
     result = check(algo, w, info)
-    versions = {"d3rlpy": d3rlpy.__version__, "torch": torch.__version__, "gymnasium": gym.__version__,
-                "mujoco": mujoco.__version__, "export": info["versions"]}
+    versions = {
+        "d3rlpy": d3rlpy.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "export": info["versions"],
+    }
     if a.command == "check":
         print(json.dumps({"check": result, "versions": versions}))
         sys.exit(0 if result["ok"] else 1)
@@ -410,14 +521,28 @@ def peer(a) -> None:
     capacity = max(loop["buffer_capacity"], steps)
     eval_seed = 10_000 + loop["eval_seed_stride"] * a.seed if a.eval_seed is None else a.eval_seed
     score = (lambda r: None) if ref is None else (lambda r: 100.0 * (r - ref["min"]) / (ref["max"] - ref["min"]))
-    settings = {"env": info["env_id"], "seed": a.seed, "steps": steps, "learning_starts": starts,
-                "random_steps": 0, "buffer_capacity": capacity, "batch_size": info["online"]["batch_size"],
-                "n_critics": info["num_critics"], "hidden_dims": info["hidden_dims"], "adam": a.adam,
-                "lr": {k: info["online"][k] for k in ("actor_lr", "critic_lr", "temperature_lr")},
-                "gamma": info["online"]["discount"], "tau": info["online"]["tau"],
-                "target_entropy": info["online"]["target_entropy"], "eval_interval": a.eval_interval,
-                "eval_episodes": a.eval_episodes, "eval_seed": eval_seed, "threads": a.threads,
-                "checkpoint": info["checkpoint"], "checkpoint_sha256": info["checkpoint_sha256"]}
+    settings = {
+        "env": info["env_id"],
+        "seed": a.seed,
+        "steps": steps,
+        "learning_starts": starts,
+        "random_steps": 0,
+        "buffer_capacity": capacity,
+        "batch_size": info["online"]["batch_size"],
+        "n_critics": info["num_critics"],
+        "hidden_dims": info["hidden_dims"],
+        "adam": a.adam,
+        "lr": {k: info["online"][k] for k in ("actor_lr", "critic_lr", "temperature_lr")},
+        "gamma": info["online"]["discount"],
+        "tau": info["online"]["tau"],
+        "target_entropy": info["online"]["target_entropy"],
+        "eval_interval": a.eval_interval,
+        "eval_episodes": a.eval_episodes,
+        "eval_seed": eval_seed,
+        "threads": a.threads,
+        "checkpoint": info["checkpoint"],
+        "checkpoint_sha256": info["checkpoint_sha256"],
+    }
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     sink = open(out, "w")
@@ -434,9 +559,16 @@ def peer(a) -> None:
         t = time.perf_counter()
         ret, std = evaluate(algo, info["env_id"], a.eval_episodes, eval_seed)
         clock["eval"] += time.perf_counter() - t
-        write({"step": step, "return": ret, "return_std": std, "normalized_score": score(ret),
-               "update_env_steps_per_s": _rate(clock, step, starts),
-               "wall_s": round(time.perf_counter() - clock["t0"], 2)})
+        write(
+            {
+                "step": step,
+                "return": ret,
+                "return_std": std,
+                "normalized_score": score(ret),
+                "update_env_steps_per_s": _rate(clock, step, starts),
+                "wall_s": round(time.perf_counter() - clock["t0"], 2),
+            }
+        )
 
     def callback(algo_, epoch, total_step):
         if total_step == starts:  # updates start at the next step
@@ -449,10 +581,20 @@ def peer(a) -> None:
     buffer = d3rlpy.dataset.create_fifo_replay_buffer(limit=capacity, env=env)
     from d3rlpy.logging import NoopAdapterFactory
 
-    algo.fit_online(seed_first_reset(env, a.seed), buffer=buffer, n_steps=steps,
-                    n_steps_per_epoch=min(a.eval_interval, steps), update_interval=1, n_updates=1,
-                    update_start_step=starts, random_steps=0, save_interval=10**9,
-                    logger_adapter=NoopAdapterFactory(), show_progress=False, callback=callback)
+    algo.fit_online(
+        seed_first_reset(env, a.seed),
+        buffer=buffer,
+        n_steps=steps,
+        n_steps_per_epoch=min(a.eval_interval, steps),
+        update_interval=1,
+        n_updates=1,
+        update_start_step=starts,
+        random_steps=0,
+        save_interval=10**9,
+        logger_adapter=NoopAdapterFactory(),
+        show_progress=False,
+        callback=callback,
+    )
     sink.close()
 
 
@@ -479,12 +621,19 @@ def main() -> None:
     e.add_argument("--seed", type=int, default=0, help="the run seed whose evaluation seeds the env check uses")
     e.add_argument("--check-steps", type=int, default=1000, help="steps of the env check's episode at most")
     for name in ("check", "finetune"):
-        s = sub.add_parser(name, help="the peer venv: " + ("the transplant check" if name == "check"
-                                                           else "the check, then d3rlpy's online fine-tuning"))
+        s = sub.add_parser(
+            name,
+            help="the peer venv: "
+            + ("the transplant check" if name == "check" else "the check, then d3rlpy's online fine-tuning"),
+        )
         s.add_argument("weights", help="FILE.npz written by export")
         s.add_argument("--seed", type=int, default=0, help="d3rlpy's seed and the training env's")
-        s.add_argument("--adam", choices=["fresh", "restore"], default="fresh",
-                       help="new Adam states (d3rlpy's) or enoto's pre-trained ones (enoto's switch default)")
+        s.add_argument(
+            "--adam",
+            choices=["fresh", "restore"],
+            default="fresh",
+            help="new Adam states (d3rlpy's) or enoto's pre-trained ones (enoto's switch default)",
+        )
         s.add_argument("--threads", type=int, default=1)
         if name == "finetune":
             s.add_argument("--out", required=True, help="JSONL: the check, then one line per evaluation")

@@ -27,8 +27,20 @@ import jax.numpy as jnp
 from enoto import bench
 from enoto.agents import learner as learners
 
-MOVEMENT = ("copy", "transpose", "concatenate", "slice", "dynamic-slice", "dynamic_slice", "pad", "bitcast",
-            "dynamic-update-slice", "dynamic_update_slice", "gather", "scatter")
+MOVEMENT = (
+    "copy",
+    "transpose",
+    "concatenate",
+    "slice",
+    "dynamic-slice",
+    "dynamic_slice",
+    "pad",
+    "bitcast",
+    "dynamic-update-slice",
+    "dynamic_update_slice",
+    "gather",
+    "scatter",
+)
 MATMUL = ("dot", "ynn_fusion", "xnn_fusion", "onednn", "__onednn", "custom-call")
 
 
@@ -62,7 +74,9 @@ def dot_flops(hlo: str) -> dict[str, float]:
         calls[comp] += [(name, callee) for callee in re.findall(r"(?:calls|to_apply)=%([\w.\-]+)", line)]
         if " dot(" in line:
             lhs = re.search(r"dot\(%([\w.\-]+)", line).group(1)
-            contracting = [int(d) for d in re.search(r"lhs_contracting_dims=\{([\d,]*)\}", line).group(1).split(",") if d]
+            contracting = [
+                int(d) for d in re.search(r"lhs_contracting_dims=\{([\d,]*)\}", line).group(1).split(",") if d
+            ]
             lhs_shape = shapes.get(lhs, [1] * (max(contracting) + 1))
             flops = 2.0 * math.prod(out) * math.prod(lhs_shape[d] for d in contracting)
             own[comp] += flops
@@ -135,19 +149,35 @@ def main():
     rows = []
     for cat in ("matmul", "elementwise", "data movement"):
         rate = matmul_flops / 1e9 / (busy[cat] / 1e3) if cat == "matmul" and busy[cat] else None
-        rows.append({"part": cat, "ms_per_update": round(busy[cat], 1), "share": round(busy[cat] / total, 3),
-                     "gflop_per_sec": None if rate is None else round(rate, 1)})
+        rows.append(
+            {
+                "part": cat,
+                "ms_per_update": round(busy[cat], 1),
+                "share": round(busy[cat] / total, 3),
+                "gflop_per_sec": None if rate is None else round(rate, 1),
+            }
+        )
     print("| part | ms per update (thread-summed) | share | GFLOP/s |\n|---|---|---|---|")
     for r in rows:
         print(f"| {r['part']} | {r['ms_per_update']} | {100 * r['share']:.1f} % | {r['gflop_per_sec'] or '—'} |")
     print("\nslowest thunks (ms per update, GFLOP of their dots):")
     for name, ms in thunks.most_common(a.top):
         print(f"  {name:40s} {ms:8.1f}  {flops_of.get(name, 0.0) / 1e9:6.2f}")
-    print(json.dumps({"algo": a.algo, "compute_dtype": a.compute_dtype, "wall_ms_per_update": round(1e3 * wall, 1),
-                      "matmul_gflop_per_update": round(matmul_flops / 1e9, 2),
-                      "gflop_per_sec_wall": round(matmul_flops / 1e9 / wall, 1),
-                      "measured_matmul_peak_gflop_per_sec": round(peak, 1), "parts": rows,
-                      "devices": str(jax.devices()), "jax": jax.__version__}))
+    print(
+        json.dumps(
+            {
+                "algo": a.algo,
+                "compute_dtype": a.compute_dtype,
+                "wall_ms_per_update": round(1e3 * wall, 1),
+                "matmul_gflop_per_update": round(matmul_flops / 1e9, 2),
+                "gflop_per_sec_wall": round(matmul_flops / 1e9 / wall, 1),
+                "measured_matmul_peak_gflop_per_sec": round(peak, 1),
+                "parts": rows,
+                "devices": str(jax.devices()),
+                "jax": jax.__version__,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -5,8 +5,8 @@ import tempfile
 # cold suite's time (an `enoto run` of the smoke preset: 17.3 s of its 26.5 s compiling at XLA's
 # default level, 7.4 s of 15.5 s at 0); the numbers differ only in rounding (the smoke run's
 # offline return 296.427758 against 296.427742). The whole suite, cold, on 2 cores of an AMD EPYC
-# family 25 model 1 (Zen 3): 813 s at the default level, 639 s at 0 (2026-12-22). The update pins compute at XLA's defaults
-# (tests/test_update_pins.py: production_xla_flags). XLA_FLAGS set outside the suite win:
+# family 25 model 1 (Zen 3): 813 s at the default level, 639 s at 0 (2026-12-22). The update pins
+# compute at XLA's defaults (tests/test_update_pins.py: production_xla_flags). XLA_FLAGS set outside the suite win:
 # `XLA_FLAGS= make test` runs everything at XLA's defaults.
 TEST_XLA_FLAGS = "--xla_force_host_platform_device_count=1 --xla_backend_optimization_level=0"
 os.environ.setdefault("XLA_FLAGS", TEST_XLA_FLAGS)
@@ -17,15 +17,16 @@ os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 # left by other code can only miss, never serve a wrong program. One cache per pytest-xdist worker
 # (PYTEST_XDIST_WORKER, e.g. gw0): two processes never write one entry at once.
 _worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
-                      os.path.join(tempfile.gettempdir(), f"enoto-tests-jax-cache-{os.getuid()}-{_worker}"))
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"enoto-tests-jax-cache-{os.getuid()}-{_worker}")
+)
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
-import numpy as np
-import pytest
+import numpy as np  # noqa: E402  (after the environment above, which JAX reads at import)
+import pytest  # noqa: E402
 
-from enoto.data import write_hdf5
+from enoto.data import write_hdf5  # noqa: E402
 
 
 def rollout_arrays(env_id="Hopper-v5", steps=400, seed=0, max_len=60):
@@ -67,8 +68,30 @@ def smoke_run(tmp_path_factory, hopper_file):
     import sys
 
     out = tmp_path_factory.mktemp("runs") / "enoto"
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", "enoto-cql", "--dataset", str(hopper_file),
-                           "--env", "Hopper-v5", "--seed", "0", "--out", str(out), "--preset", "smoke", "--no-progress",
-                           "--tensorboard"], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "enoto.cli",
+            "run",
+            "--method",
+            "enoto-cql",
+            "--dataset",
+            str(hopper_file),
+            "--env",
+            "Hopper-v5",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--preset",
+            "smoke",
+            "--no-progress",
+            "--tensorboard",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     return out

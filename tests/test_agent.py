@@ -48,16 +48,20 @@ def test_cql_training_pushes_dataset_q_above_random_action_q():
     assert gaps[5.0] > 0 and gaps[5.0] > gaps[0.0]
 
 
-@pytest.mark.parametrize("beta,rule,weighting", [(0.0, "weighted_min_pair", "sample"), (5.0, "min", "none"),
-                                                 (0.0, "rem", "batch")])
+@pytest.mark.parametrize(
+    "beta,rule,weighting", [(0.0, "weighted_min_pair", "sample"), (5.0, "min", "none"), (0.0, "rem", "batch")]
+)
 def test_parameters_change_on_update(beta, rule, weighting):
     cfg = dataclasses.replace(SMALL, conservative_weight=beta, target_rule=rule, sunrise_weighting=weighting)
     state = _agent(cfg)
     new, info = sacn.update_jit(state, _batch(), jax.random.PRNGKey(0), cfg)
     assert bool(info["finite"]) and int(new.step) == 1
-    for old_tree, new_tree in ((state.actor.params, new.actor.params), (state.critic.params, new.critic.params),
-                               (state.temperature.params, new.temperature.params),
-                               (state.target_critic_params, new.target_critic_params)):
+    for old_tree, new_tree in (
+        (state.actor.params, new.actor.params),
+        (state.critic.params, new.critic.params),
+        (state.temperature.params, new.temperature.params),
+        (state.target_critic_params, new.target_critic_params),
+    ):
         assert not checkpoints.params_equal(old_tree, new_tree)
     if weighting == "none":
         assert float(info["sunrise_weight"]) == 1.0
@@ -68,8 +72,9 @@ def test_parameters_change_on_update(beta, rule, weighting):
 def test_soft_target_update_follows_tau():
     state = _agent()
     new, _ = sacn.update_jit(state, _batch(), jax.random.PRNGKey(0), SMALL)
-    expected = jax.tree_util.tree_map(lambda p, t: SMALL.tau * p + (1 - SMALL.tau) * t, new.critic.params,
-                                      state.target_critic_params)
+    expected = jax.tree_util.tree_map(
+        lambda p, t: SMALL.tau * p + (1 - SMALL.tau) * t, new.critic.params, state.target_critic_params
+    )
     for a, b in zip(jax.tree_util.tree_leaves(expected), jax.tree_util.tree_leaves(new.target_critic_params)):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
 
@@ -185,7 +190,10 @@ def test_bootstrapped_dqn_acts_with_the_argmax_of_its_head():
     cands, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, (6, 2)), jnp.broadcast_to(log_std, (6, 2)))
     q = state.critic.apply_fn(state.critic.params, jnp.broadcast_to(obs, (6, 5)), cands)  # (N, K)
     for head in range(cfg.num_critics):
-        np.testing.assert_allclose(exploration.head_action(state.actor, state.critic, obs, key, 6, jnp.asarray(head)), cands[int(jnp.argmax(q[head]))])
+        np.testing.assert_allclose(
+            exploration.head_action(state.actor, state.critic, obs, key, 6, jnp.asarray(head)),
+            cands[int(jnp.argmax(q[head]))],
+        )
 
 
 def test_oac_moves_the_mean_along_the_upper_bound_gradient():
@@ -204,7 +212,7 @@ def test_oac_moves_the_mean_along_the_upper_bound_gradient():
     assert float(q_ub(shifted)) > float(q_ub(mean))
 
 
-def test_checkpoints_written_before_a_field_rename_still_load(tmp_path):
+def test_format1_checkpoints_written_before_a_field_rename_still_load(tmp_path):
     import json
 
     import flax.serialization
@@ -213,6 +221,7 @@ def test_checkpoints_written_before_a_field_rename_still_load(tmp_path):
     payload = flax.serialization.msgpack_restore(path.read_bytes())
     meta = json.loads(payload["meta"])
     meta["config"]["ucb_num_candidates"] = meta["config"].pop("num_candidates")
+    meta["format"] = "enoto-checkpoint-v1"  # the rename is format 1's
     payload["meta"] = json.dumps(meta)
     path.write_bytes(flax.serialization.msgpack_serialize(payload))
     assert checkpoints.load(path)[1] == SMALL

@@ -41,7 +41,8 @@ def test_scores_md_gives_the_first_labels_probability_of_improvement(tmp_path):
     assert (row["label"], row["against"], row["datasets"]) == ("A", "B", 1)
     assert row["final_p"] == pytest.approx(5.5 / 9)
     online_means = lambda finals: [(30.0 + f) / 2 for f in finals]  # noqa: E731  # online evaluations: 30, final
-    assert row["online_p"] == pytest.approx(probability_of_improvement([online_means((40, 60, 80))],
-                                                                       [online_means((30, 60, 70))]))
+    assert row["online_p"] == pytest.approx(
+        probability_of_improvement([online_means((40, 60, 80))], [online_means((30, 60, 70))])
+    )
     text = (tmp_path / "plots" / "scores.md").read_text()
     assert f"| B | 1 | {row['final_p']:.2f} [{row['final_p_low']:.2f}, {row['final_p_high']:.2f}] |" in text

@@ -59,9 +59,31 @@ def test_runs_compute_the_same_with_and_without_it(tmp_path, hopper_file):
     for malloc in ("", "system"):
         out = tmp_path / (malloc or "tuned")
         env = {**os.environ, "ENOTO_MALLOC": malloc}
-        proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", "calql", "--dataset", str(hopper_file),
-                               "--env", "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress",
-                               "--online-steps", "200"], env=env, capture_output=True, text=True, timeout=600)
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "enoto.cli",
+                "run",
+                "--method",
+                "calql",
+                "--dataset",
+                str(hopper_file),
+                "--env",
+                "Hopper-v5",
+                "--out",
+                str(out),
+                "--preset",
+                "smoke",
+                "--no-progress",
+                "--online-steps",
+                "200",
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         assert proc.returncode == 0, proc.stderr
         drop = {"time", "updates_per_sec", "env_steps_per_sec"}  # the clock's, not the computation's
         records[malloc] = [{k: v for k, v in r.items() if k not in drop} for r in read_metrics(out / "metrics.jsonl")]

@@ -16,7 +16,9 @@ def test_fit_and_fit_online_call_back_with_every_record_they_log(tmp_path, hoppe
     agent.fit_online(steps=150, callback=online.append)  # log every 20 steps, evaluate at 150; updates after 100
 
     assert [(r["kind"], r["step"]) for r in offline] == [("train", 20), ("eval", 20), ("train", 40), ("eval", 40)]
-    written = [{k: v for k, v in r.items() if k != "time"} for r in read_metrics(tmp_path / "offline" / "metrics.jsonl")]
+    written = [
+        {k: v for k, v in r.items() if k != "time"} for r in read_metrics(tmp_path / "offline" / "metrics.jsonl")
+    ]
     assert offline == written  # what the loop logged, as plain numbers
     assert all(r["phase"] == "offline" and isinstance(r["critic_loss"], float) for r in offline if r["kind"] == "train")
 
@@ -36,13 +38,21 @@ def test_dir_lists_the_lazy_names():
 
 def _python(code: str, home) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
-    return subprocess.run([sys.executable, "-c", code], env={**env, "HOME": str(home)}, capture_output=True, text=True,
-                          timeout=120, check=True)
+    return subprocess.run(
+        [sys.executable, "-c", code],
+        env={**env, "HOME": str(home)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
 
 
 def test_the_api_uses_the_clis_compilation_cache_without_importing_jax_first(tmp_path):
-    code = ("import sys, os, enoto; jax_first = 'jax' in sys.modules; enoto.Agent; "
-            "print(jax_first, os.environ['JAX_COMPILATION_CACHE_DIR'])")
+    code = (
+        "import sys, os, enoto; jax_first = 'jax' in sys.modules; enoto.Agent; "
+        "print(jax_first, os.environ['JAX_COMPILATION_CACHE_DIR'])"
+    )
     assert _python(code, tmp_path).stdout.split() == ["False", str(tmp_path / ".cache" / "enoto" / "xla")]
 
 

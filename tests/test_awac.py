@@ -20,8 +20,9 @@ from helpers import tiny_batch
 SMALL = awac.AWACConfig(hidden_dims=(16, 16), batch_size=8)
 WIDE = dataclasses.replace(SMALL, log_std_min=-1.0, log_std_max=1.0)
 """σ = 1 at the start, so that the tanh of the target and the clip of V's actions both matter."""
-RLKIT = dataclasses.replace(WIDE, backup="plain", actor_loss_reduction="mean", clip_value_actions=False,
-                            awac_lambda=2.0)
+RLKIT = dataclasses.replace(
+    WIDE, backup="plain", actor_loss_reduction="mean", clip_value_actions=False, awac_lambda=2.0
+)
 
 
 def _agent(config=SMALL, seed=0):
@@ -78,8 +79,9 @@ def _expected_losses(state, new, batch, key, config):
     return critic, (weighted.sum() if config.actor_loss_reduction == "sum" else weighted.mean()), v.mean()
 
 
-@pytest.mark.parametrize("config", [WIDE, dataclasses.replace(WIDE, reward_shift=-1.0), RLKIT],
-                         ids=["d3rlpy", "reward-shift", "rlkit"])
+@pytest.mark.parametrize(
+    "config", [WIDE, dataclasses.replace(WIDE, reward_shift=-1.0), RLKIT], ids=["d3rlpy", "reward-shift", "rlkit"]
+)
 def test_one_update_computes_the_critic_and_actor_losses_by_definition(config):
     """d3rlpy's: soft target on a squashed sample at temperature 1, V from actions clipped to
     [−1, 1], the loss summed over the batch; rlkit's: plain target, no clip, the mean."""
@@ -109,7 +111,9 @@ def test_switch_keeps_the_networks_and_restores_or_resets_the_optimisers(mode):
     switched = awac.switch_to_online(state, SMALL, mode)
     for part in ("actor", "critic"):
         assert checkpoints.params_equal(getattr(state, part).params, getattr(switched, part).params)
-        assert checkpoints.params_equal(getattr(state, part).opt_state, getattr(switched, part).opt_state) == (mode == "restore")
+        assert checkpoints.params_equal(getattr(state, part).opt_state, getattr(switched, part).opt_state) == (
+            mode == "restore"
+        )
 
 
 def test_checkpoint_round_trip_is_bit_exact(tmp_path):

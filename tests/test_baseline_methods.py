@@ -32,8 +32,25 @@ def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_pa
     checkpoint at step 150 and ``--resume``: each seed resumes with the replay it saved (its
     columns and rows; Balanced Replay's priorities file beside it), helpers.assert_resumed."""
     out = tmp_path / method
-    args = [sys.executable, "-m", "enoto.cli", "run", "--method", method, "--dataset", str(hopper_file),
-            "--env", "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress", "--seeds", "0,1"]
+    args = [
+        sys.executable,
+        "-m",
+        "enoto.cli",
+        "run",
+        "--method",
+        method,
+        "--dataset",
+        str(hopper_file),
+        "--env",
+        "Hopper-v5",
+        "--out",
+        str(out),
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--seeds",
+        "0,1",
+    ]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     learner = LEARNER[method]
@@ -71,10 +88,32 @@ def test_sweep_short_form_runs_the_baselines_beside_sac(tmp_path, hopper_file):
     agents (BR) and SAC from scratch; every method's own run is tested above, two seeds at once."""
     out = tmp_path / "grid"
     methods = ["br", "iql", "sac"]
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "sweep", "--methods", ",".join(methods), "--datasets",
-                           str(hopper_file), "--env", "Hopper-v5", "--seeds", "2", "--preset", "smoke",
-                           "--online-steps", "150", "--out", str(out), "--no-progress"],
-                          capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "enoto.cli",
+            "sweep",
+            "--methods",
+            ",".join(methods),
+            "--datasets",
+            str(hopper_file),
+            "--env",
+            "Hopper-v5",
+            "--seeds",
+            "2",
+            "--preset",
+            "smoke",
+            "--online-steps",
+            "150",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.strip().splitlines()[-1])["status"] == {"ran": 2 * len(methods)}  # × 2 seeds
     rows = json.loads((out / "summary.json").read_text())["runs"]

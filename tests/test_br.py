@@ -26,9 +26,12 @@ def _batch(seed=0, size=8, ratio=True):
     batch = {k: jnp.asarray(v) for k, v in synthetic_data(size, 5, 2, seed).items()}
     if ratio:
         other = synthetic_data(size, 5, 2, seed + 100)
-        batch.update(ratio_offline_observations=batch["observations"], ratio_offline_actions=batch["actions"],
-                     ratio_online_observations=jnp.asarray(other["observations"]),
-                     ratio_online_actions=jnp.asarray(other["actions"]))
+        batch.update(
+            ratio_offline_observations=batch["observations"],
+            ratio_offline_actions=batch["actions"],
+            ratio_online_observations=jnp.asarray(other["observations"]),
+            ratio_online_actions=jnp.asarray(other["actions"]),
+        )
     return batch
 
 
@@ -49,10 +52,12 @@ def test_the_ensemble_policy_matches_the_mixtures_first_two_moments():
 
 def test_the_density_ratio_loss_is_minimised_by_the_ratio_of_two_known_distributions():
     p_off, p_on = np.asarray([0.5, 0.3, 0.2]), np.asarray([0.1, 0.3, 0.6])  # three states, known densities
+
     # The loss as expectations: sample weights instead of samples (the same objective, exactly).
     def loss(log_w):
         w = jnp.exp(log_w)
         return jnp.sum(p_off * -jnp.log(2 / (w + 1) + 1e-10)) - jnp.sum(p_on * jnp.log(2 * w / (w + 1) + 1e-10))
+
     opt = optax.adam(0.05)
 
     def step(carry, _):
@@ -112,9 +117,13 @@ def test_offline_agents_are_independent_cql_updates():
     new, info = jax.jit(br.update, static_argnames="config")(state, _batch(ratio=False), jax.random.PRNGKey(1), OFFLINE)
     keys = jax.random.split(jax.random.PRNGKey(1), OFFLINE.num_agents)
     for a in range(OFFLINE.num_agents):  # the vmapped ensemble equals a loop over its agents
-        alone, _ = sacn.update_jit(learners.unstack(state.agents, a), _batch(ratio=False), keys[a], br.agent_config(OFFLINE))
-        for x, y in zip(jax.tree_util.tree_leaves(learners.unstack(new.agents, a).critic.params),
-                        jax.tree_util.tree_leaves(alone.critic.params)):
+        alone, _ = sacn.update_jit(
+            learners.unstack(state.agents, a), _batch(ratio=False), keys[a], br.agent_config(OFFLINE)
+        )
+        for x, y in zip(
+            jax.tree_util.tree_leaves(learners.unstack(new.agents, a).critic.params),
+            jax.tree_util.tree_leaves(alone.critic.params),
+        ):
             np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
     assert bool(info["finite"]) and float(info["conservative_penalty"]) != 0.0
 
@@ -140,8 +149,12 @@ def test_online_updates_change_every_network_and_return_a_priority_per_transitio
     state = br.switch_to_online(br.create_agent(jax.random.PRNGKey(0), 5, 2, OFFLINE), ONLINE, "reset")
     new, info = jax.jit(br.update, static_argnames="config")(state, _batch(), jax.random.PRNGKey(2), ONLINE)
     assert info["priorities"].shape == (8,) and bool(jnp.all(info["priorities"] >= 1e-3)) and bool(info["finite"])
-    for get in (lambda s: s.agents.actor.params, lambda s: s.agents.critic.params, lambda s: s.ratio.params,
-                lambda s: s.temperature.params):
+    for get in (
+        lambda s: s.agents.actor.params,
+        lambda s: s.agents.critic.params,
+        lambda s: s.ratio.params,
+        lambda s: s.temperature.params,
+    ):
         assert not checkpoints.params_equal(get(new), get(state))
     path = checkpoints.save(tmp_path / "br.ckpt", new, ONLINE, {"phase": "online", "step": 1})
     loaded, config, meta = checkpoints.load(path)
@@ -153,9 +166,16 @@ def test_the_method_is_five_cql_agents_then_sac_with_balanced_replay():
     assert run.offline.num_agents == run.online.num_agents == 5 and run.online.hidden_dims == (256, 256)
     assert run.offline.conservative_weight == 5.0 and run.online.conservative_weight == 0.0
     agent = br.agent_config(run.offline)  # each offline agent is enoto's CQL: α first, at CQL's rates
-    assert (agent.temperature_order, agent.temperature_lr, agent.actor_lr, agent.backup) == ("first", 1e-4, 1e-4,
-                                                                                          "deterministic")
-    replays = [learners.get("br").make_replay(c, run, 11, 3, _arrays(), np.random.default_rng(0)) for c in (run.online, run.offline)]
+    assert (agent.temperature_order, agent.temperature_lr, agent.actor_lr, agent.backup) == (
+        "first",
+        1e-4,
+        1e-4,
+        "deterministic",
+    )
+    replays = [
+        learners.get("br").make_replay(c, run, 11, 3, _arrays(), np.random.default_rng(0))
+        for c in (run.online, run.offline)
+    ]
     assert [type(r).__name__ for r in replays] == ["BalancedOnlineReplay", "Replay"]
     assert (run.online.priority_temperature, run.online.init_online_fraction, run.online.batch_size) == (5.0, 0.5, 256)
     assert run.switch_optimizers == "reset" and run.offline_ratio == 0.0 and run.online_buffer == "empty"
@@ -169,7 +189,8 @@ def test_the_online_temperature_step_is_the_official_log_alpha_loss_by_default(f
     state = br.switch_to_online(br.create_agent(jax.random.PRNGKey(0), 5, 2, OFFLINE), config, "reset")
     logp = jnp.asarray([-1.5, 0.3, 2.0])
     grad = jax.grad(lambda p: sacn.temperature_objective(state.temperature.apply_fn, p, logp, -2.0, form))(
-        state.temperature.params)
+        state.temperature.params
+    )
     gap = -(float(jnp.mean(logp)) - 2.0)  # −mean(log π + H̄), H̄ = −2
     (g,) = jax.tree_util.tree_leaves(grad)
     assert float(g) == pytest.approx(gap * (1.0 if form == "log_alpha" else 0.5), rel=1e-5)

@@ -19,8 +19,16 @@ from enoto.methods import build_run_config
 from enoto.networks import tanh_gaussian_sample
 from enoto.training import PhaseContext, finetune
 
-CALQL = sacn.SACNConfig(num_critics=2, hidden_dims=(16, 16), batch_size=8, cql_num_samples=3, conservative_weight=5.0,
-                        conservative_reduction="sum", backup="max", cql_lower_bound="returns_to_go")
+CALQL = sacn.SACNConfig(
+    num_critics=2,
+    hidden_dims=(16, 16),
+    batch_size=8,
+    cql_num_samples=3,
+    conservative_weight=5.0,
+    conservative_reduction="sum",
+    backup="max",
+    cql_lower_bound="returns_to_go",
+)
 
 
 def _batch(rtg, seed=0):
@@ -51,8 +59,9 @@ def test_a_bound_above_the_policy_values_sets_them():
     1000 + log Σ_k (π(a_k)⁻¹ …) − Q(s, a), within a few units of 1000."""
     state = sacn.create_agent(jax.random.PRNGKey(0), 5, 2, CALQL)
     _, info = sacn.update_jit(state, _batch(1000.0), jax.random.PRNGKey(1), CALQL)
-    _, plain = sacn.update_jit(state, _batch(1000.0), jax.random.PRNGKey(1),
-                               dataclasses.replace(CALQL, cql_lower_bound="none"))
+    _, plain = sacn.update_jit(
+        state, _batch(1000.0), jax.random.PRNGKey(1), dataclasses.replace(CALQL, cql_lower_bound="none")
+    )
     assert 990 < float(info["conservative_penalty"]) < 1015 and abs(float(plain["conservative_penalty"])) < 20
 
 
@@ -64,21 +73,27 @@ def test_max_backup_takes_the_best_of_n_policy_samples():
     mean, log_std = state.actor.apply_fn(state.actor.params, batch["next_observations"])
     shape = (3, *mean.shape)
     samples, _ = tanh_gaussian_sample(k_next, jnp.broadcast_to(mean, shape), jnp.broadcast_to(log_std, shape))
-    q = np.stack([np.asarray(state.critic.apply_fn(state.target_critic_params, batch["next_observations"], a))
-                  for a in samples])  # (n, N, B), one sample at a time
+    q = np.stack(
+        [np.asarray(state.critic.apply_fn(state.target_critic_params, batch["next_observations"], a)) for a in samples]
+    )  # (n, N, B), one sample at a time
     target = np.max(np.min(q, axis=1), axis=0)  # max over samples of the min over members
     y = np.asarray(batch["rewards"]) + 0.99 * (1 - np.asarray(batch["terminals"])) * target
     assert float(info["target_q"]) == pytest.approx(float(np.mean(y)), rel=1e-5)
 
 
-def test_with_the_bound_kept_online_episodes_enter_the_buffer_when_they_end_with_their_returns_to_go(monkeypatch,
-                                                                                                        hopper_file):
+def test_with_the_bound_kept_online_episodes_enter_the_buffer_when_they_end_with_their_returns_to_go(
+    monkeypatch, hopper_file
+):
     """The official code's online Cal-QL (``--set online.cql_lower_bound=returns_to_go``)."""
     from enoto import data, replay
 
-    run = build_run_config("calql", "Hopper-v5", str(hopper_file), preset="smoke",
-                           overrides={"online_steps": 120, "learning_starts": 100,
-                                      "online.cql_lower_bound": "returns_to_go"})
+    run = build_run_config(
+        "calql",
+        "Hopper-v5",
+        str(hopper_file),
+        preset="smoke",
+        overrides={"online_steps": 120, "learning_starts": 100, "online.cql_lower_bound": "returns_to_go"},
+    )
     assert run.offline_ratio == 0.5 and run.online.cql_lower_bound == "returns_to_go"
     buffers = []
     real_buffer = replay.new_buffer
@@ -86,8 +101,12 @@ def test_with_the_bound_kept_online_episodes_enter_the_buffer_when_they_end_with
     dataset = data.load(str(hopper_file))
     online = sacn.prepare(run.online, dataset)
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, online)
-    finetune(state, online, make_env("Hopper-v5", seed=0),
-             PhaseContext(run, None, None, make_env("Hopper-v5"), dataset, progress=False))
+    finetune(
+        state,
+        online,
+        make_env("Hopper-v5", seed=0),
+        PhaseContext(run, None, None, make_env("Hopper-v5"), dataset, progress=False),
+    )
     buf = buffers[0]
     assert 0 < len(buf) <= 120  # only whole episodes: the one in flight at the end is not stored
     a = {k: v[: len(buf)] for k, v in buf.arrays.items()}
@@ -97,15 +116,15 @@ def test_with_the_bound_kept_online_episodes_enter_the_buffer_when_they_end_with
     np.testing.assert_allclose(a["returns_to_go"], returns_to_go(a["rewards"], a["terminals"], ids, 0.99), rtol=1e-5)
 
 
-
 # --- CORL's defaults (algorithms/finetune/cal_ql.py) --------------------------------------------
 
-CORL = sacn.SACNConfig(**{**methods.CAL_QL, "hidden_dims": (16, 16), "batch_size": 8, "cql_num_samples": 3,
-                          "initial_temperature": 0.5})
+CORL = sacn.SACNConfig(
+    **{**methods.CAL_QL, "hidden_dims": (16, 16), "batch_size": 8, "cql_num_samples": 3, "initial_temperature": 0.5}
+)
 
 
 def test_the_method_switches_the_calibration_off_online_and_stores_steps_as_they_come(hopper_file):
-    from enoto import data, replay
+    from enoto import data
 
     run = build_run_config("calql", "Hopper-v5", str(hopper_file), preset="smoke")
     assert run.offline.cql_lower_bound == "returns_to_go" and run.online.cql_lower_bound == "none"
@@ -177,14 +196,18 @@ def test_normalised_observations_are_the_dataset_z_scores_everywhere(hopper_file
     plain = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, plain_cfg)
     raw = {k: jnp.asarray(v) for k, v in synthetic_data(8, 11, 3, 1).items()}
     raw["returns_to_go"] = jnp.zeros(8)
-    scaled = {**raw, "observations": (raw["observations"] - mu) / sigma,
-              "next_observations": (raw["next_observations"] - mu) / sigma}
+    scaled = {
+        **raw,
+        "observations": (raw["observations"] - mu) / sigma,
+        "next_observations": (raw["next_observations"] - mu) / sigma,
+    }
     a, info_a = sacn.update_jit(normed, raw, jax.random.PRNGKey(3), prepared)
     b, info_b = sacn.update_jit(plain, scaled, jax.random.PRNGKey(3), plain_cfg)
     np.testing.assert_allclose(float(info_a["critic_loss"]), float(info_b["critic_loss"]), rtol=1e-5)
     np.testing.assert_allclose(float(info_a["actor_loss"]), float(info_b["actor_loss"]), rtol=1e-5)
-    np.testing.assert_allclose(sacn.eval_action(a, raw["observations"]), sacn.eval_action(b, scaled["observations"]),
-                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        sacn.eval_action(a, raw["observations"]), sacn.eval_action(b, scaled["observations"]), rtol=1e-5, atol=1e-6
+    )
     online = sacn.switch_to_online(a, dataclasses.replace(prepared, observation_mean=None, observation_std=None))
     assert online.observation_stats is a.observation_stats  # the statistics travel with the networks
     with pytest.raises(ValueError, match="dataset"):
@@ -198,8 +221,9 @@ def test_checkpoints_keep_the_statistics_and_old_ones_load_unnormalised(tmp_path
 
     prepared = sacn.prepare(dataclasses.replace(CORL, hidden_dims=(16,)), data.load(str(hopper_file)))
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, prepared)
-    path = checkpoints.save(tmp_path / "c.ckpt", state, dataclasses.replace(prepared, observation_mean=None,
-                                                                          observation_std=None))
+    path = checkpoints.save(
+        tmp_path / "c.ckpt", state, dataclasses.replace(prepared, observation_mean=None, observation_std=None)
+    )
     again, _, _ = checkpoints.load(path)  # saved beside an unprepared config, as the API's save does
     np.testing.assert_array_equal(again.observation_stats["mean"], state.observation_stats["mean"])
     plain = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, sacn.SACNConfig(num_critics=2, hidden_dims=(16,)))

@@ -14,8 +14,9 @@ from enoto.logger import read_metrics
 
 
 def enoto(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", *map(str, args)], capture_output=True, text=True, timeout=600
+    )
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -23,7 +24,9 @@ def enoto(*args, check=True):
 
 def test_run_writes_config_metrics_checkpoints_and_curve(smoke_run):
     config = json.loads((smoke_run / "config.json").read_text())
-    assert config["run"]["online"]["num_critics"] == 10 and config["run"]["online"]["target_rule"] == "weighted_min_pair"
+    assert (
+        config["run"]["online"]["num_critics"] == 10 and config["run"]["online"]["target_rule"] == "weighted_min_pair"
+    )
     assert config["run"]["offline"]["conservative_weight"] == 5.0
     records = read_metrics(smoke_run / "metrics.jsonl")
     evals = [r for r in records if r["kind"] == "eval"]
@@ -31,8 +34,16 @@ def test_run_writes_config_metrics_checkpoints_and_curve(smoke_run):
     for r in evals:
         assert {"step", "return", "normalized_score"} <= set(r)
     train = [r for r in records if r["kind"] == "train"]
-    for key in ("critic_loss", "actor_loss", "temperature", "conservative_penalty", "dataset_q", "q_std",
-                "sunrise_weight", "action_distance"):
+    for key in (
+        "critic_loss",
+        "actor_loss",
+        "temperature",
+        "conservative_penalty",
+        "dataset_q",
+        "q_std",
+        "sunrise_weight",
+        "action_distance",
+    ):
         assert any(key in r for r in train), key
     online_train = [r for r in train if r["phase"] == "online"]
     assert all(r["conservative_penalty"] == 0.0 for r in online_train if "conservative_penalty" in r)
@@ -59,8 +70,10 @@ def test_a_refused_command_leaves_nothing_that_blocks_its_retry(smoke_run, tmp_p
     ckpt = tmp_path / "lone.ckpt"  # outside its run folder: the checkpoint alone does not name a dataset
     ckpt.write_bytes((smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes())
     common = ["--checkpoint", ckpt, "--env", "Hopper-v5", "--out", out, "--preset", "smoke", "--no-progress"]
-    for method, says, extra in (("calql", "it needs --dataset", []),  # before / after opening --out
-                                ("awac", "learner", ["--set", "online_buffer=empty"])):
+    for method, says, extra in (
+        ("calql", "it needs --dataset", []),  # before / after opening --out
+        ("awac", "learner", ["--set", "online_buffer=empty"]),
+    ):
         refused = enoto("finetune", "--method", method, *common, *extra, check=False)
         assert refused.returncode == 2 and says in refused.stderr and not out.exists(), refused.stderr
     enoto("finetune", "--method", "cqln-sacn", *common, "--set", "online_steps=110", "learning_starts=100")
@@ -72,16 +85,40 @@ def test_a_method_that_pre_trains_without_a_dataset_is_one_line(tmp_path, capsys
     """Refused before any folder exists, with 0 offline steps too (those still start from the data);
     only a fine-tuning of a given checkpoint runs without one."""
     extra = [] if steps is None else ["--offline-steps", steps]
-    code, _, err = cli_main(capsys, "run", "--method", "cql-sac", "--env", "Hopper-v5", "--out", tmp_path / "r",
-                            "--preset", "smoke", "--no-progress", *extra)
-    assert code == 2 and err.strip().splitlines()[-1] == "enoto: error: method 'cql-sac' pre-trains offline: it needs --dataset"
+    code, _, err = cli_main(
+        capsys,
+        "run",
+        "--method",
+        "cql-sac",
+        "--env",
+        "Hopper-v5",
+        "--out",
+        tmp_path / "r",
+        "--preset",
+        "smoke",
+        "--no-progress",
+        *extra,
+    )
+    assert (
+        code == 2
+        and err.strip().splitlines()[-1] == "enoto: error: method 'cql-sac' pre-trains offline: it needs --dataset"
+    )
     assert not (tmp_path / "r").exists()
 
 
 def test_finetune_takes_method_env_preset_dataset_and_sizes_from_the_checkpoint(smoke_run, tmp_path, capsys):
     out = tmp_path / "ft"
-    code, _, err = cli_main(capsys, "finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt",
-                            "--out", out, "--no-progress", "--online-steps", 110)
+    code, _, err = cli_main(
+        capsys,
+        "finetune",
+        "--checkpoint",
+        smoke_run / "checkpoints" / "offline_final.ckpt",
+        "--out",
+        out,
+        "--no-progress",
+        "--online-steps",
+        110,
+    )
     assert code == 0, err
     pre, fine = (json.loads((d / "config.json").read_text())["run"] for d in (smoke_run, out))
     for key in ("method", "env_id", "preset", "dataset"):
@@ -91,20 +128,54 @@ def test_finetune_takes_method_env_preset_dataset_and_sizes_from_the_checkpoint(
     lone.write_bytes((smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes())
     code, _, err = cli_main(capsys, "finetune", "--checkpoint", lone, "--out", tmp_path / "x")
     assert code == 2 and "give --method" in err and len(err.strip().splitlines()) == 1
-    code, printed, _ = cli_main(capsys, "finetune", "--checkpoint", lone, "--method", "cqln-sacn", "--env", "Hopper-v5",
-                                "--out", tmp_path / "cpu", "--print-config")
+    code, printed, _ = cli_main(
+        capsys,
+        "finetune",
+        "--checkpoint",
+        lone,
+        "--method",
+        "cqln-sacn",
+        "--env",
+        "Hopper-v5",
+        "--out",
+        tmp_path / "cpu",
+        "--print-config",
+    )
     lines = printed.splitlines()
     assert code == 0 and "preset = 'cpu'" in lines and "online.hidden_dims = (32, 32)  # checkpoint" in lines
     assert "online.compute_dtype = 'float32'  # checkpoint" in lines  # not the cpu preset's bfloat16
     for scratch in ("sac", "scratch"):  # no offline phase: nothing to fine-tune from
-        code, _, err = cli_main(capsys, "finetune", "--checkpoint", smoke_run / "checkpoints" / "offline_final.ckpt",
-                                "--method", scratch, "--out", tmp_path / scratch)
+        code, _, err = cli_main(
+            capsys,
+            "finetune",
+            "--checkpoint",
+            smoke_run / "checkpoints" / "offline_final.ckpt",
+            "--method",
+            scratch,
+            "--out",
+            tmp_path / scratch,
+        )
         assert code == 2 and "has no offline phase" in err and not (tmp_path / scratch).exists()
+
 
 def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):
     out = tmp_path / "again"
-    enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--seed", 0, "--out", out,
-          "--preset", "smoke", "--no-progress")
+    enoto(
+        "run",
+        "--method",
+        "enoto-cql",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--seed",
+        0,
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+    )
 
     def evals(d):
         return [(r["phase"], r["step"], r["return"]) for r in read_metrics(d / "metrics.jsonl") if r["kind"] == "eval"]
@@ -113,8 +184,20 @@ def test_same_seed_same_metrics(smoke_run, tmp_path, hopper_file):
 
 
 def test_existing_output_folder_is_refused_then_resumed(smoke_run, hopper_file):
-    args = ["run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", smoke_run,
-            "--preset", "smoke", "--no-progress"]
+    args = [
+        "run",
+        "--method",
+        "enoto-cql",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        smoke_run,
+        "--preset",
+        "smoke",
+        "--no-progress",
+    ]
     before = (smoke_run / "metrics.jsonl").read_text()
     refused = enoto(*args, check=False)
     assert refused.returncode == 2 and "--resume" in refused.stderr
@@ -125,12 +208,38 @@ def test_existing_output_folder_is_refused_then_resumed(smoke_run, hopper_file):
 
 def test_pretrain_then_finetune_from_checkpoint(tmp_path, hopper_file):
     pre = tmp_path / "pre"
-    enoto("pretrain", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", pre,
-          "--preset", "smoke", "--no-progress")
+    enoto(
+        "pretrain",
+        "--method",
+        "cql-sac",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        pre,
+        "--preset",
+        "smoke",
+        "--no-progress",
+    )
     ckpt = pre / "checkpoints" / "offline_final.ckpt"
     fine = tmp_path / "fine"
-    proc = enoto("finetune", "--checkpoint", ckpt, "--method", "cql-sac", "--env", "Hopper-v5", "--out", fine,
-                 "--preset", "smoke", "--no-progress", "--set", "online_steps=200")
+    proc = enoto(
+        "finetune",
+        "--checkpoint",
+        ckpt,
+        "--method",
+        "cql-sac",
+        "--env",
+        "Hopper-v5",
+        "--out",
+        fine,
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--set",
+        "online_steps=200",
+    )
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     assert summary["online"]["step"] == 200
     # --no-progress: one line per log interval and evaluation, readable in a log file
@@ -150,8 +259,23 @@ def test_pretrain_then_finetune_from_checkpoint(tmp_path, hopper_file):
 
 def test_divergence_stops_with_the_phase_and_step_and_keeps_the_last_checkpoint(tmp_path, hopper_file):
     out = tmp_path / "nan"
-    proc = enoto("run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
-                 "--preset", "smoke", "--no-progress", "--set", "online.critic_lr=1e38", check=False)
+    proc = enoto(
+        "run",
+        "--method",
+        "cql-sac",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--set",
+        "online.critic_lr=1e38",
+        check=False,
+    )
     assert proc.returncode == 3
     errors = [line for line in proc.stderr.strip().splitlines() if line.startswith("enoto: error")]
     assert len(errors) == 1 and "online phase diverged at step" in errors[0] and "Traceback" not in proc.stderr
@@ -171,15 +295,33 @@ def test_data_info_json(hopper_file):
 
 
 def test_bench_prints_updates_per_sec():
-    proc = enoto("bench", "--algo", "cql-n", "--num-critics", 2, "--steps", 2, "--hidden-dims", 16, 16, "--batch-size", 16)
+    proc = enoto(
+        "bench", "--algo", "cql-n", "--num-critics", 2, "--steps", 2, "--hidden-dims", 16, 16, "--batch-size", 16
+    )
     result = json.loads(proc.stdout)
     assert result["updates_per_sec"] > 0 and result["gflop_per_update"] > 0 and result["mbytes_per_update"] > 0
 
 
 @pytest.mark.parametrize("algo,fused", [("iql", 2), ("lapo-n", 1), ("awac", 1)])
 def test_bench_times_k_seeds_of_other_learners(algo, fused):
-    proc = enoto("bench", "--algo", algo, "--num-critics", 2, "--steps", 4, "--fused", fused, "--seeds", 3,
-                 "--hidden-dims", 16, 16, "--batch-size", 16)
+    proc = enoto(
+        "bench",
+        "--algo",
+        algo,
+        "--num-critics",
+        2,
+        "--steps",
+        4,
+        "--fused",
+        fused,
+        "--seeds",
+        3,
+        "--hidden-dims",
+        16,
+        16,
+        "--batch-size",
+        16,
+    )
     result = json.loads(proc.stdout)
     assert (result["algo"], result["seeds"], result["steps"], result["fused"]) == (algo, 3, 4, fused)
     assert result["seed_updates_per_sec"] > 0 and result["gflop_per_update"] > 0
@@ -207,8 +349,10 @@ def test_xla_cost_of_an_update_grows_with_the_batch():
     assert 1.8 < flops[1] / flops[0] < 2.2  # every matrix multiply is linear in the batch
 
 
-@pytest.mark.parametrize("case", ["missing_dataset", "unreadable_dataset", "unknown_method", "unknown_env",
-                                  "dims_mismatch", "unknown_setting"])
+@pytest.mark.parametrize(
+    "case",
+    ["missing_dataset", "unreadable_dataset", "unknown_method", "unknown_env", "dims_mismatch", "unknown_setting"],
+)
 def test_bad_input_exits_2_with_one_line(case, tmp_path, hopper_file):
     args = dict(method="enoto-cql", dataset=str(hopper_file), env="Hopper-v5")
     extra = []
@@ -232,8 +376,22 @@ def test_bad_input_exits_2_with_one_line(case, tmp_path, hopper_file):
     else:
         extra = ["--set", "online.num_critic=3"]
         expect = "unknown setting 'online.num_critic'"
-    proc = enoto("run", "--method", args["method"], "--dataset", args["dataset"], "--env", args["env"], "--out",
-                 tmp_path / "out", "--preset", "smoke", "--no-progress", *extra, check=False)
+    proc = enoto(
+        "run",
+        "--method",
+        args["method"],
+        "--dataset",
+        args["dataset"],
+        "--env",
+        args["env"],
+        "--out",
+        tmp_path / "out",
+        "--preset",
+        "smoke",
+        "--no-progress",
+        *extra,
+        check=False,
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0], proc.stderr
@@ -251,8 +409,21 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file,
     later is gone) resumes from it, with the replay it saved (helpers.assert_resumed)."""
     method = "calql" if case == "calql-bound" else case
     out = tmp_path / "interrupted"
-    args = ["run", "--method", method, "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
-            "--preset", "smoke", "--no-progress", *RESUMED[case]]
+    args = [
+        "run",
+        "--method",
+        method,
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+        *RESUMED[case],
+    ]
     enoto(*args)
     saved = crash_after_online_step(out)
     assert ("returns_to_go" in saved["buffer"]) == (case == "calql-bound")
@@ -266,19 +437,55 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file,
 
 def test_online_switches_reach_the_config(tmp_path):
     out = tmp_path / "switches"
-    enoto("run", "--method", "scratch", "--env", "Hopper-v5", "--out", out, "--preset", "smoke", "--no-progress",
-          "--exploration", "oac", "--sunrise-weighting", "batch", "--target-rule", "rem",
-          "--set", "online.bootstrap_masks=true", "online_steps=150")
+    enoto(
+        "run",
+        "--method",
+        "scratch",
+        "--env",
+        "Hopper-v5",
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--exploration",
+        "oac",
+        "--sunrise-weighting",
+        "batch",
+        "--target-rule",
+        "rem",
+        "--set",
+        "online.bootstrap_masks=true",
+        "online_steps=150",
+    )
     online = json.loads((out / "config.json").read_text())["run"]["online"]
-    assert (online["exploration"], online["sunrise_weighting"], online["target_rule"], online["bootstrap_masks"]) == \
-        ("oac", "batch", "rem", True)
+    assert (online["exploration"], online["sunrise_weighting"], online["target_rule"], online["bootstrap_masks"]) == (
+        "oac",
+        "batch",
+        "rem",
+        True,
+    )
     assert any(r["phase"] == "online" and r["kind"] == "eval" for r in read_metrics(out / "metrics.jsonl"))
 
 
 def test_several_seeds_in_one_process_match_separate_runs(smoke_run, tmp_path, hopper_file):
     out = tmp_path / "seeds"
-    proc = enoto("run", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
-                 "--preset", "smoke", "--no-progress", "--seeds", "0,1")
+    proc = enoto(
+        "run",
+        "--method",
+        "enoto-cql",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--seeds",
+        "0,1",
+    )
     assert len(proc.stdout.strip().splitlines()) == 2
     for k in (0, 1):
         assert json.loads((out / f"seed{k}" / "config.json").read_text())["run"]["seed"] == k
@@ -318,8 +525,9 @@ def test_demo_fine_tunes_the_shipped_agent_and_prints_its_three_scores(tmp_path)
 
 
 def test_demo_pretrain_runs_the_whole_pipeline_on_the_shipped_data(tmp_path):
-    proc = enoto("demo", "--pretrain", "--out", tmp_path / "demo", "--offline-steps", 20, "--online-steps", 200,
-                 "--no-progress")
+    proc = enoto(
+        "demo", "--pretrain", "--out", tmp_path / "demo", "--offline-steps", 20, "--online-steps", 200, "--no-progress"
+    )
     assert "end of pre-training" in proc.stdout and "lowest online" in proc.stdout and "final online" in proc.stdout
     config = json.loads((tmp_path / "demo" / "config.json").read_text())["run"]
     assert config["dataset"] == "hopper-medium-v5-demo" and config["random_steps"] == 0
@@ -327,12 +535,26 @@ def test_demo_pretrain_runs_the_whole_pipeline_on_the_shipped_data(tmp_path):
     assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("enoto: error: --offline-steps")
 
 
-
 def test_repeated_set_flags_all_apply(tmp_path):
     """`--set a=1 --set b=2 c=3` applies all three (a later --set once replaced the earlier ones)."""
     out = tmp_path / "sets"
-    enoto("run", "--method", "sac", "--env", "Hopper-v5", "--out", out, "--preset", "smoke", "--no-progress",
-          "--set", "online_steps=120", "--set", "learning_starts=100", "online.actor_lr=0.0002")
+    enoto(
+        "run",
+        "--method",
+        "sac",
+        "--env",
+        "Hopper-v5",
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--set",
+        "online_steps=120",
+        "--set",
+        "learning_starts=100",
+        "online.actor_lr=0.0002",
+    )
     run = json.loads((out / "config.json").read_text())["run"]
     assert (run["online_steps"], run["learning_starts"], run["online"]["actor_lr"]) == (120, 100, 0.0002)
 
@@ -352,28 +574,40 @@ def test_the_cli_keeps_compiled_programs_in_the_users_cache_unless_told_otherwis
 
 
 def test_a_run_without_env_or_dataset_is_refused_in_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", "sac", "--out", str(tmp_path / "x")],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 2 and "--env is needed: no --dataset given" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", "run", "--method", "sac", "--out", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert (
+        proc.returncode == 2 and "--env is needed: no --dataset given" in proc.stderr and "Traceback" not in proc.stderr
+    )
 
 
-@pytest.mark.parametrize("args,says", [
-    (["run", "--method", "sac", "--env", "Hopper-v5", "--out", "x", "--target-rule", "minn"], "'minn'"),
-    (["run", "--method", "sac", "--env", "Hopper-v5", "--out", "x", "--bogus", "1"], "--bogus"),
-    (["run", "--method", "sac"], "--out"),
-    (["data", "make"], "enoto data"),
-])
+@pytest.mark.parametrize(
+    "args,says",
+    [
+        (["run", "--method", "sac", "--env", "Hopper-v5", "--out", "x", "--target-rule", "minn"], "'minn'"),
+        (["run", "--method", "sac", "--env", "Hopper-v5", "--out", "x", "--bogus", "1"], "--bogus"),
+        (["run", "--method", "sac"], "--out"),
+        (["data", "make"], "enoto data"),
+    ],
+)
 def test_a_command_line_tyro_refuses_is_one_line_with_exit_2(args, says, tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", *args], capture_output=True, text=True, cwd=tmp_path,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", *args], capture_output=True, text=True, cwd=tmp_path, timeout=120
+    )
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert says in proc.stderr and "'None'" not in proc.stderr and "╭" not in proc.stderr
     assert not (tmp_path / "x").exists()
 
 
 def test_a_closed_pipe_ends_without_a_traceback(hopper_file):
-    code = ("import os; r, w = os.pipe(); os.close(r); os.dup2(w, 1)\n"
-            f"from enoto.cli import main; main(['data', 'info', {str(hopper_file)!r}])")
+    code = (
+        "import os; r, w = os.pipe(); os.close(r); os.dup2(w, 1)\n"
+        f"from enoto.cli import main; main(['data', 'info', {str(hopper_file)!r}])"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
 
@@ -389,8 +623,23 @@ def test_sigterm_saves_where_the_run_stops_and_it_resumes_from_there(tmp_path, h
     from enoto.training import load_replay
 
     out = tmp_path / "preempted"
-    args = [sys.executable, "-m", "enoto.cli", "run", "--method", "cql-sac", "--dataset", str(hopper_file), "--env",
-            "Hopper-v5", "--out", str(out), "--preset", "smoke", "--no-progress"]
+    args = [
+        sys.executable,
+        "-m",
+        "enoto.cli",
+        "run",
+        "--method",
+        "cql-sac",
+        "--dataset",
+        str(hopper_file),
+        "--env",
+        "Hopper-v5",
+        "--out",
+        str(out),
+        "--preset",
+        "smoke",
+        "--no-progress",
+    ]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline, online = time.time() + 300, []
     while not online and time.time() < deadline and proc.poll() is None:
@@ -421,7 +670,17 @@ def test_resume_with_more_steps_extends_a_finished_run(tmp_path, hopper_file, ca
         return subprocess.CompletedProcess(args, code, out, err)
 
     pre = tmp_path / "pre"
-    common = ["--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--preset", "smoke", "--no-progress"]
+    common = [
+        "--method",
+        "cql-sac",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--preset",
+        "smoke",
+        "--no-progress",
+    ]
     enoto("pretrain", *common, "--out", pre, "--offline-steps", 20)
     enoto("pretrain", *common, "--out", pre, "--offline-steps", 40, "--resume")
     offline = [r for r in read_metrics(pre / "metrics.jsonl") if r["kind"] == "eval"]
@@ -450,8 +709,20 @@ def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_pat
     metrics. CQL-N, the long runs' learner; in this process, so that it compiles once."""
     from enoto import checkpoints
 
-    common = ["--method", "cqln-sacn", "--dataset", hopper_file, "--env", "Hopper-v5", "--preset", "smoke",
-              "--no-progress", "--set", "offline_eval_interval=20", "eval_episodes=1"]
+    common = [
+        "--method",
+        "cqln-sacn",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--set",
+        "offline_eval_interval=20",
+        "eval_episodes=1",
+    ]
 
     def pretrain(out, steps, *extra):
         code, _, err = cli_main(capsys, "pretrain", *common, "--out", out, "--offline-steps", steps, *extra)
@@ -461,8 +732,10 @@ def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_pat
         return checkpoints.load(out / "checkpoints" / "offline_final.ckpt")[0]
 
     def records(out):
-        return [{k: v for k, v in r.items() if k not in ("time", "updates_per_sec")}
-                for r in read_metrics(out / "metrics.jsonl")]
+        return [
+            {k: v for k, v in r.items() if k not in ("time", "updates_per_sec")}
+            for r in read_metrics(out / "metrics.jsonl")
+        ]
 
     whole, extended, crashed = tmp_path / "whole", tmp_path / "extended", tmp_path / "crashed"
     pretrain(whole, 40)
@@ -502,8 +775,19 @@ def test_a_half_written_or_stale_replay_is_refused_on_resume(smoke_run, tmp_path
     from enoto.run_folder import RunFolder
     from enoto.training import SAVED_AT
 
-    args = ["run", "--method", "enoto-cql", "--dataset", json.loads((smoke_run / "config.json").read_text())["run"]["dataset"],
-            "--env", "Hopper-v5", "--preset", "smoke", "--no-progress", "--resume"]
+    args = [
+        "run",
+        "--method",
+        "enoto-cql",
+        "--dataset",
+        json.loads((smoke_run / "config.json").read_text())["run"]["dataset"],
+        "--env",
+        "Hopper-v5",
+        "--preset",
+        "smoke",
+        "--no-progress",
+        "--resume",
+    ]
     stale = tmp_path / "stale"
     shutil.copytree(smoke_run, stale)
     crash_after_online_step(stale)
@@ -530,8 +814,20 @@ def test_a_full_disk_is_one_line_with_its_own_exit_code_and_the_run_resumes(tmp_
     from pathlib import Path
 
     out = tmp_path / "full"
-    args = ["run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
-            "--preset", "smoke", "--no-progress"]
+    args = [
+        "run",
+        "--method",
+        "cql-sac",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+    ]
     real = Path.write_bytes
 
     def full(self, data):
@@ -543,7 +839,11 @@ def test_a_full_disk_is_one_line_with_its_own_exit_code_and_the_run_resumes(tmp_
     code, _, err = cli_main(capsys, *args)
     lines = [line for line in err.strip().splitlines() if line.startswith("enoto: ")]  # after the progress lines
     assert code == 4 and len(lines) == 1 and "No space left on device" in lines[0] and "--resume" in lines[0]
-    assert "online_latest.ckpt" in lines[0] and "Traceback" not in err and not list((out / "checkpoints").glob("*.partial*"))
+    assert (
+        "online_latest.ckpt" in lines[0]
+        and "Traceback" not in err
+        and not list((out / "checkpoints").glob("*.partial*"))
+    )
     assert (out / "checkpoints" / "offline_final.ckpt").exists()
     monkeypatch.setattr(Path, "write_bytes", real)
     code, _, err = cli_main(capsys, *args, "--resume")
@@ -553,8 +853,20 @@ def test_a_full_disk_is_one_line_with_its_own_exit_code_and_the_run_resumes(tmp_
 
 def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path, hopper_file):
     out = tmp_path / "short"
-    enoto("run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out,
-          "--preset", "smoke", "--no-progress")
+    enoto(
+        "run",
+        "--method",
+        "cql-sac",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        out,
+        "--preset",
+        "smoke",
+        "--no-progress",
+    )
     saved = crash_after_online_step(out)
     resumed = enoto("run", "--out", out, "--resume", "--no-progress")
     assert "resuming 1 run(s) in" in resumed.stderr and "from online step 150" in resumed.stderr
@@ -566,27 +878,84 @@ def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path,
 def test_with_stored_command_keeps_the_given_flags_and_fills_the_rest(tmp_path):
     from enoto.cli import with_stored_command
 
-    (tmp_path / "config.json").write_text(json.dumps({"command": [
-        "/x/enoto", "run", "--method", "iql", "--set", "a=1", "b=2", "--out", str(tmp_path), "--no-progress"]}))
+    (tmp_path / "config.json").write_text(
+        json.dumps(
+            {
+                "command": [
+                    "/x/enoto",
+                    "run",
+                    "--method",
+                    "iql",
+                    "--set",
+                    "a=1",
+                    "b=2",
+                    "--out",
+                    str(tmp_path),
+                    "--no-progress",
+                ]
+            }
+        )
+    )
     assert with_stored_command(["run", "--out", str(tmp_path), "--resume"]) == [
-        "run", "--method", "iql", "--set", "a=1", "b=2", "--no-progress", "--out", str(tmp_path), "--resume"]
+        "run",
+        "--method",
+        "iql",
+        "--set",
+        "a=1",
+        "b=2",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        "--resume",
+    ]
     assert with_stored_command(["run", "--out", str(tmp_path), "--resume", "--method", "awac"])[1:3] == ["--set", "a=1"]
-    assert with_stored_command(["pretrain", "--out", str(tmp_path), "--resume"])[1:] == ["--out", str(tmp_path),
-                                                                                        "--resume"]  # another command
+    assert with_stored_command(["pretrain", "--out", str(tmp_path), "--resume"])[1:] == [
+        "--out",
+        str(tmp_path),
+        "--resume",
+    ]  # another command
     assert with_stored_command(["run", "--out", str(tmp_path)]) == ["run", "--out", str(tmp_path)]  # no --resume
 
 
 def test_negative_steps_name_their_flag(capsys):
-    code, _, err = cli_main(capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", "never", "--online-steps", -5)
+    code, _, err = cli_main(
+        capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", "never", "--online-steps", -5
+    )
     assert code == 2 and err.strip() == "enoto: error: --online-steps -5: expected 0 or more"
 
 
 def test_a_bfloat16_pretraining_fine_tunes_in_float32(tmp_path, hopper_file, capsys):
     pre, out = tmp_path / "pre", tmp_path / "ft"
-    code, _, err = cli_main(capsys, "pretrain", "--method", "cqln-sacn", "--dataset", hopper_file, "--env", "Hopper-v5",
-                            "--preset", "smoke", "--out", pre, "--no-progress", "--set", "compute_dtype=bfloat16")
+    code, _, err = cli_main(
+        capsys,
+        "pretrain",
+        "--method",
+        "cqln-sacn",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--preset",
+        "smoke",
+        "--out",
+        pre,
+        "--no-progress",
+        "--set",
+        "compute_dtype=bfloat16",
+    )
     assert code == 0, err
-    code, _, err = cli_main(capsys, "finetune", "--checkpoint", pre / "checkpoints" / "offline_final.ckpt", "--out", out,
-                            "--online-steps", 110, "--no-progress", "--set", "compute_dtype=float32")
+    code, _, err = cli_main(
+        capsys,
+        "finetune",
+        "--checkpoint",
+        pre / "checkpoints" / "offline_final.ckpt",
+        "--out",
+        out,
+        "--online-steps",
+        110,
+        "--no-progress",
+        "--set",
+        "compute_dtype=float32",
+    )
     assert code == 0, err  # the parameters are float32 at either dtype
     assert json.loads((out / "config.json").read_text())["run"]["online"]["compute_dtype"] == "float32"

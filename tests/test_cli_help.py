@@ -48,8 +48,9 @@ def test_seeds_take_a_count_or_a_list():
 
 
 def test_seed_with_seeds_is_refused(capsys, tmp_path):
-    code, _, err = _main(capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", tmp_path / "r",
-                         "--seed", 1, "--seeds", "0,1")
+    code, _, err = _main(
+        capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", tmp_path / "r", "--seed", 1, "--seeds", "0,1"
+    )
     assert code == 2 and "not both" in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
 
 
@@ -58,12 +59,27 @@ def test_the_sweep_short_form_takes_seeds_lists_and_set(capsys, monkeypatch, tmp
 
     seen = {}
     monkeypatch.setattr(sweep, "run_sweep", lambda spec, out, **k: seen.update(spec=spec) or {"runs": []})
-    code, _, _ = _main(capsys, "sweep", "--methods", "sac,cql-sac", "--datasets", "hopper-medium-v5", "--seeds", "4,7",
-                       "--set", "eval_episodes=2", "online.critic_lr=1e-3", "--out", tmp_path / "s")
+    code, _, _ = _main(
+        capsys,
+        "sweep",
+        "--methods",
+        "sac,cql-sac",
+        "--datasets",
+        "hopper-medium-v5",
+        "--seeds",
+        "4,7",
+        "--set",
+        "eval_episodes=2",
+        "online.critic_lr=1e-3",
+        "--out",
+        tmp_path / "s",
+    )
     spec = seen["spec"]
     assert code == 0 and spec.seeds == (4, 7)
     assert all(dict(v.overrides) == {"eval_episodes": "2", "online.critic_lr": "1e-3"} for v in spec.variants)
-    _main(capsys, "sweep", "--methods", "sac", "--datasets", "hopper-medium-v5", "--seeds", "2", "--out", tmp_path / "t")
+    _main(
+        capsys, "sweep", "--methods", "sac", "--datasets", "hopper-medium-v5", "--seeds", "2", "--out", tmp_path / "t"
+    )
     assert seen["spec"].seeds == (0, 1)
 
 
@@ -100,11 +116,14 @@ def test_the_readmes_command_list_names_real_commands_and_flags(capsys, line):
         assert re.search(rf"{flag}\b", out), (line, flag)
 
 
-@pytest.mark.parametrize("args, flag, closest", [
-    (("run", "--method", "sac", "--datset", "x", "--out", "o"), "--datset", "--dataset"),
-    (("finetune", "--checkpoint", "c", "--out", "o", "--online-step", "5"), "--online-step", "--online-steps"),
-    (("data", "info", "x", "--jsn"), "--jsn", "--json"),
-])
+@pytest.mark.parametrize(
+    "args, flag, closest",
+    [
+        (("run", "--method", "sac", "--datset", "x", "--out", "o"), "--datset", "--dataset"),
+        (("finetune", "--checkpoint", "c", "--out", "o", "--online-step", "5"), "--online-step", "--online-steps"),
+        (("data", "info", "x", "--jsn"), "--jsn", "--json"),
+    ],
+)
 def test_a_misspelled_flag_is_one_short_line_with_the_closest_flag(capsys, args, flag, closest):
     code, _, err = _main(capsys, *args)
     (line,) = err.strip().splitlines()

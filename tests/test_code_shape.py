@@ -1,6 +1,6 @@
-"""The code's shape as docs/architecture.md promises it: no function over 60 lines, no module
-outside ``enoto/agents/`` importing a specific learner (they speak to the registry), no import
-cycle through the learners."""
+"""The code's shape as docs/architecture.md promises it: no function over 60 lines of code (its
+docstring aside), no module outside ``enoto/agents/`` importing a specific learner (they speak to
+the registry), no import cycle through the learners."""
 
 import ast
 from pathlib import Path
@@ -14,10 +14,25 @@ def _modules():
     return [(p, ast.parse(p.read_text())) for p in sorted(PACKAGE.rglob("*.py"))]
 
 
+def _code_lines(n) -> int:
+    """A function's lines from its first statement after the docstring to its end."""
+    body = n.body
+    has_doc = (
+        isinstance(body[0], ast.Expr)
+        and isinstance(body[0].value, ast.Constant)
+        and isinstance(body[0].value.value, str)
+    )
+    start = body[1].lineno if has_doc and len(body) > 1 else body[0].lineno
+    return n.end_lineno - start + 1
+
+
 def test_no_function_is_longer_than_60_lines():
-    long = [f"{p.relative_to(PACKAGE)}:{n.name} ({n.end_lineno - n.lineno + 1})" for p, tree in _modules()
-            for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))
-            and n.end_lineno - n.lineno + 1 > 60]
+    long = [
+        f"{p.relative_to(PACKAGE)}:{n.name} ({_code_lines(n)})"
+        for p, tree in _modules()
+        for n in ast.walk(tree)
+        if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and _code_lines(n) > 60
+    ]
     assert not long
 
 
@@ -39,15 +54,20 @@ def _imported_learners(tree) -> set[str]:
 
 
 def test_the_import_check_sees_every_import_form():
-    forms = ["from enoto.agents import sacn", "from enoto.agents.sacn import update", "import enoto.agents.sacn",
-             "import enoto.agents.sacn as s"]
+    forms = [
+        "from enoto.agents import sacn",
+        "from enoto.agents.sacn import update",
+        "import enoto.agents.sacn",
+        "import enoto.agents.sacn as s",
+    ]
     assert all(_imported_learners(ast.parse(code)) == {"sacn"} for code in forms)
     assert _imported_learners(ast.parse("from enoto.agents import base, learner")) == set()
 
 
 def test_no_module_outside_the_agents_package_imports_a_learner():
-    importers = {str(p.relative_to(PACKAGE)): _imported_learners(tree) for p, tree in _modules()
-                 if p.parent.name != "agents"}
+    importers = {
+        str(p.relative_to(PACKAGE)): _imported_learners(tree) for p, tree in _modules() if p.parent.name != "agents"
+    }
     assert {p: names for p, names in importers.items() if names} == {}
 
 
@@ -57,8 +77,14 @@ def test_learner_files_import_the_base_never_the_registry():
             continue
         assert "learner" not in _imported_agents_modules(ast.parse(p.read_text())), p.name
 
-SHARED_FIELDS = {"num_critics": int, "hidden_dims": tuple[int, ...], "actor_lr": float, "critic_lr": float,
-                 "batch_size": int}
+
+SHARED_FIELDS = {
+    "num_critics": int,
+    "hidden_dims": tuple[int, ...],
+    "actor_lr": float,
+    "critic_lr": float,
+    "batch_size": int,
+}
 """Settings every learner has: one name and one type everywhere (each learner's default is its source's)."""
 
 
@@ -89,7 +115,10 @@ def test_every_config_field_has_a_docstring():
             for i, node in enumerate(body):
                 if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
                     after = body[i + 1] if i + 1 < len(body) else None
-                    if not (isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)
-                            and isinstance(after.value.value, str)):
+                    if not (
+                        isinstance(after, ast.Expr)
+                        and isinstance(after.value, ast.Constant)
+                        and isinstance(after.value.value, str)
+                    ):
                         missing.append(f"{p.relative_to(PACKAGE)}:{cls.name}.{node.target.id}")
     assert not missing

@@ -27,8 +27,13 @@ def _episodes():
             tout.append(last and end == "timeout")
     obs = np.asarray(obs, np.float64)
     n = len(obs)
-    return dict(observations=obs, actions=np.zeros((n, 1)), rewards=np.arange(n, dtype=np.float64)[:, None],
-                terminals=np.asarray(term)[:, None], timeouts=np.asarray(tout))
+    return dict(
+        observations=obs,
+        actions=np.zeros((n, 1)),
+        rewards=np.arange(n, dtype=np.float64)[:, None],
+        terminals=np.asarray(term)[:, None],
+        timeouts=np.asarray(tout),
+    )
 
 
 def test_without_next_observations_no_transition_crosses_an_episode(tmp_path):
@@ -58,8 +63,12 @@ def test_with_next_observations_the_timeout_step_is_kept_and_bootstraps(tmp_path
 def test_v0_files_without_timeouts_cut_episodes_at_the_time_limit(tmp_path):
     n = 10
     obs = np.stack([np.arange(n) // 4, np.arange(n) % 4], 1).astype(np.float32)
-    ds = data.load(_write(tmp_path / "v0.hdf5", observations=obs, actions=np.zeros((n, 1)), rewards=np.zeros(n),
-                          terminals=np.zeros(n)), max_episode_steps=4)
+    ds = data.load(
+        _write(
+            tmp_path / "v0.hdf5", observations=obs, actions=np.zeros((n, 1)), rewards=np.zeros(n), terminals=np.zeros(n)
+        ),
+        max_episode_steps=4,
+    )
     assert np.all(ds.observations[:, 0] == ds.next_observations[:, 0])
     assert ds.num_episodes == 3
 
@@ -71,13 +80,16 @@ def test_shipped_writer_round_trips(tmp_path, hopper_file):
     assert card["transitions"] == len(ds) and card["reference"] == "d4rl"
 
 
-@pytest.mark.parametrize("case,message", [
-    ("missing_key", "missing key 'rewards'"),
-    ("lengths", "key 'rewards' has shape"),
-    ("nan", "key 'observations' holds NaN"),
-    ("not_hdf5", "cannot read as an HDF5"),
-    ("missing_file", "not found"),
-])
+@pytest.mark.parametrize(
+    "case,message",
+    [
+        ("missing_key", "missing key 'rewards'"),
+        ("lengths", "key 'rewards' has shape"),
+        ("nan", "key 'observations' holds NaN"),
+        ("not_hdf5", "cannot read as an HDF5"),
+        ("missing_file", "not found"),
+    ],
+)
 def test_bad_files_name_the_file_and_the_key(tmp_path, case, message):
     arrays = _episodes()
     path = tmp_path / f"{case}.hdf5"

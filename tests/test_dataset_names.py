@@ -93,10 +93,17 @@ def test_d4rl_urls_are_d4rls():
     assert urls["walker2d-medium-replay-v0"] == "gym_mujoco/walker_mixed.hdf5"
     assert urls["hopper-medium-expert-v0"] == "gym_mujoco/hopper_medium_expert.hdf5"
     assert urls["antmaze-umaze-v0"] == "ant_maze_new/Ant_maze_u-maze_noisy_multistart_False_multigoal_False_sparse.hdf5"
-    assert urls["antmaze-medium-play-v1"] == "ant_maze_v1/Ant_maze_medium_noisy_multistart_True_multigoal_False_sparse.hdf5"
-    assert urls["antmaze-large-diverse-v2"] == \
-        "ant_maze_v2/Ant_maze_hardest-maze_noisy_multistart_True_multigoal_True_sparse_fixed.hdf5"
-    assert "antmaze-umaze-play-v2" not in urls and "antmaze-medium-v2" not in urls and "hopper-full-replay-v0" not in urls
+    assert (
+        urls["antmaze-medium-play-v1"]
+        == "ant_maze_v1/Ant_maze_medium_noisy_multistart_True_multigoal_False_sparse.hdf5"
+    )
+    assert (
+        urls["antmaze-large-diverse-v2"]
+        == "ant_maze_v2/Ant_maze_hardest-maze_noisy_multistart_True_multigoal_True_sparse_fixed.hdf5"
+    )
+    assert (
+        "antmaze-umaze-play-v2" not in urls and "antmaze-medium-v2" not in urls and "hopper-full-replay-v0" not in urls
+    )
     assert len(urls) == 4 * (5 + 2 * 6) + 3 * 6
 
 
@@ -199,7 +206,9 @@ def test_a_missing_name_gets_advice_that_works(tmp_path, monkeypatch):
     generation.parse_name("walker2d-medium-v5")  # the advised name is one data make takes
     with pytest.raises(EnotoError) as refused:
         data.resolve("walker2d-medum-v5-cpu")
-    assert "did you mean 'walker2d-medium-v5-cpu'?" in str(refused.value) and "data make walker2d-medum" not in str(refused.value)
+    assert "did you mean 'walker2d-medium-v5-cpu'?" in str(refused.value) and "data make walker2d-medum" not in str(
+        refused.value
+    )
 
 
 def test_the_shipped_slice_lists_as_a_slice_of_its_preset():

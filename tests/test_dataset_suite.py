@@ -60,9 +60,21 @@ def test_the_same_command_makes_the_same_bytes(suite, tmp_path, monkeypatch):
 def test_generated_layout_caps_and_metadata(suite, kind):
     path = suite[0][kind]
     with h5py.File(path) as f:
-        for key in ("observations", "actions", "rewards", "terminals", "timeouts", "next_observations",
-                    "infos/qpos", "infos/qvel", "infos/action_log_probs", "metadata/task", "metadata/seed",
-                    "metadata/random_return", "metadata/versions"):
+        for key in (
+            "observations",
+            "actions",
+            "rewards",
+            "terminals",
+            "timeouts",
+            "next_observations",
+            "infos/qpos",
+            "infos/qvel",
+            "infos/action_log_probs",
+            "metadata/task",
+            "metadata/seed",
+            "metadata/random_return",
+            "metadata/versions",
+        ):
             assert key in f, key
         for key in ("observations", "actions", "rewards", "next_observations"):
             assert f[key].dtype == np.float32, key
@@ -84,7 +96,9 @@ def test_generated_layout_caps_and_metadata(suite, kind):
 def test_medium_expert_is_medium_followed_by_expert(suite):
     paths = suite[0]
     with h5py.File(paths["medium"]) as m, h5py.File(paths["expert"]) as e, h5py.File(paths["medium-expert"]) as me:
-        np.testing.assert_array_equal(me["observations"][()], np.concatenate([m["observations"][()], e["observations"][()]]))
+        np.testing.assert_array_equal(
+            me["observations"][()], np.concatenate([m["observations"][()], e["observations"][()]])
+        )
     with h5py.File(paths["medium-replay"]) as f:
         assert len(f["rewards"]) == f["metadata/medium_step"][()]
 
@@ -96,15 +110,23 @@ def test_names_resolve_through_the_cache(suite, monkeypatch):
     assert data.resolve("hopper-medium-v5-smoke") == paths["medium"]
     with pytest.raises(EnotoError, match="the cache holds hopper-medium-v5-smoke"):
         data.resolve("hopper-medium-v5")
-    out = subprocess.run([sys.executable, "-m", "enoto.cli", "data", "list"], capture_output=True, text=True,
-                         env={**os.environ, "ENOTO_DATA_DIR": str(root)}).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", "data", "list"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "ENOTO_DATA_DIR": str(root)},
+    ).stdout
     assert "hopper-medium-replay-v5-smoke" in out and "hopper-medium-v5-demo" in out
 
 
 def test_reads_rewards_shaped_n_and_n1(tmp_path):
     n = 6
-    base = dict(observations=np.arange(n * 2, dtype=np.float32).reshape(n, 2), actions=np.zeros((n, 1), np.float32),
-                terminals=np.zeros(n, bool), timeouts=np.array([0, 0, 1, 0, 0, 1], bool))
+    base = dict(
+        observations=np.arange(n * 2, dtype=np.float32).reshape(n, 2),
+        actions=np.zeros((n, 1), np.float32),
+        terminals=np.zeros(n, bool),
+        timeouts=np.array([0, 0, 1, 0, 0, 1], bool),
+    )
     for shape in ((n,), (n, 1)):
         path = tmp_path / f"r{len(shape)}.hdf5"
         with h5py.File(path, "w") as f:
@@ -151,8 +173,9 @@ def test_minari_dataset_from_data_collector(tmp_path, monkeypatch):
                 terms += int(term)
                 truncs += int(trunc and not term)
                 break
-    env.create_dataset("test/hopper-tiny-v0", eval_env="Hopper-v5", ref_min_score=-10.0, ref_max_score=50.0,
-                       algorithm_name="random")
+    env.create_dataset(
+        "test/hopper-tiny-v0", eval_env="Hopper-v5", ref_min_score=-10.0, ref_max_score=50.0, algorithm_name="random"
+    )
     ds = data.load("minari:test/hopper-tiny-v0")
     assert len(ds) == steps and ds.num_episodes == 4
     assert ds.terminals.sum() == terms and ds.timeouts.sum() == truncs
@@ -201,6 +224,8 @@ def test_an_interrupted_make_leaves_no_file_and_restarts(tmp_path, monkeypatch):
     assert not list(tmp_path.glob("*.hdf5")) and not list(tmp_path.rglob("*.partial*"))
     assert (tmp_path / "behaviour" / "hopper-seed0-smoke" / "run.json").exists()  # the behaviour run is kept
     monkeypatch.setattr(generate, "rollout", real_rollout)
-    monkeypatch.setattr(generate, "train_behaviour", lambda *a, **k: pytest.fail("the cached behaviour run must be reused"))
+    monkeypatch.setattr(
+        generate, "train_behaviour", lambda *a, **k: pytest.fail("the cached behaviour run must be reused")
+    )
     path = generate.make("hopper-expert-v5", preset="smoke", progress=False)
     assert path.exists() and data.load(path).num_episodes >= 1

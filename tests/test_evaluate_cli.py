@@ -26,8 +26,9 @@ def _refused(capsys, *args) -> str:
     return err[0]
 
 
-@pytest.mark.parametrize("name,phase", [("offline_final", "offline"), ("online_final", "online"),
-                                        ("offline_latest", "offline")])
+@pytest.mark.parametrize(
+    "name,phase", [("offline_final", "offline"), ("online_final", "online"), ("offline_latest", "offline")]
+)
 def test_a_run_folders_checkpoint_scores_what_its_last_evaluation_scored(smoke_run, capsys, name, phase):
     result = _evaluate(capsys, smoke_run / "checkpoints" / f"{name}.ckpt")
     last = [r for r in read_metrics(smoke_run / "metrics.jsonl") if r["kind"] == "eval" and r["phase"] == phase][-1]
@@ -68,8 +69,13 @@ def test_bad_checkpoints_are_refused_in_one_line(smoke_run, capsys, tmp_path):
 
 def _short_episodes(monkeypatch, steps=15):
     """The recorded environment cut at ``steps`` steps: MuJoCo renders on the CPU here (~0.15 s a frame)."""
-    monkeypatch.setattr(video, "make_env", lambda env_id, seed=None, kwargs=None:
-                        envs.make_env(env_id, seed, {**(kwargs or {}), "max_episode_steps": steps}))
+    monkeypatch.setattr(
+        video,
+        "make_env",
+        lambda env_id, seed=None, kwargs=None: envs.make_env(
+            env_id, seed, {**(kwargs or {}), "max_episode_steps": steps}
+        ),
+    )
 
 
 def _unset(monkeypatch, name):
@@ -122,9 +128,21 @@ def test_a_renderer_that_fails_for_real_is_still_one_line(smoke_run, tmp_path):
 
     pytest.importorskip("imageio_ffmpeg")
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "evaluate", str(smoke_run / "checkpoints" / "online_final.ckpt"),
-                           "--video", str(tmp_path / "a.mp4")], env={**env, "MUJOCO_GL": "glfw"}, capture_output=True,
-                          text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "enoto.cli",
+            "evaluate",
+            str(smoke_run / "checkpoints" / "online_final.ckpt"),
+            "--video",
+            str(tmp_path / "a.mp4"),
+        ],
+        env={**env, "MUJOCO_GL": "glfw"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert "cannot render off-screen here with MUJOCO_GL=glfw" in lines[0] and not (tmp_path / "a.mp4").exists()
@@ -136,16 +154,23 @@ def test_a_dataset_with_its_own_references_normalises_the_score(smoke_run, capsy
 
     data = load(hopper_file)
     own = tmp_path / "own-refs.hdf5"
-    write_hdf5(own, {k: getattr(data, k) for k in ("observations", "actions", "rewards", "next_observations",
-                                                    "terminals", "timeouts")},
-               {"env_id": "Hopper-v5", "ref_min_score": 0.0, "ref_max_score": 1000.0})
+    write_hdf5(
+        own,
+        {
+            k: getattr(data, k)
+            for k in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
+        },
+        {"env_id": "Hopper-v5", "ref_min_score": 0.0, "ref_max_score": 1000.0},
+    )
     config = json.loads((smoke_run / "config.json").read_text())
     config["run"]["dataset"] = str(own)
     config["dataset_card"] = {**config["dataset_card"], "reference": "dataset"}
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     (run / "config.json").write_text(json.dumps(config))
-    (run / "checkpoints" / "online_final.ckpt").write_bytes((smoke_run / "checkpoints" / "online_final.ckpt").read_bytes())
+    (run / "checkpoints" / "online_final.ckpt").write_bytes(
+        (smoke_run / "checkpoints" / "online_final.ckpt").read_bytes()
+    )
     result = _evaluate(capsys, run / "checkpoints" / "online_final.ckpt")
     assert result["reference"] == "dataset" and result["normalized_score"] == pytest.approx(result["return"] / 10)
 
@@ -158,7 +183,9 @@ def test_a_run_folder_stands_for_its_last_checkpoint(smoke_run, capsys, tmp_path
     pre = tmp_path / "pre"  # a pre-training: its offline_final
     (pre / "checkpoints").mkdir(parents=True)
     (pre / "config.json").write_bytes((smoke_run / "config.json").read_bytes())
-    (pre / "checkpoints" / "offline_final.ckpt").write_bytes((smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes())
+    (pre / "checkpoints" / "offline_final.ckpt").write_bytes(
+        (smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes()
+    )
     assert _evaluate(capsys, pre)["phase"] == "offline"
     (tmp_path / "empty").mkdir()
     assert "holds no checkpoint" in _refused(capsys, tmp_path / "empty")

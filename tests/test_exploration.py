@@ -52,8 +52,9 @@ def test_oac_shift_against_its_definition():
     delta = 23.53
     sigma = np.diag(np.exp(2 * log_std))
     expected = mean + np.sqrt(2 * delta) * sigma @ grad / np.sqrt(grad @ sigma @ grad)
-    np.testing.assert_allclose(exploration.oac_shift(jnp.asarray(mean), jnp.asarray(log_std), jnp.asarray(grad), delta),
-                               expected, rtol=1e-5)
+    np.testing.assert_allclose(
+        exploration.oac_shift(jnp.asarray(mean), jnp.asarray(log_std), jnp.asarray(grad), delta), expected, rtol=1e-5
+    )
     # the shift has Mahalanobis length √(2δ): the KL constraint is active
     shift = expected - mean
     np.testing.assert_allclose(shift @ np.linalg.inv(sigma) @ shift, 2 * delta, rtol=1e-4)
@@ -78,17 +79,24 @@ def test_sacn_batch_weight_draws_n_fresh_policy_actions_and_the_legacy_setting_t
     from enoto.bench import synthetic_data
     from enoto.networks import tanh_gaussian_sample
 
-    cfg = sacn.SACNConfig(num_critics=4, hidden_dims=(16, 16), batch_size=8, sunrise_weighting="batch",
-                          sunrise_temperature=3.0)
+    cfg = sacn.SACNConfig(
+        num_critics=4, hidden_dims=(16, 16), batch_size=8, sunrise_weighting="batch", sunrise_temperature=3.0
+    )
     state = sacn.create_agent(jax.random.PRNGKey(0), 5, 2, cfg)
     batch = {k: jnp.asarray(v) for k, v in synthetic_data(8, 5, 2, 0).items()}
     k_next, k_rule = jax.random.PRNGKey(7), jax.random.PRNGKey(8)
     _, w = sacn.bellman_target(state, batch, (k_next, k_rule), jnp.asarray(1.0), cfg)
     mean, log_std = state.actor.apply_fn(state.actor.params, batch["next_observations"])
     draws = jax.random.fold_in(k_next, 1)  # one key for all N draws
-    actions, _ = tanh_gaussian_sample(draws, jnp.broadcast_to(mean, (4, *mean.shape)), jnp.broadcast_to(log_std, (4, *mean.shape)))
-    stds = [np.std(np.asarray(state.critic.apply_fn(state.target_critic_params, batch["next_observations"], a)).mean(axis=1))
-            for a in actions]  # one draw per member, as the reference code's loop
+    actions, _ = tanh_gaussian_sample(
+        draws, jnp.broadcast_to(mean, (4, *mean.shape)), jnp.broadcast_to(log_std, (4, *mean.shape))
+    )
+    stds = [
+        np.std(
+            np.asarray(state.critic.apply_fn(state.target_critic_params, batch["next_observations"], a)).mean(axis=1)
+        )
+        for a in actions
+    ]  # one draw per member, as the reference code's loop
     assert 0.55 < float(w[0]) < 0.95  # a weight the draws move (not saturated at 0.5 or 1)
     np.testing.assert_allclose(np.asarray(w), np.full(8, 1 / (1 + np.exp(3.0 * np.mean(stds))) + 0.5), rtol=1e-5)
 
@@ -96,8 +104,9 @@ def test_sacn_batch_weight_draws_n_fresh_policy_actions_and_the_legacy_setting_t
     _, w_old = sacn.bellman_target(state, batch, (k_next, k_rule), jnp.asarray(1.0), legacy)
     a_next, _ = tanh_gaussian_sample(k_next, mean, log_std)  # the backup's own a'
     q = np.asarray(state.critic.apply_fn(state.target_critic_params, batch["next_observations"], a_next))
-    np.testing.assert_allclose(np.asarray(w_old), np.full(8, 1 / (1 + np.exp(3.0 * np.std(q.mean(axis=1)))) + 0.5),
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(w_old), np.full(8, 1 / (1 + np.exp(3.0 * np.std(q.mean(axis=1)))) + 0.5), rtol=1e-5
+    )
     assert abs(float(w_old[0]) - float(w[0])) > 5e-5  # the draws differ from the backup's a'
 
 
@@ -111,8 +120,9 @@ def test_sacn_sample_weights_follow_each_transitions_member_disagreement():
     from enoto.bench import synthetic_data
     from enoto.networks import tanh_gaussian_sample
 
-    cfg = sacn.SACNConfig(num_critics=5, hidden_dims=(16, 16), batch_size=32, sunrise_weighting="sample",
-                          sunrise_temperature=2.0)
+    cfg = sacn.SACNConfig(
+        num_critics=5, hidden_dims=(16, 16), batch_size=32, sunrise_weighting="sample", sunrise_temperature=2.0
+    )
     state = sacn.create_agent(jax.random.PRNGKey(3), 5, 2, cfg)
     batch = {k: jnp.asarray(v) for k, v in synthetic_data(32, 5, 2, 4).items()}
     batch["next_observations"] = batch["next_observations"] * jnp.linspace(0.1, 6.0, 32)[:, None]  # disagreement grows

@@ -18,19 +18,23 @@ def test_cpu_flags_are_the_first_processors(tmp_path):
     assert hardware.cpu_flags(tmp_path / "missing") is None
 
 
-@pytest.mark.parametrize("method, preset, overrides, flags, backend, says", [
-    ("enoto-cql", "cpu", {}, ZEN3, "cpu", True),  # both learners bfloat16 from the preset
-    ("calql", "paper", {}, ZEN3, "cpu", True),
-    ("enoto-cql", "cpu", {}, ZEN4, "cpu", False),  # the instructions are there
-    ("enoto-cql", "cpu", {}, None, "cpu", False),  # flags unknown (no /proc/cpuinfo)
-    ("enoto-cql", "cpu", {}, ZEN3, "gpu", False),
-    ("enoto-cql", "cpu", {"compute_dtype": "float32"}, ZEN3, "cpu", False),
-    ("enoto-cql", "cpu", {"compute_dtype": "bfloat16"}, ZEN3, "cpu", False),  # the user's choice
-    ("enoto-cql", "smoke", {}, ZEN3, "cpu", False),  # float32
-    ("iql", "cpu", {}, ZEN3, "cpu", False),  # float32
-])
-def test_the_hint_names_only_a_presets_bfloat16_on_a_cpu_without_it(monkeypatch, method, preset, overrides, flags,
-                                                                    backend, says):
+@pytest.mark.parametrize(
+    "method, preset, overrides, flags, backend, says",
+    [
+        ("enoto-cql", "cpu", {}, ZEN3, "cpu", True),  # both learners bfloat16 from the preset
+        ("calql", "paper", {}, ZEN3, "cpu", True),
+        ("enoto-cql", "cpu", {}, ZEN4, "cpu", False),  # the instructions are there
+        ("enoto-cql", "cpu", {}, None, "cpu", False),  # flags unknown (no /proc/cpuinfo)
+        ("enoto-cql", "cpu", {}, ZEN3, "gpu", False),
+        ("enoto-cql", "cpu", {"compute_dtype": "float32"}, ZEN3, "cpu", False),
+        ("enoto-cql", "cpu", {"compute_dtype": "bfloat16"}, ZEN3, "cpu", False),  # the user's choice
+        ("enoto-cql", "smoke", {}, ZEN3, "cpu", False),  # float32
+        ("iql", "cpu", {}, ZEN3, "cpu", False),  # float32
+    ],
+)
+def test_the_hint_names_only_a_presets_bfloat16_on_a_cpu_without_it(
+    monkeypatch, method, preset, overrides, flags, backend, says
+):
     monkeypatch.setattr(hardware, "cpu_flags", lambda *a: flags)
     run, sources = resolve(method, "Hopper-v5", "d.hdf5", preset=preset, overrides=overrides)
     hint = hardware.bfloat16_hint(run, sources, backend=backend)
@@ -47,10 +51,27 @@ def test_the_command_line_prints_the_hint_once_every_check_has_passed(capsys, mo
 
     monkeypatch.setattr(hardware, "cpu_flags", lambda *a: ZEN3)
     monkeypatch.setattr(hardware, "default_backend", lambda: "cpu")
-    monkeypatch.setitem(methods.PRESETS, "smoke", {**methods.PRESETS["smoke"],
-                                                   "sacn": {**methods.PRESETS["smoke"]["sacn"], "compute_dtype": "bfloat16"}})
-    args = ["pretrain", "--method", "enoto-cql", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", tmp_path / "r",
-            "--preset", "smoke", "--offline-steps", "20", "--no-progress"]
+    monkeypatch.setitem(
+        methods.PRESETS,
+        "smoke",
+        {**methods.PRESETS["smoke"], "sacn": {**methods.PRESETS["smoke"]["sacn"], "compute_dtype": "bfloat16"}},
+    )
+    args = [
+        "pretrain",
+        "--method",
+        "enoto-cql",
+        "--dataset",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--out",
+        tmp_path / "r",
+        "--preset",
+        "smoke",
+        "--offline-steps",
+        "20",
+        "--no-progress",
+    ]
     code, _, err = cli_main(capsys, *args)
     lines = err.splitlines()
     assert code == 0 and lines[0].startswith("enoto: note: preset smoke computes in bfloat16")

@@ -47,15 +47,21 @@ def test_critic_loss_sums_members_and_averages_thetiny_batch():
     assert float(iql.critic_loss(q, y)) == pytest.approx(np.mean([0.0, 1.0]) + np.mean([1.0, 9.0]))
 
 
-@pytest.mark.parametrize("advantage_value,critic_target_value",
-                         [("before_step", "before_step"), ("updated", "updated"), ("before_step", "updated"),
-                          ("updated", "before_step")])
+@pytest.mark.parametrize(
+    "advantage_value,critic_target_value",
+    [("before_step", "before_step"), ("updated", "updated"), ("before_step", "updated"), ("updated", "before_step")],
+)
 def test_one_update_computes_each_loss_with_the_chosen_v(advantage_value, critic_target_value):
     """V from the initial V and target Q; π's advantage and Q's target against V before its step
     (PEX's code, the default) or the V just stepped (ikostrikov's order)."""
     state, batch = _agent(), tiny_batch()
-    config = dataclasses.replace(SMALL, reward_scale=2.0, reward_shift=-1.0, advantage_value=advantage_value,
-                                 critic_target_value=critic_target_value)
+    config = dataclasses.replace(
+        SMALL,
+        reward_scale=2.0,
+        reward_shift=-1.0,
+        advantage_value=advantage_value,
+        critic_target_value=critic_target_value,
+    )
     new, info = iql.update(state, batch, jax.random.PRNGKey(0), config)
     obs, act = batch["observations"], batch["actions"]
     q_target = np.min(np.asarray(state.critic.apply_fn(state.target_critic_params, obs, act)), axis=0)
@@ -73,10 +79,12 @@ def test_one_update_computes_each_loss_with_the_chosen_v(advantage_value, critic
     # every network moved; the target critics moved by τ towards the updated critics
     for old, upd in ((state.actor, new.actor), (state.critic, new.critic), (state.value, new.value)):
         assert not checkpoints.params_equal(old.params, upd.params)
-    expected_target = jax.tree_util.tree_map(lambda p, t: 0.005 * p + 0.995 * t, new.critic.params,
-                                             state.target_critic_params)
-    jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6), new.target_critic_params,
-                           expected_target)
+    expected_target = jax.tree_util.tree_map(
+        lambda p, t: 0.005 * p + 0.995 * t, new.critic.params, state.target_critic_params
+    )
+    jax.tree_util.tree_map(
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-6), new.target_critic_params, expected_target
+    )
     assert int(new.step) == 1
 
 
@@ -87,8 +95,11 @@ def test_the_defaults_are_pex_codes_update():
 
 def test_return_range_normalisation_reads_the_dataset():
     config = dataclasses.replace(SMALL, reward_normalization="return_range")
-    dataset = Dataset(*(np.zeros((1, 1)) for _ in range(7)), episode_returns=np.asarray([10.0, 260.0, 50.0]),
-                      episode_lengths=np.asarray([1, 1, 1]))
+    dataset = Dataset(
+        *(np.zeros((1, 1)) for _ in range(7)),
+        episode_returns=np.asarray([10.0, 260.0, 50.0]),
+        episode_lengths=np.asarray([1, 1, 1]),
+    )
     assert iql.prepare(config, dataset).reward_scale == pytest.approx(1000.0 / 250.0)
     assert iql.prepare(SMALL, None) is SMALL
     with pytest.raises(ValueError, match="needs the offline dataset"):
@@ -149,8 +160,11 @@ def test_vmapped_seeds_equal_separate_updates():
     together, _ = learners.update_seeds(iql.LEARNER, states, batches, keys, SMALL)
     for k in (0, 1):
         alone, _ = iql.update(_agent(seed=k), learners.unstack(batches, k), keys[k], SMALL)
-        jax.tree_util.tree_map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
-                               learners.unstack(together, k).critic.params, alone.critic.params)
+        jax.tree_util.tree_map(
+            lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
+            learners.unstack(together, k).critic.params,
+            alone.critic.params,
+        )
 
 
 def test_method_iql_follows_pex_codes_settings():
@@ -161,23 +175,51 @@ def test_method_iql_follows_pex_codes_settings():
     assert run.offline.actor_lr_decay_steps == run.offline_steps and run.online.actor_lr_decay_steps == 0
     assert run.offline.reward_normalization == run.online.reward_normalization == "none"
     assert (run.online.advantage_value, run.online.critic_target_value, run.online.clip_sample) == (
-        "before_step", "before_step", False)
+        "before_step",
+        "before_step",
+        False,
+    )
     assert run.online.switch_target == "critic" and run.switch_optimizers == "reset"
     assert run.offline_ratio == 0.5 and run.online_buffer == "empty" and run.random_steps == 0
     assert run.offline.hidden_dims == build_run_config("enoto-cql", "Hopper-v5", "d", preset="cpu").offline.hidden_dims
     paper = build_run_config("iql", "Hopper-v5", "d", preset="paper")
     assert paper.offline.hidden_dims == (256, 256) and paper.learning_starts == 5000  # PEX's initial_collection_steps
     assert build_run_config("iql", "Hopper-v5", "d", preset="smoke").learning_starts == 100  # smoke runs still update
-    assert build_run_config("iql", "Hopper-v5", "d", preset="paper", overrides={"learning_starts": "300"}).learning_starts == 300
+    assert (
+        build_run_config("iql", "Hopper-v5", "d", preset="paper", overrides={"learning_starts": "300"}).learning_starts
+        == 300
+    )
     assert run_config_from_json(run.to_json()) == run
 
 
 def test_finetune_refuses_a_checkpoint_of_another_learner(tmp_path, hopper_file):
     run = build_run_config("iql", "Hopper-v5", str(hopper_file), preset="smoke")
-    ckpt = checkpoints.save(tmp_path / "iql.ckpt", iql.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline), run.offline,
-                            {"phase": "offline", "step": 0})  # what `enoto pretrain --method iql` writes
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "finetune", "--checkpoint",
-                           str(ckpt), "--method", "enoto-cql", "--env",
-                           "Hopper-v5", "--out", str(tmp_path / "ft"), "--preset", "smoke", "--no-progress"],
-                          capture_output=True, text=True, timeout=600)
+    ckpt = checkpoints.save(
+        tmp_path / "iql.ckpt",
+        iql.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline),
+        run.offline,
+        {"phase": "offline", "step": 0},
+    )  # what `enoto pretrain --method iql` writes
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "enoto.cli",
+            "finetune",
+            "--checkpoint",
+            str(ckpt),
+            "--method",
+            "enoto-cql",
+            "--env",
+            "Hopper-v5",
+            "--out",
+            str(tmp_path / "ft"),
+            "--preset",
+            "smoke",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 2 and "holds the iql learner" in proc.stderr and "Traceback" not in proc.stderr

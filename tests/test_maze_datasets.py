@@ -78,7 +78,9 @@ def test_a_generated_file_is_relabelled_against_its_fixed_goal(umaze_file):
 
 
 def test_generation_is_deterministic_for_a_seed(umaze_file, tmp_path):
-    again = maze_generation.make("pointmaze-umaze-v3", preset="smoke", out=tmp_path / "again.hdf5", seed=1, progress=False)
+    again = maze_generation.make(
+        "pointmaze-umaze-v3", preset="smoke", out=tmp_path / "again.hdf5", seed=1, progress=False
+    )
     a, b = data.load(umaze_file), data.load(again)
     np.testing.assert_array_equal(a.observations, b.observations)
     np.testing.assert_array_equal(a.actions, b.actions)
@@ -97,7 +99,9 @@ def test_the_evaluation_task_has_the_datasets_fixed_goal(umaze_file):
 
 
 def test_task_kwargs_reads_json_and_rejects_other_types():
-    assert task_kwargs(None) == {} and task_kwargs({"eval_env_kwargs": '{"maze_map": [[1]], "continuing_task": true}'}) == {"maze_map": [[1]]}
+    assert task_kwargs(None) == {} and task_kwargs(
+        {"eval_env_kwargs": '{"maze_map": [[1]], "continuing_task": true}'}
+    ) == {"maze_map": [[1]]}
     with pytest.raises(EnotoError, match="eval_env_kwargs"):
         task_kwargs({"eval_env_kwargs": [1, 2]})
 
@@ -144,8 +148,15 @@ def test_online_training_and_evaluation_both_run_the_datasets_task(umaze_file, t
         return real(env_id, seed=seed, kwargs=kwargs)
 
     monkeypatch.setattr(experiment, "make_env", recording)
-    run = build_run_config("lapo", "PointMaze_UMaze-v3", str(umaze_file), preset="smoke", offline_steps=2,
-                           online_steps=4, overrides={"offline_eval_interval": 2, "online_eval_interval": 4})
+    run = build_run_config(
+        "lapo",
+        "PointMaze_UMaze-v3",
+        str(umaze_file),
+        preset="smoke",
+        offline_steps=2,
+        online_steps=4,
+        overrides={"offline_eval_interval": 2, "online_eval_interval": 4},
+    )
     experiment.run_experiment(run, tmp_path / "run", progress=False)
     expected = task_kwargs(data.load(umaze_file).metadata)
     assert len(made) == 2 and all(k == expected for k in made)  # the online environment and the evaluation one
@@ -159,8 +170,16 @@ def test_maze_tasks_get_each_methods_official_settings():
     hopper = build_run_config("iql", "Hopper-v5", "x", preset="smoke")
     assert (iql.offline.reward_shift, iql.offline.expectile, iql.online.advantage_temperature) == (-1.0, 0.9, 10.0)
     assert iql.offline.reward_normalization == "none" and hopper.offline.reward_normalization == "none"
-    assert (lapo.offline.value_lambda, lapo.online.reward_normalization, lapo.online.num_critics) == (0.7, "antmaze", 10)
-    assert (point.offline.kl_weight, point.offline.value_lambda, point.offline.reward_normalization) == (0.3, 1.0, "max_r")
+    assert (lapo.offline.value_lambda, lapo.online.reward_normalization, lapo.online.num_critics) == (
+        0.7,
+        "antmaze",
+        10,
+    )
+    assert (point.offline.kl_weight, point.offline.value_lambda, point.offline.reward_normalization) == (
+        0.3,
+        1.0,
+        "max_r",
+    )
     assert build_run_config("pex", "PointMaze_UMaze-v3", "x", preset="smoke").online.reward_shift == -1.0
     overridden = build_run_config("lapo", "PointMaze_UMaze-v3", "x", preset="smoke", overrides={"kl_weight": "1.0"})
     assert overridden.offline.kl_weight == 1.0  # --set wins over the task's settings
@@ -170,16 +189,39 @@ def test_maze_tasks_get_each_methods_official_settings():
 def test_bad_maze_names_are_one_line_errors():
     with pytest.raises(EnotoError, match="pointmaze-"):
         maze_generation.parse_name("pointmaze-huge-v3")
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "data", "make", "pointmaze-tiny-v3", "--no-progress"],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "pointmaze-{umaze,medium,large}-v3" in proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", "data", "make", "pointmaze-tiny-v3", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (
+        proc.returncode == 2 and "Traceback" not in proc.stderr and "pointmaze-{umaze,medium,large}-v3" in proc.stderr
+    )
 
 
 def test_lapo_trains_on_a_generated_maze_and_reports_success_rates(umaze_file, tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "run", "--method", "lapo", "--dataset", str(umaze_file),
-                           "--out", str(out), "--preset", "smoke", "--no-progress"],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "enoto.cli",
+            "run",
+            "--method",
+            "lapo",
+            "--dataset",
+            str(umaze_file),
+            "--out",
+            str(out),
+            "--preset",
+            "smoke",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     evals = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if '"eval"' in line]
     assert {e["phase"] for e in evals} == {"offline", "online"}

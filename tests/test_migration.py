@@ -52,7 +52,11 @@ def test_a_format1_run_keeps_its_switch_and_eval_seeds_and_a_resume_with_new_set
     (tmp_path / "config.json").write_text(json.dumps({"run": _format1_run(run)}))  # no "format": format 1
     old = RunFolder(tmp_path).stored_run()
     assert (old.switch_optimizers, old.eval_seed_stride) == ("reset", 1)
-    assert (old.offline.conservative_reduction, old.offline.backup, old.offline.temperature_order) == ("sum", "soft", "last")
+    assert (old.offline.conservative_reduction, old.offline.backup, old.offline.temperature_order) == (
+        "sum",
+        "soft",
+        "last",
+    )
     assert not hasattr(old, "offline_step_keys")
     with pytest.raises(EnotoError, match="other settings"):
         RunFolder(tmp_path).open(run, resume=True, dataset_card=None, versions={})
@@ -109,7 +113,11 @@ def test_a_format1_api_save_without_its_run_reloads_with_its_old_behaviour(tmp_p
     path.write_bytes(flax.serialization.msgpack_serialize(payload))
     old = enoto.Agent.load(path).run
     assert (old.offline.conservative_reduction, old.offline.backup, old.switch_optimizers, old.random_steps) == (
-        "sum", "soft", "reset", old.learning_starts)
+        "sum",
+        "soft",
+        "reset",
+        old.learning_starts,
+    )
 
 
 @pytest.mark.parametrize("entry", zoo.entries(), ids=lambda e: e.name)
@@ -121,5 +129,7 @@ def test_the_shipped_agent_and_the_zoo_load_through_the_migration(entry):
     assert run.switch_optimizers == stored.get("switch_optimizers", "reset")
     assert run_config_from_json(run.to_json()) == run
     state, config, meta = checkpoints.load(entry.checkpoint)
-    assert config == dataclasses.replace(run.offline, **{k: getattr(config, k) for k in ("observation_mean", "observation_std")})
+    assert config == dataclasses.replace(
+        run.offline, **{k: getattr(config, k) for k in ("observation_mean", "observation_std")}
+    )
     assert meta["format"] == migration.CHECKPOINT_FORMAT

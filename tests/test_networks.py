@@ -92,11 +92,17 @@ def test_a_bfloat16_actor_returns_float32_means_accumulated_in_float32():
     params = actor.init(jax.random.PRNGKey(0), x)
     mean, log_std = actor.apply(params, x)
     assert mean.dtype == log_std.dtype == jnp.float32
-    assert np.mean(np.asarray(mean) != np.asarray(mean.astype(jnp.bfloat16).astype(jnp.float32))) > 0.9  # not rounded to bf16
+    assert (
+        np.mean(np.asarray(mean) != np.asarray(mean.astype(jnp.bfloat16).astype(jnp.float32))) > 0.9
+    )  # not rounded to bf16
     layer = OutputDense(4, jnp.bfloat16)
     p = layer.init(jax.random.PRNGKey(2), x)
     p = jax.tree_util.tree_map(lambda v: v + 0.0123, p)  # a bias that bfloat16 cannot hold exactly
-    exact = np.asarray(x.astype(jnp.bfloat16), np.float64) @ np.asarray(p["params"]["kernel"].astype(jnp.bfloat16), np.float64)
-    np.testing.assert_allclose(np.asarray(layer.apply(p, x)), exact + np.asarray(p["params"]["bias"]), rtol=1e-5, atol=1e-6)
+    exact = np.asarray(x.astype(jnp.bfloat16), np.float64) @ np.asarray(
+        p["params"]["kernel"].astype(jnp.bfloat16), np.float64
+    )
+    np.testing.assert_allclose(
+        np.asarray(layer.apply(p, x)), exact + np.asarray(p["params"]["bias"]), rtol=1e-5, atol=1e-6
+    )
     dense = nn.Dense(4)  # float32: the same numbers as flax's Dense with the same parameters
     np.testing.assert_array_equal(np.asarray(OutputDense(4).apply(p, x)), np.asarray(dense.apply(p, x)))

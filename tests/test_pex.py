@@ -33,7 +33,9 @@ def test_the_offline_phase_is_iqls_update():
     ours, _ = pex.update(state, tiny_batch(), jax.random.PRNGKey(1), OFFLINE)
     plain = iql.create_agent(jax.random.PRNGKey(0), 5, 2, OFFLINE)
     theirs, _ = iql.update(plain, tiny_batch(), jax.random.PRNGKey(1), OFFLINE)
-    assert checkpoints.params_equal(ours.actor.params, theirs.actor.params) and checkpoints.params_equal(ours.critic.params, theirs.critic.params)
+    assert checkpoints.params_equal(ours.actor.params, theirs.actor.params) and checkpoints.params_equal(
+        ours.critic.params, theirs.critic.params
+    )
     assert checkpoints.params_equal(ours.value.params, theirs.value.params)
 
 
@@ -57,7 +59,9 @@ def test_online_updates_never_touch_the_frozen_policy_and_train_the_new_one():
     online = pex.switch_to_online(_pretrained(), ONLINE, "reset")
     state = online
     for i in range(3):
-        state, info = jax.jit(pex.update, static_argnames="config")(state, tiny_batch(10 + i), jax.random.PRNGKey(i), ONLINE)
+        state, info = jax.jit(pex.update, static_argnames="config")(
+            state, tiny_batch(10 + i), jax.random.PRNGKey(i), ONLINE
+        )
         share = float(info["new_policy_share"]) * 8  # the batch's count of π_θ's choices: a whole number in [0, 8]
         assert bool(info["finite"]) and round(share) in range(9) and abs(share - round(share)) < 1e-5
     assert checkpoints.params_equal(state.frozen_actor_params, online.frozen_actor_params)
@@ -123,7 +127,9 @@ def test_the_online_loop_steps_and_stores_pi_thetas_unclipped_sample(monkeypatch
     from enoto.envs import make_env
     from enoto.training import PhaseContext, finetune
 
-    run = build_run_config("pex", "Hopper-v5", "d.hdf5", preset="smoke", overrides={"online_steps": 30, "learning_starts": 100})
+    run = build_run_config(
+        "pex", "Hopper-v5", "d.hdf5", preset="smoke", overrides={"online_steps": 30, "learning_starts": 100}
+    )
     buffers, sent = [], []
     real_buffer = replay.new_buffer
     monkeypatch.setattr(replay, "new_buffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
@@ -153,7 +159,9 @@ def test_the_method_follows_the_official_locomotion_settings():
     assert run.online.reward_normalization == "none" and run.online.hidden_dims == (256, 256)
     assert run.offline_ratio == 0.5 and run.online_buffer == "empty" and run.switch_optimizers == "reset"
     assert run.offline.actor_lr_decay_steps == run.offline_steps and run.online.actor_lr_decay_steps == 0
-    assert run.learning_starts == 5000 and build_run_config("pex", "Hopper-v5", "d", preset="smoke").learning_starts == 100
+    assert (
+        run.learning_starts == 5000 and build_run_config("pex", "Hopper-v5", "d", preset="smoke").learning_starts == 100
+    )
     assert (run.online.clip_sample, run.online.switch_target) == (False, "keep")
     assert (run.offline.advantage_value, run.offline.critic_target_value) == ("before_step", "before_step")
     with pytest.raises(ValueError, match="inv_temperature"):

@@ -31,14 +31,23 @@ def test_end_of_offline_is_the_pretrainings_not_the_fine_tunings_start(tmp_path)
 
     def folder(name, records):
         (tmp_path / name).mkdir()
-        (tmp_path / name / "metrics.jsonl").write_text("".join(json.dumps({"kind": "eval", **r}) + "\n" for r in records))
+        (tmp_path / name / "metrics.jsonl").write_text(
+            "".join(json.dumps({"kind": "eval", **r}) + "\n" for r in records)
+        )
         return tmp_path / name
 
-    pre = folder("pre", [{"phase": "offline", "step": s, "total_step": s - 2000, "normalized_score": v}
-                         for s, v in ((1000, 3.0), (2000, 4.0))])
+    pre = folder(
+        "pre",
+        [
+            {"phase": "offline", "step": s, "total_step": s - 2000, "normalized_score": v}
+            for s, v in ((1000, 3.0), (2000, 4.0))
+        ],
+    )
     for start in (9.0, 1.0):  # the online step 0 above and below the pre-training's end
-        run = folder(f"run{start}", [{"phase": "online", "step": s, "normalized_score": v}
-                                     for s, v in ((0, start), (1000, 5.0), (2000, 6.0))])
+        run = folder(
+            f"run{start}",
+            [{"phase": "online", "step": s, "normalized_score": v} for s, v in ((0, start), (1000, 5.0), (2000, 6.0))],
+        )
         curve = _eval_curve(run, str(pre))
         assert curve == [(-1000, 3.0), (0, 4.0), (0, start), (1000, 5.0), (2000, 6.0)]
         assert _seed_scores([curve], learning_starts=1000)["offline"] == [4.0]
@@ -82,9 +91,22 @@ def _run_folder(path: Path, task=HOPPER, seed: int = 0, final: float = 50.0, onl
     (path / "config.json").write_text(json.dumps({"run": run.to_json()}))
     lines = [("offline", 20, -20, 10.0), ("offline", 40, 0, 20.0)]
     lines += [("online", 100, 100, 30.0), ("online", 200, 200, final)] if online else []
-    (path / "metrics.jsonl").write_text("".join(
-        json.dumps({"kind": "eval", "phase": phase, "step": step, "total_step": total, "return": score / 100,
-                    "normalized_score": score}) + "\n" for phase, step, total, score in lines))
+    (path / "metrics.jsonl").write_text(
+        "".join(
+            json.dumps(
+                {
+                    "kind": "eval",
+                    "phase": phase,
+                    "step": step,
+                    "total_step": total,
+                    "return": score / 100,
+                    "normalized_score": score,
+                }
+            )
+            + "\n"
+            for phase, step, total, score in lines
+        )
+    )
     return path
 
 
@@ -107,9 +129,18 @@ def saved(monkeypatch):
         fig.canvas.draw()
         renderer = fig.canvas.get_renderer()
         ax, legend = fig.axes[0], fig.axes[0].get_legend()
-        seen.append({"name": Path(fname).name, "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(),
-                     "axes": ax.get_window_extent(renderer), "legend": legend and legend.get_window_extent(renderer),
-                     "kept": fig.get_tightbbox(renderer), "dpi": fig.dpi, "kwargs": kwargs})
+        seen.append(
+            {
+                "name": Path(fname).name,
+                "xlabel": ax.get_xlabel(),
+                "ylabel": ax.get_ylabel(),
+                "axes": ax.get_window_extent(renderer),
+                "legend": legend and legend.get_window_extent(renderer),
+                "kept": fig.get_tightbbox(renderer),
+                "dpi": fig.dpi,
+                "kwargs": kwargs,
+            }
+        )
         return original(fig, fname, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", spy)
@@ -139,8 +170,12 @@ def test_score_axis_says_success_rate_on_mazes_because_their_score_is_one():
 def _outside_and_kept(figure: dict) -> bool:
     """The legend lies apart from the axes (it covers no curve) and inside what the file keeps."""
     legend, kept, px = figure["legend"], figure["kept"], figure["dpi"]
-    inside = (kept.x0 * px - 0.5 <= legend.x0 and legend.x1 <= kept.x1 * px + 0.5  # half a pixel of rounding
-              and kept.y0 * px - 0.5 <= legend.y0 and legend.y1 <= kept.y1 * px + 0.5)
+    inside = (
+        kept.x0 * px - 0.5 <= legend.x0
+        and legend.x1 <= kept.x1 * px + 0.5  # half a pixel of rounding
+        and kept.y0 * px - 0.5 <= legend.y0
+        and legend.y1 <= kept.y1 * px + 0.5
+    )
     return not legend.overlaps(figure["axes"]) and inside and figure["kwargs"].get("bbox_inches") == "tight"
 
 
@@ -237,8 +272,9 @@ def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_pa
     result = plot_sweep(maze, tmp_path / "plots")
     pooled = iqm_interval([[10.0, 30.0, 80.0], [40.0, 60.0, 70.0]])
     rows = {r["dataset"]: r for r in csv.DictReader(open(tmp_path / "plots" / "scores.csv"))}
-    assert [float(rows["mean over datasets"][c]) for c in ("final_iqm", "final_iqm_low", "final_iqm_high")] == \
-        pytest.approx(pooled)
+    assert [
+        float(rows["mean over datasets"][c]) for c in ("final_iqm", "final_iqm_low", "final_iqm_high")
+    ] == pytest.approx(pooled)
     assert float(rows["pointmaze-umaze"]["final_iqm"]) == pytest.approx(40.0)  # three seeds: nothing cut
     table = (tmp_path / "plots" / "scores.md").read_text()
     assert table.splitlines()[0].endswith("| final IQM [95 % CI] |")
@@ -299,7 +335,9 @@ def test_one_seed_is_not_called_a_spread_and_an_unevaluated_run_says_so(tmp_path
     titles, texts = [], []
     original_title, original_text = Axes.set_title, Axes.text
     monkeypatch.setattr(Axes, "set_title", lambda ax, t, *a, **k: titles.append(t) or original_title(ax, t, *a, **k))
-    monkeypatch.setattr(Axes, "text", lambda ax, x, y, s, *a, **k: texts.append(s) or original_text(ax, x, y, s, *a, **k))
+    monkeypatch.setattr(
+        Axes, "text", lambda ax, x, y, s, *a, **k: texts.append(s) or original_text(ax, x, y, s, *a, **k)
+    )
     one = _run_folder(tmp_path / "one")
     plot_sweep(one, tmp_path / "plots")
     assert any(t.endswith("(one seed)") for t in titles) and not any("over seeds" in t for t in titles)

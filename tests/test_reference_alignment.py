@@ -14,7 +14,7 @@ from enoto.agents import sacn
 from enoto.bench import synthetic_data
 from enoto.envs import make_env
 from enoto.experiment import switch_to_online
-from enoto.methods import RunConfig, build_run_config, run_config_from_json
+from enoto.methods import RunConfig, build_run_config
 from enoto.training import PhaseContext, finetune
 
 SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(32, 32), batch_size=64, cql_num_samples=4)
@@ -43,11 +43,20 @@ def test_first_online_transitions_are_the_policys_actions(monkeypatch, method, r
     scratch starts with uniform actions (the bug: every run began with 1,000 uniform steps)."""
     import enoto.replay as replay
 
-    run = build_run_config(method, "Hopper-v5", "data.hdf5" if method != "sac" else None, preset="smoke",
-                           overrides={"online_steps": 110, "learning_starts": 100})
+    run = build_run_config(
+        method,
+        "Hopper-v5",
+        "data.hdf5" if method != "sac" else None,
+        preset="smoke",
+        overrides={"online_steps": 110, "learning_starts": 100},
+    )
     assert run.random_steps == random_steps
     chosen, buffers = [], []
-    real_explore, real_buffer, real_fused = learners.explore_actions, replay.new_buffer, learners.update_and_explore_seeds
+    real_explore, real_buffer, real_fused = (
+        learners.explore_actions,
+        replay.new_buffer,
+        learners.update_and_explore_seeds,
+    )
 
     def fused(*a):  # the update call that also computes the next step's actions
         out = real_fused(*a)
@@ -55,16 +64,22 @@ def test_first_online_transitions_are_the_policys_actions(monkeypatch, method, r
             chosen.append(np.asarray(out[2]))
         return out
 
-    monkeypatch.setattr(learners, "explore_actions", lambda *a: chosen.append(np.asarray(real_explore(*a))) or chosen[-1])
+    monkeypatch.setattr(
+        learners, "explore_actions", lambda *a: chosen.append(np.asarray(real_explore(*a))) or chosen[-1]
+    )
     monkeypatch.setattr(learners, "update_and_explore_seeds", fused)
     monkeypatch.setattr(replay, "new_buffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
-    finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
-                                                                              progress=False))
+    finetune(
+        state,
+        run.online,
+        make_env("Hopper-v5", seed=0),
+        PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False),
+    )
     # one set per step, plus the last step's update call's actions for a step that never comes
     assert len(chosen) == 110 - random_steps + 1
     stored = buffers[0].arrays["actions"][:110]
-    np.testing.assert_array_equal(stored[random_steps:], np.concatenate(chosen)[:110 - random_steps])
+    np.testing.assert_array_equal(stored[random_steps:], np.concatenate(chosen)[: 110 - random_steps])
 
 
 # --- CQL's penalty and backup ---------------------------------------------------------------
@@ -125,7 +140,10 @@ def test_cql_methods_use_the_reference_definitions():
     for method in ("enoto-cql", "cqln-sacn", "cql-sac", "cql-cql"):
         run = build_run_config(method, "Hopper-v5", "data.hdf5", preset="cpu")
         assert (run.offline.backup, run.offline.conservative_reduction, run.offline.conservative_weight) == (
-            "deterministic", "mean", 5.0)
+            "deterministic",
+            "mean",
+            5.0,
+        )
         # CQL kept online (cql-cql) keeps its backup; SAC-N online is soft
         assert run.online.backup == ("deterministic" if method == "cql-cql" else "soft")
     assert build_run_config("sac", "Hopper-v5", None).online.backup == "soft"
@@ -141,7 +159,12 @@ def test_enoto_collects_online_with_the_policys_sample_as_the_reference_script()
 
 def test_defaults_are_the_reference_codes():
     cfg, run = sacn.SACNConfig(), RunConfig("m", "cpu", "Hopper-v5", None, 0, None, sacn.SACNConfig(), 0, 0)
-    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == ("mean", "soft", 1, "first")
+    assert (cfg.conservative_reduction, cfg.backup, cfg.ucb_std_ddof, cfg.temperature_order) == (
+        "mean",
+        "soft",
+        1,
+        "first",
+    )
     assert (run.switch_optimizers, run.eval_seed_stride, run.random_steps) == ("restore", 1000, 0)
 
 
@@ -173,7 +196,9 @@ def test_temperature_steps_first_and_the_critics_and_actor_use_the_new_alpha():
     actions, log_prob = tanh_gaussian_sample(jax.random.split(key, 4)[0], mean, log_std)
     new_state, info = sacn.update_jit(state, batch, key, cfg)
     np.testing.assert_allclose(float(info["temperature"]), new_alpha, rtol=1e-6)
-    np.testing.assert_allclose(float(new_state.temperature.apply_fn(new_state.temperature.params)), new_alpha, rtol=1e-6)
+    np.testing.assert_allclose(
+        float(new_state.temperature.apply_fn(new_state.temperature.params)), new_alpha, rtol=1e-6
+    )
     expected = _target_by_hand(state, batch, cfg, actions, new_alpha * np.asarray(log_prob))
     np.testing.assert_allclose(float(info["target_q"]), expected.mean(), rtol=1e-5)
 
@@ -186,8 +211,11 @@ def test_temperature_last_uses_the_old_alpha_and_the_actor_steps_log_prob():
     assert float(info["temperature"]) == pytest.approx(old_alpha)
     # the actor step's sample: its entropy is what the temperature loss saw
     stepped, _ = sacn._temperature_step(state.temperature, -info["entropy"] * jnp.ones(cfg.batch_size), -2.0)
-    np.testing.assert_allclose(float(new_state.temperature.apply_fn(new_state.temperature.params)),
-                               float(stepped.apply_fn(stepped.params)), rtol=1e-5)
+    np.testing.assert_allclose(
+        float(new_state.temperature.apply_fn(new_state.temperature.params)),
+        float(stepped.apply_fn(stepped.params)),
+        rtol=1e-5,
+    )
     first, _ = sacn.update_jit(state, batch, key, dataclasses.replace(cfg, temperature_order="first"))
     assert not checkpoints.params_equal(first.critic.params, new_state.critic.params)
 
@@ -277,9 +305,17 @@ def test_a_run_setting_outside_its_choices_is_refused(field):
         dataclasses.replace(run, **{field: "neither"}).validate()
 
 
-@pytest.mark.parametrize("preset,method,dtype", [("cpu", "enoto-cql", "bfloat16"), ("paper", "enoto-cql", "bfloat16"),
-                                                 ("cpu", "scratch", "bfloat16"), ("smoke", "enoto-cql", "float32"),
-                                                 ("cpu", "iql", "float32"), ("cpu", "lapo", "float32")])
+@pytest.mark.parametrize(
+    "preset,method,dtype",
+    [
+        ("cpu", "enoto-cql", "bfloat16"),
+        ("paper", "enoto-cql", "bfloat16"),
+        ("cpu", "scratch", "bfloat16"),
+        ("smoke", "enoto-cql", "float32"),
+        ("cpu", "iql", "float32"),
+        ("cpu", "lapo", "float32"),
+    ],
+)
 def test_presets_compute_dtype(preset, method, dtype):
     """bfloat16 is the cpu and paper presets' dtype for the SAC-N / CQL-N learner only (its
     returns were checked against float32); the smoke preset and the other learners stay float32."""

@@ -11,8 +11,10 @@ from enoto.methods import METHODS, build_run_config
 from enoto.run_folder import RunFolder
 from enoto.training import _save_replay, load_replay
 
-CASES = [(name, {}) for name in METHODS] + [("scratch", {"online.bootstrap_masks": "true"}),
-                                            ("calql", {"online.cql_lower_bound": "returns_to_go"})]
+CASES = [(name, {}) for name in METHODS] + [
+    ("scratch", {"online.bootstrap_masks": "true"}),
+    ("calql", {"online.cql_lower_bound": "returns_to_go"}),
+]
 
 
 def _feed(replay, rng, steps: int, episode: int = 9) -> None:
@@ -21,8 +23,13 @@ def _feed(replay, rng, steps: int, episode: int = 9) -> None:
     and its update's feedback returned."""
     for t in range(1, steps + 1):
         end = t % episode == 0
-        replay.add(rng.normal(size=11), rng.uniform(-1, 1, 3), float(rng.normal()), rng.normal(size=11),
-                   end and (t // episode) % 2 == 0)
+        replay.add(
+            rng.normal(size=11),
+            rng.uniform(-1, 1, 3),
+            float(rng.normal()),
+            rng.normal(size=11),
+            end and (t // episode) % 2 == 0,
+        )
         if end:
             replay.end_episode()
         if t % 5 == 0 and replay.ready():
@@ -36,11 +43,13 @@ def _flat(state: dict) -> dict[str, np.ndarray]:
 
 
 @pytest.mark.parametrize("method,overrides", CASES, ids=[c[0] + "".join(f"-{k}" for k in c[1]) for c in CASES])
-def test_a_resumed_replay_holds_what_was_saved_and_goes_on_as_the_uninterrupted_one(method, overrides, hopper_file,
-                                                                                  tmp_path):
+def test_a_resumed_replay_holds_what_was_saved_and_goes_on_as_the_uninterrupted_one(
+    method, overrides, hopper_file, tmp_path
+):
     ds = data.load(hopper_file)
-    run = build_run_config(method, "Hopper-v5", str(hopper_file), preset="smoke",
-                           overrides={"buffer_capacity": 60, **overrides})  # 60: the ring wraps around
+    run = build_run_config(
+        method, "Hopper-v5", str(hopper_file), preset="smoke", overrides={"buffer_capacity": 60, **overrides}
+    )  # 60: the ring wraps around
     learner = learners.learner_for(run.online)
     config = learner.prepare(run.online, ds)
     arrays = learner.dataset_arrays(config, ds)
@@ -81,7 +90,13 @@ def test_the_ring_overwrites_its_oldest_rows_once_full_by_add_and_by_extend():
         buffer.add([t], [0.0], float(t), [t + 1], False)
     assert len(buffer) == 5 and buffer.cursor == 3
     assert buffer.arrays["rewards"].tolist() == [5.0, 6.0, 7.0, 3.0, 4.0]
-    buffer.extend({"observations": np.arange(3, dtype=np.float32)[:, None] + 10,
-                   "actions": np.zeros((3, 1), np.float32), "rewards": np.asarray([10.0, 11.0, 12.0], np.float32),
-                   "next_observations": np.zeros((3, 1), np.float32), "terminals": np.zeros(3, np.float32)})
+    buffer.extend(
+        {
+            "observations": np.arange(3, dtype=np.float32)[:, None] + 10,
+            "actions": np.zeros((3, 1), np.float32),
+            "rewards": np.asarray([10.0, 11.0, 12.0], np.float32),
+            "next_observations": np.zeros((3, 1), np.float32),
+            "terminals": np.zeros(3, np.float32),
+        }
+    )
     assert buffer.arrays["rewards"].tolist() == [12.0, 6.0, 7.0, 10.0, 11.0] and buffer.cursor == 1

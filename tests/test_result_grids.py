@@ -27,8 +27,12 @@ def made_names(text: str) -> set[str]:
 
 
 def test_every_report_grid_is_found():
-    assert {g.name for g in GRIDS} >= {"cpu-baselines.yaml", "cpu-baselines-br.yaml", "cpu-maze.yaml",
-                                        "cpu-reproduction.yaml"}
+    assert {g.name for g in GRIDS} >= {
+        "cpu-baselines.yaml",
+        "cpu-baselines-br.yaml",
+        "cpu-maze.yaml",
+        "cpu-reproduction.yaml",
+    }
 
 
 @pytest.mark.parametrize("grid", GRIDS, ids=lambda p: p.name)
@@ -43,8 +47,13 @@ def missing_zoo_entries(spec) -> list[str]:
     """The zoo entries a grid's variants fine-tune that the zoo does not hold (yet)."""
     from enoto import zoo
 
-    names = {v.pretrained.format(dataset=Path(d).stem, env=e, seed=s) for v in spec.variants if v.pretrained
-             for d, e in spec.datasets for s in spec.seeds}
+    names = {
+        v.pretrained.format(dataset=Path(d).stem, env=e, seed=s)
+        for v in spec.variants
+        if v.pretrained
+        for d, e in spec.datasets
+        for s in spec.seeds
+    }
     held = {f"{zoo.PREFIX}{e.name}" for e in zoo.entries() if e.finished}
     return sorted(n for n in names if n.startswith(zoo.PREFIX) and n not in held)
 
@@ -61,6 +70,8 @@ def test_grid_plans_with_valid_settings(grid, tmp_path):
 
 
 def test_made_names_follow_the_preset_rule():
-    text = "#   enoto data make hopper-medium-v5 --preset cpu --seed 0   # sha\n" \
-           "# enoto data make a-v3 --preset cpu; enoto data make b-v3 --preset cpu\nenoto data make c --preset cpu\n"
+    text = (
+        "#   enoto data make hopper-medium-v5 --preset cpu --seed 0   # sha\n"
+        "# enoto data make a-v3 --preset cpu; enoto data make b-v3 --preset cpu\nenoto data make c --preset cpu\n"
+    )
     assert made_names(text) == {"hopper-medium-v5-cpu", "a-v3-cpu", "b-v3-cpu"}

@@ -36,7 +36,10 @@ def test_open_writes_the_run_and_refuses_a_second_open_without_resume(tmp_path):
     with pytest.raises(EnotoError, match="already holds files"):
         folder.open(RUN, resume=False, dataset_card=None, versions={})
     folder.open(RUN, resume=True, dataset_card=None, versions={})  # the same run resumes
-    for other in (dataclasses.replace(RUN, online_steps=RUN.online_steps - 1), dataclasses.replace(RUN, seed=RUN.seed + 1)):
+    for other in (
+        dataclasses.replace(RUN, online_steps=RUN.online_steps - 1),
+        dataclasses.replace(RUN, seed=RUN.seed + 1),
+    ):
         with pytest.raises(EnotoError, match="online_steps|seed"):  # step counts may only grow
             folder.open(other, resume=True, dataset_card=None, versions={})
     longer = dataclasses.replace(RUN, online_steps=RUN.online_steps + 1, offline_steps=RUN.offline_steps + 1)
@@ -44,8 +47,12 @@ def test_open_writes_the_run_and_refuses_a_second_open_without_resume(tmp_path):
     assert folder.stored_run() == longer
     _checkpoint(folder, "online_latest", 5)
     with pytest.raises(EnotoError, match="offline_steps"):  # after the switch the offline phase is fixed
-        folder.open(dataclasses.replace(longer, offline_steps=longer.offline_steps + 1), resume=True,
-                    dataset_card=None, versions={})
+        folder.open(
+            dataclasses.replace(longer, offline_steps=longer.offline_steps + 1),
+            resume=True,
+            dataset_card=None,
+            versions={},
+        )
 
 
 def test_status_moves_from_new_to_partial_to_done_and_refuses_another_configuration(tmp_path):

@@ -43,7 +43,9 @@ def test_the_backup_reads_the_target_critics_row_by_row():
 
 def test_members_start_apart_and_the_targets_start_equal():
     state = sacn.create_agent(jax.random.PRNGKey(0), 5, 2, SMALL)
-    for leaf, target in zip(jax.tree_util.tree_leaves(state.critic.params), jax.tree_util.tree_leaves(state.target_critic_params)):
+    for leaf, target in zip(
+        jax.tree_util.tree_leaves(state.critic.params), jax.tree_util.tree_leaves(state.target_critic_params)
+    ):
         members = np.asarray(leaf).reshape(SMALL.num_critics, -1)
         assert all(not np.allclose(members[i], members[j]) for i in range(4) for j in range(i + 1, 4))
         np.testing.assert_array_equal(np.asarray(leaf), np.asarray(target))
@@ -57,7 +59,9 @@ def test_each_seed_trained_together_gets_its_own_networks():
     run = build_run_config("sac", "Hopper-v5", None, preset="smoke")
     spec = env_spec(make_env("Hopper-v5"))
     states = _fresh([dataclasses.replace(run, seed=s) for s in (0, 1)], spec, run.online)
-    alone = [sacn.create_agent(jax.random.PRNGKey(s), spec.observation_dim, spec.action_dim, run.online) for s in (0, 1)]
+    alone = [
+        sacn.create_agent(jax.random.PRNGKey(s), spec.observation_dim, spec.action_dim, run.online) for s in (0, 1)
+    ]
     for k in (0, 1):
         mine = learners.unstack(states, k)
         for a, b in zip(jax.tree_util.tree_leaves(mine.actor.params), jax.tree_util.tree_leaves(alone[k].actor.params)):

@@ -56,27 +56,48 @@ def _saved_buffer(capacity, dataset_rows, online_rows, seeded):
     buffer = ReplayBuffer.from_columns(capacity, buffer_columns(2, 1))
     if seeded:
         obs = -1.0 - np.arange(dataset_rows, dtype=np.float32)[:, None].repeat(2, 1)
-        buffer.extend({"observations": obs, "actions": np.zeros((dataset_rows, 1)), "rewards": np.zeros(dataset_rows),
-                       "next_observations": obs, "terminals": np.zeros(dataset_rows)})
+        buffer.extend(
+            {
+                "observations": obs,
+                "actions": np.zeros((dataset_rows, 1)),
+                "rewards": np.zeros(dataset_rows),
+                "next_observations": obs,
+                "terminals": np.zeros(dataset_rows),
+            }
+        )
     for j in range(online_rows):
         buffer.add(np.full(2, 1.0 + j), np.zeros(1), 0.0, np.full(2, 1.0 + j), False)
     return buffer.state_dict()
 
 
-@pytest.mark.parametrize("capacity,dataset_rows,online_rows,seeded", [
-    (50, 0, 30, False), (50, 0, 80, False),  # empty start, not full and wrapped
-    (50, 20, 10, True), (50, 20, 45, True), (50, 20, 120, True),  # seeded: not full, wrapped, wrapped twice
-    (50, 70, 30, True), (50, 50, 0, True),  # a dataset larger than the buffer; no online step
-])
+@pytest.mark.parametrize(
+    "capacity,dataset_rows,online_rows,seeded",
+    [
+        (50, 0, 30, False),
+        (50, 0, 80, False),  # empty start, not full and wrapped
+        (50, 20, 10, True),
+        (50, 20, 45, True),
+        (50, 20, 120, True),  # seeded: not full, wrapped, wrapped twice
+        (50, 70, 30, True),
+        (50, 50, 0, True),  # a dataset larger than the buffer; no online step
+    ],
+)
 def test_the_online_rows_of_a_saved_buffer_are_those_online_steps_wrote(capacity, dataset_rows, online_rows, seeded):
     state = _saved_buffer(capacity, dataset_rows, online_rows, seeded)
-    rows = sc.online_indices(int(state["size"]), int(state["cursor"]), capacity, seeded, dataset_rows,
-                             online_steps=online_rows if online_rows < capacity else 10 * capacity)
+    rows = sc.online_indices(
+        int(state["size"]),
+        int(state["cursor"]),
+        capacity,
+        seeded,
+        dataset_rows,
+        online_steps=online_rows if online_rows < capacity else 10 * capacity,
+    )
     kept = min(online_rows, capacity)  # the oldest online rows are overwritten past the capacity
     assert state["observations"][rows, 0].tolist() == [1.0 + j for j in range(online_rows - kept, online_rows)]
 
 
 # --- a tiny sweep ----------------------------------------------------------------------------
+
 
 def _fine_tuning(path: Path, method: str, dataset: Path, seed: int, online_obs: np.ndarray, capacity: int) -> dict:
     """A finished fine-tuning folder: config.json, two online evaluations and the final replay
@@ -85,13 +106,33 @@ def _fine_tuning(path: Path, method: str, dataset: Path, seed: int, online_obs: 
     from enoto.methods import build_run_config
     from enoto.replay import new_buffer
 
-    run = build_run_config(method, "Hopper-v5", str(dataset), seed=seed, preset="smoke", online_steps=len(online_obs),
-                           overrides={"buffer_capacity": capacity})
+    run = build_run_config(
+        method,
+        "Hopper-v5",
+        str(dataset),
+        seed=seed,
+        preset="smoke",
+        online_steps=len(online_obs),
+        overrides={"buffer_capacity": capacity},
+    )
     (path / "checkpoints").mkdir(parents=True)
     (path / "config.json").write_text(json.dumps({"run": run.to_json()}))
-    (path / "metrics.jsonl").write_text("".join(json.dumps({"kind": "eval", "phase": "online", "step": s, "total_step": s,
-                                                            "return": 1.0, "normalized_score": 10.0 + s}) + "\n"
-                                                for s in (100, 200)))
+    (path / "metrics.jsonl").write_text(
+        "".join(
+            json.dumps(
+                {
+                    "kind": "eval",
+                    "phase": "online",
+                    "step": s,
+                    "total_step": s,
+                    "return": 1.0,
+                    "normalized_score": 10.0 + s,
+                }
+            )
+            + "\n"
+            for s in (100, 200)
+        )
+    )
     d = data.load(dataset)
     buffer = new_buffer(run, d.observation_dim, d.action_dim, d.transitions(), np.random.default_rng(0))
     for o in online_obs:
@@ -114,12 +155,30 @@ def tiny_sweep(tmp_path, hopper_file):
     for seed in (0, 1):
         near = obs[rng.choice(len(obs), 30)] + 0.05 * std * rng.normal(size=(30, obs.shape[1]))
         far = obs[rng.choice(len(obs), 40)] + 3.0 * std
-        rows.append({**_fine_tuning(tmp_path / "sweep" / "near" / f"seed{seed}", "enoto-cql", hopper_file, seed,
-                                    near.astype(np.float32), 1000), "label": "near"})
-        rows.append({**_fine_tuning(tmp_path / "sweep" / "far" / f"seed{seed}", "iql", hopper_file, seed,
-                                    far.astype(np.float32), 420), "label": "far"})
-    (tmp_path / "sweep" / "summary.json").write_text(json.dumps({"spec": {"figures": [], "states": ["near", "far"]},
-                                                                 "runs": rows}))
+        rows.append(
+            {
+                **_fine_tuning(
+                    tmp_path / "sweep" / "near" / f"seed{seed}",
+                    "enoto-cql",
+                    hopper_file,
+                    seed,
+                    near.astype(np.float32),
+                    1000,
+                ),
+                "label": "near",
+            }
+        )
+        rows.append(
+            {
+                **_fine_tuning(
+                    tmp_path / "sweep" / "far" / f"seed{seed}", "iql", hopper_file, seed, far.astype(np.float32), 420
+                ),
+                "label": "far",
+            }
+        )
+    (tmp_path / "sweep" / "summary.json").write_text(
+        json.dumps({"spec": {"figures": [], "states": ["near", "far"]}, "runs": rows})
+    )
     return tmp_path / "sweep", hopper_file
 
 
@@ -133,8 +192,11 @@ def scatters(monkeypatch):
     def spy(fig, fname, **kwargs):
         if Path(fname).name.startswith("states-"):
             ax = fig.axes[0]
-            seen[Path(fname).name] = ([t.get_text() for t in ax.get_legend().get_texts()],
-                                      [len(c.get_offsets()) for c in ax.collections], " ".join(t.get_text() for t in ax.texts))
+            seen[Path(fname).name] = (
+                [t.get_text() for t in ax.get_legend().get_texts()],
+                [len(c.get_offsets()) for c in ax.collections],
+                " ".join(t.get_text() for t in ax.texts),
+            )
         return original(fig, fname, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", spy)
@@ -149,7 +211,9 @@ def test_the_figure_draws_every_source_and_the_distances_are_nearest_neighbours(
     sweep, dataset = tiny_sweep
     result = plot_sweep(sweep, tmp_path / "plots")  # the labels of the sweep file's `states:`
     stem = Path(dataset).stem
-    assert f"states-{stem}.png" in {Path(f).name for f in result["files"]} and (tmp_path / "plots" / "states.csv").exists()
+    assert (
+        f"states-{stem}.png" in {Path(f).name for f in result["files"]} and (tmp_path / "plots" / "states.csv").exists()
+    )
     legend, points, caption = scatters[f"states-{stem}.png"]
     n = 60  # the smaller label's pooled online states: 2 seeds × 30
     assert [t.split(" (")[0] for t in legend] == ["offline", "near", "far"] and points == [n, n, n]
@@ -179,21 +243,26 @@ def test_the_figure_draws_every_source_and_the_distances_are_nearest_neighbours(
     text = (tmp_path / "plots" / "scores.md").read_text()
     before, section = text.split("\n\n## Online states against the offline data\n", 1)
     table = before.split("\n\n")[0]  # the scores' table (the probability of improvement follows it)
-    assert all(line.startswith("| ") and line.split(" | ")[0].strip("| ") in ("label", "near", "far")
-               for line in table.splitlines()[2:])
+    assert all(
+        line.startswith("| ") and line.split(" | ")[0].strip("| ") in ("label", "near", "far")
+        for line in table.splitlines()[2:]
+    )
     assert f"| {stem} | far | 2 | {n} (80) | {float(rows['far']['online_nn_distance']):.3f} |" in section
 
     # reproducible: the same numbers and the same embedding again; --states picks the labels
     plot_sweep(sweep, tmp_path / "again")
     assert (tmp_path / "again" / "states.csv").read_text() == (tmp_path / "plots" / "states.csv").read_text()
     first = sc.dataset_coverage(obs, {"near": obs[:50] + 0.1}, sample_size=40)
-    assert np.array_equal(first["embedding"], sc.dataset_coverage(obs, {"near": obs[:50] + 0.1}, sample_size=40)["embedding"])
+    assert np.array_equal(
+        first["embedding"], sc.dataset_coverage(obs, {"near": obs[:50] + 0.1}, sample_size=40)["embedding"]
+    )
     assert plot_sweep(sweep, tmp_path / "far", states=["far"])["states"][0]["sample"] == 80
     assert scatters[f"states-{stem}.png"][1] == [80, 80]  # the offline sample and far's 80 states alone
 
 
-def test_states_are_refused_in_one_line_without_the_extra_or_for_unknown_labels(tiny_sweep, tmp_path, capsys,
-                                                                                monkeypatch):
+def test_states_are_refused_in_one_line_without_the_extra_or_for_unknown_labels(
+    tiny_sweep, tmp_path, capsys, monkeypatch
+):
     from enoto.plotting import plot_sweep
 
     sweep, _ = tiny_sweep
@@ -208,8 +277,10 @@ def test_states_are_refused_in_one_line_without_the_extra_or_for_unknown_labels(
 def test_a_grid_file_lists_the_labels_whose_states_are_drawn(tmp_path):
     from enoto.sweep import load_spec
 
-    grid = ("seeds: 1\ndatasets: [{dataset: hopper-medium-v5, env: Hopper-v5}]\n"
-            "variants: [{label: ENOTO, method: enoto-cql}, {label: CQL-CQL, method: cql-cql}]\n")
+    grid = (
+        "seeds: 1\ndatasets: [{dataset: hopper-medium-v5, env: Hopper-v5}]\n"
+        "variants: [{label: ENOTO, method: enoto-cql}, {label: CQL-CQL, method: cql-cql}]\n"
+    )
     (tmp_path / "g.yaml").write_text(grid + "states: [ENOTO, CQL-CQL]\n")
     assert load_spec(tmp_path / "g.yaml").states == ("ENOTO", "CQL-CQL")
     (tmp_path / "g.yaml").write_text(grid)

@@ -30,8 +30,14 @@ def test_environments_leave_no_file_in_the_working_directory_or_tmp(tmp_path):
     # the subprocess's own temporary folder: another test process's mazes cannot show up in it
     private_tmp, cwd = tmp_path / "tmp", tmp_path / "cwd"
     private_tmp.mkdir(), cwd.mkdir()
-    proc = subprocess.run([sys.executable, "-W", "always", "-c", SCRIPT.format(env_ids=env_ids)], cwd=cwd,
-                          env={**os.environ, "TMPDIR": str(private_tmp)}, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-W", "always", "-c", SCRIPT.format(env_ids=env_ids)],
+        cwd=cwd,
+        env={**os.environ, "TMPDIR": str(private_tmp)},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     assert list(cwd.iterdir()) == []  # no MUJOCO_LOG.TXT
     assert "settotalmass" not in proc.stdout + proc.stderr  # Gymnasium's own model, nothing the user can act on

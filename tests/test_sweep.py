@@ -14,7 +14,9 @@ pytestmark = pytest.mark.xdist_group("sweep")
 
 
 def enoto(*args, check=True):
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", *map(str, args)], capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", *map(str, args)], capture_output=True, text=True, timeout=900
+    )
     if check and proc.returncode != 0:
         raise AssertionError(f"exit {proc.returncode}\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -43,7 +45,9 @@ def grid(tmp_path_factory, hopper_file):
     spec = _spec(root / "grid.yaml", hopper_file)
     out = root / "out"
     # two workers: the process pool, fine-tunings submitted as their pre-trainings finish
-    first = json.loads(enoto("sweep", spec, "--out", out, "--workers", 2, "--no-progress").stdout.strip().splitlines()[-1])
+    first = json.loads(
+        enoto("sweep", spec, "--out", out, "--workers", 2, "--no-progress").stdout.strip().splitlines()[-1]
+    )
     return spec, out, first
 
 
@@ -93,8 +97,16 @@ def test_plot_draws_the_figures_and_the_table(grid, tmp_path):
     files = json.loads(enoto("plot", out, "--out", tmp_path / "plots").stdout)["files"]
     names = {Path(f).name for f in files}
     stem = Path(str(next((out / "runs" / "ENOTO").iterdir()))).name
-    assert {f"curves-{stem}.png", "curves-aggregate.png", f"q-{stem}.png", f"action-distance-{stem}.png",
-            "scores.md", "scores.csv", f"curves-rules-{stem}.png", "curves-rules-aggregate.png"} <= names
+    assert {
+        f"curves-{stem}.png",
+        "curves-aggregate.png",
+        f"q-{stem}.png",
+        f"action-distance-{stem}.png",
+        "scores.md",
+        "scores.csv",
+        f"curves-rules-{stem}.png",
+        "curves-rules-aggregate.png",
+    } <= names
     table = (tmp_path / "plots" / "scores.md").read_text()
     assert "| ENOTO |" in table and "| REM |" in table and " ± " in table
 
@@ -105,7 +117,9 @@ def test_plot_draws_several_sweeps_as_one(grid, tmp_path):
     second = tmp_path / "second"  # a sweep of another label, run apart (its rows point at the same runs)
     second.mkdir()
     rows = [{**r, "label": "REM-again"} for r in summary["runs"] if r["label"] == "REM"]
-    (second / "summary.json").write_text(json.dumps({**summary, "runs": rows, "spec": {"figures": {"rules": ["REM-again"]}}}))
+    (second / "summary.json").write_text(
+        json.dumps({**summary, "runs": rows, "spec": {"figures": {"rules": ["REM-again"]}}})
+    )
     enoto("plot", out, second, "--out", tmp_path / "plots")
     table = (tmp_path / "plots" / "scores.md").read_text()
     assert "| ENOTO |" in table and "| REM-again |" in table
@@ -134,7 +148,9 @@ def test_plot_draws_run_folders_seeds_folders_and_pretrainings(grid, tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
     refused = enoto("plot", empty, check=False)
-    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1 and "holds no run" in refused.stderr
+    assert (
+        refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1 and "holds no run" in refused.stderr
+    )
 
 
 def test_ray_path_on_a_local_instance(tmp_path, hopper_file):
@@ -149,7 +165,9 @@ datasets:
 variants:
   - {{label: SAC, method: sac}}
 """)
-    result = json.loads(enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "--no-progress").stdout.strip().splitlines()[-1])
+    result = json.loads(
+        enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "--no-progress").stdout.strip().splitlines()[-1]
+    )
     assert result["status"] == {"ran": 1}
 
 
@@ -168,7 +186,9 @@ def test_a_top_level_set_applies_to_every_variant_and_a_variant_set_wins(tmp_pat
     from enoto.sweep import load_spec
 
     path = _spec(tmp_path / "g.yaml", hopper_file)
-    path.write_text(path.read_text().replace("variants:", "set: {online_eval_interval: 50, online.target_rule: mean}\nvariants:"))
+    path.write_text(
+        path.read_text().replace("variants:", "set: {online_eval_interval: 50, online.target_rule: mean}\nvariants:")
+    )
     enoto_v, rem_v = load_spec(path).variants
     assert dict(enoto_v.overrides) == {"online_eval_interval": 50, "online.target_rule": "mean"}
     assert dict(rem_v.overrides) == {"online_eval_interval": 50, "online.target_rule": "rem"}
@@ -177,7 +197,9 @@ def test_a_top_level_set_applies_to_every_variant_and_a_variant_set_wins(tmp_pat
 def test_the_longest_task_is_scheduled_first(tmp_path, hopper_file):
     from enoto.sweep import _work, load_spec, plan
 
-    path = _spec(tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}\n  - {label: CQL-CQL, method: cql-cql}")
+    path = _spec(
+        tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}\n  - {label: CQL-CQL, method: cql-cql}"
+    )
     pretrains, finetunes, _ = plan(load_spec(path), tmp_path / "out")
     by_label = {Path(t.outs[0]).parts[-3]: _work(t) for t in finetunes}  # runs/<label>/<dataset>/seed<k>
     assert by_label["CQL-CQL"] > by_label["REM"] > by_label["SAC"]  # CQL penalty; 10 critics against 2
@@ -189,11 +211,19 @@ def test_a_selection_plans_the_runs_it_picks_and_the_pretrainings_they_read(tmp_
 
     spec = load_spec(_spec(tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}"))
     pretrains, finetunes, rows = plan(spec, tmp_path / "out")
-    labels = lambda tasks: sorted({Path(o).parts[-3] for t in tasks for o in t.outs})  # runs/<label>/<dataset>/seed<k>
-    pick = lambda **kw: plan(spec, tmp_path / "out", Selection(**kw))
+
+    def labels(tasks):
+        return sorted({Path(o).parts[-3] for t in tasks for o in t.outs})  # runs/<label>/<dataset>/seed<k>
+
+    def pick(**kw):
+        return plan(spec, tmp_path / "out", Selection(**kw))
+
     pre, fine, picked_rows = pick(labels=("SAC",))
     assert pre == [] and labels(fine) == ["SAC"] and picked_rows == rows  # SAC reads no pre-training
-    outs = lambda tasks: sorted(o for t in tasks for o in t.outs)
+
+    def outs(tasks):
+        return sorted(o for t in tasks for o in t.outs)
+
     pre, fine, _ = pick(labels=("REM",))
     assert outs(pre) == outs(pretrains) and labels(fine) == ["REM"]  # the CQL-N pre-training REM and ENOTO share
     assert labels(pick(labels=("REM", "SAC"))[1]) == ["REM", "SAC"]
@@ -206,7 +236,9 @@ def test_a_selection_plans_the_runs_it_picks_and_the_pretrainings_they_read(tmp_
 
 def test_only_keeps_every_run_in_the_summary_and_refuses_unknown_labels(grid, tmp_path):
     spec, out, _ = grid
-    again = json.loads(enoto("sweep", spec, "--out", out, "--only", "REM", "--no-progress").stdout.strip().splitlines()[-1])
+    again = json.loads(
+        enoto("sweep", spec, "--out", out, "--only", "REM", "--no-progress").stdout.strip().splitlines()[-1]
+    )
     assert again["runs"] == 4 and again["status"] == {"skipped": 2, "excluded": 2}
     rows = json.loads((out / "summary.json").read_text())["runs"]
     assert {r["label"] for r in rows if r["status"] == "excluded"} == {"ENOTO"}
@@ -231,8 +263,11 @@ def test_runs_that_do_not_read_the_dataset_run_once_per_environment(tmp_path, ho
 
     other = tmp_path / "hopper-other.hdf5"
     shutil.copy(hopper_file, other)
-    path = _spec(tmp_path / "g.yaml", hopper_file, "  - {label: SAC, method: sac}\n"
-                 "  - {label: SAC-mixed, method: sac, set: {offline_ratio: 0.5}}")
+    path = _spec(
+        tmp_path / "g.yaml",
+        hopper_file,
+        "  - {label: SAC, method: sac}\n  - {label: SAC-mixed, method: sac, set: {offline_ratio: 0.5}}",
+    )
     path.write_text(path.read_text().replace("datasets:\n", f"datasets:\n  - {{dataset: {other}, env: Hopper-v5}}\n"))
     _, finetunes, rows = plan(load_spec(path), tmp_path / "out")
     outs = {label: {r["out"] for r in rows if r["label"] == label} for label in ("ENOTO", "SAC", "SAC-mixed")}
@@ -260,7 +295,9 @@ def test_short_form_takes_env_for_a_file_whose_name_says_nothing(tmp_path, hoppe
     shutil.copy(hopper_file, data)
     with h5py.File(data, "a") as f:
         del f["metadata/env_id"]
-    proc = enoto("sweep", "--methods", "sac", "--datasets", data, "--out", tmp_path / "bad", "--no-progress", check=False)
+    proc = enoto(
+        "sweep", "--methods", "sac", "--datasets", data, "--out", tmp_path / "bad", "--no-progress", check=False
+    )
     assert proc.returncode == 2 and "--env" in proc.stderr and "Traceback" not in proc.stderr
     spec = spec_from_flags("enoto-cql", str(data), 1, "smoke", env="Hopper-v5")
     assert spec.datasets == ((str(data), "Hopper-v5"),)
@@ -283,8 +320,12 @@ def test_a_pretraining_under_another_key_but_the_same_settings_is_reused(tmp_pat
     old = RunFolder(out / "pretrained" / f"{stem}-seed0-0123456789ab")
     old.open(run, resume=False, dataset_card=None, versions={})
     other = RunFolder(out / "pretrained" / f"{stem}-seed1-ba9876543210")  # seed 1's, but other settings
-    other.open(dataclasses.replace(run, seed=1, offline_steps=run.offline_steps + 1), resume=False, dataset_card=None,
-               versions={})
+    other.open(
+        dataclasses.replace(run, seed=1, offline_steps=run.offline_steps + 1),
+        resume=False,
+        dataset_card=None,
+        versions={},
+    )
     pretrains, _, rows = sweep.plan(spec, out)
     outs = {Path(o).name for task in pretrains for o in task.outs}
     assert old.path.name in outs and other.path.name not in outs
@@ -305,9 +346,28 @@ def test_a_grid_with_more_online_steps_extends_its_finished_runs(grid, tmp_path)
 
 def test_an_unreachable_ray_address_is_one_line_at_once(hopper_file, tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed")
-    proc = enoto("sweep", "--methods", "sac", "--datasets", hopper_file, "--env", "Hopper-v5", "--seeds", 1,
-                 "--preset", "smoke", "--out", tmp_path / "s", "--ray", "127.0.0.1:9", "--no-progress", check=False)
-    assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].startswith("enoto: error: --ray: no Ray cluster")
+    proc = enoto(
+        "sweep",
+        "--methods",
+        "sac",
+        "--datasets",
+        hopper_file,
+        "--env",
+        "Hopper-v5",
+        "--seeds",
+        1,
+        "--preset",
+        "smoke",
+        "--out",
+        tmp_path / "s",
+        "--ray",
+        "127.0.0.1:9",
+        "--no-progress",
+        check=False,
+    )
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].startswith(
+        "enoto: error: --ray: no Ray cluster"
+    )
     assert "Traceback" not in proc.stderr
 
 
@@ -352,10 +412,13 @@ variants:
     assert sorted(Path(o).name for t in finetunes for o in t.outs) == ["seed0", "seed1"] and len(rows) == 3
 
 
-@pytest.mark.parametrize("text, message", [
-    ("online_step: 10\n", "unknown key 'online_step' at the top level; did you mean 'online_steps'?"),
-    ("sett: {eval_episodes: 1}\n", "unknown key 'sett' at the top level; did you mean 'set'?"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("online_step: 10\n", "unknown key 'online_step' at the top level; did you mean 'online_steps'?"),
+        ("sett: {eval_episodes: 1}\n", "unknown key 'sett' at the top level; did you mean 'set'?"),
+    ],
+)
 def test_a_misspelled_grid_key_is_refused_with_the_closest_one(tmp_path, hopper_file, text, message):
     from enoto.errors import EnotoError
     from enoto.sweep import load_spec
@@ -400,9 +463,14 @@ def test_ray_without_its_extra_is_one_line_and_leaves_no_folder(tmp_path, hopper
 
 def test_a_sweep_writing_to_a_log_file_prints_lines_not_bars(tmp_path, hopper_file):
     spec = tmp_path / "small.yaml"
-    spec.write_text(f"preset: smoke\nseeds: 1\nonline_steps: 60\ndatasets:\n  - {{dataset: {hopper_file}, env: Hopper-v5}}\n"
-                    "set: {learning_starts: 20, random_steps: 20, online_eval_interval: 60}\n"
-                    "variants:\n  - {label: SAC, method: sac}\n")
-    proc = subprocess.run([sys.executable, "-m", "enoto.cli", "sweep", str(spec), "--out", str(tmp_path / "out")],
-                          capture_output=True, timeout=900)  # progress on, stderr a pipe (a log file); bytes: \r kept
+    spec.write_text(
+        f"preset: smoke\nseeds: 1\nonline_steps: 60\ndatasets:\n  - {{dataset: {hopper_file}, env: Hopper-v5}}\n"
+        "set: {learning_starts: 20, random_steps: 20, online_eval_interval: 60}\n"
+        "variants:\n  - {label: SAC, method: sac}\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", "sweep", str(spec), "--out", str(tmp_path / "out")],
+        capture_output=True,
+        timeout=900,
+    )  # progress on, stderr a pipe (a log file); bytes: \r kept
     assert proc.returncode == 0 and b"\r" not in proc.stderr and proc.stderr.count(b"sweep: ran") == 1

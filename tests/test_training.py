@@ -1,6 +1,5 @@
 """Loop contracts: update counts per environment step, buffer contents, the switch."""
 
-
 import gymnasium as gym
 import jax
 import jax.numpy as jnp
@@ -52,8 +51,13 @@ class _Recorder(gym.Wrapper):
 def test_online_update_count_and_buffer_contents(monkeypatch, utd, hopper_file):
     """Each stored transition is the step the environment took: a time-limit truncation is stored
     with d = 0 (it bootstraps) and its own next observation, never the next episode's first."""
-    run = build_run_config("sac", "Hopper-v5", None, preset="smoke",
-                           overrides={"online_steps": 150, "learning_starts": 100, "utd_ratio": utd})
+    run = build_run_config(
+        "sac",
+        "Hopper-v5",
+        None,
+        preset="smoke",
+        overrides={"online_steps": 150, "learning_starts": 100, "utd_ratio": utd},
+    )
     calls = _count_updates(monkeypatch)
     buffers = []
     import enoto.replay as replay
@@ -96,12 +100,20 @@ def test_offline_batches_are_drawn_uniformly_from_the_whole_dataset():
         batch_size: int = batch
 
     counting = learners.Learner(
-        name="counting", config_type=Config, state_type=jax.Array, create=None, eval_action=None, explore=None,
-        diagnostics=None, switch=None,
-        update=lambda counts, b, key, config: (counts + jnp.bincount(b["rows"], length=rows), {"finite": True}))
+        name="counting",
+        config_type=Config,
+        state_type=jax.Array,
+        create=None,
+        eval_action=None,
+        explore=None,
+        diagnostics=None,
+        switch=None,
+        update=lambda counts, b, key, config: (counts + jnp.bincount(b["rows"], length=rows), {"finite": True}),
+    )
     data_ = {"rows": jnp.arange(rows), "rewards": jnp.zeros(rows)}
-    counts, info = learners.update_many(counting, jnp.zeros(rows, jnp.int32), data_, jax.random.PRNGKey(0), Config(),
-                                        steps)
+    counts, info = learners.update_many(
+        counting, jnp.zeros(rows, jnp.int32), data_, jax.random.PRNGKey(0), Config(), steps
+    )
     counts = np.asarray(counts)
     expected = steps * batch / rows
     chi2 = float(np.sum((counts - expected) ** 2 / expected))
@@ -116,9 +128,13 @@ def test_online_batches_draw_the_offline_share_uniformly_from_the_whole_dataset(
     online = ReplayBuffer(100, 1, 1)
     for i in range(10):
         online.add([-1.0], [0], 1.0, [-1.0], False)
-    offline = {"observations": np.arange(rows, dtype=np.float32)[:, None], "actions": np.zeros((rows, 1), np.float32),
-               "rewards": np.zeros(rows, np.float32), "next_observations": np.zeros((rows, 1), np.float32),
-               "terminals": np.zeros(rows, np.float32)}
+    offline = {
+        "observations": np.arange(rows, dtype=np.float32)[:, None],
+        "actions": np.zeros((rows, 1), np.float32),
+        "rewards": np.zeros(rows, np.float32),
+        "next_observations": np.zeros((rows, 1), np.float32),
+        "terminals": np.zeros(rows, np.float32),
+    }
     rng = np.random.default_rng(0)
     drawn = np.concatenate([sample_mixed(rng, online, offline, 40, 0.5)["observations"][:, 0] for _ in range(320)])
     counts = np.bincount(drawn[drawn >= 0].astype(int), minlength=rows)
@@ -133,8 +149,13 @@ def test_seeded_and_mixed_buffers(monkeypatch, hopper_file):
     ds = data.load(hopper_file)
     real_sample = replay.sample_mixed
     for overrides, expected_size in (({"online_buffer": "offline"}, len(ds) + 120), ({"offline_ratio": 0.5}, 120)):
-        run = build_run_config("cql-sac", "Hopper-v5", str(hopper_file), preset="smoke",
-                               overrides={"online_steps": 120, "learning_starts": 100, **overrides})
+        run = build_run_config(
+            "cql-sac",
+            "Hopper-v5",
+            str(hopper_file),
+            preset="smoke",
+            overrides={"online_steps": 120, "learning_starts": 100, **overrides},
+        )
         sizes = []
 
         def spy(rng, online, offline, batch_size, ratio, sizes=sizes):
@@ -155,17 +176,27 @@ def test_mixed_batches_hold_the_ratio():
     online = ReplayBuffer(100, 2, 1)
     for i in range(10):
         online.add([1, 1], [0], 1.0, [1, 1], False)
-    offline = {"observations": np.zeros((50, 2), np.float32), "actions": np.zeros((50, 1), np.float32),
-               "rewards": np.zeros(50, np.float32), "next_observations": np.zeros((50, 2), np.float32),
-               "terminals": np.zeros(50, np.float32)}
+    offline = {
+        "observations": np.zeros((50, 2), np.float32),
+        "actions": np.zeros((50, 1), np.float32),
+        "rewards": np.zeros(50, np.float32),
+        "next_observations": np.zeros((50, 2), np.float32),
+        "terminals": np.zeros(50, np.float32),
+    }
     batch = sample_mixed(np.random.default_rng(0), online, offline, 40, 0.25)
     assert batch["rewards"].shape == (40,) and batch["rewards"].sum() == 30
 
 
 def test_offline_phase_counts_steps_and_checkpoints(tmp_path, hopper_file):
     ds = data.load(hopper_file)
-    run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=30,
-                           overrides={"log_interval": 7, "offline_eval_interval": 20})
+    run = build_run_config(
+        "enoto-cql",
+        "Hopper-v5",
+        str(hopper_file),
+        preset="smoke",
+        offline_steps=30,
+        overrides={"log_interval": 7, "offline_eval_interval": 20},
+    )
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
     folder = RunFolder(tmp_path)
     ctx = PhaseContext(run, None, folder, make_env("Hopper-v5"), ds, progress=False)
@@ -179,16 +210,32 @@ def test_offline_phase_counts_steps_and_checkpoints(tmp_path, hopper_file):
 def test_bootstrap_masks_travel_with_the_stored_transitions(monkeypatch):
     import enoto.replay as replay
 
-    run = build_run_config("scratch", "Hopper-v5", None, preset="smoke",
-                           overrides={"online_steps": 130, "learning_starts": 100, "online.num_critics": 3,
-                                      "online.bootstrap_masks": "true", "online.exploration": "bootstrapped-dqn"})
+    run = build_run_config(
+        "scratch",
+        "Hopper-v5",
+        None,
+        preset="smoke",
+        overrides={
+            "online_steps": 130,
+            "learning_starts": 100,
+            "online.num_critics": 3,
+            "online.bootstrap_masks": "true",
+            "online.exploration": "bootstrapped-dqn",
+        },
+    )
     buffers, batches = [], []
     real_buffer, real_update = replay.new_buffer, learners.update_and_explore_seeds
     monkeypatch.setattr(replay, "new_buffer", lambda *a, **k: buffers.append(real_buffer(*a, **k)) or buffers[-1])
-    monkeypatch.setattr(learners, "update_and_explore_seeds", lambda lr, s, b, *a: batches.append(b) or real_update(lr, s, b, *a))
+    monkeypatch.setattr(
+        learners, "update_and_explore_seeds", lambda lr, s, b, *a: batches.append(b) or real_update(lr, s, b, *a)
+    )
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
-    finetune(state, run.online, make_env("Hopper-v5", seed=0), PhaseContext(run, None, None, make_env("Hopper-v5"), None,
-                                                                              progress=False))
+    finetune(
+        state,
+        run.online,
+        make_env("Hopper-v5", seed=0),
+        PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False),
+    )
     masks = buffers[0].arrays["masks"][:130]
     assert masks.shape == (130, 3) and np.all(masks.sum(1) >= 1) and 0 < masks.mean() < 1
     assert all(b["masks"].shape == (1, run.online.batch_size, 3) for b in batches) and len(batches) == 30
@@ -202,14 +249,24 @@ def test_fused_update_and_explore_equals_an_update_then_acting():
     config, learner = run.online, learners.get("sacn")
     states = learners.stack([sacn.create_agent(jax.random.PRNGKey(k), 11, 3, config) for k in range(2)])
     rng = np.random.default_rng(0)
-    batch = {"observations": rng.normal(size=(2, 32, 11)), "actions": rng.uniform(-1, 1, (2, 32, 3)),
-             "rewards": rng.normal(size=(2, 32)), "next_observations": rng.normal(size=(2, 32, 11)),
-             "terminals": np.zeros((2, 32))}
+    batch = {
+        "observations": rng.normal(size=(2, 32, 11)),
+        "actions": rng.uniform(-1, 1, (2, 32, 3)),
+        "rewards": rng.normal(size=(2, 32)),
+        "next_observations": rng.normal(size=(2, 32, 11)),
+        "terminals": np.zeros((2, 32)),
+    }
     batch = {k: v.astype(np.float32) for k, v in batch.items()}
-    obs, heads, base, step = rng.normal(size=(2, 11)).astype(np.float32), np.asarray([0, 1]), jax.random.split(
-        jax.random.PRNGKey(5), 2), 7
+    obs, heads, base, step = (
+        rng.normal(size=(2, 11)).astype(np.float32),
+        np.asarray([0, 1]),
+        jax.random.split(jax.random.PRNGKey(5), 2),
+        7,
+    )
     donated = jax.tree_util.tree_map(lambda x: x.copy(), states)  # the fused call donates its state
-    fused_states, _, actions = learners.update_and_explore_seeds(learner, donated, batch, base, step, 0, obs, heads, config)
+    fused_states, _, actions = learners.update_and_explore_seeds(
+        learner, donated, batch, base, step, 0, obs, heads, config
+    )
     fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
     new, _ = learners.update_seeds(learner, states, batch, fold(fold(base, step), 1000), config)
     expected = learners.explore_actions(learner, new, obs, fold(base, step + 1), heads, config)
@@ -238,8 +295,14 @@ def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypat
     counts = []
     for steps in (40, 160):
         calls.update(chunks=[], device_get=0)
-        run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=steps,
-                               overrides={"log_interval": steps // 2, "offline_eval_interval": steps})
+        run = build_run_config(
+            "enoto-cql",
+            "Hopper-v5",
+            str(hopper_file),
+            preset="smoke",
+            offline_steps=steps,
+            overrides={"log_interval": steps // 2, "offline_eval_interval": steps},
+        )
         state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
         pretrain(state, run.offline, PhaseContext(run, None, None, make_env("Hopper-v5"), ds, progress=False))
         assert calls["chunks"] == [steps // 2, steps // 2]
@@ -253,12 +316,18 @@ def test_the_log_and_evaluation_intervals_do_not_change_offline_training(hopper_
     ds = data.load(hopper_file)
 
     def params(log_interval, eval_interval, steps=40):
-        run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=steps,
-                               overrides={"log_interval": log_interval, "offline_eval_interval": eval_interval,
-                                          "eval_episodes": 1})
+        run = build_run_config(
+            "enoto-cql",
+            "Hopper-v5",
+            str(hopper_file),
+            preset="smoke",
+            offline_steps=steps,
+            overrides={"log_interval": log_interval, "offline_eval_interval": eval_interval, "eval_episodes": 1},
+        )
         state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
-        return jax.device_get(pretrain(state, run.offline, PhaseContext(run, None, None, make_env("Hopper-v5"), ds,
-                                                                        progress=False)))
+        return jax.device_get(
+            pretrain(state, run.offline, PhaseContext(run, None, None, make_env("Hopper-v5"), ds, progress=False))
+        )
 
     reference = params(20, 40)
     assert checkpoints.params_equal(params(7, 40), reference)
@@ -268,13 +337,19 @@ def test_the_log_and_evaluation_intervals_do_not_change_offline_training(hopper_
 
 def test_the_state_given_to_the_online_loop_stays_usable():
     """The loop donates its state to each update; the caller's own arrays are not donated."""
-    run = build_run_config("sac", "Hopper-v5", None, preset="smoke", overrides={"online_steps": 110, "learning_starts": 100})
+    run = build_run_config(
+        "sac", "Hopper-v5", None, preset="smoke", overrides={"online_steps": 110, "learning_starts": 100}
+    )
     states = learners.stack([sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)])
     before = jax.tree_util.tree_map(lambda x: np.array(x, copy=True), states)  # no view that would block donation
     from enoto.training import finetune_seeds
 
-    finetune_seeds(states, run.online, [make_env("Hopper-v5", seed=0)],
-                   [PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False)])
+    finetune_seeds(
+        states,
+        run.online,
+        [make_env("Hopper-v5", seed=0)],
+        [PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False)],
+    )
     assert not any(leaf.is_deleted() for leaf in jax.tree_util.tree_leaves(states))
     assert checkpoints.params_equal(jax.device_get(states), before)
 
@@ -311,8 +386,14 @@ def test_a_signal_during_pretraining_saves_at_the_chunk_it_ends(hopper_file, tmp
     import signal
 
     ds = data.load(hopper_file)
-    run = build_run_config("cql-sac", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=60,
-                           overrides={"log_interval": 10, "offline_eval_interval": 50, "eval_episodes": 1})
+    run = build_run_config(
+        "cql-sac",
+        "Hopper-v5",
+        str(hopper_file),
+        preset="smoke",
+        offline_steps=60,
+        overrides={"log_interval": 10, "offline_eval_interval": 50, "eval_episodes": 1},
+    )
 
     class SignalAtStep20:
         def log(self, kind, phase, step, values, total_step=None):
@@ -324,7 +405,9 @@ def test_a_signal_during_pretraining_saves_at_the_chunk_it_ends(hopper_file, tmp
     before = signal.getsignal(signal.SIGTERM)
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
     with pytest.raises(KeyboardInterrupt):
-        pretrain(state, run.offline, PhaseContext(run, SignalAtStep20(), folder, make_env("Hopper-v5"), ds, progress=False))
+        pretrain(
+            state, run.offline, PhaseContext(run, SignalAtStep20(), folder, make_env("Hopper-v5"), ds, progress=False)
+        )
     assert folder.resume_points() == {"offline_latest": 20}
     assert signal.getsignal(signal.SIGTERM) is before
 
@@ -341,16 +424,22 @@ def test_each_finished_exploration_episode_is_one_record_of_the_stored_transitio
     start = 0
     for e in episodes:
         assert e["phase"] == "online" and e["step"] == start + e["length"]
-        np.testing.assert_allclose(e["return"], buffer["rewards"][start:e["step"]].sum(), rtol=1e-5)
+        np.testing.assert_allclose(e["return"], buffer["rewards"][start : e["step"]].sum(), rtol=1e-5)
         assert e["terminated"] == bool(buffer["terminals"][e["step"] - 1])
-        assert not buffer["terminals"][start:e["step"] - 1].any()
+        assert not buffer["terminals"][start : e["step"] - 1].any()
         start = e["step"]
 
 
 def test_the_last_evaluations_offline_checkpoints_are_kept_when_asked(tmp_path, hopper_file):
     ds = data.load(hopper_file)
-    run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=40,
-                           overrides={"log_interval": 5, "offline_eval_interval": 10, "keep_offline_checkpoints": 2})
+    run = build_run_config(
+        "enoto-cql",
+        "Hopper-v5",
+        str(hopper_file),
+        preset="smoke",
+        offline_steps=40,
+        overrides={"log_interval": 5, "offline_eval_interval": 10, "keep_offline_checkpoints": 2},
+    )
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
     folder = RunFolder(tmp_path)
     ctx = PhaseContext(run, None, folder, make_env("Hopper-v5"), ds, progress=False)
@@ -371,16 +460,28 @@ def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterru
     from enoto.experiment import run_experiments
 
     def run(steps, seed=0):
-        return build_run_config("cqln-sacn", "Hopper-v5", str(hopper_file), seed=seed, preset="smoke",
-                                offline_steps=steps, overrides={"offline_eval_interval": 10, "log_interval": 5})
+        return build_run_config(
+            "cqln-sacn",
+            "Hopper-v5",
+            str(hopper_file),
+            seed=seed,
+            preset="smoke",
+            offline_steps=steps,
+            overrides={"offline_eval_interval": 10, "log_interval": 5},
+        )
 
     run_experiments([run(40)], [tmp_path / "whole"], phases=("offline",), progress=False)
     run_experiments([run(20)], [tmp_path / "first"], phases=("offline",), progress=False)
     start = tmp_path / "first" / "checkpoints" / "offline_final.ckpt"
     on = run(40)
     for seed in (0, 1):
-        run_experiments([dataclasses.replace(on, seed=seed)], [tmp_path / f"on{seed}"], phases=("offline",),
-                        checkpoint=start, progress=False)
+        run_experiments(
+            [dataclasses.replace(on, seed=seed)],
+            [tmp_path / f"on{seed}"],
+            phases=("offline",),
+            checkpoint=start,
+            progress=False,
+        )
     final = lambda d: checkpoints.load(tmp_path / d / "checkpoints" / "offline_final.ckpt")[0]  # noqa: E731
     assert checkpoints.params_equal(final("whole"), final("on0"))
     assert not checkpoints.params_equal(final("whole"), final("on1"))
@@ -392,11 +493,19 @@ def test_offline_logs_land_on_every_multiple_of_the_log_interval_whatever_the_ev
     from enoto.logger import MetricsLogger, read_metrics
 
     ds = data.load(hopper_file)
-    run = build_run_config("enoto-cql", "Hopper-v5", str(hopper_file), preset="smoke", offline_steps=60,
-                           overrides={"log_interval": 7, "offline_eval_interval": 20})
+    run = build_run_config(
+        "enoto-cql",
+        "Hopper-v5",
+        str(hopper_file),
+        preset="smoke",
+        offline_steps=60,
+        overrides={"log_interval": 7, "offline_eval_interval": 20},
+    )
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
     logger = MetricsLogger(tmp_path)
-    pretrain(state, run.offline, PhaseContext(run, logger, RunFolder(tmp_path), make_env("Hopper-v5"), ds, progress=False))
+    pretrain(
+        state, run.offline, PhaseContext(run, logger, RunFolder(tmp_path), make_env("Hopper-v5"), ds, progress=False)
+    )
     logger.close()
     records = read_metrics(tmp_path / "metrics.jsonl")
     assert [r["step"] for r in records if r["kind"] == "train"] == [7, 14, 21, 28, 35, 42, 49, 56, 60]

@@ -43,8 +43,13 @@ def production_xla_flags() -> str:
 def computed(tmp_path_factory) -> dict[str, np.ndarray]:
     out = tmp_path_factory.mktemp("pins") / "computed.npz"
     code = _SCRIPT.format(tests=str(pathlib.Path(__file__).parent), out=str(out))
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900,
-                          env=dict(os.environ, XLA_FLAGS=production_xla_flags()))
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env=dict(os.environ, XLA_FLAGS=production_xla_flags()),
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     with np.load(out) as f:
         return dict(f)

@@ -36,8 +36,22 @@ def test_wandb_offline_run_records_the_tensorboard_scalars_and_the_config(tmp_pa
     _offline_wandb(monkeypatch, tmp_path / "wandb-dir")
     (tmp_path / "wandb-dir").mkdir()
     out = tmp_path / "run"
-    cli.main(["run", "--method", "sac", "--out", str(out), *SMOKE, "--set", "online_steps=120", "learning_starts=60",
-              "online_eval_interval=60", "log_interval=40", "--wandb"])
+    cli.main(
+        [
+            "run",
+            "--method",
+            "sac",
+            "--out",
+            str(out),
+            *SMOKE,
+            "--set",
+            "online_steps=120",
+            "learning_starts=60",
+            "online_eval_interval=60",
+            "log_interval=40",
+            "--wandb",
+        ]
+    )
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["online"]["step"] == 120  # stdout: JSON only
     [run_dir] = (tmp_path / "wandb-dir" / "wandb").glob("offline-run-*")
     [history] = run_dir.glob("run-*.wandb")
@@ -60,8 +74,19 @@ def test_a_missing_wandb_is_refused_in_one_line_before_the_folder_exists(tmp_pat
     assert "pip install 'enoto[wandb]'" in err[0] and err[0].startswith("enoto: error: --wandb")
     assert not out.exists()
     with pytest.raises(SystemExit):  # refused first, before the dataset is even read
-        cli.main(["run", "--method", "cql-sac", "--dataset", str(tmp_path / "missing.hdf5"), "--out", str(out), *SMOKE,
-                  "--wandb"])
+        cli.main(
+            [
+                "run",
+                "--method",
+                "cql-sac",
+                "--dataset",
+                str(tmp_path / "missing.hdf5"),
+                "--out",
+                str(out),
+                *SMOKE,
+                "--wandb",
+            ]
+        )
     assert "--wandb needs the wandb extra" in capsys.readouterr().err
 
 
@@ -114,8 +139,9 @@ def test_a_resumed_run_goes_on_in_the_w_and_b_run_it_opened(tmp_path, monkeypatc
         def finish(self):
             pass
 
-    fake = types.SimpleNamespace(init=lambda **kw: calls.append(kw) or Run(),
-                                 errors=types.SimpleNamespace(Error=RuntimeError))
+    fake = types.SimpleNamespace(
+        init=lambda **kw: calls.append(kw) or Run(), errors=types.SimpleNamespace(Error=RuntimeError)
+    )
     monkeypatch.setitem(sys.modules, "wandb", fake)
     MetricsLogger(tmp_path / "a", wandb=True).close()
     MetricsLogger(tmp_path / "a", wandb=True, append=True).close()

@@ -23,10 +23,13 @@ def test_add_keeps_the_pretraining_less_its_online_files(smoke_run, zoo_dir, cap
     row = json.loads(out)
     entry = zoo_dir / "hopper-smoke-seed0"
     assert row["finished"] and row["step"] == 40 and row["method"] == "enoto-cql"
-    assert sorted(p.name for p in (entry / "checkpoints").iterdir()) == ["offline_final.ckpt"]  # no online files, no replay
+    assert sorted(p.name for p in (entry / "checkpoints").iterdir()) == [
+        "offline_final.ckpt"
+    ]  # no online files, no replay
     assert {r["phase"] for r in read_metrics(entry / "metrics.jsonl")} == {"offline"}
-    assert (entry / "checkpoints" / "offline_final.ckpt").read_bytes() == \
-        (smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes()
+    assert (entry / "checkpoints" / "offline_final.ckpt").read_bytes() == (
+        smoke_run / "checkpoints" / "offline_final.ckpt"
+    ).read_bytes()
     card = (entry / "CARD.md").read_text()
     assert "zoo:hopper-smoke-seed0" in card and zoo.sha256(entry / "checkpoints" / "offline_final.ckpt") in card
     stored = json.loads((entry / "config.json").read_text())["run"]
@@ -43,8 +46,19 @@ def test_list_and_finetune_by_name(smoke_run, hopper_file, zoo_dir, tmp_path, ca
     assert rows[1]["step"] == 60_000 and zoo.resolve(f"zoo:{cli.DEMO_AGENT}") == cli.demo_agent()
     assert zoo.resolve("zoo:a-seed0") == zoo_dir / "a-seed0" / "checkpoints" / "offline_final.ckpt"
     ft = tmp_path / "ft"
-    code, _, err = cli_main(capsys, "finetune", "--checkpoint", "zoo:a-seed0", "--out", ft, "--online-steps", "120",
-                            "--dataset", hopper_file, "--no-progress")
+    code, _, err = cli_main(
+        capsys,
+        "finetune",
+        "--checkpoint",
+        "zoo:a-seed0",
+        "--out",
+        ft,
+        "--online-steps",
+        "120",
+        "--dataset",
+        hopper_file,
+        "--no-progress",
+    )
     assert code == 0, err
     origin = checkpoints.origin(ft / "checkpoints" / "online_final.ckpt")
     assert origin["method"] == "enoto-cql"

@@ -53,8 +53,14 @@ def _rebuilt(checkpoint: Path, out: Path, offline: dict) -> None:
     rates) from the checkpoint's stored config, so a changed rate must be written there."""
     meta = checkpoints.read_meta(checkpoint)
     config = checkpoints.config_from_dict(meta["config"], source=str(checkpoint), learner=meta.get("learner", "sacn"))
-    config = dataclasses.replace(config, **{f.name: offline[f.name] for f in dataclasses.fields(config)
-                                            if f.name in offline and offline[f.name] != getattr(config, f.name)})
+    config = dataclasses.replace(
+        config,
+        **{
+            f.name: offline[f.name]
+            for f in dataclasses.fields(config)
+            if f.name in offline and offline[f.name] != getattr(config, f.name)
+        },
+    )
     checkpoints.save(out, checkpoints.load(checkpoint, config=config)[0], config, meta["extra"])
 
 

@@ -26,8 +26,11 @@ from enoto.logger import read_metrics
 
 
 def curve(seed_dir: Path, phase: str) -> dict[int, float]:
-    return {r["step"]: r["normalized_score"] for r in read_metrics(seed_dir / "metrics.jsonl")
-            if r["kind"] == "eval" and r["phase"] == phase}
+    return {
+        r["step"]: r["normalized_score"]
+        for r in read_metrics(seed_dir / "metrics.jsonl")
+        if r["kind"] == "eval" and r["phase"] == phase
+    }
 
 
 def falls(ft: dict[int, float], control: dict[int, float], start: int, learning_starts: int, resolution: int) -> tuple:
@@ -61,20 +64,34 @@ def main() -> None:
     a = p.parse_args()
     seeds = sorted(int(d.name[4:]) for d in a.finetune.glob("seed*") if (a.control / d.name / "metrics.jsonl").exists())
     print(f"seeds: {seeds}\n")
-    print("| resolution | switch score | fine-tuning: lowest after the first update | fall | offline continuation: "
-          "lowest over as many updates | fall | fall, fine-tuning − continuation (paired, 95 %) |")
+    print(
+        "| resolution | switch score | fine-tuning: lowest after the first update | fall | offline continuation: "
+        "lowest over as many updates | fall | fall, fine-tuning − continuation (paired, 95 %) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for resolution in (int(r) for r in a.resolutions.split(",")):
-        rows = [falls(curve(a.finetune / f"seed{s}", "online"), curve(a.control / f"seed{s}", "offline"),
-                      continuation_start(a.control / f"seed{s}"), a.learning_starts, resolution) for s in seeds]
+        rows = [
+            falls(
+                curve(a.finetune / f"seed{s}", "online"),
+                curve(a.control / f"seed{s}", "offline"),
+                continuation_start(a.control / f"seed{s}"),
+                a.learning_starts,
+                resolution,
+            )
+            for s in seeds
+        ]
         sw, lf, lc = zip(*rows)
         ff, fc = [s - x for s, x in zip(sw, lf)], [s - x for s, x in zip(sw, lc)]
         ms = lambda xs: f"{statistics.mean(xs):.1f} ± {statistics.stdev(xs):.1f}"  # noqa: E731
         d = paired_interval([x - y for x, y in zip(ff, fc)])
-        print(f"| every {resolution:,} steps | {ms(sw)} | {ms(lf)} | {ms(ff)} | {ms(lc)} | {ms(fc)} "
-              f"| {d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] |")
-        print(f"|  per seed (fine-tuning / continuation lowest) | | {', '.join(f'{x:.1f}' for x in lf)} | | "
-              f"{', '.join(f'{x:.1f}' for x in lc)} | | |")
+        print(
+            f"| every {resolution:,} steps | {ms(sw)} | {ms(lf)} | {ms(ff)} | {ms(lc)} | {ms(fc)} "
+            f"| {d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] |"
+        )
+        print(
+            f"|  per seed (fine-tuning / continuation lowest) | | {', '.join(f'{x:.1f}' for x in lf)} | | "
+            f"{', '.join(f'{x:.1f}' for x in lc)} | | |"
+        )
 
 
 if __name__ == "__main__":

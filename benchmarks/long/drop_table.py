@@ -16,7 +16,9 @@ def seed_scores(folder: Path, after: int) -> dict[int, list[float]]:
     out = {}
     for seed_dir in sorted(folder.glob("seed*"), key=lambda p: int(p.name[4:])):
         with open(seed_dir / "evaluations.csv") as f:
-            out[int(seed_dir.name[4:])] = [float(r["normalized_score"]) for r in csv.DictReader(f) if int(r["step"]) > after]
+            out[int(seed_dir.name[4:])] = [
+                float(r["normalized_score"]) for r in csv.DictReader(f) if int(r["step"]) > after
+            ]
     return out
 
 
@@ -38,14 +40,18 @@ def main() -> None:
     variants = {d.name: seed_scores(d, a.after) for d in sorted(a.root.iterdir()) if d.is_dir()}
     variants = {k: v for k, v in variants.items() if v and all(v.values())}
     base = [statistics.mean(s) for s in variants[a.baseline].values()]
-    print(f"| variant | seeds | each seed's mean after step {a.after} | mean ± std | lowest (mean over seeds) "
-          f"| Welch t against {a.baseline} |\n|---|---|---|---|---|---|")
+    print(
+        f"| variant | seeds | each seed's mean after step {a.after} | mean ± std | lowest (mean over seeds) "
+        f"| Welch t against {a.baseline} |\n|---|---|---|---|---|---|"
+    )
     for name, seeds in variants.items():
         means = [statistics.mean(s) for s in seeds.values()]
         m, sd = statistics.mean(means), math.sqrt(_variance(means))
         low = statistics.mean(min(s) for s in seeds.values())
         t = "" if name == a.baseline else f"{welch_t(means, base):+.2f}"
-        print(f"| {name} | {len(seeds)} | {', '.join(f'{x:.1f}' for x in means)} | {m:.1f} ± {sd:.1f} | {low:.1f} | {t} |")
+        print(
+            f"| {name} | {len(seeds)} | {', '.join(f'{x:.1f}' for x in means)} | {m:.1f} ± {sd:.1f} | {low:.1f} | {t} |"
+        )
 
 
 if __name__ == "__main__":

@@ -13,8 +13,12 @@ import csv
 import statistics
 from pathlib import Path
 
-METHODS = {"cql-sac": "CQL→SAC (N = 2)", "cql-cql": "CQL→CQL (N = 2)", "cqln-sacn": "CQL-N→SAC-N (N = 10, MinQ)",
-           "enoto-cql": "ENOTO (N = 10)"}
+METHODS = {
+    "cql-sac": "CQL→SAC (N = 2)",
+    "cql-cql": "CQL→CQL (N = 2)",
+    "cqln-sacn": "CQL-N→SAC-N (N = 10, MinQ)",
+    "enoto-cql": "ENOTO (N = 10)",
+}
 """Stage 2's methods, in the report's order."""
 
 
@@ -37,9 +41,17 @@ def row(root: Path, method: str, seed: int) -> dict | None:
     if not online or not offline:
         return None
     early = [s for step, s in online if step <= 5000]
-    return {"method": method, "seed": seed, "offline": offline[-1][1], "offline_step": offline[-1][0],
-            "lowest_early": min(early) if early else None, "last_step": online[-1][0], "final": online[-1][1],
-            "last5": statistics.mean(s for _, s in online[-5:]), "curve": online}
+    return {
+        "method": method,
+        "seed": seed,
+        "offline": offline[-1][1],
+        "offline_step": offline[-1][0],
+        "lowest_early": min(early) if early else None,
+        "last_step": online[-1][0],
+        "final": online[-1][1],
+        "last5": statistics.mean(s for _, s in online[-5:]),
+        "curve": online,
+    }
 
 
 def _fmt(x: float | None) -> str:
@@ -55,8 +67,10 @@ def main() -> None:
     print("| method | seed | offline (step) | lowest online, steps ≤ 5,000 | final (step) | mean of last 5 |")
     print("|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {METHODS[r['method']]} | {r['seed']} | {_fmt(r['offline'])} ({r['offline_step']:,}) | "
-              f"{_fmt(r['lowest_early'])} | {_fmt(r['final'])} ({r['last_step']:,}) | {_fmt(r['last5'])} |")
+        print(
+            f"| {METHODS[r['method']]} | {r['seed']} | {_fmt(r['offline'])} ({r['offline_step']:,}) | "
+            f"{_fmt(r['lowest_early'])} | {_fmt(r['final'])} ({r['last_step']:,}) | {_fmt(r['last5'])} |"
+        )
     for r in rows:
         print(f"{r['method']} seed {r['seed']}: " + ", ".join(f"{s:.1f}" for _, s in r["curve"]))
     if a.figure and rows:
@@ -70,8 +84,14 @@ def main() -> None:
             for r in (r for r in rows if r["method"] == method):
                 steps = [0] + [step for step, _ in r["curve"]]
                 values = [r["offline"]] + [s for _, s in r["curve"]]
-                ax.plot(steps, values, color=f"C{i}", alpha=0.9, marker=".",
-                        label=f"{METHODS[method]}" + (f", seed {r['seed']}" if len(rows) > len(METHODS) else ""))
+                ax.plot(
+                    steps,
+                    values,
+                    color=f"C{i}",
+                    alpha=0.9,
+                    marker=".",
+                    label=f"{METHODS[method]}" + (f", seed {r['seed']}" if len(rows) > len(METHODS) else ""),
+                )
         ax.set_xlabel("online environment steps (0: the pre-training's last offline evaluation)")
         ax.set_ylabel("normalised score (10 episodes)")
         ax.set_title("hopper-medium-v5 (cpu data), fine-tuned from 60,000-step pre-trainings")

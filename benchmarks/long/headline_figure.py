@@ -54,7 +54,9 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("docs/results/cpu-claims/headline.png"))
     a = p.parse_args()
     r = a.records
-    online = [csv_curve(d / "evaluations.csv", "online") for d in sorted((r / "explore/exploration=none").glob("seed*"))]
+    online = [
+        csv_curve(d / "evaluations.csv", "online") for d in sorted((r / "explore/exploration=none").glob("seed*"))
+    ]
     offline = [csv_curve(d / "evaluations.csv", "offline") for d in sorted((r / "offline-control").glob("seed*"))]
     enoto_peer = [csv_curve(d / "evaluations.csv", "online") for d in sorted((r / "peer-control/enoto").glob("seed*"))]
     d3rlpy = [jsonl_curve(f) for f in sorted((r / "peer-control").glob("d3rlpy-seed*.jsonl"))]

@@ -36,15 +36,27 @@ def main() -> None:
     if stored is None:
         raise SystemExit(f"{path} is not in a run folder with its config.json")
     step = int(checkpoints.read_meta(path)["extra"]["step"])
-    base = dataclasses.replace(stored, offline_steps=step + a.updates, online_steps=0, eval_episodes=10,
-                               offline_eval_interval=a.eval_interval, log_interval=a.eval_interval,
-                               keep_offline_checkpoints=0)
+    base = dataclasses.replace(
+        stored,
+        offline_steps=step + a.updates,
+        online_steps=0,
+        eval_episodes=10,
+        offline_eval_interval=a.eval_interval,
+        log_interval=a.eval_interval,
+        keep_offline_checkpoints=0,
+    )
     for seed in range(a.seeds):
         out = a.out / f"seed{seed}"
         if (out / "checkpoints" / "offline_final.ckpt").exists():
             continue
-        run_experiments([dataclasses.replace(base, seed=seed)], [out], phases=("offline",), checkpoint=path,
-                        resume=(out / "config.json").exists(), progress=False)
+        run_experiments(
+            [dataclasses.replace(base, seed=seed)],
+            [out],
+            phases=("offline",),
+            checkpoint=path,
+            resume=(out / "config.json").exists(),
+            progress=False,
+        )
         scores = [f"{r['normalized_score']:.1f}" for r in RunFolder(out).records("eval")]
         print(f"seed {seed}: {', '.join(scores)}", flush=True)
 

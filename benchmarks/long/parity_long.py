@@ -82,8 +82,9 @@ def criterion(arm: dict[int, dict[int, float]], peer: dict[int, dict[int, float]
         theirs = [statistics.mean(peer[k][s] for s in half) for k in complete]
         (m, _), (pm, psd) = _mean_std(ours), _mean_std(theirs)
         verdict = "**holds**" if _holds(m, pm, psd) else "**fails**"
-        rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | {len(complete)} | {_fmt(ours)} | {_fmt(theirs)} | "
-                    f"{verdict} |")
+        rows.append(
+            f"| mean over ({steps // 2:,}, {steps:,}] | {len(complete)} | {_fmt(ours)} | {_fmt(theirs)} | {verdict} |"
+        )
     else:
         rows.append(f"| mean over ({steps // 2:,}, {steps:,}] | 0 | | | not reached by a common seed |")
     return rows
@@ -127,8 +128,10 @@ def per_seed(runs: dict[str, dict[int, dict[int, float]]]) -> list[str]:
     """The markdown table of every seed's score at each evaluation, one row per side (label ->
     :func:`curves`) and seed."""
     evaluations = sorted({s for by_seed in runs.values() for c in by_seed.values() for s in c})
-    rows = ["| seed | side | " + " | ".join(f"{s / 1000:g}k" for s in evaluations) + " |",
-            "|---|---|" + "---|" * len(evaluations)]
+    rows = [
+        "| seed | side | " + " | ".join(f"{s / 1000:g}k" for s in evaluations) + " |",
+        "|---|---|" + "---|" * len(evaluations),
+    ]
     for seed in SEEDS:
         for label, by_seed in runs.items():
             if seed in by_seed:
@@ -149,10 +152,17 @@ def draw(root: Path, steps: int, out: Path) -> None:
             common = sorted(set.intersection(*(set(p) for p in done))) if done else []
             if common:
                 stats = [_mean_std([p[s] for p in done]) for s in common]
-                ax.plot(common, [m for m, _ in stats], color=color, marker="o", ms=3,
-                        label=f"{name}: mean of {len(done)} seed(s) to {steps:,}")
-                ax.fill_between(common, [m - sd for m, sd in stats], [m + sd for m, sd in stats], color=color,
-                                alpha=0.15)
+                ax.plot(
+                    common,
+                    [m for m, _ in stats],
+                    color=color,
+                    marker="o",
+                    ms=3,
+                    label=f"{name}: mean of {len(done)} seed(s) to {steps:,}",
+                )
+                ax.fill_between(
+                    common, [m - sd for m, sd in stats], [m + sd for m, sd in stats], color=color, alpha=0.15
+                )
         ax.axhline(29.2, color="gray", ls=":", lw=1, label="dataset mean (29.2)")
         ax.set_title(f"{label.removeprefix('CQL-10 ')} against d3rlpy")
         ax.set_xlabel("offline: gradient steps")
@@ -174,8 +184,10 @@ def main() -> None:
     runs = {label: curves(a.root, label, a.steps) for label in ARMS}
     for label, arm in runs.items():
         reached = ", ".join(f"seed {k} to {max(c):,}" for k, c in arm.items()) or "none"
-        print(f"\n**{label}** ({reached}) against **{PEER}** "
-              f"({', '.join(f'seed {k} to {max(c):,}' for k, c in peer.items()) or 'none'})\n")
+        print(
+            f"\n**{label}** ({reached}) against **{PEER}** "
+            f"({', '.join(f'seed {k} to {max(c):,}' for k, c in peer.items()) or 'none'})\n"
+        )
         print("| step | seeds | enoto | d3rlpy | criterion |\n|---|---|---|---|---|")
         print("\n".join(criterion(arm, peer, a.steps)))
         print(f"\nEach seed's curve to {a.steps:,} as numbers (mean ± std over seeds (how many); Welch's t):\n")

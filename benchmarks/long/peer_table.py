@@ -25,8 +25,11 @@ def peer_curve(path: Path) -> dict[int, float]:
 
 
 def enoto_curve(seed_dir: Path) -> dict[int, float]:
-    return {r["step"]: r["normalized_score"] for r in read_metrics(seed_dir / "metrics.jsonl")
-            if r["kind"] == "eval" and r["phase"] == "online"}
+    return {
+        r["step"]: r["normalized_score"]
+        for r in read_metrics(seed_dir / "metrics.jsonl")
+        if r["kind"] == "eval" and r["phase"] == "online"
+    }
 
 
 def main() -> None:
@@ -37,22 +40,32 @@ def main() -> None:
     p.add_argument("--learning-starts", type=int, default=1000)
     a = p.parse_args()
     lo, hi = (int(x) for x in a.window.split(":"))
-    seeds = sorted(int(f.stem.split("seed")[1]) for f in a.peer.glob("d3rlpy-seed*.jsonl")
-                   if (a.enoto / f"seed{f.stem.split('seed')[1]}" / "metrics.jsonl").exists())
-    sides = {"d3rlpy 2.8.1": [peer_curve(a.peer / f"d3rlpy-seed{s}.jsonl") for s in seeds],
-             "enoto": [enoto_curve(a.enoto / f"seed{s}") for s in seeds]}
+    seeds = sorted(
+        int(f.stem.split("seed")[1])
+        for f in a.peer.glob("d3rlpy-seed*.jsonl")
+        if (a.enoto / f"seed{f.stem.split('seed')[1]}" / "metrics.jsonl").exists()
+    )
+    sides = {
+        "d3rlpy 2.8.1": [peer_curve(a.peer / f"d3rlpy-seed{s}.jsonl") for s in seeds],
+        "enoto": [enoto_curve(a.enoto / f"seed{s}") for s in seeds],
+    }
     steps = sorted(set.intersection(*(set(c) for curves in sides.values() for c in curves)))
     print(f"seeds {seeds}\n\n| side | " + " | ".join(f"{s:,}" for s in steps) + " |")
     print("|---|" + "---|" * len(steps))
     for name, curves in sides.items():
-        cells = [f"{statistics.mean(c[s] for c in curves):.1f} ± {statistics.pstdev(c[s] for c in curves):.1f}" for s in steps]
+        cells = [
+            f"{statistics.mean(c[s] for c in curves):.1f} ± {statistics.pstdev(c[s] for c in curves):.1f}"
+            for s in steps
+        ]
         print(f"| {name} | " + " | ".join(cells) + " |")
     lows = {n: [min(v for s, v in c.items() if s > a.learning_starts) for c in cs] for n, cs in sides.items()}
     means = {n: [statistics.mean(v for s, v in c.items() if lo <= s <= hi) for c in cs] for n, cs in sides.items()}
     print()
     for n in sides:
-        print(f"- {n}: lowest after the first update {', '.join(f'{x:.1f}' for x in lows[n])}; "
-              f"mean over {lo:,}–{hi:,} {', '.join(f'{x:.1f}' for x in means[n])}")
+        print(
+            f"- {n}: lowest after the first update {', '.join(f'{x:.1f}' for x in lows[n])}; "
+            f"mean over {lo:,}–{hi:,} {', '.join(f'{x:.1f}' for x in means[n])}"
+        )
     if len(seeds) > 1:
         for label, values in (("lowest", lows), (f"mean over {lo:,}–{hi:,}", means)):
             d = welch_interval(values["enoto"], values["d3rlpy 2.8.1"])

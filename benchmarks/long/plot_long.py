@@ -30,9 +30,13 @@ def read(kind: str, path: Path) -> list[tuple[int, float]]:
         return []
     if kind == "csv":
         with open(path) as f:
-            return [(int(r["step"]), float(r["normalized_score"])) for r in csv.DictReader(f) if r["phase"] == "offline"]
+            return [
+                (int(r["step"]), float(r["normalized_score"])) for r in csv.DictReader(f) if r["phase"] == "offline"
+            ]
     low, high = HOPPER_REF
-    return [(r["step"], 100 * (r["return"] - low) / (high - low)) for r in map(json.loads, path.read_text().splitlines())]
+    return [
+        (r["step"], 100 * (r["return"] - low) / (high - low)) for r in map(json.loads, path.read_text().splitlines())
+    ]
 
 
 EARLIER = Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu-long" / "intel-2026-12-15-stage1.csv"
@@ -61,12 +65,25 @@ def main() -> None:
     for i, (label, (kind, rel)) in enumerate(CURVES.items()):
         points = read(kind, a.root / rel.format(seed=a.seed))
         if points:
-            ax.plot([s for s, _ in points], [v for _, v in points], marker="o", ms=3, color=f"C{i}",
-                    label=f"{label}, {a.machine}")
+            ax.plot(
+                [s for s, _ in points],
+                [v for _, v in points],
+                marker="o",
+                ms=3,
+                color=f"C{i}",
+                label=f"{label}, {a.machine}",
+            )
             print(f"| {label} | " + " | ".join(f"{v:.1f}" for _, v in points) + f" |  (to {points[-1][0]:,})")
         if label in old:
-            ax.plot([s for s, _ in old[label]], [v for _, v in old[label]], ls="--", lw=1, color=f"C{i}", alpha=0.6,
-                    label=f"{label}, Intel Xeon (2026-12-15)")
+            ax.plot(
+                [s for s, _ in old[label]],
+                [v for _, v in old[label]],
+                ls="--",
+                lw=1,
+                color=f"C{i}",
+                alpha=0.6,
+                label=f"{label}, Intel Xeon (2026-12-15)",
+            )
     ax.axhline(29.2, color="gray", ls=":", lw=1, label="dataset mean (29.2)")
     ax.axhline(19.5, color="gray", ls="--", lw=1, label="2/3 of it (19.5)")
     ax.set_xlabel("offline: gradient steps")

@@ -25,8 +25,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path, help="the pre-training's run folder (enoto pretrain --out)")
     parser.add_argument("--name", default="hopper-medium-v5-cqln-seed0")
-    parser.add_argument("--dataset-name", default="hopper-medium-v5-cpu",
-                        help="the name the dataset resolves by once made (enoto data make hopper-medium-v5 --preset cpu)")
+    parser.add_argument(
+        "--dataset-name",
+        default="hopper-medium-v5-cpu",
+        help="the name the dataset resolves by once made (enoto data make hopper-medium-v5 --preset cpu)",
+    )
     args = parser.parse_args()
     stored = json.loads((args.run / "config.json").read_text())
     ckpt = args.run / "checkpoints" / "offline_final.ckpt"
@@ -45,32 +48,38 @@ def main() -> None:
     (out / "config.json").write_text(json.dumps(stored, indent=2) + "\n")
     last = evals[-1]
     scores = ", ".join(f"{e['normalized_score']:.1f}" for e in evals)
-    sets = [a for a in stored["command"][stored["command"].index("--set") + 1:] if "=" in a] if "--set" in stored["command"] else []
-    command = (f"enoto data make hopper-medium-v5 --preset cpu --seed 0\n"
-               f"enoto pretrain --method {run['method']} --dataset {args.dataset_name} --env {run['env_id']} "
-               f"--preset {run['preset']} --seed {run['seed']} --offline-steps {run['offline_steps']} "
-               f"--out RUN --set {' '.join(sets)}")
+    sets = (
+        [a for a in stored["command"][stored["command"].index("--set") + 1 :] if "=" in a]
+        if "--set" in stored["command"]
+        else []
+    )
+    command = (
+        f"enoto data make hopper-medium-v5 --preset cpu --seed 0\n"
+        f"enoto pretrain --method {run['method']} --dataset {args.dataset_name} --env {run['env_id']} "
+        f"--preset {run['preset']} --seed {run['seed']} --offline-steps {run['offline_steps']} "
+        f"--out RUN --set {' '.join(sets)}"
+    )
     card = f"""# {args.name}: the demo's pre-trained agent
 
-CQL-N (N = {stored['run']['offline']['num_critics']}, `{run['method']}`'s offline learner, the penalty averaged
-over the members as the reference code computes it), pre-trained for {run['offline_steps']:,} gradient steps
-on the `cpu` hopper-medium-v5 data, seed {run['seed']}, in {run['offline'].get('compute_dtype', 'float32')}.
+CQL-N (N = {stored["run"]["offline"]["num_critics"]}, `{run["method"]}`'s offline learner, the penalty averaged
+over the members as the reference code computes it), pre-trained for {run["offline_steps"]:,} gradient steps
+on the `cpu` hopper-medium-v5 data, seed {run["seed"]}, in {run["offline"].get("compute_dtype", "float32")}.
 `enoto demo` fine-tunes it online with `enoto-cql`'s settings; `enoto finetune --checkpoint
-{'src/enoto/assets/agents/' + args.name + '/checkpoints/offline_final.ckpt'} --method M --out DIR` with any
+{"src/enoto/assets/agents/" + args.name + "/checkpoints/offline_final.ckpt"} --method M --out DIR` with any
 method whose online learner is SAC-N's.
 
 - **Made by** (the user's form of the command this run folder records in `config.json`):
 
-      {command.replace(chr(10), chr(10) + '      ')}
+      {command.replace(chr(10), chr(10) + "      ")}
 
-- **Commit**: {stored.get('enoto_commit')} (enoto {stored.get('enoto_version')}, JAX {stored.get('jax_version')}, Python {stored.get('python')}).
-- **Dataset**: `{args.dataset_name}`, sha256 `{data_sha}` ({stored['dataset_card']['transitions']:,} transitions,
-  mean normalised return {stored['dataset_card']['normalized_return_mean']:.1f}).
-- **Offline score**: {last['normalized_score']:.1f} normalised (return {last['return']:.1f}) at step {last['step']:,}, over
-  {run['eval_episodes']} deterministic episodes on the reset seeds of seed {run['seed']}. Every evaluation
-  ({run['offline_eval_interval']:,} steps apart): {scores}.
+- **Commit**: {stored.get("enoto_commit")} (enoto {stored.get("enoto_version")}, JAX {stored.get("jax_version")}, Python {stored.get("python")}).
+- **Dataset**: `{args.dataset_name}`, sha256 `{data_sha}` ({stored["dataset_card"]["transitions"]:,} transitions,
+  mean normalised return {stored["dataset_card"]["normalized_return_mean"]:.1f}).
+- **Offline score**: {last["normalized_score"]:.1f} normalised (return {last["return"]:.1f}) at step {last["step"]:,}, over
+  {run["eval_episodes"]} deterministic episodes on the reset seeds of seed {run["seed"]}. Every evaluation
+  ({run["offline_eval_interval"]:,} steps apart): {scores}.
 - **Machine**: {cpu_model()}, one core; written {datetime.date.today().isoformat()}.
-- **Files**: `checkpoints/offline_final.ckpt` sha256 `{sha256(out / 'checkpoints' / 'offline_final.ckpt')}`;
+- **Files**: `checkpoints/offline_final.ckpt` sha256 `{sha256(out / "checkpoints" / "offline_final.ckpt")}`;
   `config.json` is the run's, its `dataset` set to `{args.dataset_name}` (it was `{data_path}`).
 """
     (out / "CARD.md").write_text(card)

@@ -17,15 +17,25 @@ from enoto.logger import read_metrics
 
 
 def stability(run: Path, last: float, steps: int | None) -> dict:
-    evals = [(r["step"], r["normalized_score"]) for r in read_metrics(run / "metrics.jsonl")
-             if r["kind"] == "eval" and r["phase"] == "offline"]
+    evals = [
+        (r["step"], r["normalized_score"])
+        for r in read_metrics(run / "metrics.jsonl")
+        if r["kind"] == "eval" and r["phase"] == "offline"
+    ]
     end = steps or max(s for s, _ in evals)
     window = [v for s, v in evals if end * (1 - last) <= s <= end]
     level = sum(window) / len(window)
     fall = max([window[i] - window[j] for i in range(len(window)) for j in range(i + 1, len(window))] or [0.0])
     card = json.loads((run / "config.json").read_text()).get("dataset_card") or {}
-    return {"run": str(run), "end": end, "reached": max(s for s, _ in evals), "window": window, "level": level,
-            "fall": max(fall, 0.0), "data": card.get("normalized_return_mean")}
+    return {
+        "run": str(run),
+        "end": end,
+        "reached": max(s for s, _ in evals),
+        "window": window,
+        "level": level,
+        "fall": max(fall, 0.0),
+        "data": card.get("normalized_return_mean"),
+    }
 
 
 def main() -> None:
@@ -48,10 +58,21 @@ def main() -> None:
         holds = r["fall"] <= a.fall * r["level"] and (r["data"] is None or r["level"] >= a.level * r["data"])
         verdicts.append(holds)
         data = "—" if r["data"] is None else f"{r['data']:.1f}"
-        print(f"| {run} | {', '.join(f'{v:.1f}' for v in r['window'])} | {r['level']:.1f} | {r['fall']:.1f} "
-              f"| {r['fall'] / r['level']:.2f} | {data} | {'yes' if holds else 'no'} |")
+        print(
+            f"| {run} | {', '.join(f'{v:.1f}' for v in r['window'])} | {r['level']:.1f} | {r['fall']:.1f} "
+            f"| {r['fall'] / r['level']:.2f} | {data} | {'yes' if holds else 'no'} |"
+        )
     done = [v for v in verdicts if v is not None]
-    print(f"\nholds at every seed: {'yes' if done and all(done) and len(done) == len(verdicts) else 'no' if done and not all(done) else 'not yet'}")
+    print(
+        "\nholds at every seed: "
+        + (
+            "yes"
+            if done and all(done) and len(done) == len(verdicts)
+            else "no"
+            if done and not all(done)
+            else "not yet"
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -46,21 +46,44 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--eval-interval", type=int, default=1000)
     p.add_argument("--variants", default=",".join(VARIANTS))
-    p.add_argument("--dataset", default=None, help="the offline data (needed by online_buffer=offline; give it to "
-                   "every variant compared, so that only the named switch differs)")
+    p.add_argument(
+        "--dataset",
+        default=None,
+        help="the offline data (needed by online_buffer=offline; give it to "
+        "every variant compared, so that only the named switch differs)",
+    )
     a = p.parse_args()
     agent = cli.demo_agent()
     origin = checkpoints.origin(agent)
     for label in a.variants.split(","):
         method, sets = VARIANTS[label]
         sizes = checkpoint_settings(origin, method)
-        overrides = {"online_eval_interval": a.eval_interval, "eval_episodes": 10, **dict(x.split("=", 1) for x in sets)}
-        base = build_run_config(method, "Hopper-v5", a.dataset, seed=0, preset="cpu", offline_steps=0, online_steps=a.steps,
-                                overrides=overrides, checkpoint=sizes)
+        overrides = {
+            "online_eval_interval": a.eval_interval,
+            "eval_episodes": 10,
+            **dict(x.split("=", 1) for x in sets),
+        }
+        base = build_run_config(
+            method,
+            "Hopper-v5",
+            a.dataset,
+            seed=0,
+            preset="cpu",
+            offline_steps=0,
+            online_steps=a.steps,
+            overrides=overrides,
+            checkpoint=sizes,
+        )
         runs = [dataclasses.replace(base, seed=s) for s in range(a.seeds)]
         outs = [a.out / label / f"seed{s}" for s in range(a.seeds)]
-        run_experiments(runs, outs, phases=("online",), checkpoint=agent, resume=all((o / "config.json").exists() for o in outs),
-                        progress=False)
+        run_experiments(
+            runs,
+            outs,
+            phases=("online",),
+            checkpoint=agent,
+            resume=all((o / "config.json").exists() for o in outs),
+            progress=False,
+        )
         for s, out in enumerate(outs):
             with open(out / "evaluations.csv") as f:
                 scores = [f"{float(r['normalized_score']):.1f}" for r in csv.DictReader(f)]

@@ -28,8 +28,14 @@ def run_scores(run: Path, episodes: int) -> dict:
     more = {s: Agent.load(p).evaluate(episodes)["normalized_score"] for s, p in points}
     last = max(more)
     rank = 1 + sum(v > more[last] for v in more.values())
-    return {"run": str(run), "episodes": episodes, "steps": sorted(more), "ten": [ten.get(s) for s in sorted(more)],
-            "more": [more[s] for s in sorted(more)], "final_rank": rank}
+    return {
+        "run": str(run),
+        "episodes": episodes,
+        "steps": sorted(more),
+        "ten": [ten.get(s) for s in sorted(more)],
+        "more": [more[s] for s in sorted(more)],
+        "final_rank": rank,
+    }
 
 
 def main() -> None:
@@ -43,8 +49,10 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for r in rows:
         fmt = lambda xs: ", ".join("—" if x is None else f"{x:.1f}" for x in xs)  # noqa: E731
-        print(f"| {r['run']} | {', '.join(f'{s:,}' for s in r['steps'])} | {fmt(r['ten'])} | {fmt(r['more'])} "
-              f"| {r['final_rank']} of {len(r['steps'])} |")
+        print(
+            f"| {r['run']} | {', '.join(f'{s:,}' for s in r['steps'])} | {fmt(r['ten'])} | {fmt(r['more'])} "
+            f"| {r['final_rank']} of {len(r['steps'])} |"
+        )
     if a.json:
         a.json.write_text("".join(json.dumps(r) + "\n" for r in rows))
 

@@ -21,8 +21,9 @@ def iqm(scores) -> float:
     return float(trim_mean(np.concatenate([np.ravel(np.asarray(s, dtype=float)) for s in scores]), 0.25))
 
 
-def iqm_interval(strata, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED,
-                 level: float = 0.95) -> tuple[float, float, float] | None:
+def iqm_interval(
+    strata, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED, level: float = 0.95
+) -> tuple[float, float, float] | None:
     """(IQM, low, high): the IQM of the scores of every stratum pooled, and the percentile
     interval at ``level`` of the IQMs of ``resamples`` stratified bootstrap resamples (rliable's
     ``StratifiedBootstrap``: each resample draws, within every stratum apart (a label's datasets,
@@ -53,8 +54,9 @@ def probability_of_improvement(x_tasks, y_tasks) -> float:
     return float(np.mean([_pairwise_win(x, y) for x, y in pairs]))
 
 
-def probability_of_improvement_interval(x_tasks, y_tasks, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED,
-                                        level: float = 0.95) -> tuple[float, float, float] | None:
+def probability_of_improvement_interval(
+    x_tasks, y_tasks, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED, level: float = 0.95
+) -> tuple[float, float, float] | None:
     """(P(X > Y), low, high): the estimate and the percentile interval at ``level`` of its values
     over ``resamples`` stratified bootstrap resamples, each drawing within every task, for X and
     for Y apart, as many runs as it holds, with replacement (rliable's ``StratifiedBootstrap`` of

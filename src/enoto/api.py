@@ -45,8 +45,9 @@ class Agent:
     CLI's ``--set`` (``online.ucb_lambda=0``, ``eval_episodes=3``, …), given as keywords with
     ``__`` for the dot: ``Agent(..., online__ucb_lambda=0.0)``."""
 
-    def __init__(self, method: str = "enoto-cql", env_id: str = "Hopper-v5", preset: str = "cpu", seed: int = 0,
-                 **overrides: Any):
+    def __init__(
+        self, method: str = "enoto-cql", env_id: str = "Hopper-v5", preset: str = "cpu", seed: int = 0, **overrides: Any
+    ):
         self.method, self.env_id, self.preset, self.seed = method, env_id, preset, seed
         self.loaded_from: Path | None = None
         """The checkpoint :meth:`load` read (None for an agent built here)."""
@@ -56,8 +57,9 @@ class Agent:
         self.spec = env_spec(env)
         env.close()
         first = self.run.offline if self.run.pretrained else self.run.online
-        self.state = learners.learner_for(first).create(jax.random.PRNGKey(seed), self.spec.observation_dim,
-                                                         self.spec.action_dim, first)
+        self.state = learners.learner_for(first).create(
+            jax.random.PRNGKey(seed), self.spec.observation_dim, self.spec.action_dim, first
+        )
         self.phase = "offline" if self.run.pretrained else "online"
         self.dataset: data.Dataset | None = None
         self.task: dict[str, Any] = {}
@@ -68,18 +70,37 @@ class Agent:
         goal), which :meth:`save` keeps."""
         return make_env(self.env_id, seed=seed, kwargs=self.task)
 
-    def _context(self, out: str | Path | None, progress: bool, dataset: data.Dataset | None,
-                 callback: Callback | None = None, **run_changes):
+    def _context(
+        self,
+        out: str | Path | None,
+        progress: bool,
+        dataset: data.Dataset | None,
+        callback: Callback | None = None,
+        **run_changes,
+    ):
         run = dataclasses.replace(self.run, **run_changes)
         out = Path(out) if out else None
         logger = MetricsLogger(out, append=True) if out else None
         if callback is not None:
             logger = CallbackLogger(callback, logger)
-        return PhaseContext(run, logger, RunFolder(out) if out else None, self._make_env(), dataset, progress,
-                            dataset_metadata=dataset.metadata if dataset is not None else None)
+        return PhaseContext(
+            run,
+            logger,
+            RunFolder(out) if out else None,
+            self._make_env(),
+            dataset,
+            progress,
+            dataset_metadata=dataset.metadata if dataset is not None else None,
+        )
 
-    def fit(self, dataset: data.Dataset | str, steps: int | None = None, out: str | Path | None = None,
-            progress: bool = False, callback: Callback | None = None) -> dict:
+    def fit(
+        self,
+        dataset: data.Dataset | str,
+        steps: int | None = None,
+        out: str | Path | None = None,
+        progress: bool = False,
+        callback: Callback | None = None,
+    ) -> dict:
         """Offline phase on ``dataset`` for ``steps`` gradient steps (default: the preset's).
         ``callback`` gets each train and eval record (:data:`Callback`)."""
         if not self.run.pretrained:
@@ -91,8 +112,13 @@ class Agent:
         self.state = pretrain(self.state, prepare_run(self.run, dataset).offline, ctx)
         return self._close(ctx)
 
-    def fit_online(self, steps: int | None = None, out: str | Path | None = None, progress: bool = False,
-                   callback: Callback | None = None) -> dict:
+    def fit_online(
+        self,
+        steps: int | None = None,
+        out: str | Path | None = None,
+        progress: bool = False,
+        callback: Callback | None = None,
+    ) -> dict:
         """Online phase in a fresh environment; the first call after :meth:`fit` makes the switch.
         ``callback`` gets each train and eval record (:data:`Callback`)."""
         if self.phase == "offline":
@@ -120,8 +146,14 @@ class Agent:
         env = self._make_env() if video is None else recording_env(self.env_id, video, self.task)
         try:
             meta = self.dataset.metadata if self.dataset is not None else None
-            return evaluate(self.state, env, episodes, seed=self.run.eval_seed if seed is None else seed,
-                            env_id=self.env_id, metadata=meta)
+            return evaluate(
+                self.state,
+                env,
+                episodes,
+                seed=self.run.eval_seed if seed is None else seed,
+                env_id=self.env_id,
+                metadata=meta,
+            )
         finally:
             env.close()
 
@@ -131,10 +163,21 @@ class Agent:
 
     def save(self, path: str | Path) -> Path:
         config = self.run.offline if self.phase == "offline" else self.run.online
-        return checkpoints.save(path, self.state, config, {"phase": self.phase, "method": self.method,
-                                                            "env_id": self.env_id, "preset": self.preset,
-                                                            "seed": self.seed, "overrides": self.overrides,
-                                                            "run": self.run.to_json(), "task": self.task})
+        return checkpoints.save(
+            path,
+            self.state,
+            config,
+            {
+                "phase": self.phase,
+                "method": self.method,
+                "env_id": self.env_id,
+                "preset": self.preset,
+                "seed": self.seed,
+                "overrides": self.overrides,
+                "run": self.run.to_json(),
+                "task": self.task,
+            },
+        )
 
     @classmethod
     def load(cls, path: str | Path, env_id: str | None = None) -> "Agent":
@@ -153,9 +196,11 @@ class Agent:
         extra = meta["extra"]
         agent = cls._saved(extra, config, env_id) if "method" in extra else cls._in_run_folder(Path(path), env_id)
         if (state.observation_dim, state.action_dim) != (agent.spec.observation_dim, agent.spec.action_dim):
-            raise EnotoError(f"checkpoint '{path}' was trained for observation/action dimensions {state.observation_dim}/"
-                             f"{state.action_dim}, expected {agent.spec.observation_dim}/{agent.spec.action_dim} "
-                             f"for {agent.env_id}")
+            raise EnotoError(
+                f"checkpoint '{path}' was trained for observation/action dimensions {state.observation_dim}/"
+                f"{state.action_dim}, expected {agent.spec.observation_dim}/{agent.spec.action_dim} "
+                f"for {agent.env_id}"
+            )
         agent.state, agent.phase = state, extra.get("phase", agent.phase)
         agent = agent._moved_to(env_id)
         agent.loaded_from = Path(path)
@@ -164,13 +209,19 @@ class Agent:
     @classmethod
     def _saved(cls, extra: dict, config: Any, env_id: str | None) -> "Agent":
         """The agent of a file :meth:`save` wrote, its state still fresh."""
-        agent = cls(extra["method"], env_id or extra["env_id"], extra["preset"], extra["seed"],
-                    **{k.replace(".", "__"): v for k, v in extra.get("overrides", {}).items()})
+        agent = cls(
+            extra["method"],
+            env_id or extra["env_id"],
+            extra["preset"],
+            extra["seed"],
+            **{k.replace(".", "__"): v for k, v in extra.get("overrides", {}).items()},
+        )
         if "run" in extra:
             agent.run = run_config_from_json(extra["run"])
         else:  # a format-1 save that kept only its method, preset and seed
-            agent.run = run_config_from_json(migration.saved_agent_run(agent.run.to_json(), extra["phase"],
-                                                                       dataclasses.asdict(config)))
+            agent.run = run_config_from_json(
+                migration.saved_agent_run(agent.run.to_json(), extra["phase"], dataclasses.asdict(config))
+            )
         agent.task = dict(extra.get("task") or {})
         return agent
 
@@ -182,8 +233,10 @@ class Agent:
         folder = RunFolder(checkpoints.run_folder_of(path))
         run = folder.stored_run()
         if run is None:
-            raise EnotoError(f"checkpoint '{path}' names no run and '{folder.config}' does not exist; expected a file "
-                             "saved by Agent.save or one in a run folder's checkpoints/")
+            raise EnotoError(
+                f"checkpoint '{path}' names no run and '{folder.config}' does not exist; expected a file "
+                "saved by Agent.save or one in a run folder's checkpoints/"
+            )
         card = json.loads(folder.config.read_text()).get("dataset_card") or {}
         agent = cls(run.method, env_id or run.env_id, run.preset, run.seed)
         agent.run, agent.task = run, dict(card.get("task_kwargs") or {})

@@ -91,13 +91,18 @@ class BalancedReplay:
         ``ratio_online_*``; the online side is empty-safe once one transition is stored)."""
         off = rng.integers(0, self.num_offline, batch_size)
         on = self.online.sample(rng, batch_size)
-        return {"ratio_offline_observations": self.offline["observations"][off],
-                "ratio_offline_actions": self.offline["actions"][off],
-                "ratio_online_observations": on["observations"], "ratio_online_actions": on["actions"]}
+        return {
+            "ratio_offline_observations": self.offline["observations"][off],
+            "ratio_offline_actions": self.offline["actions"][off],
+            "ratio_online_observations": on["observations"],
+            "ratio_online_actions": on["actions"],
+        }
 
     def state_dict(self) -> dict[str, np.ndarray]:
-        return {"priorities": self.tree.leaves(self.num_offline + self.online.capacity).copy(),
-                "max_priority": np.asarray(self.max_priority)}
+        return {
+            "priorities": self.tree.leaves(self.num_offline + self.online.capacity).copy(),
+            "max_priority": np.asarray(self.max_priority),
+        }
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         count = len(state["priorities"])
@@ -113,8 +118,9 @@ class BalancedOnlineReplay(Replay):
 
     feedback_keys = ("priorities",)
 
-    def __init__(self, buffer: ReplayBuffer, rng: np.random.Generator, offline: dict[str, np.ndarray],
-                 online_fraction: float):
+    def __init__(
+        self, buffer: ReplayBuffer, rng: np.random.Generator, offline: dict[str, np.ndarray], online_fraction: float
+    ):
         super().__init__(buffer, rng)
         self.balanced = BalancedReplay(offline, buffer, online_fraction)
 
@@ -142,14 +148,23 @@ class BalancedOnlineReplay(Replay):
             self.balanced.load_state_dict(state["priorities"])
 
 
-def balanced_replay(run, observation_dim: int, action_dim: int, arrays: dict[str, np.ndarray] | None,
-                    rng: np.random.Generator, online_fraction: float,
-                    saved: dict[str, dict[str, np.ndarray]] | None = None) -> BalancedOnlineReplay:
+def balanced_replay(
+    run,
+    observation_dim: int,
+    action_dim: int,
+    arrays: dict[str, np.ndarray] | None,
+    rng: np.random.Generator,
+    online_fraction: float,
+    saved: dict[str, dict[str, np.ndarray]] | None = None,
+) -> BalancedOnlineReplay:
     """A new (or the ``saved``) buffer sampled with Balanced Replay over it and the dataset ``arrays``."""
     if arrays is None:
         raise ValueError("Balanced Replay samples the offline dataset too, which this run has not loaded")
-    buffer = new_buffer(run, observation_dim, action_dim, arrays, rng) if saved is None else \
-        ReplayBuffer.from_state_dict(saved["buffer"], run.buffer_capacity)
+    buffer = (
+        new_buffer(run, observation_dim, action_dim, arrays, rng)
+        if saved is None
+        else ReplayBuffer.from_state_dict(saved["buffer"], run.buffer_capacity)
+    )
     replay = BalancedOnlineReplay(buffer, rng, arrays, online_fraction)
     if saved is not None and "priorities" in saved:
         replay.balanced.load_state_dict(saved["priorities"])

@@ -35,8 +35,13 @@ def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, comp
     if algo not in BENCH_CONFIGS:
         raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(BENCH_ALGOS)}")
     learner, settings = BENCH_CONFIGS[algo]
-    settings = {**settings, "num_critics": num_critics, "batch_size": batch_size, "hidden_dims": tuple(hidden_dims),
-                "compute_dtype": compute_dtype}
+    settings = {
+        **settings,
+        "num_critics": num_critics,
+        "batch_size": batch_size,
+        "hidden_dims": tuple(hidden_dims),
+        "compute_dtype": compute_dtype,
+    }
     if settings.get("target_rule") == "weighted_min_pair" and num_critics < 2:
         settings["target_rule"] = "min"
     return learners.get(learner).config_type(**settings)
@@ -53,8 +58,9 @@ def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int =
     }
 
 
-def prepared_on_synthetic_data(config: Any, observation_dim: int, action_dim: int,
-                               size: int = 100_000) -> tuple[Any, dict[str, np.ndarray]]:
+def prepared_on_synthetic_data(
+    config: Any, observation_dim: int, action_dim: int, size: int = 100_000
+) -> tuple[Any, dict[str, np.ndarray]]:
     """The benchmark's data and ``config`` with its learner's data-dependent settings drawn from
     it (``Learner.prepare``), so that what a run computes from its dataset (Cal-QL's observation
     normalisation) is timed too."""
@@ -68,22 +74,39 @@ def update_cost(learner, state: Any, batch: dict, config: Any) -> dict:
     update = jax.jit(learner.update, static_argnames="config")
     analysis = update.lower(state, batch, jax.random.PRNGKey(0), config=config).compile().cost_analysis()
     analysis = analysis[0] if isinstance(analysis, (list, tuple)) else (analysis or {})
-    return {"gflop_per_update": float(analysis.get("flops", float("nan"))) / 1e9,
-            "mbytes_per_update": float(analysis.get("bytes accessed", float("nan"))) / 1e6}
+    return {
+        "gflop_per_update": float(analysis.get("flops", float("nan"))) / 1e9,
+        "mbytes_per_update": float(analysis.get("bytes accessed", float("nan"))) / 1e6,
+    }
 
 
-def bench_updates(algo: str, num_critics: int, steps: int, batch_size: int = 256, hidden_dims=(256, 256, 256),
-                  observation_dim: int = 17, action_dim: int = 6, compute_dtype: str = "float32",
-                  fused: int = 1, seeds: int = 1) -> dict:
+def bench_updates(
+    algo: str,
+    num_critics: int,
+    steps: int,
+    batch_size: int = 256,
+    hidden_dims=(256, 256, 256),
+    observation_dim: int = 17,
+    action_dim: int = 6,
+    compute_dtype: str = "float32",
+    fused: int = 1,
+    seeds: int = 1,
+) -> dict:
     """:func:`time_updates` of ``algo``'s benchmark learner (:func:`bench_config`)."""
     config = bench_config(algo, num_critics, batch_size, hidden_dims, compute_dtype)
-    return {**time_updates(config, steps, observation_dim, action_dim, fused, seeds), "algo": algo,
-            "num_critics": num_critics, "batch_size": batch_size, "hidden_dims": list(hidden_dims),
-            "compute_dtype": compute_dtype}
+    return {
+        **time_updates(config, steps, observation_dim, action_dim, fused, seeds),
+        "algo": algo,
+        "num_critics": num_critics,
+        "batch_size": batch_size,
+        "hidden_dims": list(hidden_dims),
+        "compute_dtype": compute_dtype,
+    }
 
 
-def time_updates(config: Any, steps: int, observation_dim: int, action_dim: int, fused: int = 1,
-                 seeds: int = 1) -> dict:
+def time_updates(
+    config: Any, steps: int, observation_dim: int, action_dim: int, fused: int = 1, seeds: int = 1
+) -> dict:
     """Updates per second of ``config``'s learner after compilation, for ``seeds`` seeds vmapped
     in one process (the sweep's and ``--seeds``' path), on synthetic data. ``fused = 1`` times one
     jitted call per update with host batches (the online loop's update path); ``fused > 1`` times
@@ -91,8 +114,9 @@ def time_updates(config: Any, steps: int, observation_dim: int, action_dim: int,
     seeds × updates_per_sec."""
     learner, batch_size = learners.learner_for(config), config.batch_size
     config, data = prepared_on_synthetic_data(config, observation_dim, action_dim)
-    states = learners.stack([learner.create(jax.random.PRNGKey(k), observation_dim, action_dim, config)
-                             for k in range(seeds)])
+    states = learners.stack(
+        [learner.create(jax.random.PRNGKey(k), observation_dim, action_dim, config) for k in range(seeds)]
+    )
     keys = jax.random.split(jax.random.PRNGKey(1), seeds)
     if fused > 1:
         dev = {k: jnp.asarray(v) for k, v in data.items()}
@@ -100,6 +124,7 @@ def time_updates(config: Any, steps: int, observation_dim: int, action_dim: int,
 
         def call(states, i):
             return learners.update_many_seeds(learner, states, dev, learners.fold_in_seeds(keys, i), config, fused)[0]
+
         done = calls * fused
     else:
         rng = np.random.default_rng(0)
@@ -108,6 +133,7 @@ def time_updates(config: Any, steps: int, observation_dim: int, action_dim: int,
             idx = rng.integers(0, 100_000, (seeds, batch_size))
             batch = {k: v[idx] for k, v in data.items()}
             return learners.update_seeds(learner, states, batch, learners.fold_in_seeds(keys, i), config)[0]
+
         calls = done = steps
     states = call(states, 10**6)  # compile (a key index the timed calls do not use)
     jax.block_until_ready(states)
@@ -117,9 +143,17 @@ def time_updates(config: Any, steps: int, observation_dim: int, action_dim: int,
     jax.block_until_ready(states)
     elapsed = time.perf_counter() - start
     cost = update_cost(learner, learners.unstack(states, 0), {k: v[:batch_size] for k, v in data.items()}, config)
-    return {**cost, "gflop_per_sec": cost["gflop_per_update"] * done * seeds / elapsed, "steps": done,
-            "seeds": seeds, "fused": fused, "seconds": elapsed, "updates_per_sec": done / elapsed,
-            "seed_updates_per_sec": seeds * done / elapsed, "backend": jax.default_backend()}
+    return {
+        **cost,
+        "gflop_per_sec": cost["gflop_per_update"] * done * seeds / elapsed,
+        "steps": done,
+        "seeds": seeds,
+        "fused": fused,
+        "seconds": elapsed,
+        "updates_per_sec": done / elapsed,
+        "seed_updates_per_sec": seeds * done / elapsed,
+        "backend": jax.default_backend(),
+    }
 
 
 def steady_rate(records: list[dict], rate_key: str) -> float:

@@ -25,9 +25,14 @@ def save(path: str | os.PathLike, state: Any, config: Any, extra: dict[str, Any]
     """Write atomically (temporary file, then rename), so a crash never leaves half a checkpoint."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"format": FORMAT, "learner": learners.learner_for(config).name, "config": dataclasses.asdict(config),
-            "observation_dim": state.observation_dim,
-            "action_dim": state.action_dim, "extra": extra or {}}
+    meta = {
+        "format": FORMAT,
+        "learner": learners.learner_for(config).name,
+        "config": dataclasses.asdict(config),
+        "observation_dim": state.observation_dim,
+        "action_dim": state.action_dim,
+        "extra": extra or {},
+    }
     payload = {"meta": json.dumps(meta), "agent": flax.serialization.to_state_dict(jax.device_get(state))}
     data = flax.serialization.msgpack_serialize(payload)
     write_or_explain(path, lambda tmp: tmp.write_bytes(data))
@@ -44,7 +49,9 @@ def config_from_dict(cfg: dict[str, Any], source: str = "config", learner: str =
     known = {f.name for f in dataclasses.fields(owner.config_type)}
     unknown = sorted(set(cfg) - known)
     if unknown:
-        raise EnotoError(f"{source}: unknown learner setting(s) {', '.join(unknown)} for {learner}; written by a newer enoto?")
+        raise EnotoError(
+            f"{source}: unknown learner setting(s) {', '.join(unknown)} for {learner}; written by a newer enoto?"
+        )
     return owner.config_type(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})
 
 
@@ -61,10 +68,14 @@ def load(path: str | os.PathLike, config: Any = None) -> tuple[Any, Any, dict[st
     meta, agent = _read(path)
     stored = config_from_dict(meta["config"], source=str(path), learner=meta["learner"])
     if config is not None and learners.learner_for(config).name != learners.learner_for(stored).name:
-        raise EnotoError(f"checkpoint '{path}' holds the {learners.learner_for(stored).name} learner, "
-                         f"not {learners.learner_for(config).name}")
+        raise EnotoError(
+            f"checkpoint '{path}' holds the {learners.learner_for(stored).name} learner, "
+            f"not {learners.learner_for(config).name}"
+        )
     config = stored if config is None else config
-    template = learners.learner_for(config).create(jax.random.PRNGKey(0), meta["observation_dim"], meta["action_dim"], config)
+    template = learners.learner_for(config).create(
+        jax.random.PRNGKey(0), meta["observation_dim"], meta["action_dim"], config
+    )
     try:
         state = flax.serialization.from_state_dict(template, agent)
     except ValueError as e:
@@ -76,7 +87,8 @@ def load(path: str | os.PathLike, config: Any = None) -> tuple[Any, Any, dict[st
 
 def _same_shapes(a: Any, b: Any) -> bool:
     return jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b) and all(
-        np.shape(x) == np.shape(y) for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
+        np.shape(x) == np.shape(y) for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b))
+    )
 
 
 def _read(path: str | os.PathLike) -> tuple[dict[str, Any], Any]:

@@ -23,12 +23,16 @@ from enoto.cli_help import optional
 from enoto.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
 from enoto.errors import EnotoError
 
-Overrides = Annotated[tuple[tuple[str, ...], ...], tyro.conf.UseAppendAction,
-                     tyro.conf.arg(name="set", help="KEY=VALUE settings, e.g. --set online.ucb_lambda=0 eval_episodes=3; "
-                                                    "repeated --set flags add up")]
+Overrides = Annotated[
+    tuple[tuple[str, ...], ...],
+    tyro.conf.UseAppendAction,
+    tyro.conf.arg(
+        name="set",
+        help="KEY=VALUE settings, e.g. --set online.ucb_lambda=0 eval_episodes=3; repeated --set flags add up",
+    ),
+]
 """Each ``--set`` flag takes one or more KEY=VALUE items, and repeated flags accumulate (a later
 flag used to replace an earlier one silently)."""
-
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,8 +72,19 @@ Switches = Annotated[OnlineSwitches, tyro.conf.OmitArgPrefixes]
 Outputs = Annotated[Output, tyro.conf.OmitArgPrefixes]
 
 
-def _build(method, env, dataset, seed, preset, offline_steps, online_steps, overrides,
-           switches: OnlineSwitches = OnlineSwitches(), checkpoint: dict | None = None, print_config: bool = False):
+def _build(
+    method,
+    env,
+    dataset,
+    seed,
+    preset,
+    offline_steps,
+    online_steps,
+    overrides,
+    switches: OnlineSwitches = OnlineSwitches(),
+    checkpoint: dict | None = None,
+    print_config: bool = False,
+):
     """The RunConfig a command line asks for, and the notes to print once it runs (a preset's
     bfloat16 on a CPU without bfloat16 instructions, :func:`enoto.hardware.bfloat16_hint`);
     ``checkpoint``: the settings a pre-trained checkpoint fixes, which ``--set`` overrides
@@ -83,14 +98,26 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
 
         env = data.guess_env(dataset, data.load(dataset)) if dataset else None
         if env is None:
-            raise EnotoError(f"--env is needed: {'no --dataset given' if not dataset else f'dataset {dataset!r} names no environment'}")
+            raise EnotoError(
+                "--env is needed: "
+                + ("no --dataset given" if not dataset else f"dataset {dataset!r} names no environment")
+            )
 
     settings = parse_overrides([item for group in overrides for item in group])
     for field in dataclasses.fields(OnlineSwitches):
         if getattr(switches, field.name) is not None:
             settings[f"online.{field.name}"] = getattr(switches, field.name)
-    run, sources = resolve(method, env, dataset, seed=seed, preset=preset, offline_steps=offline_steps,
-                           online_steps=online_steps, overrides=settings, checkpoint=checkpoint)
+    run, sources = resolve(
+        method,
+        env,
+        dataset,
+        seed=seed,
+        preset=preset,
+        offline_steps=offline_steps,
+        online_steps=online_steps,
+        overrides=settings,
+        checkpoint=checkpoint,
+    )
     if print_config:
         print("\n".join(explained(run, sources)))
         raise _Printed
@@ -100,7 +127,6 @@ def _build(method, env, dataset, seed, preset, offline_steps, online_steps, over
 
 class _Printed(Exception):
     """``--print-config`` printed the configuration: the command stops there (exit 0)."""
-
 
 
 def _report(summary: dict) -> None:
@@ -150,8 +176,18 @@ def run(
 
     if seeds is not None and seed is not None:
         raise EnotoError("give --seed for one run or --seeds for several, not both")
-    config, notes = _build(method, env, dataset, seed or 0, preset, offline_steps, online_steps, overrides, switches,
-                           print_config=print_config)
+    config, notes = _build(
+        method,
+        env,
+        dataset,
+        seed or 0,
+        preset,
+        offline_steps,
+        online_steps,
+        overrides,
+        switches,
+        print_config=print_config,
+    )
     if seeds is None:
         runs, outs = [config], [out]
     else:
@@ -206,7 +242,9 @@ def pretrain(
     """
     from enoto.experiment import run_experiment
 
-    config, notes = _build(method, env, dataset, seed, preset, offline_steps, None, overrides, print_config=print_config)
+    config, notes = _build(
+        method, env, dataset, seed, preset, offline_steps, None, overrides, print_config=print_config
+    )
     if not config.pretrained:
         raise EnotoError(f"method '{method}' has no offline phase; use `enoto run` for it")
     _report(run_experiment(config, out, phases=("offline",), **_writing(output), notes=notes))
@@ -248,10 +286,20 @@ def finetune(
 
     checkpoint = zoo.resolve(checkpoint)
     method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
-    config, notes = _build(method, env, dataset, seed, preset, 0, online_steps, overrides, switches, checkpoint=sizes,
-                           print_config=print_config)
-    _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output),
-                           notes=notes))
+    config, notes = _build(
+        method,
+        env,
+        dataset,
+        seed,
+        preset,
+        0,
+        online_steps,
+        overrides,
+        switches,
+        checkpoint=sizes,
+        print_config=print_config,
+    )
+    _report(run_experiment(config, out, phases=("online",), checkpoint=checkpoint, **_writing(output), notes=notes))
     _draw([out])
 
 
@@ -265,27 +313,39 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
     known = checkpoints.origin(checkpoint)
     method = method or known.get("method")
     if method is None:
-        raise EnotoError(f"checkpoint '{checkpoint}' does not say which method trained it (no run folder's config.json "
-                         "beside it); give --method")
+        raise EnotoError(
+            f"checkpoint '{checkpoint}' does not say which method trained it (no run folder's config.json "
+            "beside it); give --method"
+        )
     from enoto.methods import METHODS
 
     if method in METHODS and METHODS[method].offline is None:
-        raise EnotoError(f"method '{method}' has no offline phase, so it fine-tunes no pre-trained checkpoint; "
-                         f"`enoto run --method {method}` trains it from scratch")
+        raise EnotoError(
+            f"method '{method}' has no offline phase, so it fine-tunes no pre-trained checkpoint; "
+            f"`enoto run --method {method}` trains it from scratch"
+        )
     if dataset is None and known.get("dataset"):
         try:
             if not str(known["dataset"]).startswith("minari:"):
                 data.resolve(known["dataset"])
             dataset = known["dataset"]
         except EnotoError:
-            print(f"enoto: note: the checkpoint's dataset '{known['dataset']}' is not found; fine-tuning without it "
-                  "(give --dataset if the method needs it)", file=sys.stderr)
+            print(
+                f"enoto: note: the checkpoint's dataset '{known['dataset']}' is not found; fine-tuning without it "
+                "(give --dataset if the method needs it)",
+                file=sys.stderr,
+            )
     sizes = checkpoint_settings(known, method)
     return method, env or known.get("env_id"), dataset, preset or known.get("preset", "cpu"), sizes
 
 
-def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain: bool = False,
-         offline_steps: int | None = None, progress: bool = True) -> None:
+def demo(
+    out: Path = Path("demo-run"),
+    online_steps: int | None = None,
+    pretrain: bool = False,
+    offline_steps: int | None = None,
+    progress: bool = True,
+) -> None:
     """ENOTO-CQL fine-tuning the pre-trained CQL-N agent shipped with enoto on Hopper-v5 (about 3
     minutes on 2 cores): the switch, then SAC-N + WeightedMinPair + SUNRISE online. Prints the
     agent's score at the switch, the lowest online score and the final one, and draws curve.png.
@@ -310,14 +370,23 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
     if folder.config.exists():
         command = json.loads(folder.config.read_text()).get("command") or []
         if command[1:2] != ["demo"]:
-            raise EnotoError(f"output folder '{out}' holds a run that `enoto demo` did not write; the demo replaces "
-                             "only its own folders: choose another --out")
+            raise EnotoError(
+                f"output folder '{out}' holds a run that `enoto demo` did not write; the demo replaces "
+                "only its own folders: choose another --out"
+            )
         shutil.rmtree(out)
     steps = DEMO_ONLINE_STEPS if online_steps is None else online_steps
     if pretrain:
-        config = build_run_config("enoto-cql", "Hopper-v5", "hopper-medium-v5-demo", seed=0, preset="cpu",
-                                  offline_steps=DEMO_OFFLINE_STEPS if offline_steps is None else offline_steps,
-                                  online_steps=steps, overrides=DEMO_OVERRIDES)
+        config = build_run_config(
+            "enoto-cql",
+            "Hopper-v5",
+            "hopper-medium-v5-demo",
+            seed=0,
+            preset="cpu",
+            offline_steps=DEMO_OFFLINE_STEPS if offline_steps is None else offline_steps,
+            online_steps=steps,
+            overrides=DEMO_OVERRIDES,
+        )
         summary = run_experiment(config, out, progress=True if progress else "lines")
         start, start_label = summary["offline"]["normalized_score"], "at the end of pre-training"
     else:
@@ -325,17 +394,29 @@ def demo(out: Path = Path("demo-run"), online_steps: int | None = None, pretrain
 
         agent = demo_agent()
         sizes = checkpoint_settings(checkpoints.origin(agent), "enoto-cql")
-        config = build_run_config("enoto-cql", "Hopper-v5", None, seed=0, preset="cpu", offline_steps=0,
-                                  online_steps=steps, overrides=DEMO_OVERRIDES, checkpoint=sizes)  # no data needed
-        summary = run_experiment(config, out, phases=("online",), checkpoint=agent,
-                                 progress=True if progress else "lines")
+        config = build_run_config(
+            "enoto-cql",
+            "Hopper-v5",
+            None,
+            seed=0,
+            preset="cpu",
+            offline_steps=0,
+            online_steps=steps,
+            overrides=DEMO_OVERRIDES,
+            checkpoint=sizes,
+        )  # no data needed
+        summary = run_experiment(
+            config, out, phases=("online",), checkpoint=agent, progress=True if progress else "lines"
+        )
         start, start_label = folder.records("eval")[0]["normalized_score"], "of the shipped agent at the switch"
     _draw([out])
     online = [r["normalized_score"] for r in folder.records("eval") if r["phase"] == "online" and r["step"] > 0]
-    print(f"demo finished: metrics, checkpoints and curve.png in {out}/\n"
-          f"  normalised score {start_label}: {start:.1f}\n"
-          f"  lowest online:  {min(online):.1f}\n"
-          f"  final online:   {online[-1]:.1f}")
+    print(
+        f"demo finished: metrics, checkpoints and curve.png in {out}/\n"
+        f"  normalised score {start_label}: {start:.1f}\n"
+        f"  lowest online:  {min(online):.1f}\n"
+        f"  final online:   {online[-1]:.1f}"
+    )
     _report(summary)
 
 
@@ -384,8 +465,22 @@ def bench(
     """
     from enoto.bench import bench_updates
 
-    print(json.dumps(bench_updates(algo, num_critics, steps, batch_size, hidden_dims, observation_dim, action_dim,
-                                   compute_dtype, fused, seeds)))
+    print(
+        json.dumps(
+            bench_updates(
+                algo,
+                num_critics,
+                steps,
+                batch_size,
+                hidden_dims,
+                observation_dim,
+                action_dim,
+                compute_dtype,
+                fused,
+                seeds,
+            )
+        )
+    )
 
 
 def _labels(text: str) -> list[str]:
@@ -401,7 +496,9 @@ def _selection(only: str | None, only_datasets: str | None, only_seeds: str | No
     if only is not None and not labels:
         raise EnotoError("--only: give comma-separated labels of the grid's variants, e.g. --only IQL,AWAC")
     if only_datasets is not None and not names:
-        raise EnotoError("--only-datasets: give comma-separated datasets of the grid, e.g. --only-datasets hopper-medium-v5")
+        raise EnotoError(
+            "--only-datasets: give comma-separated datasets of the grid, e.g. --only-datasets hopper-medium-v5"
+        )
     return Selection(labels, names, tuple(parse_seeds(only_seeds, "--only-seeds")) if only_seeds else ())
 
 
@@ -451,25 +548,37 @@ def sweep(
     from enoto.methods import parse_overrides
 
     if file is not None and (methods or datasets or env or overrides):
-        raise EnotoError("enoto sweep: give a sweep FILE or the short form (--methods, --datasets, --env, --set), not both")
+        raise EnotoError(
+            "enoto sweep: give a sweep FILE or the short form (--methods, --datasets, --env, --set), not both"
+        )
     if file is not None:
         spec = sweeps.load_spec(file)
     elif methods and datasets:
         settings = parse_overrides([item for group in overrides for item in group])
-        spec = sweeps.spec_from_flags(methods, datasets, tuple(parse_seeds(seeds)), preset, offline_steps, online_steps,
-                                      env, settings)
+        spec = sweeps.spec_from_flags(
+            methods, datasets, tuple(parse_seeds(seeds)), preset, offline_steps, online_steps, env, settings
+        )
     else:
         raise EnotoError("enoto sweep needs a sweep FILE.yaml, or --methods and --datasets")
-    summary = sweeps.run_sweep(spec, out, workers=workers, use_ray=ray or ray_address is not None,
-                               ray_address=ray_address, progress=progress,
-                               selection=_selection(only, only_datasets, only_seeds))
+    summary = sweeps.run_sweep(
+        spec,
+        out,
+        workers=workers,
+        use_ray=ray or ray_address is not None,
+        ray_address=ray_address,
+        progress=progress,
+        selection=_selection(only, only_datasets, only_seeds),
+    )
     counts = collections.Counter(r["status"] for r in summary["runs"])
     print(json.dumps({"summary": str(out / "summary.json"), "runs": len(summary["runs"]), "status": counts}))
 
 
-def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = None,
-         format: Literal["png", "pdf", "svg"] = "png",
-         states: Annotated[str | None, tyro.conf.arg(metavar="LABEL[,LABEL...]", help_behavior_hint="")] = None) -> None:
+def plot(
+    sweep_dirs: tyro.conf.Positional[tuple[Path, ...]],
+    out: Path | None = None,
+    format: Literal["png", "pdf", "svg"] = "png",
+    states: Annotated[str | None, tyro.conf.arg(metavar="LABEL[,LABEL...]", help_behavior_hint="")] = None,
+) -> None:
     """Paper-style figures and the table of final and best normalised scores for a sweep folder,
     a run folder or a --seeds folder (mean ± std over its seeds), or several drawn as one: their
     runs together (a run or --seeds folder labelled with its name), figure groups of one name joined.
@@ -478,7 +587,9 @@ def plot(sweep_dirs: tyro.conf.Positional[tuple[Path, ...]], out: Path | None = 
         sweep_dirs: Folders written by `enoto sweep`, `enoto run` (with or without --seeds) or `enoto pretrain`.
         out: Where to write the figures, scores.md and scores.csv (default: FIRST_DIR/plots).
         format: The figures' file format (pdf and svg keep text and lines sharp on slides).
-        states: Labels whose online states are drawn per dataset in one t-SNE against the dataset's, their distances to it in scores.md and states.csv (tsne extra; default: the grid file's `states:`, else none).
+        states: Labels whose online states are drawn per dataset in one t-SNE against the dataset's,
+            their distances to it in scores.md and states.csv (tsne extra; default: the grid file's
+            `states:`, else none).
     """
     from enoto.plotting import plot_sweep
 
@@ -508,7 +619,6 @@ def evaluate(
             evaluation seed, as in training).
         env: Gymnasium environment to act in (default: the run's), of the same dimensions.
     """
-    from enoto import zoo
     from enoto.api import Agent
     from enoto.video import require_writer
 
@@ -521,9 +631,18 @@ def evaluate(
     agent = Agent.load(checkpoint, env_id=env)
     n = agent.run.eval_episodes if episodes is None else episodes
     result = agent.evaluate(n, seed=seed, video=video)
-    _report({"checkpoint": str(agent.loaded_from), "method": agent.method, "env_id": agent.env_id, "phase": agent.phase,
-             "episodes": n, "seed": agent.run.eval_seed if seed is None else seed, **result,
-             **({"video": str(video)} if video is not None else {})})
+    _report(
+        {
+            "checkpoint": str(agent.loaded_from),
+            "method": agent.method,
+            "env_id": agent.env_id,
+            "phase": agent.phase,
+            "episodes": n,
+            "seed": agent.run.eval_seed if seed is None else seed,
+            **result,
+            **({"video": str(video)} if video is not None else {}),
+        }
+    )
 
 
 def zoo_commands() -> None:
@@ -538,8 +657,18 @@ def data() -> None:
     raise AssertionError("main() dispatches `enoto data` to enoto.cli_data")  # listed for --help only
 
 
-COMMANDS = {"run": run, "pretrain": pretrain, "finetune": finetune, "evaluate": evaluate, "sweep": sweep, "plot": plot,
-            "data": data, "zoo": zoo_commands, "demo": demo, "bench": bench}
+COMMANDS = {
+    "run": run,
+    "pretrain": pretrain,
+    "finetune": finetune,
+    "evaluate": evaluate,
+    "sweep": sweep,
+    "plot": plot,
+    "data": data,
+    "zoo": zoo_commands,
+    "demo": demo,
+    "bench": bench,
+}
 
 
 def _parse_only(fn):
@@ -551,6 +680,7 @@ def _parse_only(fn):
     @functools.wraps(fn)
     def parsed(*args, **kwargs):
         return lambda: fn(*args, **kwargs)
+
     return plain_help(parsed)
 
 
@@ -563,8 +693,9 @@ def _parse(commands: dict, prog: str, args: list[str], description: str | None =
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):
-            return tyro.extras.subcommand_cli_from_dict({k: _parse_only(f) for k, f in commands.items()}, prog=prog,
-                                                        args=args, description=description)
+            return tyro.extras.subcommand_cli_from_dict(
+                {k: _parse_only(f) for k, f in commands.items()}, prog=prog, args=args, description=description
+            )
     except SystemExit as e:
         text = captured.getvalue()
         if e.code in (0, None) or not text.strip():
@@ -576,8 +707,12 @@ def _parse(commands: dict, prog: str, args: list[str], description: str | None =
             lines = lines[1:]  # the box's title, repeated by its first line
         message = " ".join(line for line in lines if not line.startswith(("For full helptext", f"{prog} ")))
         message = re.sub(r"\s+", " ", re.sub(r"'None', |, 'None'", "", message)).strip()  # None: "not given"
-        print(f"{prog}: error: {message} (see {prog} {args[0] if args and args[0] in commands else ''} --help)"
-              .replace("  --help", " --help"), file=sys.stderr)
+        print(
+            f"{prog}: error: {message} (see {prog} {args[0] if args and args[0] in commands else ''} --help)".replace(
+                "  --help", " --help"
+            ),
+            file=sys.stderr,
+        )
         sys.exit(2)
 
 
@@ -610,8 +745,12 @@ def with_stored_command(argv: list[str]) -> list[str]:
     if argv[0] not in stored[1:2]:
         return argv
     given = {group[0] for group in _flag_groups(argv[1:])}
-    kept = [arg for group in _flag_groups(stored[2:]) if group[0] not in given and group[0].startswith("--")
-            for arg in group]
+    kept = [
+        arg
+        for group in _flag_groups(stored[2:])
+        if group[0] not in given and group[0].startswith("--")
+        for arg in group
+    ]
     return [argv[0], *kept, *argv[1:]]
 
 
@@ -639,8 +778,11 @@ def _refuse_unknown_flags(commands: dict, prog: str, args: list[str]) -> None:
     flags = command_flags(commands[args[0]]) if unknown else None
     for flag in unknown if flags else ():
         if flag not in flags:
-            print(f"{prog}: error: unknown flag {flag} for `{prog} {args[0]}`{did_you_mean(flag, flags)} "
-                  f"(see {prog} {args[0]} --help)", file=sys.stderr)
+            print(
+                f"{prog}: error: unknown flag {flag} for `{prog} {args[0]}`{did_you_mean(flag, flags)} "
+                f"(see {prog} {args[0]} --help)",
+                file=sys.stderr,
+            )
             sys.exit(2)
 
 
@@ -668,8 +810,12 @@ def main(argv: list[str] | None = None) -> None:
                 i = argv.index("--ray")
                 if i + 1 < len(argv) and not argv[i + 1].startswith("-"):
                     argv[i : i + 2] = ["--ray", "--ray-address", argv[i + 1]]
-            command = _parse(COMMANDS, "enoto", argv, description="Offline-to-online RL with Q-ensembles (ENOTO). "
-                                                                  "`enoto --version` prints the version.")
+            command = _parse(
+                COMMANDS,
+                "enoto",
+                argv,
+                description="Offline-to-online RL with Q-ensembles (ENOTO). `enoto --version` prints the version.",
+            )
         try:
             command()
         except _Printed:
@@ -679,9 +825,15 @@ def main(argv: list[str] | None = None) -> None:
         print(f"enoto: error: {e}", file=sys.stderr)
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
-        again = "run `enoto demo` again to start over" if argv[:1] == ["demo"] else \
-            "the same command with --resume goes on from its last checkpoint" if argv[:1] in [[c] for c in RESUMABLE] else \
-            "rerun the same command: finished runs are skipped" if argv[:1] == ["sweep"] else "nothing was saved"
+        again = (
+            "run `enoto demo` again to start over"
+            if argv[:1] == ["demo"]
+            else "the same command with --resume goes on from its last checkpoint"
+            if argv[:1] in [[c] for c in RESUMABLE]
+            else "rerun the same command: finished runs are skipped"
+            if argv[:1] == ["sweep"]
+            else "nothing was saved"
+        )
         print(f"enoto: interrupted; {again}", file=sys.stderr)
         sys.exit(130)
     except BrokenPipeError:  # `enoto data info … | head`: the reader left; say nothing more

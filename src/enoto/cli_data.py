@@ -12,8 +12,12 @@ import tyro
 from enoto.choices import DataPreset
 
 
-def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
-              env: str | None = None, plot: Path | None = None) -> None:
+def data_info(
+    path: tyro.conf.Positional[str],
+    json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    env: str | None = None,
+    plot: Path | None = None,
+) -> None:
     """Print a dataset's card; checks it against its environment when that is known.
 
     Args:
@@ -48,8 +52,14 @@ def data_info(path: tyro.conf.Positional[str], json_output: Annotated[bool, tyro
         print(f"{'metadata/' + key:>24}: {shown(value)}")
 
 
-def data_make(name: tyro.conf.Positional[str], preset: DataPreset = "cpu", out: Path | None = None, seed: int = 0,
-              progress: bool = True, force: bool = False) -> None:
+def data_make(
+    name: tyro.conf.Positional[str],
+    preset: DataPreset = "cpu",
+    out: Path | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    force: bool = False,
+) -> None:
     """Generate a D4RL-style dataset: on a Gymnasium v5 task (SAC behaviour run, D4RL's recipe),
     or on a PointMaze (waypoint planner and PD controller, D4RL's maze2d recipe).
 
@@ -103,8 +113,10 @@ def data_list(json_output: Annotated[bool, tyro.conf.arg(name="json")] = False) 
     print(f"{'where':8} {'name':36} {'preset':9} {'transitions':>11} {'episodes':>8} {'score':>6}  path")
     for r in rows:
         dash = lambda v, fmt: "-" if v is None else format(v, fmt)  # noqa: E731
-        print(f"{r['where']:8} {r['name']:36} {r['preset'] or '-':9} {dash(r['transitions'], ',d'):>11} "
-              f"{dash(r['episodes'], ',d'):>8} {dash(r['score'], '.1f'):>6}  {r['path']}")
+        print(
+            f"{r['where']:8} {r['name']:36} {r['preset'] or '-':9} {dash(r['transitions'], ',d'):>11} "
+            f"{dash(r['episodes'], ',d'):>8} {dash(r['score'], '.1f'):>6}  {r['path']}"
+        )
 
 
 DATA_COMMANDS = {"info": data_info, "make": data_make, "slice": data_slice, "list": data_list}

@@ -59,7 +59,9 @@ def plain_help(fn):
         elif param.default is None and typing.get_origin(hint) is not Annotated:
             inner = _without_none(hint)
             shown = metavar(inner) if inner is not None else None
-            annotations[name] = Annotated[hint, tyro.conf.arg(help_behavior_hint="", **({"metavar": shown} if shown else {}))]
+            annotations[name] = Annotated[
+                hint, tyro.conf.arg(help_behavior_hint="", **({"metavar": shown} if shown else {}))
+            ]
         elif param.default == () and typing.get_origin(hint) is Annotated:
             annotations[name] = Annotated[hint, tyro.conf.arg(help_behavior_hint="")]
 
@@ -68,8 +70,9 @@ def plain_help(fn):
         return fn(*args, **kwargs)
 
     signature = inspect.signature(fn)
-    wrapped.__signature__ = signature.replace(parameters=[
-        p.replace(annotation=annotations.get(n, p.annotation)) for n, p in signature.parameters.items()])
+    wrapped.__signature__ = signature.replace(
+        parameters=[p.replace(annotation=annotations.get(n, p.annotation)) for n, p in signature.parameters.items()]
+    )
     wrapped.__annotations__ = annotations
     del wrapped.__wrapped__  # tyro would read the unwrapped function's annotations
     wrapped.__doc__ = (fn.__doc__ or "").replace("``", "`")
@@ -78,5 +81,8 @@ def plain_help(fn):
 
 def _positional(hint: Any) -> bool:
     """Whether ``hint`` is ``tyro.conf.Positional[...]``."""
-    return typing.get_origin(hint) is Annotated and any(m is tyro.conf.Positional for m in (
-        getattr(tyro.conf.Positional[int], "__metadata__", ())) if m in hint.__metadata__)
+    return typing.get_origin(hint) is Annotated and any(
+        m is tyro.conf.Positional
+        for m in (getattr(tyro.conf.Positional[int], "__metadata__", ()))
+        if m in hint.__metadata__
+    )

@@ -35,8 +35,13 @@ def zoo_list(json_output: Annotated[bool, tyro.conf.arg(name="json")] = False) -
         print(f"{e.where:8} {e.name:34} {e.method:10} {e.dataset:28} {e.seed:>4} {step:>15} {score:>6}")
 
 
-def zoo_add(run: tyro.conf.Positional[Path], name: str, dataset_name: str | None = None,
-            make_command: str | None = None, force: bool = False) -> None:
+def zoo_add(
+    run: tyro.conf.Positional[Path],
+    name: str,
+    dataset_name: str | None = None,
+    make_command: str | None = None,
+    force: bool = False,
+) -> None:
     """Copy a pre-training's run folder into the zoo: its config, records and offline checkpoint
     (the final one, else the latest: an unfinished pre-training that goes on later), never its
     online files or replay, and a CARD.md saying how it was made.

@@ -84,16 +84,24 @@ def make_env(env_id: str, seed: int | None = None, kwargs: dict[str, Any] | None
         gym.register_envs(gymnasium_robotics)
     _route_mujoco_warnings()
     try:
-        env = GoalObservation(gym.make(env_id, **{**kwargs, "continuing_task": False})) if maze else gym.make(env_id, **kwargs)
+        env = (
+            GoalObservation(gym.make(env_id, **{**kwargs, "continuing_task": False}))
+            if maze
+            else gym.make(env_id, **kwargs)
+        )
         if maze:
             _remove_maze_xml(env)
     except gym.error.Error as e:
-        raise EnotoError(f"unknown environment '{env_id}' ({e.__class__.__name__}); expected a Gymnasium id such as Hopper-v5") from None
+        raise EnotoError(
+            f"unknown environment '{env_id}' ({e.__class__.__name__}); expected a Gymnasium id such as Hopper-v5"
+        ) from None
     except (TypeError, ValueError, AssertionError, IndexError) as e:
         if not kwargs:
             raise
-        raise EnotoError(f"environment '{env_id}' rejects the dataset's evaluation settings {sorted(kwargs)}: "
-                         f"{e.__class__.__name__}: {e}") from None
+        raise EnotoError(
+            f"environment '{env_id}' rejects the dataset's evaluation settings {sorted(kwargs)}: "
+            f"{e.__class__.__name__}: {e}"
+        ) from None
     if not isinstance(env.action_space, gym.spaces.Box) or not isinstance(env.observation_space, gym.spaces.Box):
         env.close()
         raise EnotoError(f"environment '{env_id}' needs Box observations and actions for enoto's learners")
@@ -147,15 +155,19 @@ def task_kwargs(metadata: dict[str, Any] | None, env_id: str | None = None) -> d
     raw = (metadata or {}).get("eval_env_kwargs") or {}
     made_on = str((metadata or {}).get("env_id") or "")
     if raw and env_id and made_on and made_on != env_id:
-        raise EnotoError(f"the dataset's evaluation task is defined on {made_on}, not on --env {env_id}; "
-                         f"leave --env out or give --env {made_on}")
+        raise EnotoError(
+            f"the dataset's evaluation task is defined on {made_on}, not on --env {env_id}; "
+            f"leave --env out or give --env {made_on}"
+        )
     if isinstance(raw, str):
         try:
             raw = json.loads(raw)
         except json.JSONDecodeError:
             raise EnotoError(f"dataset metadata 'eval_env_kwargs' is not JSON: {raw[:60]!r}") from None
     if not isinstance(raw, dict):
-        raise EnotoError(f"dataset metadata 'eval_env_kwargs': expected a dict of gym.make keywords, got {type(raw).__name__}")
+        raise EnotoError(
+            f"dataset metadata 'eval_env_kwargs': expected a dict of gym.make keywords, got {type(raw).__name__}"
+        )
     return {k: v for k, v in raw.items() if k not in TASK_KWARGS_DROPPED}
 
 
@@ -168,7 +180,9 @@ def goal_positions(env_id: str, kwargs: dict[str, Any]) -> np.ndarray | None:
         return None
     env = make_env(env_id, kwargs=kwargs)
     try:
-        return np.stack([np.asarray(env.unwrapped.maze.cell_rowcol_to_xy(np.array(cell)), np.float64) for cell in cells])
+        return np.stack(
+            [np.asarray(env.unwrapped.maze.cell_rowcol_to_xy(np.array(cell)), np.float64) for cell in cells]
+        )
     finally:
         env.close()
 

@@ -1,13 +1,12 @@
 """User-facing errors. The CLI prints their one-line message and exits with code 2 (bad input)
 or 3 (a run that diverged); no traceback."""
 
-
 import difflib
 from typing import Iterable
 
 
 def did_you_mean(word: str, choices: Iterable[str]) -> str:
-    """"; did you mean 'X'?" for the closest of ``choices`` to a misspelled ``word``, else ""."""
+    """ "; did you mean 'X'?" for the closest of ``choices`` to a misspelled ``word``, else ""."""
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
     return f"; did you mean '{close[0]}'?" if close else ""
 
@@ -33,8 +32,11 @@ def write_or_explain(path, write) -> None:
     from pathlib import Path
 
     path = Path(path)
-    tmp = path.with_name(path.stem + ".partial" + path.suffix) if path.suffix == ".npz" else \
-        path.with_name(path.name + ".partial")
+    tmp = (
+        path.with_name(path.stem + ".partial" + path.suffix)
+        if path.suffix == ".npz"
+        else path.with_name(path.name + ".partial")
+    )
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
@@ -42,8 +44,10 @@ def write_or_explain(path, write) -> None:
     except OSError as e:
         tmp.unlink(missing_ok=True)
         kept = "the previous one is kept" if path.exists() else "no earlier one exists"
-        raise WriteError(f"could not write {path} ({e.strerror or e}); {kept}, and every checkpoint written before "
-                         "is complete: once it can be written (space freed, the folder back), run the same command with --resume") from None
+        raise WriteError(
+            f"could not write {path} ({e.strerror or e}); {kept}, and every checkpoint written before "
+            "is complete: once it can be written (space freed, the folder back), run the same command with --resume"
+        ) from None
 
 
 class DivergedError(EnotoError):

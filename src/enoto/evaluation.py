@@ -10,8 +10,9 @@ from enoto.agents import learner as learners
 from enoto.envs import normalized_score, reference_scores
 
 
-def evaluate(state, env: gym.Env, num_episodes: int, seed: int, env_id: str,
-             metadata: dict | None = None) -> dict[str, float]:
+def evaluate(
+    state, env: gym.Env, num_episodes: int, seed: int, env_id: str, metadata: dict | None = None
+) -> dict[str, float]:
     """Mean undiscounted return over ``num_episodes`` episodes, and its normalised score.
 
     Episodes are seeded ``seed, seed + 1, …`` so that evaluations are reproducible. A task

@@ -42,8 +42,9 @@ def run_experiment(
     notes: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run the phases asked for into ``out_dir``; returns the last evaluation of each phase."""
-    return run_experiments([run], [out_dir], phases, checkpoint, resume, tensorboard, progress, wandb=wandb,
-                           notes=notes)[0]
+    return run_experiments(
+        [run], [out_dir], phases, checkpoint, resume, tensorboard, progress, wandb=wandb, notes=notes
+    )[0]
 
 
 def _data_and_envs(runs: Sequence[RunConfig]):
@@ -96,8 +97,17 @@ def run_experiments(
             if resume:
                 folder.truncate_metrics(points[-1], r)
             logger = MetricsLogger(folder.path, tensorboard=tensorboard, append=resume, wandb=wandb, config=r.to_json())
-            ctxs.append(PhaseContext(r, logger, folder, eval_env, dataset, progress,
-                                     dataset_metadata=dataset.metadata if dataset is not None else None))
+            ctxs.append(
+                PhaseContext(
+                    r,
+                    logger,
+                    folder,
+                    eval_env,
+                    dataset,
+                    progress,
+                    dataset_metadata=dataset.metadata if dataset is not None else None,
+                )
+            )
         if any(p != points[0] for p in points):
             raise EnotoError("--resume: the seeds' folders stopped at different steps; resume them one seed at a time")
         start_points = points[0]
@@ -111,8 +121,15 @@ def run_experiments(
         if "online" in phases:
             if states is None and run.pretrained:
                 states = _load_each(ctxs, "offline_final", train_runs[0].offline)
-            _online_phase(train_runs, ctxs, envs, spec, states, start_points,
-                          from_checkpoint=starts[0] is not None and "offline" not in phases)
+            _online_phase(
+                train_runs,
+                ctxs,
+                envs,
+                spec,
+                states,
+                start_points,
+                from_checkpoint=starts[0] is not None and "offline" not in phases,
+            )
     except BaseException:
         for folder in folders:  # refused or failed before its first checkpoint: nothing may block the retry
             folder.discard_if_unstarted()
@@ -127,8 +144,11 @@ def run_experiments(
 
 def _say_resuming(folders: list[RunFolder], points: dict[str, int]) -> None:
     phase, step = _furthest(points)
-    print(f"enoto: resuming {len(folders)} run(s) in {folders[0].path}{' …' if len(folders) > 1 else ''} "
-          f"from {phase} step {step:,}", file=sys.stderr)
+    print(
+        f"enoto: resuming {len(folders)} run(s) in {folders[0].path}{' …' if len(folders) > 1 else ''} "
+        f"from {phase} step {step:,}",
+        file=sys.stderr,
+    )
 
 
 def _furthest(points: dict[str, int]) -> tuple[str, int]:
@@ -187,8 +207,10 @@ def prepare_run(run: RunConfig, dataset) -> RunConfig:
     so a resumed run resolves them again from the same data."""
     try:
         return dataclasses.replace(
-            run, online=learners.learner_for(run.online).prepare(run.online, dataset),
-            offline=None if run.offline is None else learners.learner_for(run.offline).prepare(run.offline, dataset))
+            run,
+            online=learners.learner_for(run.online).prepare(run.online, dataset),
+            offline=None if run.offline is None else learners.learner_for(run.offline).prepare(run.offline, dataset),
+        )
     except ValueError as e:
         raise EnotoError(f"method '{run.method}': {e}") from None
 
@@ -212,8 +234,14 @@ def _load_each(ctxs: list[PhaseContext], name: str, config: Any) -> Any:
 
 
 def _fresh(runs: Sequence[RunConfig], spec, config: Any) -> Any:
-    return learners.stack([learners.learner_for(config).create(jax.random.PRNGKey(r.seed), spec.observation_dim, spec.action_dim, config)
-                       for r in runs])
+    return learners.stack(
+        [
+            learners.learner_for(config).create(
+                jax.random.PRNGKey(r.seed), spec.observation_dim, spec.action_dim, config
+            )
+            for r in runs
+        ]
+    )
 
 
 def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict, continued: list | None = None) -> Any:
@@ -227,21 +255,29 @@ def _offline_phase(runs, ctxs: list[PhaseContext], spec, resume_points: dict, co
         if any(int(checkpoints.read_meta(c)["extra"].get("step", 0)) != step for c in continued):
             raise EnotoError("the checkpoints an offline phase goes on from must share their step")
         if step >= runs[0].offline_steps:
-            raise EnotoError(f"the checkpoint is at offline step {step:,}; going on from it needs offline_steps "
-                             f"above that (got {runs[0].offline_steps:,})")
-        return pretrain_seeds(learners.stack([checkpoints.load(c, config=config)[0] for c in continued]), config, ctxs,
-                              start_step=step)
+            raise EnotoError(
+                f"the checkpoint is at offline step {step:,}; going on from it needs offline_steps "
+                f"above that (got {runs[0].offline_steps:,})"
+            )
+        return pretrain_seeds(
+            learners.stack([checkpoints.load(c, config=config)[0] for c in continued]), config, ctxs, start_step=step
+        )
     if "offline_final" in resume_points:
         if resume_points["offline_final"] < runs[0].offline_steps:  # extended: more offline steps
-            return pretrain_seeds(_load_each(ctxs, "offline_final", config), config, ctxs, start_step=resume_points["offline_final"])
+            return pretrain_seeds(
+                _load_each(ctxs, "offline_final", config), config, ctxs, start_step=resume_points["offline_final"]
+            )
         return _load_each(ctxs, "offline_final", config)
     if "offline_latest" in resume_points:
-        return pretrain_seeds(_load_each(ctxs, "offline_latest", config), config, ctxs, start_step=resume_points["offline_latest"])
+        return pretrain_seeds(
+            _load_each(ctxs, "offline_latest", config), config, ctxs, start_step=resume_points["offline_latest"]
+        )
     return pretrain_seeds(_fresh(runs, spec, config), config, ctxs)
 
 
-def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_points: dict,
-                  from_checkpoint: bool = False) -> None:
+def _online_phase(
+    runs, ctxs: list[PhaseContext], envs, spec, states, resume_points: dict, from_checkpoint: bool = False
+) -> None:
     """``from_checkpoint``: ``states`` are a given pre-trained checkpoint's, fine-tuned here without
     this folder's offline phase, so the loop scores them first as online step 0."""
     run = runs[0]
@@ -249,36 +285,58 @@ def _online_phase(runs, ctxs: list[PhaseContext], envs, spec, states, resume_poi
         if resume_points["online_final"] >= run.online_steps:
             return
         if not all(c.folder.replay_file("buffer", "final").exists() for c in ctxs):
-            raise EnotoError(f"--resume: '{ctxs[0].folder.path}' finished before enoto saved the replay at the end of "
-                             "a run, so it cannot be extended; start a new run")
-        finetune_seeds(_load_each(ctxs, "online_final", run.online), run.online, envs, ctxs, start_step=resume_points["online_final"],
-                       saved_replays=[load_replay(c.folder, "final") for c in ctxs])
+            raise EnotoError(
+                f"--resume: '{ctxs[0].folder.path}' finished before enoto saved the replay at the end of "
+                "a run, so it cannot be extended; start a new run"
+            )
+        finetune_seeds(
+            _load_each(ctxs, "online_final", run.online),
+            run.online,
+            envs,
+            ctxs,
+            start_step=resume_points["online_final"],
+            saved_replays=[load_replay(c.folder, "final") for c in ctxs],
+        )
         return
     if "online_latest" in resume_points:  # its replay is checked against it (load_replay)
-        finetune_seeds(_load_each(ctxs, "online_latest", run.online), run.online, envs, ctxs,
-                       start_step=resume_points["online_latest"], saved_replays=[load_replay(c.folder) for c in ctxs])
+        finetune_seeds(
+            _load_each(ctxs, "online_latest", run.online),
+            run.online,
+            envs,
+            ctxs,
+            start_step=resume_points["online_latest"],
+            saved_replays=[load_replay(c.folder) for c in ctxs],
+        )
         return
     if states is None:  # from scratch
         states = _fresh(runs, spec, run.online)
     else:
-        states = learners.stack([switch_to_online(learners.unstack(states, k), run.online, run.switch_optimizers)
-                             for k in range(len(runs))])
+        states = learners.stack(
+            [switch_to_online(learners.unstack(states, k), run.online, run.switch_optimizers) for k in range(len(runs))]
+        )
     finetune_seeds(states, run.online, envs, ctxs, evaluate_start=scores_the_start(run, from_checkpoint))
 
 
 def _load_pretrained(path: str | Path, run: RunConfig, spec) -> Any:
     state, config, _ = checkpoints.load(path)
     if (state.observation_dim, state.action_dim) != (spec.observation_dim, spec.action_dim):
-        raise EnotoError(f"checkpoint '{path}' was trained for observation/action dimensions "
-                         f"{state.observation_dim}/{state.action_dim}, expected {spec.observation_dim}/{spec.action_dim} for {spec.env_id}")
+        raise EnotoError(
+            f"checkpoint '{path}' was trained for observation/action dimensions "
+            f"{state.observation_dim}/{state.action_dim}, "
+            f"expected {spec.observation_dim}/{spec.action_dim} for {spec.env_id}"
+        )
     want = learners.learner_for(run.online).name
     if learners.learner_for(config).name != want:
-        raise EnotoError(f"checkpoint '{path}' holds the {learners.learner_for(config).name} learner; method "
-                         f"'{run.method}' fine-tunes the {want} learner")
+        raise EnotoError(
+            f"checkpoint '{path}' holds the {learners.learner_for(config).name} learner; method "
+            f"'{run.method}' fine-tunes the {want} learner"
+        )
     for field in SHAPE_FIELDS:
         if field == "compute_dtype":  # the parameters are float32 at either dtype: any loads into any
             continue
         if getattr(config, field, None) != getattr(run.online, field, None):
-            raise EnotoError(f"checkpoint '{path}' has {field}={getattr(config, field)}, the online learner "
-                             f"{getattr(run.online, field)}; pass --set {field}=... to match")
+            raise EnotoError(
+                f"checkpoint '{path}' has {field}={getattr(config, field)}, the online learner "
+                f"{getattr(run.online, field)}; pass --set {field}=... to match"
+            )
     return state

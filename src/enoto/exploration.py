@@ -51,8 +51,11 @@ def sunrise_weight_stats(weights: jax.Array) -> dict[str, jax.Array]:
     :data:`SUNRISE_LOW_WEIGHT`. A weight that barely varies over the batch is a constant factor on
     the TD loss, which Adam's normalisation cancels: the std and the low share say whether the
     weighting does anything at a run's scale of ensemble disagreement."""
-    return {"sunrise_weight": jnp.mean(weights), "sunrise_weight_std": jnp.std(weights),
-            "sunrise_weight_low": jnp.mean((weights < SUNRISE_LOW_WEIGHT).astype(jnp.float32))}
+    return {
+        "sunrise_weight": jnp.mean(weights),
+        "sunrise_weight_std": jnp.std(weights),
+        "sunrise_weight_low": jnp.mean((weights < SUNRISE_LOW_WEIGHT).astype(jnp.float32)),
+    }
 
 
 def ucb_scores(q: jax.Array, ucb_lambda: float, ddof: int = 1) -> jax.Array:
@@ -95,8 +98,15 @@ def oac_shift(mean: jax.Array, log_std: jax.Array, grad: jax.Array, delta: float
 
 
 @functools.partial(jax.jit, static_argnames=("num_candidates", "ucb_lambda", "ddof"))
-def ucb_action(actor: TrainState, critic: TrainState, observation: jax.Array, key: jax.Array, num_candidates: int,
-               ucb_lambda: float, ddof: int = 1) -> jax.Array:
+def ucb_action(
+    actor: TrainState,
+    critic: TrainState,
+    observation: jax.Array,
+    key: jax.Array,
+    num_candidates: int,
+    ucb_lambda: float,
+    ddof: int = 1,
+) -> jax.Array:
     """SUNRISE's UCB: draw K candidates from π(·|s), act with argmax of mean + λ·std over members
     (std with ``ddof``, 1 as the reference's ``torch.std``). observation: (obs,) -> (act,)."""
     candidates, q = _candidates(actor, critic, observation, key, num_candidates)
@@ -104,8 +114,9 @@ def ucb_action(actor: TrainState, critic: TrainState, observation: jax.Array, ke
 
 
 @functools.partial(jax.jit, static_argnames="num_candidates")
-def head_action(actor: TrainState, critic: TrainState, observation: jax.Array, key: jax.Array, num_candidates: int,
-                head: jax.Array) -> jax.Array:
+def head_action(
+    actor: TrainState, critic: TrainState, observation: jax.Array, key: jax.Array, num_candidates: int, head: jax.Array
+) -> jax.Array:
     """Bootstrapped DQN: K candidates from π(·|s), act with argmax_a Q_head(s, a). (obs,) -> (act,)."""
     return head_select(*_candidates(actor, critic, observation, key, num_candidates), head)
 
@@ -120,8 +131,9 @@ def _candidates(actor: TrainState, critic: TrainState, observation: jax.Array, k
 
 
 @functools.partial(jax.jit, static_argnames=("beta_ub", "delta"))
-def oac_action(actor: TrainState, critic: TrainState, observation: jax.Array, key: jax.Array, beta_ub: float,
-               delta: float) -> jax.Array:
+def oac_action(
+    actor: TrainState, critic: TrainState, observation: jax.Array, key: jax.Array, beta_ub: float, delta: float
+) -> jax.Array:
     """OAC: shift π's pre-tanh mean along ∇_u Q_UB(s, tanh u) (:func:`oac_shift`), then sample
     from N(μ_E, Σ) and squash. (obs,) -> (act,)."""
     mean, log_std = actor.apply_fn(actor.params, observation)

@@ -59,12 +59,24 @@ class GenerationConfig:
 
 
 GENERATION_PRESETS = {
-    "smoke": GenerationConfig(behaviour_steps=600, snapshot_interval=200, transitions=500, hidden_dims=(32, 32),
-                              learning_starts=200, eval_episodes=1),
+    "smoke": GenerationConfig(
+        behaviour_steps=600,
+        snapshot_interval=200,
+        transitions=500,
+        hidden_dims=(32, 32),
+        learning_starts=200,
+        eval_episodes=1,
+    ),
     "demo": GenerationConfig(behaviour_steps=60_000, snapshot_interval=5000, transitions=40_000),
     "cpu": GenerationConfig(behaviour_steps=300_000, snapshot_interval=10_000, transitions=200_000),
-    "paper": GenerationConfig(behaviour_steps=1_000_000, snapshot_interval=50_000, transitions=1_000_000,
-                              hidden_dims=(256, 256), learning_starts=10_000, eval_episodes=10),
+    "paper": GenerationConfig(
+        behaviour_steps=1_000_000,
+        snapshot_interval=50_000,
+        transitions=1_000_000,
+        hidden_dims=(256, 256),
+        learning_starts=10_000,
+        eval_episodes=10,
+    ),
 }
 
 
@@ -75,10 +87,14 @@ def parse_name(name: str) -> tuple[str, str, str]:
         from enoto.data import download
 
         if name in download.d4rl_urls():
-            raise EnotoError(f"'{name}' is D4RL's dataset, which enoto does not generate: use --dataset "
-                             f"{download.D4RL_PREFIX}{name} (downloaded once); `data make` makes the -v5 names")
-        raise EnotoError(f"unknown dataset name '{name}'; expected {{{','.join(TASKS)}}}-{{{','.join(KINDS)}}}-v5 "
-                         "or pointmaze-{umaze,medium,large}-v3")
+            raise EnotoError(
+                f"'{name}' is D4RL's dataset, which enoto does not generate: use --dataset "
+                f"{download.D4RL_PREFIX}{name} (downloaded once); `data make` makes the -v5 names"
+            )
+        raise EnotoError(
+            f"unknown dataset name '{name}'; expected {{{','.join(TASKS)}}}-{{{','.join(KINDS)}}}-v5 "
+            "or pointmaze-{umaze,medium,large}-v3"
+        )
     return m.group(1), m.group(2), TASKS[m.group(1)]
 
 
@@ -96,8 +112,20 @@ class _Recorder:
     """Per-step arrays in the D4RL layout."""
 
     def __init__(self):
-        self.rows: dict[str, list] = {k: [] for k in ("observations", "actions", "rewards", "next_observations", "terminals",
-                                                      "timeouts", "infos/qpos", "infos/qvel", "infos/action_log_probs")}
+        self.rows: dict[str, list] = {
+            k: []
+            for k in (
+                "observations",
+                "actions",
+                "rewards",
+                "next_observations",
+                "terminals",
+                "timeouts",
+                "infos/qpos",
+                "infos/qvel",
+                "infos/action_log_probs",
+            )
+        }
 
     def add(self, env, obs, action, log_prob, reward, next_obs, terminated, truncated):
         data = env.unwrapped.data
@@ -131,8 +159,9 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     env, eval_env = make_env(env_id, seed=seed), make_env(env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     sac = learners.get(BEHAVIOUR_LEARNER)
-    config = sac.config_type(num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4,
-                             temperature_order="last")  # as the files were first made (rlkit's order too)
+    config = sac.config_type(
+        num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4, temperature_order="last"
+    )  # as the files were first made (rlkit's order too)
     state = sac.create(jax.random.PRNGKey(seed), obs_dim, act_dim, config)
     rng = np.random.default_rng(seed)
     key = jax.random.PRNGKey(seed + 1)
@@ -140,8 +169,13 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     replay = ReplayBuffer(cfg.behaviour_steps, obs_dim, act_dim)  # what the learner samples from
     snapshots: list[dict[str, Any]] = []
     obs, _ = env.reset(seed=seed)
-    for step in tqdm(range(1, cfg.behaviour_steps + 1), desc=f"behaviour SAC {env_id}", disable=not progress,
-                     dynamic_ncols=True, mininterval=1.0):
+    for step in tqdm(
+        range(1, cfg.behaviour_steps + 1),
+        desc=f"behaviour SAC {env_id}",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=1.0,
+    ):
         key, k_act, k_upd = jax.random.split(key, 3)
         if step <= cfg.learning_starts:
             action = rng.uniform(-1, 1, act_dim).astype(np.float32)
@@ -158,8 +192,13 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
         if step > cfg.learning_starts:
             state, _ = learners.update(sac, state, replay.sample(rng, config.batch_size), k_upd, config)
         if step % cfg.snapshot_interval == 0:
-            snapshots.append({"step": step, "state": state,
-                              "return": evaluate(state, eval_env, cfg.eval_episodes, 50_000 + seed, env_id)["return"]})
+            snapshots.append(
+                {
+                    "step": step,
+                    "state": state,
+                    "return": evaluate(state, eval_env, cfg.eval_episodes, 50_000 + seed, env_id)["return"],
+                }
+            )
     env.close()
     eval_env.close()
     return {"snapshots": snapshots, "buffer": recorder, "config": config}
@@ -201,7 +240,9 @@ class BehaviourRun:
         if self.info_path.exists():
             info = json.loads(self.info_path.read_text())
             if info.get("generation_config") != _jsonable(dataclasses.asdict(cfg)):
-                raise EnotoError(f"{self.info_path}: cached behaviour run used other settings; delete {folder} to redo it")
+                raise EnotoError(
+                    f"{self.info_path}: cached behaviour run used other settings; delete {folder} to redo it"
+                )
         else:
             self._train()
             info = json.loads(self.info_path.read_text())
@@ -213,11 +254,19 @@ class BehaviourRun:
         self.folder.mkdir(parents=True, exist_ok=True)
         run = train_behaviour(self.env_id, self.cfg, self.seed, self.progress)
         for snap in run["snapshots"]:
-            checkpoints.save(self.folder / f"snapshot-{snap['step']}.ckpt", snap["state"], run["config"],
-                             {"step": snap["step"], "return": snap["return"]})
+            checkpoints.save(
+                self.folder / f"snapshot-{snap['step']}.ckpt",
+                snap["state"],
+                run["config"],
+                {"step": snap["step"], "return": snap["return"]},
+            )
         _save_npz(self.folder / "buffer.npz", run["buffer"].arrays())
-        info = {"env_id": self.env_id, "seed": self.seed, "generation_config": _jsonable(dataclasses.asdict(self.cfg)),
-                "snapshots": [{"step": s["step"], "return": s["return"]} for s in run["snapshots"]]}
+        info = {
+            "env_id": self.env_id,
+            "seed": self.seed,
+            "generation_config": _jsonable(dataclasses.asdict(self.cfg)),
+            "snapshots": [{"step": s["step"], "return": s["return"]} for s in run["snapshots"]],
+        }
         tmp = self.info_path.with_name("run.json.partial")
         tmp.write_text(json.dumps(info, indent=2))
         tmp.replace(self.info_path)
@@ -231,8 +280,14 @@ class BehaviourRun:
         if path.exists():
             return _load_npz(path)
         snapshot, offset = (self.medium, 1) if which == "medium" else (self.expert, 2)
-        arrays = rollout(self.env_id, self.policy(snapshot), self.cfg.transitions, self.seed + offset, self.progress,
-                         f"{which} samples")
+        arrays = rollout(
+            self.env_id,
+            self.policy(snapshot),
+            self.cfg.transitions,
+            self.seed + offset,
+            self.progress,
+            f"{which} samples",
+        )
         _save_npz(path, arrays)
         return arrays
 
@@ -241,8 +296,14 @@ class BehaviourRun:
         return _cut_ends_episode({k: v[:end].copy() for k, v in _load_npz(self.folder / "buffer.npz").items()})
 
 
-def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True,
-         force: bool = False) -> Path:
+def make(
+    name: str,
+    preset: str = "cpu",
+    out: str | Path | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    force: bool = False,
+) -> Path:
     """Generate dataset ``name`` (e.g. 'hopper-medium-v5'; 'pointmaze-umaze-v3' by
     :mod:`enoto.maze_generation`) and write it; returns the path. The default file is
     ``data.preset_name(name, preset)`` in the cache; an existing file is refused unless ``force``.
@@ -259,16 +320,30 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
         raise EnotoError(f"unknown preset '{preset}'; expected one of {', '.join(GENERATION_PRESETS)}")
     cfg = GENERATION_PRESETS[preset]
     out = output_path(name, preset, out, force)
-    meta: dict[str, Any] = {"task": env_id, "env_id": env_id, "kind": kind, "seed": seed, "preset": preset,
-                            "generation_config": dataclasses.asdict(cfg), "versions": versions(),
-                            "recipe": "D4RL: SAC behaviour run; medium = snapshot nearest 1/3 of the expert's return"}
+    meta: dict[str, Any] = {
+        "task": env_id,
+        "env_id": env_id,
+        "kind": kind,
+        "seed": seed,
+        "preset": preset,
+        "generation_config": dataclasses.asdict(cfg),
+        "versions": versions(),
+        "recipe": "D4RL: SAC behaviour run; medium = snapshot nearest 1/3 of the expert's return",
+    }
     if kind == "random":
         arrays = rollout(env_id, None, cfg.transitions, seed, progress, "random policy")
     else:
         run = BehaviourRun(cache_dir() / "behaviour" / f"{task}-seed{seed}-{preset}", env_id, cfg, seed, progress)
         medium, expert = run.medium, run.expert
-        meta.update({"expert_return": expert["return"], "expert_step": expert["step"], "medium_return": medium["return"],
-                     "medium_step": medium["step"], "snapshot_returns": [[s["step"], s["return"]] for s in run.snapshots]})
+        meta.update(
+            {
+                "expert_return": expert["return"],
+                "expert_step": expert["step"],
+                "medium_return": medium["return"],
+                "medium_step": medium["step"],
+                "snapshot_returns": [[s["step"], s["return"]] for s in run.snapshots],
+            }
+        )
         if kind == "medium":
             arrays = run.samples("medium")
         elif kind == "expert":

@@ -29,22 +29,30 @@ def cpu_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> set[str] | None:
     return None
 
 
-def bfloat16_hint(run, sources: dict[str, str], flags: set[str] | None = None, backend: str | None = None) -> str | None:
+def bfloat16_hint(
+    run, sources: dict[str, str], flags: set[str] | None = None, backend: str | None = None
+) -> str | None:
     """One line for a run whose bfloat16 products came from its preset on a CPU without bfloat16
     instructions; None where the products are float32, ``--set`` or a checkpoint chose the dtype,
     the backend is not the CPU, or the CPU's flags are unknown. ``run``: a RunConfig;
     ``sources``: :func:`enoto.methods.resolve`'s."""
-    from_preset = [side for side in ("offline", "online") if getattr(run, side) is not None
-                   and getattr(run, side).compute_dtype == "bfloat16"
-                   and sources.get(f"{side}.compute_dtype", "").startswith("preset")]
+    from_preset = [
+        side
+        for side in ("offline", "online")
+        if getattr(run, side) is not None
+        and getattr(run, side).compute_dtype == "bfloat16"
+        and sources.get(f"{side}.compute_dtype", "").startswith("preset")
+    ]
     if not from_preset:
         return None
     flags = cpu_flags() if flags is None else flags
     if flags is None or flags & set(BF16_FLAGS) or (backend or default_backend()) != "cpu":
         return None
-    return (f"enoto: note: preset {run.preset} computes in bfloat16, and this CPU has no bfloat16 instructions "
-            f"({' or '.join(BF16_FLAGS)}), so float32 is faster here (updates 1.1-1.5x as fast on a Zen 3, "
-            f"docs/benchmarks.md): --set compute_dtype=float32 (the numbers then differ by bfloat16's rounding)")
+    return (
+        f"enoto: note: preset {run.preset} computes in bfloat16, and this CPU has no bfloat16 instructions "
+        f"({' or '.join(BF16_FLAGS)}), so float32 is faster here (updates 1.1-1.5x as fast on a Zen 3, "
+        f"docs/benchmarks.md): --set compute_dtype=float32 (the numbers then differ by bfloat16's rounding)"
+    )
 
 
 def default_backend() -> str:
@@ -53,4 +61,3 @@ def default_backend() -> str:
     import jax
 
     return jax.default_backend()
-

@@ -46,8 +46,10 @@ def _tensorboard_writer_class():
     try:
         from tensorboardX import SummaryWriter
     except ImportError:
-        raise EnotoError("--tensorboard needs the tensorboard extra: pip install 'enoto[tensorboard]' "
-                         "(view the logs with: tensorboard --logdir OUT/tensorboard)") from None
+        raise EnotoError(
+            "--tensorboard needs the tensorboard extra: pip install 'enoto[tensorboard]' "
+            "(view the logs with: tensorboard --logdir OUT/tensorboard)"
+        ) from None
     return SummaryWriter
 
 
@@ -62,8 +64,12 @@ def _wandb_module():
 def _open_tensorboard(out_dir: Path):
     """An event-file writer in ``out_dir/tensorboard``, with one line on stderr saying how to view it."""
     writer = _tensorboard_writer_class()(str(out_dir / "tensorboard"))
-    print(f"enoto: TensorBoard logs in {out_dir / 'tensorboard'}; view them with: tensorboard --logdir "
-          f"{out_dir / 'tensorboard'} (pip install tensorboard)", file=sys.stderr, flush=True)
+    print(
+        f"enoto: TensorBoard logs in {out_dir / 'tensorboard'}; view them with: tensorboard --logdir "
+        f"{out_dir / 'tensorboard'} (pip install tensorboard)",
+        file=sys.stderr,
+        flush=True,
+    )
     return writer
 
 
@@ -95,13 +101,21 @@ def _open_wandb(out_dir: Path, config: dict[str, Any] | None, resume: bool = Fal
     :data:`WANDB_ID_FILE`, ``resume="allow"``)."""
     wandb = _wandb_module()
     try:
-        run = wandb.init(project=os.environ.get("WANDB_PROJECT") or "enoto", name=str(out_dir), config=config or {},
-                         dir=None if os.environ.get("WANDB_DIR") else str(out_dir), reinit="create_new",
-                         id=wandb_run_id(out_dir, resume), resume="allow")
+        run = wandb.init(
+            project=os.environ.get("WANDB_PROJECT") or "enoto",
+            name=str(out_dir),
+            config=config or {},
+            dir=None if os.environ.get("WANDB_DIR") else str(out_dir),
+            reinit="create_new",
+            id=wandb_run_id(out_dir, resume),
+            resume="allow",
+        )
     except wandb.errors.Error as e:  # no API key, a refused login
         first = (str(e).strip().splitlines() or [""])[0]
-        raise EnotoError(f"--wandb: W&B refused the run ({e.__class__.__name__}: {first}); run `wandb login`, "
-                         "or set WANDB_MODE=offline to keep it on disk") from None
+        raise EnotoError(
+            f"--wandb: W&B refused the run ({e.__class__.__name__}: {first}); run `wandb login`, "
+            "or set WANDB_MODE=offline to keep it on disk"
+        ) from None
     run.define_metric("total_step")
     for section in WANDB_SECTIONS:
         run.define_metric(f"{section}/*", step_metric="total_step")
@@ -113,9 +127,14 @@ def scalars(kind: str, phase: str, record: dict[str, Any]) -> dict[str, float]:
     evaluation, ``episode/<key>`` for a finished exploration episode, ``<phase>/<key>`` for
     training; steps, flags, text and non-finite values left out."""
     prefix = kind if kind in ("eval", "episode") else phase
-    return {f"{prefix}/{k}": v for k, v in record.items()
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-            and k not in ("step", "total_step")}
+    return {
+        f"{prefix}/{k}": v
+        for k, v in record.items()
+        if isinstance(v, (int, float))
+        and not isinstance(v, bool)
+        and math.isfinite(v)
+        and k not in ("step", "total_step")
+    }
 
 
 def record_head(kind: str, phase: str, step: int, total_step: int | None = None) -> dict[str, Any]:
@@ -132,8 +151,14 @@ class MetricsLogger:
     and ``time``, the wall-clock time it was written (ISO 8601, UTC, seconds). ``config`` (the
     run's configuration) goes to the W&B run."""
 
-    def __init__(self, out_dir: str | Path, tensorboard: bool = False, append: bool = False, wandb: bool = False,
-                 config: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        out_dir: str | Path,
+        tensorboard: bool = False,
+        append: bool = False,
+        wandb: bool = False,
+        config: dict[str, Any] | None = None,
+    ):
         require_extras(tensorboard, wandb)
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)

@@ -116,8 +116,9 @@ class WaypointController:
     the point is within ``solve_distance`` of it and moved less than ``slow`` in the last step
     (D4RL's ``solve_thresh`` and ``vel_thresh``, both 0.1)."""
 
-    def __init__(self, maze, p_gain: float = P_GAIN, d_gain: float = D_GAIN, solve_distance: float = 0.1,
-                 slow: float = 0.1):
+    def __init__(
+        self, maze, p_gain: float = P_GAIN, d_gain: float = D_GAIN, solve_distance: float = 0.1, slow: float = 0.1
+    ):
         self.maze, self.p_gain, self.d_gain = maze, p_gain, d_gain
         self.solve_distance, self.slow = solve_distance, slow
         self._plans: dict[tuple[int, int], np.ndarray] = {}
@@ -154,24 +155,35 @@ class WaypointController:
         speed = float(np.linalg.norm(self._previous - position))
         solved = float(np.linalg.norm(position - target)) < self.solve_distance and speed < self.slow
         waypoint = self._target if solved else self._waypoints[self._index]
-        if (not solved and float(np.linalg.norm(position - waypoint)) < self.solve_distance and speed < self.slow
-                and self._index < len(self._waypoints) - 1):
+        if (
+            not solved
+            and float(np.linalg.norm(position - waypoint)) < self.solve_distance
+            and speed < self.slow
+            and self._index < len(self._waypoints) - 1
+        ):
             self._index += 1
         self._previous = np.array(position, np.float64)
         return np.clip(self.p_gain * (waypoint - position) + self.d_gain * velocity, -1.0, 1.0)
 
 
-def collect(env_id: str, transitions: int, goal_xy: np.ndarray, max_episode_steps: int, seed: int,
-            progress: bool = True) -> dict[str, np.ndarray]:
+def collect(
+    env_id: str, transitions: int, goal_xy: np.ndarray, max_episode_steps: int, seed: int, progress: bool = True
+) -> dict[str, np.ndarray]:
     """One noisy controller stream of ``transitions`` steps, relabelled against ``goal_xy``, in
     the D4RL layout with ``next_observations`` (observations as ``enoto.envs.GoalObservation``)."""
-    env = gym.make(env_id, continuing_task=True, reset_target=True, max_episode_steps=10**12)  # never cut: the stream is cut into episodes here
+    env = gym.make(
+        env_id, continuing_task=True, reset_target=True, max_episode_steps=10**12
+    )  # never cut: the stream is cut into episodes here
     controller = WaypointController(env.unwrapped.maze)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
-    rows = {k: np.zeros((transitions, d), np.float32) for k, d in (("observations", 6), ("next_observations", 6), ("actions", 2))}
+    rows = {
+        k: np.zeros((transitions, d), np.float32)
+        for k, d in (("observations", 6), ("next_observations", 6), ("actions", 2))
+    }
     flags = {k: np.zeros(transitions, bool) for k in ("terminals", "timeouts")}
     rewards = np.zeros(transitions, np.float32)
+
     def at_goal(o):
         return float(np.linalg.norm(o["achieved_goal"] - goal_xy)) <= MAZE_SUCCESS_DISTANCE
 
@@ -205,8 +217,14 @@ def collect(env_id: str, transitions: int, goal_xy: np.ndarray, max_episode_step
     return {**rows, "rewards": rewards, **flags, "skipped_at_goal": np.asarray(skipped)}
 
 
-def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: int = 0, progress: bool = True,
-         force: bool = False) -> Path:
+def make(
+    name: str,
+    preset: str = "cpu",
+    out: str | Path | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    force: bool = False,
+) -> Path:
     """Generate ``pointmaze-{umaze,medium,large}-v3`` and write it; returns the path (the
     default file and ``force`` as :func:`enoto.generation.make`)."""
     from enoto.data import output_path
@@ -228,13 +246,27 @@ def make(name: str, preset: str = "cpu", out: str | Path | None = None, seed: in
     dataset = from_arrays(arrays)
     returns = dataset.episode_returns
     meta: dict[str, Any] = {
-        "task": env_id, "env_id": env_id, "kind": "maze2d", "seed": seed, "preset": preset, "versions": versions(),
-        "recipe": ("D4RL maze2d: BFS waypoints + PD controller (p 10, d -1), action noise N(0, 0.5^2), "
-                   "random goals while collecting, rewards relabelled to the evaluation goal (terminal there)"),
-        "p_gain": P_GAIN, "d_gain": D_GAIN, "action_noise": ACTION_NOISE, "success_distance": MAZE_SUCCESS_DISTANCE,
-        "eval_goal_cell": list(goal_cell), "eval_goal_xy": [float(x) for x in goal_xy],
-        "eval_env_kwargs": {"maze_map": eval_maze_map(maze_map, goal_cell), "reward_type": "sparse",
-                            "max_episode_steps": max_steps},
+        "task": env_id,
+        "env_id": env_id,
+        "kind": "maze2d",
+        "seed": seed,
+        "preset": preset,
+        "versions": versions(),
+        "recipe": (
+            "D4RL maze2d: BFS waypoints + PD controller (p 10, d -1), action noise N(0, 0.5^2), "
+            "random goals while collecting, rewards relabelled to the evaluation goal (terminal there)"
+        ),
+        "p_gain": P_GAIN,
+        "d_gain": D_GAIN,
+        "action_noise": ACTION_NOISE,
+        "success_distance": MAZE_SUCCESS_DISTANCE,
+        "eval_goal_cell": list(goal_cell),
+        "eval_goal_xy": [float(x) for x in goal_xy],
+        "eval_env_kwargs": {
+            "maze_map": eval_maze_map(maze_map, goal_cell),
+            "reward_type": "sparse",
+            "max_episode_steps": max_steps,
+        },
         "normalized_return_reference": "success",
         "mean_return": float(np.mean(returns)),
         "mean_normalized_return": 100.0 * float(np.mean(returns)),

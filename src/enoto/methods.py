@@ -8,15 +8,18 @@ learner config, and the loop settings. Presets size the networks and the loops:
 from __future__ import annotations
 
 import dataclasses
-import json
-import typing
-from typing import Any, Literal
+from typing import Any
 
 from enoto.agents import learner as learners
 from enoto.envs import task_family
 from enoto.errors import EnotoError, did_you_mean
 from enoto.run_config import (  # noqa: F401  (the schema, re-exported where it was first imported from)
-    SHAPE_FIELDS, RunConfig, _coerce, parse_overrides, run_config_from_json)
+    SHAPE_FIELDS,
+    RunConfig,
+    _coerce,
+    parse_overrides,
+    run_config_from_json,
+)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -36,10 +39,21 @@ IQL = dict(num_critics=2, expectile=0.9, advantage_temperature=10.0)
 """IQL as PEX's official code runs it (the paper's source): its README's locomotion example
 (τ = 0.9, β = 10), rewards as they are; its update rules are the config's defaults."""
 
-CAL_QL = dict(target_rule="min", num_critics=2, conservative_weight=10.0, conservative_reduction="sum", backup="sampled",
-              cql_lower_bound="returns_to_go", actor_lr=1e-4, temperature_lr=5e-3, temperature_order="last",
-              temperature_loss_form="log_alpha", actor_q_params="previous", normalize_observations=True,
-              critic_hidden_layers=2)
+CAL_QL = dict(
+    target_rule="min",
+    num_critics=2,
+    conservative_weight=10.0,
+    conservative_reduction="sum",
+    backup="sampled",
+    cql_lower_bound="returns_to_go",
+    actor_lr=1e-4,
+    temperature_lr=5e-3,
+    temperature_order="last",
+    temperature_loss_form="log_alpha",
+    actor_q_params="previous",
+    normalize_observations=True,
+    critic_hidden_layers=2,
+)
 """Cal-QL as CORL runs it (``algorithms/finetune/cal_ql.py``, the paper's source) with the paper's
 policy lr 1e-4 and α lr 5e-3: CQL with each critic's penalty weighted β = 10 (``cql_alpha``), the
 backup at one a' ~ π(·|s') without entropy term, CORL's α loss and its order (every loss from the
@@ -69,9 +83,12 @@ SPARSE_GOAL_IQL = dict(reward_normalization="none", reward_shift=-1.0, expectile
 τ = 0.9, β = 10 (its README's AntMaze commands)."""
 
 TASK_SETTINGS: dict[str, dict[str, dict[str, Any]]] = {
-    "antmaze": {"iql": SPARSE_GOAL_IQL, "pex": SPARSE_GOAL_IQL,
-                "lapo": dict(reward_normalization="antmaze", value_lambda=0.7),
-                "awac": dict(reward_shift=-1.0)},
+    "antmaze": {
+        "iql": SPARSE_GOAL_IQL,
+        "pex": SPARSE_GOAL_IQL,
+        "lapo": dict(reward_normalization="antmaze", value_lambda=0.7),
+        "awac": dict(reward_shift=-1.0),
+    },
     "pointmaze": {"iql": SPARSE_GOAL_IQL, "pex": SPARSE_GOAL_IQL, "lapo": dict(kl_weight=0.3)},
 }
 """Per task family (``enoto.envs.task_family``) and learner, the settings each method's official
@@ -80,6 +97,7 @@ configs, LAPO's AntMaze script (rewards × 100 with V in [0, 100], λ = 0.7), d3
 fine-tuning script (rewards r − 1; AWAC keeps its rewards on PointMaze). PointMaze: LAPO's
 maze2d script (KL weight 0.3, λ = 1, rewards / max r); IQL and PEX never ran maze2d, so they get
 their AntMaze settings, the other sparse goal task (an enoto choice, docs/algorithms.md)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Method:
@@ -115,27 +133,49 @@ half dataset, half online buffer (which starts empty), new optimisers at the swi
 _PEX_PAPER_LOOP = {"paper": {"learning_starts": 5000}}
 """PEX's ``initial_collection_steps``: updates start after 5,000 online steps (``paper`` preset)."""
 
-METHODS: dict[str, Method] = {m.name: m for m in (
-    # CQL and its ensembles (E2O's d3rlpy fork): ENOTO, its ablations and the N = 2 baselines
-    Method("enoto-cql", CQL_N, ENOTO_ONLINE),
-    Method("cqln-sacn", CQL_N, dict(num_critics=10, target_rule="min")),
-    Method("cql-sac", dict(CQL, num_critics=2), dict(num_critics=2, target_rule="min")),
-    Method("cql-cql", dict(CQL, num_critics=2), dict(CQL, num_critics=2)),
-    Method("scratch", None, ENOTO_ONLINE, loop={"random_steps": None}),
-    Method("sac", None, dict(num_critics=2, target_rule="min"), loop={"random_steps": None}),
-    Method("calql", CAL_QL, CAL_QL_ONLINE, loop={"offline_ratio": 0.5}),
-    Method("br", BR_OFFLINE, {}, learner="br", loop={"switch_optimizers": "reset"}),
-    # the other families, each from its own official code
-    Method("iql", IQL, IQL, learner="iql", loop=_PEX_LOOP, decay_actor_lr_offline=True, preset_loop=_PEX_PAPER_LOOP),
-    Method("pex", PEX, dict(PEX, expand=True), learner="pex", loop=_PEX_LOOP, decay_actor_lr_offline=True,
-           preset_loop=_PEX_PAPER_LOOP),
-    Method("awac", {}, {}, learner="awac",  # d3rlpy's script: a 1M FIFO buffer holding the dataset
-           loop={"online_buffer": "offline", "buffer_capacity": 1_000_000}),
-    # LAPO's fine-tuning script: the dataset stays in a 2M buffer, one update per step from step 1
-    Method("lapo", LAPO_OFFLINE, {}, learner="lapo", loop=dict(_BUFFER_KEEPS_DATA, learning_starts=0)),
-    Method("enoto-lapo", dict(LAPO_OFFLINE, num_critics=10), LAPO_N_ONLINE, learner="lapo",
-           loop=dict(_BUFFER_KEEPS_DATA, learning_starts=0)),
-)}
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        # CQL and its ensembles (E2O's d3rlpy fork): ENOTO, its ablations and the N = 2 baselines
+        Method("enoto-cql", CQL_N, ENOTO_ONLINE),
+        Method("cqln-sacn", CQL_N, dict(num_critics=10, target_rule="min")),
+        Method("cql-sac", dict(CQL, num_critics=2), dict(num_critics=2, target_rule="min")),
+        Method("cql-cql", dict(CQL, num_critics=2), dict(CQL, num_critics=2)),
+        Method("scratch", None, ENOTO_ONLINE, loop={"random_steps": None}),
+        Method("sac", None, dict(num_critics=2, target_rule="min"), loop={"random_steps": None}),
+        Method("calql", CAL_QL, CAL_QL_ONLINE, loop={"offline_ratio": 0.5}),
+        Method("br", BR_OFFLINE, {}, learner="br", loop={"switch_optimizers": "reset"}),
+        # the other families, each from its own official code
+        Method(
+            "iql", IQL, IQL, learner="iql", loop=_PEX_LOOP, decay_actor_lr_offline=True, preset_loop=_PEX_PAPER_LOOP
+        ),
+        Method(
+            "pex",
+            PEX,
+            dict(PEX, expand=True),
+            learner="pex",
+            loop=_PEX_LOOP,
+            decay_actor_lr_offline=True,
+            preset_loop=_PEX_PAPER_LOOP,
+        ),
+        Method(
+            "awac",
+            {},
+            {},
+            learner="awac",  # d3rlpy's script: a 1M FIFO buffer holding the dataset
+            loop={"online_buffer": "offline", "buffer_capacity": 1_000_000},
+        ),
+        # LAPO's fine-tuning script: the dataset stays in a 2M buffer, one update per step from step 1
+        Method("lapo", LAPO_OFFLINE, {}, learner="lapo", loop=dict(_BUFFER_KEEPS_DATA, learning_starts=0)),
+        Method(
+            "enoto-lapo",
+            dict(LAPO_OFFLINE, num_critics=10),
+            LAPO_N_ONLINE,
+            learner="lapo",
+            loop=dict(_BUFFER_KEEPS_DATA, learning_starts=0),
+        ),
+    )
+}
 """Every method by name (docs/algorithms.md, "Methods")."""
 
 BF16_LEARNERS = {"sacn": dict(compute_dtype="bfloat16")}
@@ -149,8 +189,16 @@ PRESETS: dict[str, dict[str, Any]] = {
         "agent": {},
         "sacn": dict(BF16_LEARNERS["sacn"]),
         "awac": dict(hidden_dims=(256, 256, 256, 256)),  # d3rlpy's MuJoCo script: both networks 4 × 256
-        "loop": dict(offline_steps=1_000_000, online_steps=250_000, learning_starts=1000, offline_eval_interval=5000,
-                     online_eval_interval=5000, eval_episodes=10, log_interval=1000, buffer_capacity=1_000_000),
+        "loop": dict(
+            offline_steps=1_000_000,
+            online_steps=250_000,
+            learning_starts=1000,
+            offline_eval_interval=5000,
+            online_eval_interval=5000,
+            eval_episodes=10,
+            log_interval=1000,
+            buffer_capacity=1_000_000,
+        ),
     },
     "cpu": {
         # actor_lr 1e-4, a departure from the paper's 3e-5 (docs/algorithms.md, "Hyperparameters and
@@ -159,15 +207,31 @@ PRESETS: dict[str, dict[str, Any]] = {
         # preset's own 5,000 offline steps neither rate has learnt a policy (4.3 and 2.9).
         "agent": dict(hidden_dims=(128, 128)),
         "sacn": dict(actor_lr=1e-4, **BF16_LEARNERS["sacn"]),
-        "loop": dict(offline_steps=5000, online_steps=20_000, learning_starts=1000, offline_eval_interval=1000,
-                     online_eval_interval=2000, eval_episodes=5, log_interval=500, buffer_capacity=200_000),
+        "loop": dict(
+            offline_steps=5000,
+            online_steps=20_000,
+            learning_starts=1000,
+            offline_eval_interval=1000,
+            online_eval_interval=2000,
+            eval_episodes=5,
+            log_interval=500,
+            buffer_capacity=200_000,
+        ),
     },
     "smoke": {
         "agent": dict(hidden_dims=(32, 32), batch_size=32),
         "sacn": dict(cql_num_samples=4),
         "br": dict(cql_num_samples=4),
-        "loop": dict(offline_steps=40, online_steps=300, learning_starts=100, offline_eval_interval=20,
-                     online_eval_interval=150, eval_episodes=1, log_interval=20, buffer_capacity=10_000),
+        "loop": dict(
+            offline_steps=40,
+            online_steps=300,
+            learning_starts=100,
+            offline_eval_interval=20,
+            online_eval_interval=150,
+            eval_episodes=1,
+            log_interval=20,
+            buffer_capacity=10_000,
+        ),
     },
 }
 
@@ -183,8 +247,11 @@ def checkpoint_settings(origin: dict[str, Any], method: str) -> dict[str, Any]:
     ``origin`` is :func:`enoto.checkpoints.origin` of the checkpoint."""
     if method not in METHODS or METHODS[method].learner != origin["learner"]:
         return {}
-    return {name: tuple(value) if isinstance(value, list) else value
-            for name, value in origin["config"].items() if name in SHAPE_FIELDS}
+    return {
+        name: tuple(value) if isinstance(value, list) else value
+        for name, value in origin["config"].items()
+        if name in SHAPE_FIELDS
+    }
 
 
 def build_run_config(*args, **kwargs) -> RunConfig:
@@ -247,9 +314,14 @@ def resolve(
     _put_derived(layers, spec)
     fields, sources = layers.fields, layers.sources
     run = RunConfig(
-        method=method, preset=preset, env_id=env_id, dataset=dataset if spec.offline is not None or dataset else None,
-        seed=seed, offline=learner.config_type(**fields["offline"]) if fields["offline"] is not None else None,
-        online=learner.config_type(**fields["online"]), **fields["loop"],
+        method=method,
+        preset=preset,
+        env_id=env_id,
+        dataset=dataset if spec.offline is not None or dataset else None,
+        seed=seed,
+        offline=learner.config_type(**fields["offline"]) if fields["offline"] is not None else None,
+        online=learner.config_type(**fields["online"]),
+        **fields["loop"],
     )
     run.validate()
     return run, sources
@@ -294,14 +366,19 @@ def _override(key: str, raw: Any, method: str, learner, pretrained: bool) -> tup
         return "both", name, _coerce(key, raw, agent_names[name], learner.config_type)
     if not scope and name in run_names and name not in NOT_OVERRIDABLE:
         return "loop", name, _coerce(key, raw, run_names[name])
-    fields = [*agent_names, *(f"{p}.{n}" for p in ("offline", "online") for n in agent_names),
-              *(n for n in run_names if n not in NOT_OVERRIDABLE)]
+    fields = [
+        *agent_names,
+        *(f"{p}.{n}" for p in ("offline", "online") for n in agent_names),
+        *(n for n in run_names if n not in NOT_OVERRIDABLE),
+    ]
     hint = did_you_mean(key, fields)
     if hint:
         raise EnotoError(f"unknown setting '{key}'{hint}")
-    raise EnotoError(f"unknown setting '{key}'; expected a {learner.name} learner field ({', '.join(agent_names)}), "
-                     f"optionally prefixed offline./online., or a run field "
-                     f"({', '.join(n for n in run_names if n not in NOT_OVERRIDABLE)})")
+    raise EnotoError(
+        f"unknown setting '{key}'; expected a {learner.name} learner field ({', '.join(agent_names)}), "
+        f"optionally prefixed offline./online., or a run field "
+        f"({', '.join(n for n in run_names if n not in NOT_OVERRIDABLE)})"
+    )
 
 
 def explained(run: RunConfig, sources: dict[str, str]) -> list[str]:
@@ -316,6 +393,8 @@ def explained(run: RunConfig, sources: dict[str, str]) -> list[str]:
         cfg = getattr(run, side)
         if cfg is not None:
             lines.append(f"{side}.learner = {learners.learner_for(cfg).name!r}")
-            lines += [f"{side}.{f.name} = {getattr(cfg, f.name)!r}  # {sources.get(f'{side}.{f.name}', 'default')}"
-                      for f in dataclasses.fields(cfg)]
+            lines += [
+                f"{side}.{f.name} = {getattr(cfg, f.name)!r}  # {sources.get(f'{side}.{f.name}', 'default')}"
+                for f in dataclasses.fields(cfg)
+            ]
     return lines

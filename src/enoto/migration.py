@@ -40,9 +40,17 @@ phase, if resumed there, with per-step keys, so its updates after the resume dif
 the older enoto would have made; a finished pre-training, fine-tuned or evaluated, is unchanged."""
 
 FORMAT1_LEARNERS: dict[str, dict[str, Any]] = {
-    "sacn": {"conservative_reduction": "sum", "backup": "soft", "ucb_std_ddof": 0, "temperature_order": "last",
-             "sunrise_batch_samples": 0, "normalize_observations": False, "critic_hidden_layers": None,
-             "temperature_loss_form": "alpha", "actor_q_params": "updated"},
+    "sacn": {
+        "conservative_reduction": "sum",
+        "backup": "soft",
+        "ucb_std_ddof": 0,
+        "temperature_order": "last",
+        "sunrise_batch_samples": 0,
+        "normalize_observations": False,
+        "critic_hidden_layers": None,
+        "temperature_loss_form": "alpha",
+        "actor_q_params": "updated",
+    },
     "iql": {"advantage_value": "updated", "clip_sample": True, "switch_target": "keep"},
     "pex": {"advantage_value": "updated", "clip_sample": True, "switch_target": "keep"},
     "awac": {"backup": "plain", "actor_loss_reduction": "mean", "clip_value_actions": False, "reward_shift": 0.0},
@@ -71,8 +79,9 @@ def run_json(d: dict[str, Any], version: int) -> dict[str, Any]:
     if version == RUN_FORMAT:
         return d
     if version != 1:
-        raise EnotoError(f"config.json has format {version}; this enoto reads formats 1 to {RUN_FORMAT} "
-                         "(written by a newer enoto?)")
+        raise EnotoError(
+            f"config.json has format {version}; this enoto reads formats 1 to {RUN_FORMAT} (written by a newer enoto?)"
+        )
     out = {**FORMAT1_RUN, **{k: v for k, v in d.items() if k not in FORMAT1_DROPPED}}
     for side in ("offline", "online"):
         if out.get(side) is not None:
@@ -94,8 +103,10 @@ def checkpoint_meta(meta: dict[str, Any], source: str) -> dict[str, Any]:
     if meta.get("format") == CHECKPOINT_FORMAT:
         return meta
     if meta.get("format") != FORMAT1_CHECKPOINT:
-        raise EnotoError(f"checkpoint '{source}' has format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r} "
-                         "(or an older one this enoto upgrades)")
+        raise EnotoError(
+            f"checkpoint '{source}' has format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT!r} "
+            "(or an older one this enoto upgrades)"
+        )
     meta = copy.deepcopy(meta)
     meta["learner"] = meta.get("learner", "sacn")
     meta["config"] = learner_config(meta["config"], meta["learner"])
@@ -119,6 +130,9 @@ def saved_agent_run(current: dict[str, Any], phase: str, config: dict[str, Any])
         if old.get(side) is not None:
             learner = old[side]["learner"]
             legacy = FORMAT1_LEARNERS.get(learner, {})
-            old[side] = {"learner": learner, **{k: v for k, v in old[side].items() if k not in legacy and k != "learner"}}
+            old[side] = {
+                "learner": learner,
+                **{k: v for k, v in old[side].items() if k not in legacy and k != "learner"},
+            }
     old[phase] = {"learner": old[phase]["learner"] if old.get(phase) else "sacn", **config}
     return run_json(old, 1)

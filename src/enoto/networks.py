@@ -73,13 +73,17 @@ class EnsembleDense(nn.Module):
         kernel = self.param("kernel", torch_default_init(batch_axis=(0,)), (self.num_members, fan_in, self.features))
         bound = 1.0 / math.sqrt(fan_in)
         bias = self.param(
-            "bias", lambda k, s: jax.random.uniform(k, s, minval=-bound, maxval=bound), (self.num_members, self.features)
+            "bias",
+            lambda k, s: jax.random.uniform(k, s, minval=-bound, maxval=bound),
+            (self.num_members, self.features),
         )
         if x.ndim == 2:
             x = jnp.broadcast_to(x, (self.num_members, *x.shape))  # (N, B, in) / (N, in, B): keep every dot batched
         if self.feature_major:
             kernel_t = _materialised_transpose(kernel).astype(self.dtype)  # (N, out, in)
-            return _bf16_feature_major_matmul(kernel.astype(self.dtype), kernel_t, x.astype(self.dtype)) + bias[:, :, None]
+            return (
+                _bf16_feature_major_matmul(kernel.astype(self.dtype), kernel_t, x.astype(self.dtype)) + bias[:, :, None]
+            )
         return _batched_matmul(x.astype(self.dtype), kernel.astype(self.dtype)) + bias[:, None, :]  # (N, B, out)
 
 
@@ -144,7 +148,9 @@ class EnsembleCritic(nn.Module):
         if feature_major:
             x = jnp.swapaxes(x, -1, -2)  # (obs + act, B) or (N, obs + act, B)
         for width in self.hidden_dims:
-            x = nn.relu(EnsembleDense(self.num_critics, width, self.dtype, feature_major)(x))  # (N, width, B) / (N, B, width)
+            x = nn.relu(
+                EnsembleDense(self.num_critics, width, self.dtype, feature_major)(x)
+            )  # (N, width, B) / (N, B, width)
         q = EnsembleDense(self.num_critics, 1, self.dtype, feature_major)(x)  # (N, 1, B) / (N, B, 1)
         return (q[:, 0, :] if feature_major else q[..., 0]).astype(jnp.float32)  # (N, B)
 
@@ -234,4 +240,3 @@ def gaussian_log_prob(actions: jax.Array, mean: jax.Array, log_std: jax.Array) -
     """Σ_j log N(a_j; mean_j, σ_j²). Shapes: (..., act) -> (...)."""
     z = (actions - mean) * jnp.exp(-log_std)
     return jnp.sum(-0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
-

@@ -34,14 +34,28 @@ def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
             pts = [(0, last_offline[1]), *pts]  # the online phase starts from the pre-trained policy
         if pts:
             xs, ys = zip(*pts)
-            ax.plot(xs, ys, marker="o", ms=3, color=color, label=f"{phase} ({'gradient' if phase == 'offline' else 'environment'} steps)")
+            ax.plot(
+                xs,
+                ys,
+                marker="o",
+                ms=3,
+                color=color,
+                label=f"{phase} ({'gradient' if phase == 'offline' else 'environment'} steps)",
+            )
     if any(r["phase"] == "offline" for r in records):
         ax.axvline(0, color="k", ls="--", lw=1)
-        ax.annotate("offline → online", xy=(0, 1), xycoords=("data", "axes fraction"), xytext=(4, -12),
-                    textcoords="offset points", fontsize=8)
+        ax.annotate(
+            "offline → online",
+            xy=(0, 1),
+            xycoords=("data", "axes fraction"),
+            xytext=(4, -12),
+            textcoords="offset points",
+            fontsize=8,
+        )
     ax.set_xlabel(step_axis_label({r["phase"] for r in records}))
-    ax.set_ylabel(score_axis_label([_is_maze((RunFolder(out_dir).stored_json() or {}).get("env_id"))])
-                  if use_score else "return")
+    ax.set_ylabel(
+        score_axis_label([_is_maze((RunFolder(out_dir).stored_json() or {}).get("env_id"))]) if use_score else "return"
+    )
     ax.set_title(_run_title(out_dir))
     if not records:  # a run stopped before its first evaluation: say so rather than draw empty axes
         ax.text(0.5, 0.5, "no evaluation yet", transform=ax.transAxes, ha="center", va="center", color="0.4")
@@ -93,7 +107,7 @@ def legend_outside(ax, fontsize: int = 7):
 
 
 def _run_title(out_dir: Path) -> str:
-    """"method on dataset (environment), seed s" from the folder's config.json (its name without one)."""
+    """ "method on dataset (environment), seed s" from the folder's config.json (its name without one)."""
     run = RunFolder(out_dir).stored_json()
     if not run:
         return out_dir.name
@@ -114,7 +128,9 @@ def plot_returns_histogram(dataset, path: str | Path, env_id: str | None = None)
     ax.hist(returns, bins=40, color="tab:blue", alpha=0.85)
     ax.set_xlabel(f"episode return (normalised, {ref[2]} reference)" if ref else "episode return")
     ax.set_ylabel("episodes")
-    ax.set_title(f"{Path(dataset.source).name}: {dataset.num_episodes} episodes, {len(dataset)} transitions", fontsize=9)
+    ax.set_title(
+        f"{Path(dataset.source).name}: {dataset.num_episodes} episodes, {len(dataset)} transitions", fontsize=9
+    )
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
@@ -139,8 +155,11 @@ def _eval_curve(run_dir: Path, pretrained: str | None) -> list[tuple[int, float]
     if not any(r["phase"] == "online" for r in own):
         return sorted((r["step"], r["normalized_score"]) for r in own if r["normalized_score"] is not None)
     if pretrained:
-        pts += [(r.get("total_step", r["step"]), r["normalized_score"]) for r in RunFolder(pretrained).records("eval")
-                if r["phase"] == "offline"]
+        pts += [
+            (r.get("total_step", r["step"]), r["normalized_score"])
+            for r in RunFolder(pretrained).records("eval")
+            if r["phase"] == "offline"
+        ]
     pts += [(r["step"], r["normalized_score"]) for r in RunFolder(run_dir).records("eval") if r["phase"] == "online"]
     return sorted((p for p in pts if p[1] is not None), key=lambda p: p[0])  # stable: offline first at step 0
 
@@ -182,8 +201,9 @@ evaluations in the second half (steadier than the last one alone); the last; and
 evaluation after online updates start (before that the policy is the pre-trained one)."""
 
 
-def _seed_scores(curves: list[list[tuple[int, float]]], learning_starts: int = 0,
-                 pretrained: bool = True) -> dict[str, list[float]]:
+def _seed_scores(
+    curves: list[list[tuple[int, float]]], learning_starts: int = 0, pretrained: bool = True
+) -> dict[str, list[float]]:
     """Per seed; steps ≤ 0 are offline when ``pretrained`` (else step 0 is the untrained policy).
     *end of offline* is the first evaluation at step 0 (the pre-training's last, where the run has
     one; :func:`_eval_curve`), else the last before it: never the online step-0 evaluation of a
@@ -242,8 +262,33 @@ FIGURE_FORMATS = ("png", "pdf", "svg")
 """The file formats of :func:`plot_sweep`'s figures (``enoto plot --format``)."""
 
 
-def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt: str = "png",
-               states: list[str] | None = None) -> dict[str, Any]:
+def _scores(datasets: list[str], labels: list[str], per_label_dataset: dict, offline_only: bool):
+    """(curves per (label, dataset), per-seed scores per label, per (label, dataset), the table's
+    rows) of the runs that have evaluations."""
+    curves_of: dict[tuple[str, str], list] = {}
+    per_label_scores: dict[str, list] = {}
+    per_seed_of: dict[tuple[str, str], dict] = {}
+    rows = []
+    for dataset in datasets:
+        for label in labels:
+            group = per_label_dataset.get((label, dataset), [])
+            curves = [c for c in (_eval_curve(Path(r["out"]), r["pretrained"]) for r in group) if c]
+            if len(_table(curves)[0]):
+                curves_of[(label, dataset)] = curves
+                per_seed = (
+                    _offline_scores(curves)
+                    if offline_only
+                    else _seed_scores(curves, _learning_starts(group[0]), pretrained=bool(group[0]["pretrained"]))
+                )
+                per_label_scores.setdefault(label, []).append(per_seed)
+                per_seed_of[(label, dataset)] = per_seed
+                rows.append(_score_row(label, Path(dataset).stem, per_seed))
+    return curves_of, per_label_scores, per_seed_of, rows
+
+
+def plot_sweep(
+    sweep_dir: str | Path | list, out: str | Path | None = None, fmt: str = "png", states: list[str] | None = None
+) -> dict[str, Any]:
     """Draw every figure (as ``fmt`` files, one of :data:`FIGURE_FORMATS`) and write scores.md /
     scores.csv into ``out`` (default DIR/plots): the curves of every label, and those of each
     group of labels the sweep file's ``figures`` names. Several sweep folders are drawn as one
@@ -273,35 +318,38 @@ def plot_sweep(sweep_dir: str | Path | list, out: str | Path | None = None, fmt:
         per_label_dataset.setdefault((r["label"], r["dataset"]), []).append(r)
     canvas.mazes = {d: any(_is_maze(_row_env_id(r)) for r in runs if r["dataset"] == d) for d in datasets}
     offline_only = not any(e["phase"] == "online" for r in runs for e in RunFolder(r["out"]).records("eval"))
-    curves_of: dict[tuple[str, str], list] = {}
-    per_label_scores: dict[str, list] = {}
-    per_seed_of: dict[tuple[str, str], dict] = {}
-    rows = []
-    for dataset in datasets:
-        for label in labels:
-            group = per_label_dataset.get((label, dataset), [])
-            curves = [c for c in (_eval_curve(Path(r["out"]), r["pretrained"]) for r in group) if c]
-            if len(_table(curves)[0]):
-                curves_of[(label, dataset)] = curves
-                per_seed = (_offline_scores(curves) if offline_only else
-                            _seed_scores(curves, _learning_starts(group[0]), pretrained=bool(group[0]["pretrained"])))
-                per_label_scores.setdefault(label, []).append(per_seed)
-                per_seed_of[(label, dataset)] = per_seed
-                rows.append(_score_row(label, Path(dataset).stem, per_seed))
-        if not offline_only:
-            _dataset_figures(canvas, Path(dataset).stem, {label: per_label_dataset.get((label, dataset), []) for label in labels})
+    curves_of, per_label_scores, per_seed_of, rows = _scores(datasets, labels, per_label_dataset, offline_only)
+    for dataset in datasets if not offline_only else []:
+        _dataset_figures(
+            canvas, Path(dataset).stem, {label: per_label_dataset.get((label, dataset), []) for label in labels}
+        )
     _curve_figures(canvas, labels, datasets, curves_of, "curves-", "", offline_only)
     for name, group in figures.items():
-        _curve_figures(canvas, [label for label in group if label in labels], datasets, curves_of,
-                       f"curves-{name}-", f" ({name})", offline_only)
+        _curve_figures(
+            canvas,
+            [label for label in group if label in labels],
+            datasets,
+            curves_of,
+            f"curves-{name}-",
+            f" ({name})",
+            offline_only,
+        )
     if len(datasets) > 1:
         rows += _mean_over_datasets_rows(per_label_scores, len(datasets))
-    state_files, state_rows = state_coverage.state_figures(out, fmt, datasets, states, per_label_dataset, canvas.colors,
-                                                           _load_dataset) if states else ([], [])
+    state_files, state_rows = (
+        state_coverage.state_figures(out, fmt, datasets, states, per_label_dataset, canvas.colors, _load_dataset)
+        if states
+        else ([], [])
+    )
     improvement = [] if offline_only else improvement_rows(labels, datasets, per_seed_of, curves_of)
     more = [*improvement_section(improvement), *state_coverage.scores_section(state_rows)]
-    return {"files": canvas.files + state_files + _write_scores(out, rows, more),
-            "rows": rows, "figures": figures, "states": state_rows, "improvement": improvement}
+    return {
+        "files": canvas.files + state_files + _write_scores(out, rows, more),
+        "rows": rows,
+        "figures": figures,
+        "states": state_rows,
+        "improvement": improvement,
+    }
 
 
 def improvement_rows(labels: list[str], datasets: list[str], per_seed_of: dict, curves_of: dict) -> list[dict]:
@@ -320,13 +368,21 @@ def improvement_rows(labels: list[str], datasets: list[str], per_seed_of: dict, 
         tasks = [d for d in datasets if (reference, d) in per_seed_of and (other, d) in per_seed_of]
         if not tasks:
             continue
-        final = probability_of_improvement_interval([per_seed_of[(reference, d)]["final"] for d in tasks],
-                                                    [per_seed_of[(other, d)]["final"] for d in tasks])
-        area = probability_of_improvement_interval([online_means((reference, d)) for d in tasks],
-                                                   [online_means((other, d)) for d in tasks])
-        rows.append({"label": reference, "against": other, "datasets": len(tasks),
-                     **dict(zip(("final_p", "final_p_low", "final_p_high"), final or (None,) * 3)),
-                     **dict(zip(("online_p", "online_p_low", "online_p_high"), area or (None,) * 3))})
+        final = probability_of_improvement_interval(
+            [per_seed_of[(reference, d)]["final"] for d in tasks], [per_seed_of[(other, d)]["final"] for d in tasks]
+        )
+        area = probability_of_improvement_interval(
+            [online_means((reference, d)) for d in tasks], [online_means((other, d)) for d in tasks]
+        )
+        rows.append(
+            {
+                "label": reference,
+                "against": other,
+                "datasets": len(tasks),
+                **dict(zip(("final_p", "final_p_low", "final_p_high"), final or (None,) * 3)),
+                **dict(zip(("online_p", "online_p_low", "online_p_high"), area or (None,) * 3)),
+            }
+        )
     return rows
 
 
@@ -338,11 +394,19 @@ def improvement_section(rows: list[dict]) -> list[str]:
     def fmt(p, low, high):
         return "—" if p is None else f"{p:.2f} [{low:.2f}, {high:.2f}]"
 
-    lines = ["", f"Probability that a run of {rows[0]['label']} scores above a run of each other label (rliable's "
-                 "probability of improvement, ties ½, averaged over the datasets both ran; 95 % stratified bootstrap):", "",
-             "| against | datasets | final score | mean over the online evaluations |", "|---|---|---|---|"]
-    lines += [f"| {r['against']} | {r['datasets']} | {fmt(r['final_p'], r['final_p_low'], r['final_p_high'])} | "
-              f"{fmt(r['online_p'], r['online_p_low'], r['online_p_high'])} |" for r in rows]
+    lines = [
+        "",
+        f"Probability that a run of {rows[0]['label']} scores above a run of each other label (rliable's "
+        "probability of improvement, ties ½, averaged over the datasets both ran; 95 % stratified bootstrap):",
+        "",
+        "| against | datasets | final score | mean over the online evaluations |",
+        "|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['against']} | {r['datasets']} | {fmt(r['final_p'], r['final_p_low'], r['final_p_high'])} | "
+        f"{fmt(r['online_p'], r['online_p_low'], r['online_p_high'])} |"
+        for r in rows
+    ]
     return lines
 
 
@@ -368,9 +432,14 @@ def _mean_over_datasets_rows(per_label_scores: dict[str, list], n_datasets: int)
     for label, per_dataset in per_label_scores.items():
         if len(per_dataset) == n_datasets:
             k = min(len(d["final"]) for d in per_dataset)
-            rows.append(_score_row(label, "mean over datasets",
-                                   {key: np.mean([d[key][:k] for d in per_dataset], axis=0) for key in SCORE_COLUMNS},
-                                   strata=[d["final"] for d in per_dataset]))
+            rows.append(
+                _score_row(
+                    label,
+                    "mean over datasets",
+                    {key: np.mean([d[key][:k] for d in per_dataset], axis=0) for key in SCORE_COLUMNS},
+                    strata=[d["final"] for d in per_dataset],
+                )
+            )
     return rows
 
 
@@ -392,13 +461,18 @@ def _read_summary(sweep_dir: Path, label: str | None = None) -> tuple[list[dict]
 
     summary_path = sweep_dir / "summary.json"
     if not summary_path.exists():
-        seeds = [sweep_dir] if RunFolder(sweep_dir).config.exists() else sorted(
-            (d for d in sweep_dir.glob("seed*") if RunFolder(d).config.exists()), key=lambda d: d.name)
+        seeds = (
+            [sweep_dir]
+            if RunFolder(sweep_dir).config.exists()
+            else sorted((d for d in sweep_dir.glob("seed*") if RunFolder(d).config.exists()), key=lambda d: d.name)
+        )
         if not seeds:
             from enoto.errors import EnotoError
 
-            raise EnotoError(f"'{sweep_dir}' holds no run: expected a run folder (config.json), a --seeds folder "
-                             "(seed*/config.json) or the --out folder of `enoto sweep` (summary.json)")
+            raise EnotoError(
+                f"'{sweep_dir}' holds no run: expected a run folder (config.json), a --seeds folder "
+                "(seed*/config.json) or the --out folder of `enoto sweep` (summary.json)"
+            )
         return [_run_row(d, label or Path(os.path.abspath(sweep_dir)).name) for d in seeds], {}
     summary = json.loads(summary_path.read_text())
     figures = {str(k): list(v) for k, v in dict(summary.get("spec", {}).get("figures") or {}).items()}
@@ -414,8 +488,14 @@ def _row_env_id(row: dict) -> str | None:
 def _run_row(run_dir: Path, label: str) -> dict:
     """A run folder as a sweep's summary row (its pre-training, if any, in its own folder)."""
     run = RunFolder(run_dir).stored_json()
-    return {"label": label, "dataset": run.get("dataset") or run["env_id"], "seed": run["seed"], "out": str(run_dir),
-            "pretrained": str(run_dir) if run.get("offline") else None, "has_dataset": bool(run.get("dataset"))}
+    return {
+        "label": label,
+        "dataset": run.get("dataset") or run["env_id"],
+        "seed": run["seed"],
+        "out": str(run_dir),
+        "pretrained": str(run_dir) if run.get("offline") else None,
+        "has_dataset": bool(run.get("dataset")),
+    }
 
 
 class _Canvas:
@@ -435,8 +515,9 @@ class _Canvas:
         if bounds is not None:
             low, high = low.clip(*bounds), high.clip(*bounds)
         color = self.colors[label]
-        ax.plot(steps, mean, color=color, ls=self.dashes[label], lw=1.6,
-                label=label if n is None else f"{label} (n = {n})")
+        ax.plot(
+            steps, mean, color=color, ls=self.dashes[label], lw=1.6, label=label if n is None else f"{label} (n = {n})"
+        )
         ax.fill_between(steps, low, high, color=color, alpha=0.12, lw=0)
         for edge in (low, high):
             ax.plot(steps, edge, color=color, lw=0.5, alpha=0.6)
@@ -473,16 +554,45 @@ def _dataset_figures(canvas: _Canvas, stem: str, groups: dict[str, list[dict]]) 
             canvas.band(ax_q, q_steps, q_mean, q_std, label)
         distances = np.concatenate([_action_distances(r) for r in group] or [np.zeros(0)])
         if distances.size:
-            ax_d.hist(distances, bins=40, histtype="step", lw=1.4, color=canvas.colors[label], ls=canvas.dashes[label],
-                      label=label, density=True)
-    canvas.finish(ax_q, fig_q, f"{stem}: Q(s, a) over dataset samples during fine-tuning", "average Q", f"q-{stem}",
-                  step_axis_label({"online"}), switch=False)
-    canvas.finish(ax_d, fig_d, f"{stem}: distance between policy and dataset actions", "density",
-                  f"action-distance-{stem}", "‖π(s) − a‖ on dataset samples, final policy", switch=False)
+            ax_d.hist(
+                distances,
+                bins=40,
+                histtype="step",
+                lw=1.4,
+                color=canvas.colors[label],
+                ls=canvas.dashes[label],
+                label=label,
+                density=True,
+            )
+    canvas.finish(
+        ax_q,
+        fig_q,
+        f"{stem}: Q(s, a) over dataset samples during fine-tuning",
+        "average Q",
+        f"q-{stem}",
+        step_axis_label({"online"}),
+        switch=False,
+    )
+    canvas.finish(
+        ax_d,
+        fig_d,
+        f"{stem}: distance between policy and dataset actions",
+        "density",
+        f"action-distance-{stem}",
+        "‖π(s) − a‖ on dataset samples, final policy",
+        switch=False,
+    )
 
 
-def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curves_of: dict, prefix: str,
-                   what: str, offline_only: bool = False) -> None:
+def _curve_figures(
+    canvas: _Canvas,
+    group: list[str],
+    datasets: list[str],
+    curves_of: dict,
+    prefix: str,
+    what: str,
+    offline_only: bool = False,
+) -> None:
     """Per dataset and aggregated over datasets: normalised return (success rate on mazes), mean
     ± std over seeds (against offline gradient steps from 0 when no run has an online phase)."""
     for dataset in datasets:
@@ -491,15 +601,28 @@ def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curve
         for label in group:
             if (label, dataset) in curves_of:
                 steps, table = _table(curves_of[(label, dataset)])
-                canvas.band(ax, steps, table.mean(0), table.std(0), label, n=len(table),
-                            bounds=(0.0, 100.0) if canvas.mazes.get(dataset, False) else None)
+                canvas.band(
+                    ax,
+                    steps,
+                    table.mean(0),
+                    table.std(0),
+                    label,
+                    n=len(table),
+                    bounds=(0.0, 100.0) if canvas.mazes.get(dataset, False) else None,
+                )
                 drawn += list(steps)
                 most_seeds = max(most_seeds, len(table))
         ylabel = score_axis_label([canvas.mazes.get(dataset, False)])
         spread = "mean ± std over seeds" if most_seeds > 1 else "one seed"
-        canvas.finish(ax, fig, f"{Path(dataset).stem}{what}: {ylabel} ({spread})", ylabel,
-                      f"{prefix}{Path(dataset).stem}", step_axis_label(_drawn_phases(drawn, offline_only)),
-                      switch=not offline_only)
+        canvas.finish(
+            ax,
+            fig,
+            f"{Path(dataset).stem}{what}: {ylabel} ({spread})",
+            ylabel,
+            f"{prefix}{Path(dataset).stem}",
+            step_axis_label(_drawn_phases(drawn, offline_only)),
+            switch=not offline_only,
+        )
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     drawn, drawn_datasets = [], []
     for label in group:
@@ -509,12 +632,26 @@ def _curve_figures(canvas: _Canvas, group: list[str], datasets: list[str], curve
             steps, per_seed = _table(_mean_over_datasets(per_dataset))
             if len(steps):
                 mazes = all(canvas.mazes.get(d, False) for d in datasets if (label, d) in curves_of)
-                canvas.band(ax, steps, per_seed.mean(0), per_seed.std(0), label, n=len(per_seed),
-                            bounds=(0.0, 100.0) if mazes else None)
+                canvas.band(
+                    ax,
+                    steps,
+                    per_seed.mean(0),
+                    per_seed.std(0),
+                    label,
+                    n=len(per_seed),
+                    bounds=(0.0, 100.0) if mazes else None,
+                )
                 drawn += list(steps)
     ylabel = score_axis_label([canvas.mazes.get(d, False) for d in dict.fromkeys(drawn_datasets)])
-    canvas.finish(ax, fig, f"aggregated over {len(datasets)} dataset(s){what}", ylabel, f"{prefix}aggregate",
-                  step_axis_label(_drawn_phases(drawn, offline_only)), switch=not offline_only)
+    canvas.finish(
+        ax,
+        fig,
+        f"aggregated over {len(datasets)} dataset(s){what}",
+        ylabel,
+        f"{prefix}aggregate",
+        step_axis_label(_drawn_phases(drawn, offline_only)),
+        switch=not offline_only,
+    )
 
 
 def _drawn_phases(steps, offline_only: bool = False) -> set[str]:
@@ -538,17 +675,23 @@ def _write_scores(out: Path, rows: list[dict], more: list[str] = ()) -> list[str
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         writer.writerows(rows)
+
     def fmt(mean, std, seeds):  # one seed has no spread to show
         return "—" if mean is None else f"{mean:.1f}" if seeds == 1 else f"{mean:.1f} ± {std:.1f}"
 
     def fmt_iqm(value, low, high):
         return "—" if value is None else f"{value:.1f} [{low:.1f}, {high:.1f}]"
 
-    lines = ["| label | dataset | seeds | " + " | ".join(SCORE_COLUMNS.values()) + " | final IQM [95 % CI] |",
-             "|---|---|---|" + "---|" * (len(SCORE_COLUMNS) + 1)]
-    lines += [f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
-              + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS)
-              + f" | {fmt_iqm(*(r[c] for c in IQM_COLUMNS))} |" for r in rows]
+    lines = [
+        "| label | dataset | seeds | " + " | ".join(SCORE_COLUMNS.values()) + " | final IQM [95 % CI] |",
+        "|---|---|---|" + "---|" * (len(SCORE_COLUMNS) + 1),
+    ]
+    lines += [
+        f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
+        + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS)
+        + f" | {fmt_iqm(*(r[c] for c in IQM_COLUMNS))} |"
+        for r in rows
+    ]
     (out / "scores.md").write_text("\n".join([*lines, *more]) + "\n")
     return [str(out / "scores.csv"), str(out / "scores.md")]
 

@@ -13,12 +13,12 @@ from enoto.data.dataset import returns_to_go
 from enoto.exploration import bootstrap_masks
 
 
-
 class ReplayBuffer:
     """Ring buffer of (s, a, r, s', d). Oldest transitions are overwritten once full."""
 
-    def __init__(self, capacity: int, observation_dim: int, action_dim: int, num_masks: int = 0,
-                 extra_keys: tuple[str, ...] = ()):
+    def __init__(
+        self, capacity: int, observation_dim: int, action_dim: int, num_masks: int = 0, extra_keys: tuple[str, ...] = ()
+    ):
         """``num_masks`` > 0 stores a bootstrap mask (N,) with every transition (key ``masks``);
         ``extra_keys`` are scalar columns a learner reads (Cal-QL's ``returns_to_go``)."""
         self._allocate(capacity, buffer_columns(observation_dim, action_dim, num_masks, extra_keys))
@@ -40,8 +40,9 @@ class ReplayBuffer:
 
     def _allocate(self, capacity: int, columns: dict[str, tuple[int, ...]]) -> None:
         self.capacity = int(capacity)
-        self.arrays = {k: (np.ones if k == "masks" else np.zeros)((capacity, *shape), np.float32)
-                       for k, shape in columns.items()}
+        self.arrays = {
+            k: (np.ones if k == "masks" else np.zeros)((capacity, *shape), np.float32) for k, shape in columns.items()
+        }
         self.size = 0
         self.cursor = 0
 
@@ -86,8 +87,11 @@ class ReplayBuffer:
         return {k: v[idx] for k, v in self.arrays.items()}
 
     def state_dict(self) -> dict[str, np.ndarray]:
-        return {**{k: v[: self.size] if self.size < self.capacity else v for k, v in self.arrays.items()},
-                "cursor": np.asarray(self.cursor), "size": np.asarray(self.size)}
+        return {
+            **{k: v[: self.size] if self.size < self.capacity else v for k, v in self.arrays.items()},
+            "cursor": np.asarray(self.cursor),
+            "size": np.asarray(self.size),
+        }
 
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
         missing = sorted(set(self.keys) - set(state))
@@ -141,8 +145,14 @@ class Replay:
     feedback_keys: tuple[str, ...] = ()
     """Update outputs (per seed) that :meth:`feedback` reads; the loop takes them out of the metrics."""
 
-    def __init__(self, buffer: ReplayBuffer, rng: np.random.Generator, offline: dict[str, np.ndarray] | None = None,
-                 offline_ratio: float = 0.0, episode_discount: float | None = None):
+    def __init__(
+        self,
+        buffer: ReplayBuffer,
+        rng: np.random.Generator,
+        offline: dict[str, np.ndarray] | None = None,
+        offline_ratio: float = 0.0,
+        episode_discount: float | None = None,
+    ):
         self.buffer, self.rng = buffer, rng
         self.offline = offline if offline is not None and offline_ratio > 0 else None
         self.offline_ratio = offline_ratio
@@ -183,36 +193,62 @@ class Replay:
         self.buffer.load_state_dict(state["buffer"])
 
 
-def buffer_columns(observation_dim: int, action_dim: int, num_masks: int = 0,
-                   extra_keys: tuple[str, ...] = ()) -> dict[str, tuple[int, ...]]:
+def buffer_columns(
+    observation_dim: int, action_dim: int, num_masks: int = 0, extra_keys: tuple[str, ...] = ()
+) -> dict[str, tuple[int, ...]]:
     """The one schema of a replay buffer: column -> shape of one transition's entry."""
-    columns = {"observations": (observation_dim,), "actions": (action_dim,), "rewards": (),
-               "next_observations": (observation_dim,), "terminals": ()}
+    columns = {
+        "observations": (observation_dim,),
+        "actions": (action_dim,),
+        "rewards": (),
+        "next_observations": (observation_dim,),
+        "terminals": (),
+    }
     if num_masks:
         columns["masks"] = (num_masks,)
     columns.update({key: () for key in extra_keys})
     return columns
 
 
-def uniform_replay(config: Any, run: Any, observation_dim: int, action_dim: int, arrays: dict[str, np.ndarray] | None,
-                   rng: np.random.Generator, saved: dict[str, dict[str, np.ndarray]] | None = None,
-                   num_masks: int = 0, episode_discount: float | None = None) -> Replay:
+def uniform_replay(
+    config: Any,
+    run: Any,
+    observation_dim: int,
+    action_dim: int,
+    arrays: dict[str, np.ndarray] | None,
+    rng: np.random.Generator,
+    saved: dict[str, dict[str, np.ndarray]] | None = None,
+    num_masks: int = 0,
+    episode_discount: float | None = None,
+) -> Replay:
     """The replay most learners use (a learner's ``make_replay``): :func:`new_buffer`, or the
     ``saved`` one of a resumed run, sampled uniformly with ``run.offline_ratio`` of each batch from
     ``arrays``; ``num_masks`` and ``episode_discount`` as in :class:`Replay`."""
     del config
     extra = ("returns_to_go",) if episode_discount is not None else ()
-    buffer = (ReplayBuffer.from_state_dict(saved["buffer"], run.buffer_capacity) if saved is not None
-              else new_buffer(run, observation_dim, action_dim, arrays, rng, num_masks, extra))
+    buffer = (
+        ReplayBuffer.from_state_dict(saved["buffer"], run.buffer_capacity)
+        if saved is not None
+        else new_buffer(run, observation_dim, action_dim, arrays, rng, num_masks, extra)
+    )
     return Replay(buffer, rng, arrays, run.offline_ratio, episode_discount)
 
 
-def new_buffer(run: Any, observation_dim: int, action_dim: int, arrays: dict[str, np.ndarray] | None,
-               rng: np.random.Generator, num_masks: int = 0, extra_keys: tuple[str, ...] = ()) -> ReplayBuffer:
+def new_buffer(
+    run: Any,
+    observation_dim: int,
+    action_dim: int,
+    arrays: dict[str, np.ndarray] | None,
+    rng: np.random.Generator,
+    num_masks: int = 0,
+    extra_keys: tuple[str, ...] = (),
+) -> ReplayBuffer:
     """An empty buffer of ``run.buffer_capacity`` with the columns :func:`buffer_columns` names,
     holding the whole dataset ``arrays`` first when ``run.online_buffer`` is "offline" (with
     fresh bootstrap masks when ``num_masks``)."""
-    buffer = ReplayBuffer.from_columns(run.buffer_capacity, buffer_columns(observation_dim, action_dim, num_masks, extra_keys))
+    buffer = ReplayBuffer.from_columns(
+        run.buffer_capacity, buffer_columns(observation_dim, action_dim, num_masks, extra_keys)
+    )
     if run.online_buffer == "offline" and arrays is not None:
         seeded = dict(arrays)
         if num_masks:
@@ -226,9 +262,14 @@ def episode_with_returns(steps: list[tuple], discount: float) -> dict[str, np.nd
     (no bootstrap at a timeout, as for the dataset)."""
     obs, actions, rewards, next_obs, terminals, masks = zip(*steps)
     rewards, terminals = np.asarray(rewards, np.float32), np.asarray(terminals, np.float32)
-    out = {"observations": np.asarray(obs, np.float32), "actions": np.asarray(actions, np.float32), "rewards": rewards,
-           "next_observations": np.asarray(next_obs, np.float32), "terminals": terminals,
-           "returns_to_go": returns_to_go(rewards, terminals, np.zeros(len(rewards), np.int64), discount)}
+    out = {
+        "observations": np.asarray(obs, np.float32),
+        "actions": np.asarray(actions, np.float32),
+        "rewards": rewards,
+        "next_observations": np.asarray(next_obs, np.float32),
+        "terminals": terminals,
+        "returns_to_go": returns_to_go(rewards, terminals, np.zeros(len(rewards), np.int64), discount),
+    }
     if masks[0] is not None:
         out["masks"] = np.asarray(masks, np.float32)
     return out

@@ -1,4 +1,5 @@
-"""The run configuration schema (:class:`RunConfig`, written to config.json), its checks and the coercion of ``--set`` values; the
+"""The run configuration schema (:class:`RunConfig`, written to config.json), its checks and the
+coercion of ``--set`` values; the
 methods and presets that fill it are :mod:`enoto.methods`."""
 
 from __future__ import annotations
@@ -13,8 +14,16 @@ from enoto.agents.base import check_choices
 from enoto.errors import EnotoError
 
 
-SHAPE_FIELDS = ("num_critics", "num_agents", "hidden_dims", "actor_hidden_dims", "critic_hidden_layers", "latent_dim",
-                "compute_dtype", "normalize_observations")
+SHAPE_FIELDS = (
+    "num_critics",
+    "num_agents",
+    "hidden_dims",
+    "actor_hidden_dims",
+    "critic_hidden_layers",
+    "latent_dim",
+    "compute_dtype",
+    "normalize_observations",
+)
 """Learner fields that shape the networks or what they read (normalised observations): the
 offline and online learners must agree on them."""
 
@@ -108,21 +117,36 @@ class RunConfig:
                 raise EnotoError(f"method '{self.method}': offline and online learners must be the same learner")
             mismatched = [f for f in SHAPE_FIELDS if getattr(self.offline, f, None) != getattr(self.online, f, None)]
             if mismatched:
-                raise EnotoError(f"offline and online learners must share {', '.join(mismatched)} to load the pre-trained networks")
+                raise EnotoError(
+                    f"offline and online learners must share {', '.join(mismatched)} to load the pre-trained networks"
+                )
             if self.dataset is None and self.offline_steps > 0:  # 0: fine-tuning a given checkpoint
                 raise EnotoError(f"method '{self.method}' pre-trains offline: it needs --dataset")
         if not self.dataset and (self.offline_ratio > 0 or self.online_buffer == "offline"):
-            raise EnotoError(f"method '{self.method}' draws online batches from the offline dataset (offline_ratio "
-                             f"{self.offline_ratio}, online_buffer '{self.online_buffer}'): it needs --dataset")
+            raise EnotoError(
+                f"method '{self.method}' draws online batches from the offline dataset (offline_ratio "
+                f"{self.offline_ratio}, online_buffer '{self.online_buffer}'): it needs --dataset"
+            )
         if not 0.0 <= self.offline_ratio <= 1.0:
             raise EnotoError(f"offline_ratio must be in [0, 1], got {self.offline_ratio}")
-        if min(self.offline_eval_interval, self.online_eval_interval, self.log_interval, self.eval_episodes, self.utd_ratio) < 1:
+        if (
+            min(
+                self.offline_eval_interval,
+                self.online_eval_interval,
+                self.log_interval,
+                self.eval_episodes,
+                self.utd_ratio,
+            )
+            < 1
+        ):
             raise EnotoError("eval intervals, log_interval, eval_episodes and utd_ratio must be at least 1")
         if self.keep_offline_checkpoints < 0:
             raise EnotoError(f"keep_offline_checkpoints must be >= 0, got {self.keep_offline_checkpoints}")
         if self.eval_seed_stride < 1 or (self.eval_seed_stride > 1 and self.eval_episodes > self.eval_seed_stride):
-            raise EnotoError(f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
-                             f"({self.eval_episodes}), or the seeds' evaluation episodes overlap")
+            raise EnotoError(
+                f"eval_seed_stride ({self.eval_seed_stride}) must be at least eval_episodes "
+                f"({self.eval_episodes}), or the seeds' evaluation episodes overlap"
+            )
         for name in ("offline_steps", "online_steps"):
             if getattr(self, name) < 0:
                 raise EnotoError(f"--{name.replace('_', '-')} {getattr(self, name)}: expected 0 or more")
@@ -177,4 +201,3 @@ def _coerce(key: str, raw: Any, field: dataclasses.Field, owner: type | None = N
         return json.loads(text) if text[:1] in "[{" else text
     except ValueError as e:
         raise EnotoError(f"setting '{key}={raw}': {e}") from None
-

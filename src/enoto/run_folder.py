@@ -60,8 +60,11 @@ class RunFolder:
 
     def kept_checkpoints(self) -> list[tuple[int, Path]]:
         """The offline checkpoints kept at evaluations (``keep_offline_checkpoints``), by step."""
-        found = [(int(p.stem[len("offline_step"):]), p) for p in self.checkpoints.glob("offline_step*.ckpt")
-                 if p.stem[len("offline_step"):].isdigit()]
+        found = [
+            (int(p.stem[len("offline_step") :]), p)
+            for p in self.checkpoints.glob("offline_step*.ckpt")
+            if p.stem[len("offline_step") :].isdigit()
+        ]
         return sorted(found)
 
     def keep_checkpoint(self, step: int, keep: int) -> None:
@@ -79,8 +82,11 @@ class RunFolder:
     def replay_names(self, at: str = "latest") -> list[str]:
         """The parts of the online replay saved beside the ``online_<at>`` checkpoint."""
         prefix = "online_" if at == "latest" else f"online_{at}_"
-        names = [p.name[len(prefix):-len(".npz")] for p in self.checkpoints.glob(f"{prefix}*.npz")
-                 if not p.name.endswith(".partial.npz")]
+        names = [
+            p.name[len(prefix) : -len(".npz")]
+            for p in self.checkpoints.glob(f"{prefix}*.npz")
+            if not p.name.endswith(".partial.npz")
+        ]
         return sorted(n for n in names if at != "latest" or not n.startswith("final_"))
 
     def __str__(self) -> str:
@@ -106,25 +112,35 @@ class RunFolder:
         self.created = None
         if self.path.exists() and any(self.path.iterdir()):
             if not resume:
-                raise EnotoError(f"output folder '{self.path}' already holds files; pass --resume to continue that run, "
-                                 "or choose another --out")
+                raise EnotoError(
+                    f"output folder '{self.path}' already holds files; pass --resume to continue that run, "
+                    "or choose another --out"
+                )
             previous = self.stored_run()
             if previous is None:
                 raise EnotoError(f"--resume: '{self.path}' holds no config.json of an enoto run")
             other, grown = self.differences(previous, run)
             if other:
-                raise EnotoError(f"--resume: the run in '{self.path}' used other settings ({', '.join(other)}); "
-                                 "resume with the same command (only --offline-steps before the switch and "
-                                 "--online-steps may grow), or choose another --out")
+                raise EnotoError(
+                    f"--resume: the run in '{self.path}' used other settings ({', '.join(other)}); "
+                    "resume with the same command (only --offline-steps before the switch and "
+                    "--online-steps may grow), or choose another --out"
+                )
             if grown:  # a longer run: config.json says what the folder now holds
                 stored = json.loads(self.config.read_text())
-                self.config.write_text(json.dumps({**stored, "format": migration.RUN_FORMAT, "run": run.to_json()},
-                                                  indent=2))
+                self.config.write_text(
+                    json.dumps({**stored, "format": migration.RUN_FORMAT, "run": run.to_json()}, indent=2)
+                )
             return
         self.created = "folder" if not self.path.exists() else "files"
         self.path.mkdir(parents=True, exist_ok=True)
-        config = {"format": migration.RUN_FORMAT, "run": run.to_json(), **versions, "python": platform.python_version(),
-                  "dataset_card": dataset_card}
+        config = {
+            "format": migration.RUN_FORMAT,
+            "run": run.to_json(),
+            **versions,
+            "python": platform.python_version(),
+            "dataset_card": dataset_card,
+        }
         self.config.write_text(json.dumps(config, indent=2))
 
     def discard_if_unstarted(self) -> None:
@@ -139,19 +155,25 @@ class RunFolder:
             for child in self.path.iterdir():
                 shutil.rmtree(child, ignore_errors=True) if child.is_dir() else child.unlink(missing_ok=True)
 
-    def differences(self, previous: RunConfig, run: RunConfig,
-                    fields: Iterable[str] | None = None) -> tuple[list[str], list[str]]:
+    def differences(
+        self, previous: RunConfig, run: RunConfig, fields: Iterable[str] | None = None
+    ) -> tuple[list[str], list[str]]:
         """(fields in which ``run`` differs from the stored ``previous``, step counts that grew):
         a finished or stopped run may be extended, its offline steps only before the switch."""
         names = [f.name for f in dataclasses.fields(RunConfig)] if fields is None else list(fields)
         diff = [k for k in names if getattr(previous, k) != getattr(run, k)]
         started_online = any(self.checkpoint(f"online_{p}").exists() for p in ("latest", "final"))
-        grown = [k for k in diff if k in STEP_FIELDS and getattr(run, k) > getattr(previous, k)
-                 and not (k == "offline_steps" and started_online)]
+        grown = [
+            k
+            for k in diff
+            if k in STEP_FIELDS
+            and getattr(run, k) > getattr(previous, k)
+            and not (k == "offline_steps" and started_online)
+        ]
         return [k for k in diff if k not in grown], grown
 
     def status(self, run: RunConfig, phase: str, same_fields: Iterable[str] | None = None) -> str:
-        """"new", "partial" (resumable, or finished with fewer steps than ``run`` asks) or "done"
+        """ "new", "partial" (resumable, or finished with fewer steps than ``run`` asks) or "done"
         for ``phase``; raises when the folder holds another configuration (compared on
         ``same_fields`` only, when given)."""
         previous = self.stored_run()
@@ -159,8 +181,10 @@ class RunFolder:
             return "new"
         other, grown = self.differences(previous, run, same_fields)
         if other:
-            raise EnotoError(f"'{self.path}' holds a run of another configuration; a label must not mix configurations "
-                             "(rename the label or choose another --out)")
+            raise EnotoError(
+                f"'{self.path}' holds a run of another configuration; a label must not mix configurations "
+                "(rename the label or choose another --out)"
+            )
         return "done" if self.checkpoint(f"{phase}_final").exists() and not grown else "partial"
 
     # --- resuming -----------------------------------------------------------------------------
@@ -169,8 +193,11 @@ class RunFolder:
         """The step of every checkpoint there: where a resumed run picks up."""
         from enoto import checkpoints
 
-        return {name: int(checkpoints.read_meta(self.checkpoint(name))["extra"]["step"])
-                for name in CHECKPOINTS if self.checkpoint(name).exists()}
+        return {
+            name: int(checkpoints.read_meta(self.checkpoint(name))["extra"]["step"])
+            for name in CHECKPOINTS
+            if self.checkpoint(name).exists()
+        }
 
     def truncate_metrics(self, points: dict[str, int], run: RunConfig | None = None) -> None:
         """Drop the lines a resumed phase will write again, so that no step is logged twice; with

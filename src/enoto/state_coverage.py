@@ -51,8 +51,18 @@ SEED = 0
 """The seed of the samples and of the embedding."""
 OFFLINE = "offline"
 """The offline dataset's source name."""
-CSV_FIELDS = ("dataset", "label", "seeds", "online_states", "sample", "online_nn_distance", "offline_nn_distance",
-              "ratio", "perplexity", "seed")
+CSV_FIELDS = (
+    "dataset",
+    "label",
+    "seeds",
+    "online_states",
+    "sample",
+    "online_nn_distance",
+    "offline_nn_distance",
+    "ratio",
+    "perplexity",
+    "seed",
+)
 """states.csv's columns: the label's seeds with a saved buffer, its pooled online states, the
 states sampled per source, the label's distance, the offline scale, their ratio, t-SNE's
 perplexity and the seed."""
@@ -62,8 +72,9 @@ EXTRA = "pip install 'enoto[tsne]'"
 # --- the online part of a saved replay ----------------------------------------------------------
 
 
-def online_indices(size: int, cursor: int, capacity: int, seeded: bool, dataset_rows: int,
-                   online_steps: int) -> np.ndarray:
+def online_indices(
+    size: int, cursor: int, capacity: int, seeded: bool, dataset_rows: int, online_steps: int
+) -> np.ndarray:
     """The rows of a saved :class:`~enoto.replay.ReplayBuffer` (``size`` rows, its ``cursor``)
     that online steps wrote, oldest first, (K,) int.
 
@@ -79,7 +90,7 @@ def online_indices(size: int, cursor: int, capacity: int, seeded: bool, dataset_
     if not seeded or online_steps >= capacity:
         return order
     k = min(size, (cursor - min(dataset_rows, capacity)) % capacity)
-    return order[size - k:]
+    return order[size - k :]
 
 
 def read_online_states(run_dir: str | Path, dataset_rows: int) -> np.ndarray | None:
@@ -92,8 +103,14 @@ def read_online_states(run_dir: str | Path, dataset_rows: int) -> np.ndarray | N
     with np.load(path) as saved:
         observations, size, cursor = saved["observations"], int(saved["size"]), int(saved["cursor"])
     capacity = int(run.get("buffer_capacity", size))
-    rows = online_indices(size, cursor, max(capacity, size), run.get("online_buffer", "empty") == "offline",
-                          dataset_rows, int(run.get("online_steps", size)))
+    rows = online_indices(
+        size,
+        cursor,
+        max(capacity, size),
+        run.get("online_buffer", "empty") == "offline",
+        dataset_rows,
+        int(run.get("online_steps", size)),
+    )
     return observations[rows]
 
 
@@ -151,8 +168,11 @@ def coverage_distances(offline: np.ndarray, online: np.ndarray) -> dict[str, flo
     their ``ratio``."""
     online_nn = float(nearest_distances(online, offline).mean())
     offline_nn = float(nearest_distances(offline, offline, exclude_self=True).mean())
-    return {"online_nn_distance": online_nn, "offline_nn_distance": offline_nn,
-            "ratio": online_nn / offline_nn if offline_nn > 0 else float("inf")}
+    return {
+        "online_nn_distance": online_nn,
+        "offline_nn_distance": offline_nn,
+        "ratio": online_nn / offline_nn if offline_nn > 0 else float("inf"),
+    }
 
 
 # --- the embedding and the figure ----------------------------------------------------------------
@@ -178,13 +198,27 @@ def embed(points: np.ndarray, perplexity: float = PERPLEXITY, seed: int = SEED) 
     require_tsne()
     from openTSNE import TSNE
 
-    tsne = TSNE(n_components=2, perplexity=effective_perplexity(len(points), perplexity), initialization="pca",
-                random_state=seed, n_jobs=1, verbose=False)
+    tsne = TSNE(
+        n_components=2,
+        perplexity=effective_perplexity(len(points), perplexity),
+        initialization="pca",
+        random_state=seed,
+        n_jobs=1,
+        verbose=False,
+    )
     return np.asarray(tsne.fit(np.asarray(points, np.float64)))
 
 
-def draw(path: str | Path, embedding: np.ndarray, sources: list[str], n: int, colors: dict[str, Any],
-         title: str, caption: str, legend: dict[str, str] | None = None) -> Path:
+def draw(
+    path: str | Path,
+    embedding: np.ndarray,
+    sources: list[str],
+    n: int,
+    colors: dict[str, Any],
+    title: str,
+    caption: str,
+    legend: dict[str, str] | None = None,
+) -> Path:
     """Scatter the embedding (len(sources) · n, 2), source k's points at rows k·n … (k+1)·n − 1,
     the offline source in grey under the others, one colour per label (``colors``), the legend
     (``legend[source]`` beside each name) outside the axes and ``caption`` under them."""
@@ -194,9 +228,12 @@ def draw(path: str | Path, embedding: np.ndarray, sources: list[str], n: int, co
 
     fig, ax = plt.subplots(figsize=(6.5, 5.5), dpi=110)
     for k, source in enumerate(sources):
-        xy = embedding[k * n:(k + 1) * n]
-        style = dict(color="0.65", s=5, alpha=0.5, zorder=1) if source == OFFLINE else \
-            dict(color=colors.get(source, f"C{k}"), s=7, alpha=0.75, zorder=2)
+        xy = embedding[k * n : (k + 1) * n]
+        style = (
+            dict(color="0.65", s=5, alpha=0.5, zorder=1)
+            if source == OFFLINE
+            else dict(color=colors.get(source, f"C{k}"), s=7, alpha=0.75, zorder=2)
+        )
         ax.scatter(xy[:, 0], xy[:, 1], linewidths=0, label=f"{source}{(legend or {}).get(source, '')}", **style)
     ax.set_xticks([])
     ax.set_yticks([])
@@ -218,8 +255,9 @@ def check_labels(states: list[str], labels: list[str]) -> None:
     """Refuse, before anything is drawn, labels that are not the sweep's and a missing extra."""
     unknown = [label for label in states if label not in labels or label == OFFLINE]  # "offline" is the dataset's
     if unknown:
-        raise EnotoError(f"--states: unknown label(s) {', '.join(unknown)}; expected labels of the runs drawn: "
-                         f"{', '.join(labels)}")
+        raise EnotoError(
+            f"--states: unknown label(s) {', '.join(unknown)}; expected labels of the runs drawn: {', '.join(labels)}"
+        )
     require_tsne()
 
 
@@ -233,8 +271,13 @@ def sweep_file_states(dirs: list[Path]) -> list[str]:
     return list(dict.fromkeys(labels))
 
 
-def dataset_coverage(offline: np.ndarray, online: dict[str, np.ndarray], sample_size: int = SAMPLE_SIZE,
-                     perplexity: float = PERPLEXITY, seed: int = SEED) -> dict[str, Any]:
+def dataset_coverage(
+    offline: np.ndarray,
+    online: dict[str, np.ndarray],
+    sample_size: int = SAMPLE_SIZE,
+    perplexity: float = PERPLEXITY,
+    seed: int = SEED,
+) -> dict[str, Any]:
     """One dataset's samples, distances and embedding, from its observations ``offline`` (M, d)
     and each label's pooled online states ``online[label]`` (K_label, d): ``n``, ``sources``
     (offline first), ``distances`` per label (:func:`coverage_distances`), ``embedding``
@@ -243,19 +286,53 @@ def dataset_coverage(offline: np.ndarray, online: dict[str, np.ndarray], sample_
     n = min(sample_size, len(offline), *(len(s) for s in online.values()))
     mean, std = standardiser(offline)
     sources = [OFFLINE, *online]
-    samples = {name: standardise(sample_rows(states, n, name, seed), mean, std)
-               for name, states in {OFFLINE: offline, **online}.items()}
+    samples = {
+        name: standardise(sample_rows(states, n, name, seed), mean, std)
+        for name, states in {OFFLINE: offline, **online}.items()
+    }
     distances = {label: coverage_distances(samples[OFFLINE], samples[label]) for label in online}
     points = np.concatenate([samples[name] for name in sources])  # (len(sources) · n, d)
     start = time.perf_counter()
     embedding = embed(points, perplexity, seed)
-    return {"n": n, "sources": sources, "distances": distances, "embedding": embedding,
-            "perplexity": effective_perplexity(len(points), perplexity), "seconds": time.perf_counter() - start}
+    return {
+        "n": n,
+        "sources": sources,
+        "distances": distances,
+        "embedding": embedding,
+        "perplexity": effective_perplexity(len(points), perplexity),
+        "seconds": time.perf_counter() - start,
+    }
 
 
-def state_figures(out: Path, fmt: str, datasets: list[str], labels: list[str], runs: dict[tuple[str, str], list[dict]],
-                  colors: dict[str, Any], load_dataset: Callable[[str], Any], sample_size: int = SAMPLE_SIZE,
-                  perplexity: float = PERPLEXITY, seed: int = SEED) -> tuple[list[str], list[dict]]:
+def _legend_and_caption(result: dict, online: dict, seeds: dict, offline_states: int, seed: int):
+    """The t-SNE figure's legend suffixes (each source's nearest-neighbour distance) and caption."""
+    legend = {
+        label: f" (NN distance {d['online_nn_distance']:.2f}, {d['ratio']:.2f}× offline's)"
+        for label, d in result["distances"].items()
+    }
+    legend[OFFLINE] = f" (NN distance {result['distances'][next(iter(online))]['offline_nn_distance']:.2f})"
+    caption = (
+        f"{result['n']:,} states per source: the offline sample from {offline_states:,} dataset states; "
+        + "; ".join(f"{label} from {len(s):,} online states of {seeds[label]} seed(s)" for label, s in online.items())
+        + f".\nStates standardised by the dataset's mean and std; t-SNE (openTSNE), perplexity "
+        f"{result['perplexity']:.4g}, seed {seed}. NN distance: mean distance to the nearest offline sample "
+        "point (offline: to the nearest other one)."
+    )
+    return legend, caption
+
+
+def state_figures(
+    out: Path,
+    fmt: str,
+    datasets: list[str],
+    labels: list[str],
+    runs: dict[tuple[str, str], list[dict]],
+    colors: dict[str, Any],
+    load_dataset: Callable[[str], Any],
+    sample_size: int = SAMPLE_SIZE,
+    perplexity: float = PERPLEXITY,
+    seed: int = SEED,
+) -> tuple[list[str], list[dict]]:
     """Per dataset, ``states-<dataset>.<fmt>`` (the t-SNE of the offline sample and of each of
     ``labels`` that saved online states there; ``runs[(label, dataset)]`` are sweep summary rows)
     and the rows of ``states.csv`` (:data:`CSV_FIELDS`, written too; plus the embedding's
@@ -276,24 +353,36 @@ def state_figures(out: Path, fmt: str, datasets: list[str], labels: list[str], r
         result = dataset_coverage(observations, online, sample_size, perplexity, seed)
         stem, n = Path(dataset).stem, result["n"]
         for label, d in result["distances"].items():
-            rows.append({"dataset": stem, "label": label, "seeds": seeds[label], "online_states": len(online[label]),
-                         "sample": n, **d, "perplexity": result["perplexity"], "seed": seed,
-                         "seconds": result["seconds"]})
-        legend = {label: f" (NN distance {d['online_nn_distance']:.2f}, {d['ratio']:.2f}× offline's)"
-                  for label, d in result["distances"].items()}
-        legend[OFFLINE] = f" (NN distance {result['distances'][next(iter(online))]['offline_nn_distance']:.2f})"
-        caption = (f"{n:,} states per source: the offline sample from {len(observations):,} dataset states; "
-                   + "; ".join(f"{label} from {len(s):,} online states of {seeds[label]} seed(s)"
-                               for label, s in online.items())
-                   + f".\nStates standardised by the dataset's mean and std; t-SNE (openTSNE), perplexity "
-                   f"{result['perplexity']:.4g}, seed {seed}. NN distance: mean distance to the nearest offline sample "
-                   "point (offline: to the nearest other one).")
-        path = draw(out / f"states-{stem}.{fmt}", result["embedding"], result["sources"], n, colors,
-                    f"{stem}: online states against the offline data (t-SNE)", caption, legend)
+            rows.append(
+                {
+                    "dataset": stem,
+                    "label": label,
+                    "seeds": seeds[label],
+                    "online_states": len(online[label]),
+                    "sample": n,
+                    **d,
+                    "perplexity": result["perplexity"],
+                    "seed": seed,
+                    "seconds": result["seconds"],
+                }
+            )
+        legend, caption = _legend_and_caption(result, online, seeds, len(observations), seed)
+        path = draw(
+            out / f"states-{stem}.{fmt}",
+            result["embedding"],
+            result["sources"],
+            n,
+            colors,
+            f"{stem}: online states against the offline data (t-SNE)",
+            caption,
+            legend,
+        )
         files.append(str(path))
     if not rows:
-        raise EnotoError(f"--states {','.join(labels)}: no run of these labels saved its final online replay "
-                         "(checkpoints/online_final_buffer.npz, written when a fine-tuning finishes)")
+        raise EnotoError(
+            f"--states {','.join(labels)}: no run of these labels saved its final online replay "
+            "(checkpoints/online_final_buffer.npz, written when a fine-tuning finishes)"
+        )
     with open(out / "states.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
         writer.writeheader()
@@ -306,14 +395,23 @@ def scores_section(rows: list[dict]) -> list[str]:
     table): per dataset and label, the distances of :func:`coverage_distances`."""
     if not rows:
         return []
-    lines = ["", "## Online states against the offline data", "",
-             "Mean distance from each label's online states (pooled over seeds) to their nearest offline state, and "
-             "the offline states' own mean distance to their nearest other offline state, in the dataset's "
-             f"standardised state space, on equal random samples per source (seed {rows[0]['seed']}); a ratio "
-             "near 1: as close to the offline data as its own states are to each other. The t-SNE pictures are "
-             "states-DATASET.*; the numbers are in states.csv.", "",
-             "| dataset | label | seeds | states sampled (of) | NN distance to offline | offline's own NN distance "
-             "| ratio |", "|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['dataset']} | {r['label']} | {r['seeds']} | {r['sample']:,} ({r['online_states']:,}) | "
-              f"{r['online_nn_distance']:.3f} | {r['offline_nn_distance']:.3f} | {r['ratio']:.2f} |" for r in rows]
+    lines = [
+        "",
+        "## Online states against the offline data",
+        "",
+        "Mean distance from each label's online states (pooled over seeds) to their nearest offline state, and "
+        "the offline states' own mean distance to their nearest other offline state, in the dataset's "
+        f"standardised state space, on equal random samples per source (seed {rows[0]['seed']}); a ratio "
+        "near 1: as close to the offline data as its own states are to each other. The t-SNE pictures are "
+        "states-DATASET.*; the numbers are in states.csv.",
+        "",
+        "| dataset | label | seeds | states sampled (of) | NN distance to offline | offline's own NN distance "
+        "| ratio |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['dataset']} | {r['label']} | {r['seeds']} | {r['sample']:,} ({r['online_states']:,}) | "
+        f"{r['online_nn_distance']:.3f} | {r['offline_nn_distance']:.3f} | {r['ratio']:.2f} |"
+        for r in rows
+    ]
     return lines

@@ -101,31 +101,29 @@ class Selection:
 
     def check(self, spec: SweepSpec) -> None:
         """Refuse, in one line, a label, dataset or seed the grid does not have."""
-        for flag, noun, given, known in (("--only", "labels", self.labels, [v.label for v in spec.variants]),
-                                         ("--only-datasets", "datasets", self.datasets,
-                                          [Path(d).stem for d, _ in spec.datasets]),
-                                         ("--only-seeds", "seeds", self.seeds, list(spec.seeds))):
+        for flag, noun, given, known in (
+            ("--only", "labels", self.labels, [v.label for v in spec.variants]),
+            ("--only-datasets", "datasets", self.datasets, [Path(d).stem for d, _ in spec.datasets]),
+            ("--only-seeds", "seeds", self.seeds, list(spec.seeds)),
+        ):
             names = {str(k) for k in known} | ({d for d, _ in spec.datasets} if noun == "datasets" else set())
             unknown = [str(g) for g in given if str(g) not in names]
             if unknown:
-                raise EnotoError(f"{flag}: {', '.join(unknown)} not in the grid, whose {noun} are "
-                                 f"{', '.join(str(k) for k in known)}")
+                raise EnotoError(
+                    f"{flag}: {', '.join(unknown)} not in the grid, whose {noun} are {', '.join(str(k) for k in known)}"
+                )
 
     def picks(self, label: str, dataset: str, seed: int) -> bool:
-        return ((not self.labels or label in self.labels)
-                and (not self.datasets or dataset in self.datasets or Path(dataset).stem in self.datasets)
-                and (not self.seeds or seed in self.seeds))
+        return (
+            (not self.labels or label in self.labels)
+            and (not self.datasets or dataset in self.datasets or Path(dataset).stem in self.datasets)
+            and (not self.seeds or seed in self.seeds)
+        )
 
 
 def load_spec(path: str | os.PathLike) -> SweepSpec:
-    import yaml
-
-    try:
-        raw = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise EnotoError(f"sweep file '{path}' cannot be read ({e.__class__.__name__}); expected a YAML mapping") from None
-    if not isinstance(raw, dict):
-        raise EnotoError(f"sweep file '{path}': expected a YAML mapping with preset, seeds, datasets, variants")
+    """A sweep file, its keys checked (each refused in one line with the closest real one)."""
+    raw = _read_mapping(path)
     _known_keys(path, "at the top level", raw, GRID_KEYS)
     for key in ("seeds", "datasets", "variants"):
         if key not in raw:
@@ -139,6 +137,36 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
         else:
             _known_keys(path, "in a dataset", d, DATASET_KEYS)
             datasets.append((str(d["dataset"]), str(d.get("env") or infer_env(d["dataset"]))))
+    variants = _variants(path, raw)
+    figures, states = _views(path, raw, {v.label for v in variants})
+    return SweepSpec(
+        str(raw.get("preset", "cpu")),
+        seeds,
+        tuple(datasets),
+        tuple(variants),
+        raw.get("offline_steps"),
+        raw.get("online_steps"),
+        figures,
+        states,
+    )
+
+
+def _read_mapping(path: str | os.PathLike) -> dict:
+    import yaml
+
+    try:
+        raw = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as e:
+        raise EnotoError(
+            f"sweep file '{path}' cannot be read ({e.__class__.__name__}); expected a YAML mapping"
+        ) from None
+    if not isinstance(raw, dict):
+        raise EnotoError(f"sweep file '{path}': expected a YAML mapping with preset, seeds, datasets, variants")
+    return raw
+
+
+def _variants(path: str | os.PathLike, raw: dict) -> list[Variant]:
+    """The file's variants, each with the top-level ``set`` under its own."""
     common = raw.get("set") or {}
     if not isinstance(common, dict):
         raise EnotoError(f"sweep file '{path}': 'set' must map settings to values, e.g. {{online_eval_interval: 1000}}")
@@ -148,24 +176,37 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
             raise EnotoError(f"sweep file '{path}': variant {v} has no 'method'")
         _known_keys(path, "in a variant", v, VARIANT_KEYS)
         overrides = {**common, **(v.get("set") or {})}
-        variants.append(Variant(str(v.get("label", v["method"])), str(v["method"]),
-                                tuple(sorted((str(k), val) for k, val in overrides.items())),
-                                None if v.get("pretrained") is None else str(v["pretrained"])))
+        variants.append(
+            Variant(
+                str(v.get("label", v["method"])),
+                str(v["method"]),
+                tuple(sorted((str(k), val) for k, val in overrides.items())),
+                None if v.get("pretrained") is None else str(v["pretrained"]),
+            )
+        )
+    return variants
+
+
+def _views(path: str | os.PathLike, raw: dict, labels: set[str]) -> tuple[tuple, tuple[str, ...]]:
+    """(figures, states) of the file: the label groups ``enoto plot`` draws apart, and the labels
+    whose online states it draws."""
     figures = []
     for name, group in (raw.get("figures") or {}).items():
-        unknown = [label for label in group or [] if label not in {v.label for v in variants}]
+        unknown = [label for label in group or [] if label not in labels]
         if unknown or not group:
-            raise EnotoError(f"sweep file '{path}': figure '{name}' names unknown labels {unknown or '(none)'}; "
-                             f"expected labels of the variants")
+            raise EnotoError(
+                f"sweep file '{path}': figure '{name}' names unknown labels {unknown or '(none)'}; "
+                f"expected labels of the variants"
+            )
         figures.append((_slug(str(name)), tuple(str(label) for label in group)))
     states = raw.get("states") or []
-    unknown = [label for label in states if str(label) not in {v.label for v in variants}] if isinstance(states, list) else None
+    unknown = [label for label in states if str(label) not in labels] if isinstance(states, list) else None
     if unknown is None or unknown:
-        raise EnotoError(f"sweep file '{path}': 'states' must list labels of the variants, e.g. [ENOTO, CQL-CQL]"
-                         + (f"; unknown labels {unknown}" if unknown else ""))
-    return SweepSpec(str(raw.get("preset", "cpu")), seeds, tuple(datasets), tuple(variants),
-                     raw.get("offline_steps"), raw.get("online_steps"), tuple(figures),
-                     tuple(dict.fromkeys(str(label) for label in states)))
+        raise EnotoError(
+            f"sweep file '{path}': 'states' must list labels of the variants, e.g. [ENOTO, CQL-CQL]"
+            + (f"; unknown labels {unknown}" if unknown else "")
+        )
+    return tuple(figures), tuple(dict.fromkeys(str(label) for label in states))
 
 
 GRID_KEYS = ("preset", "seeds", "datasets", "offline_steps", "online_steps", "set", "figures", "states", "variants")
@@ -179,19 +220,35 @@ def _known_keys(path, where: str, mapping: dict, known: tuple[str, ...]) -> None
     run with the defaults."""
     for key in mapping:
         if key not in known:
-            raise EnotoError(f"sweep file '{path}': unknown key '{key}' {where}{did_you_mean(str(key), known)} "
-                             f"(known: {', '.join(known)})")
+            raise EnotoError(
+                f"sweep file '{path}': unknown key '{key}' {where}{did_you_mean(str(key), known)} "
+                f"(known: {', '.join(known)})"
+            )
 
 
-def spec_from_flags(methods: str, datasets: str, seeds: int | tuple[int, ...], preset: str, offline_steps=None,
-                    online_steps=None, env: str | None = None, overrides: dict[str, str] | None = None) -> SweepSpec:
+def spec_from_flags(
+    methods: str,
+    datasets: str,
+    seeds: int | tuple[int, ...],
+    preset: str,
+    offline_steps=None,
+    online_steps=None,
+    env: str | None = None,
+    overrides: dict[str, str] | None = None,
+) -> SweepSpec:
     """The short form: ``seeds`` a count (0..K-1) or the seeds themselves; ``env`` names the
     environment of every dataset (inferred from each dataset's name when None); ``overrides``
     (``--set``) apply to every method, as a grid file's top-level ``set``."""
     seeds = tuple(range(seeds)) if isinstance(seeds, int) else tuple(seeds)
     common = tuple(sorted((overrides or {}).items()))
-    return SweepSpec(preset, seeds, tuple((d, env or infer_env(d)) for d in datasets.split(",") if d),
-                     tuple(Variant(m, m, common) for m in methods.split(",") if m), offline_steps, online_steps)
+    return SweepSpec(
+        preset,
+        seeds,
+        tuple((d, env or infer_env(d)) for d in datasets.split(",") if d),
+        tuple(Variant(m, m, common) for m in methods.split(",") if m),
+        offline_steps,
+        online_steps,
+    )
 
 
 def infer_env(dataset: str) -> str:
@@ -208,8 +265,10 @@ def infer_env(dataset: str) -> str:
         guessed = None
     if guessed:
         return guessed
-    raise EnotoError(f"cannot tell the environment of dataset '{dataset}'; give it as {{dataset: ..., env: ...}} "
-                     "in a sweep file, or pass --env")
+    raise EnotoError(
+        f"cannot tell the environment of dataset '{dataset}'; give it as {{dataset: ..., env: ...}} "
+        "in a sweep file, or pass --env"
+    )
 
 
 def _slug(label: str) -> str:
@@ -217,15 +276,26 @@ def _slug(label: str) -> str:
     return "".join(c if c.isascii() and (c.isalnum() or c in "._-") else "_" for c in label).strip("_") or "label"
 
 
-OFFLINE_FIELDS = ("offline", "dataset", "env_id", "seed", "offline_steps", "offline_eval_interval", "eval_episodes",
-                  "eval_seed_stride", "log_interval", "preset")
+OFFLINE_FIELDS = (
+    "offline",
+    "dataset",
+    "env_id",
+    "seed",
+    "offline_steps",
+    "offline_eval_interval",
+    "eval_episodes",
+    "eval_seed_stride",
+    "log_interval",
+    "preset",
+)
 """The RunConfig fields a pre-training depends on: runs equal in these share one."""
 
 
 def _offline_key(run: RunConfig) -> str:
     fields = {k: getattr(run, k) for k in OFFLINE_FIELDS}
-    blob = json.dumps({k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in fields.items()},
-                      sort_keys=True)
+    blob = json.dumps(
+        {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in fields.items()}, sort_keys=True
+    )
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
@@ -237,7 +307,7 @@ def _existing_pretraining(out_dir: Path, run: RunConfig, prefix: str) -> Path | 
     if (out_dir / "pretrained" / f"{prefix}-{key}").exists():
         return None  # the folder of this very key
     for folder in sorted((out_dir / "pretrained").glob(f"{prefix}-*")):
-        if not folder.name[len(prefix) + 1:].isalnum():
+        if not folder.name[len(prefix) + 1 :].isalnum():
             continue
         stored = RunFolder(folder).stored_run()
         if stored is not None and all(getattr(stored, k) == getattr(run, k) for k in OFFLINE_FIELDS):
@@ -252,13 +322,15 @@ def uses_dataset(run: RunConfig) -> bool:
     return run.pretrained or run.online_buffer == "offline" or run.offline_ratio > 0
 
 
-def plan(spec: SweepSpec, out_dir: Path, selection: Selection = Selection()) -> tuple[list[Task], list[Task], list[dict]]:
+def plan(
+    spec: SweepSpec, out_dir: Path, selection: Selection = Selection()
+) -> tuple[list[Task], list[Task], list[dict]]:
     """(pre-training tasks, fine-tuning tasks, summary rows): a row for every run of the grid, the
     tasks for the runs ``selection`` picks (a run left out is not planned: a pre-trained checkpoint
     it names need not exist yet). A task holds the seeds of one configuration on one dataset."""
     pretrains: dict[str, Task] = {}  # by offline key without the seed
     finetunes: dict[tuple, Task] = {}
-    rows, seen = [], set()
+    rows = []
     labels: dict[str, str] = {}
     first_dataset: dict[str, str] = {}
     for dataset, env_id in spec.datasets:
@@ -269,57 +341,76 @@ def plan(spec: SweepSpec, out_dir: Path, selection: Selection = Selection()) -> 
     for dataset, env_id in spec.datasets:
         for variant in spec.variants:
             for seed in spec.seeds:
-                row = {"label": variant.label, "method": variant.method, "dataset": dataset, "env_id": env_id,
-                       "seed": seed}
-                if variant.pretrained and not selection.picks(variant.label, dataset, seed):
+                row = {
+                    "label": variant.label,
+                    "method": variant.method,
+                    "dataset": dataset,
+                    "env_id": env_id,
+                    "seed": seed,
+                }
+                picked = selection.picks(variant.label, dataset, seed)
+                if variant.pretrained and not picked:
                     # left out: its checkpoint is not looked up (a zoo entry still to come)
                     out = out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
                     rows.append({**row, "out": str(out), "pretrained": None, "run_dataset": dataset})
                     continue
                 given = _given_checkpoint(variant, dataset, env_id, seed)
                 run, run_dir = _run_of(spec, variant, dataset, env_id, seed, given, first_dataset[env_id], out_dir)
-                checkpoint = None
-                pre_dir = None
-                picked = selection.picks(variant.label, dataset, seed)
+                checkpoint, pre_dir = None, None
                 if given:
-                    checkpoint = str(given[0])
-                    pre_dir = _run_folder_of(given[0])
+                    checkpoint, pre_dir = str(given[0]), _run_folder_of(given[0])
                 elif run.pretrained:
-                    key = _offline_key(run)
-                    pre_dir = _existing_pretraining(out_dir, run, f"{Path(dataset).stem}-seed{seed}") or \
-                        out_dir / "pretrained" / f"{Path(dataset).stem}-seed{seed}-{key}"
-                    if picked and key not in seen:
-                        seen.add(key)
-                        group = pretrains.setdefault(_offline_key(dataclasses.replace(run, seed=0)),
-                                                     Task("pretrain", [], [], []))
-                        group.runs.append(run.to_json())
-                        group.outs.append(str(pre_dir))
-                        group.checkpoints.append(None)
+                    pre_dir = (
+                        _existing_pretraining(out_dir, run, f"{Path(dataset).stem}-seed{seed}")
+                        or out_dir / "pretrained" / f"{Path(dataset).stem}-seed{seed}-{_offline_key(run)}"
+                    )
+                    if picked:  # the seeds of one offline configuration are one task
+                        _add(pretrains, _offline_key(dataclasses.replace(run, seed=0)), "pretrain", run, pre_dir, None)
                     checkpoint = str(RunFolder(pre_dir).checkpoint("offline_final"))
-                row = {**row, "out": str(run_dir), "pretrained": str(pre_dir) if pre_dir else None,
-                       "run_dataset": run.dataset}
-                rows.append(row)
-                if not picked:
-                    continue
-                group = finetunes.setdefault((str(run_dir.parent), variant.label), Task("finetune", [], [], []))
-                if str(run_dir) not in group.outs:
-                    group.runs.append(run.to_json())
-                    group.outs.append(str(run_dir))
-                    group.checkpoints.append(checkpoint)
+                rows.append(
+                    {
+                        **row,
+                        "out": str(run_dir),
+                        "pretrained": str(pre_dir) if pre_dir else None,
+                        "run_dataset": run.dataset,
+                    }
+                )
+                if picked:
+                    _add(finetunes, (str(run_dir.parent), variant.label), "finetune", run, run_dir, checkpoint)
     return list(pretrains.values()), list(finetunes.values()), rows
 
 
-def _run_of(spec: SweepSpec, variant: Variant, dataset: str, env_id: str, seed: int, given, first_dataset: str,
-            out_dir: Path) -> tuple[RunConfig, Path]:
+def _add(tasks: dict, key: Any, kind: str, run: RunConfig, out: Path, checkpoint: str | None) -> None:
+    """Add one run to the task of ``key`` (made on first use), once per output folder."""
+    task = tasks.setdefault(key, Task(kind, [], [], []))
+    if str(out) not in task.outs:
+        task.runs.append(run.to_json())
+        task.outs.append(str(out))
+        task.checkpoints.append(checkpoint)
+
+
+def _run_of(
+    spec: SweepSpec, variant: Variant, dataset: str, env_id: str, seed: int, given, first_dataset: str, out_dir: Path
+) -> tuple[RunConfig, Path]:
     """(the run, its folder) of one grid cell. A run that reads no dataset is one run per
     environment, listed under every dataset; the environment's first dataset still gives it its
     score reference and its diagnostics (Q and action distance on dataset samples)."""
-    run = build_run_config(variant.method, env_id, dataset, seed=seed, preset=spec.preset,
-                           offline_steps=0 if given else spec.offline_steps, online_steps=spec.online_steps,
-                           overrides=dict(variant.overrides), checkpoint=given and given[1])
+    run = build_run_config(
+        variant.method,
+        env_id,
+        dataset,
+        seed=seed,
+        preset=spec.preset,
+        offline_steps=0 if given else spec.offline_steps,
+        online_steps=spec.online_steps,
+        overrides=dict(variant.overrides),
+        checkpoint=given and given[1],
+    )
     if not uses_dataset(run):
-        return (dataclasses.replace(run, dataset=first_dataset),
-                out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}")
+        return (
+            dataclasses.replace(run, dataset=first_dataset),
+            out_dir / "runs" / _slug(variant.label) / _slug(env_id) / f"seed{seed}",
+        )
     return run, out_dir / "runs" / _slug(variant.label) / Path(dataset).stem / f"seed{seed}"
 
 
@@ -364,18 +455,33 @@ def execute(task: Task) -> list[dict]:
     phases = ("offline",) if task.kind == "pretrain" else ("online",)
     results = [{"out": out, "status": "skipped"} for out in task.outs]
     for members in batches.values():
-        summaries = run_experiments([run_config_from_json(task.runs[i]) for i in members],
-                                    [task.outs[i] for i in members], phases=phases,
-                                    checkpoint=[task.checkpoints[i] for i in members], resume=True, progress=False)
+        summaries = run_experiments(
+            [run_config_from_json(task.runs[i]) for i in members],
+            [task.outs[i] for i in members],
+            phases=phases,
+            checkpoint=[task.checkpoints[i] for i in members],
+            resume=True,
+            progress=False,
+        )
         for i, summary in zip(members, summaries):
             plot_run(task.outs[i])
-            results[i] = {"out": task.outs[i], "status": "resumed" if statuses[i] == "partial" else "ran",
-                          "summary": summary}
+            results[i] = {
+                "out": task.outs[i],
+                "status": "resumed" if statuses[i] == "partial" else "ran",
+                "summary": summary,
+            }
     return results
 
 
-def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_address: str | None = None,
-              use_ray: bool = False, progress: bool = True, selection: Selection = Selection()) -> dict:
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: str | Path,
+    workers: int = 1,
+    ray_address: str | None = None,
+    use_ray: bool = False,
+    progress: bool = True,
+    selection: Selection = Selection(),
+) -> dict:
     """``selection``: run only the runs it picks and the pre-trainings they start from;
     summary.json still lists the whole grid (the other rows as ``excluded``, with the scores
     their folders hold), so ``enoto plot`` draws every run done so far."""
@@ -399,9 +505,14 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, workers: int = 1, ray_addres
         final = RunFolder(row["out"]).summary().get("online", {})
         picked = selection.picks(row["label"], row["dataset"], row["seed"])
         status = results.get(row["out"], {}).get("status", "?") if picked else "excluded"
-        summary["runs"].append({**row, "status": status,
-                                "final_normalized_score": final.get("normalized_score"),
-                                "final_return": final.get("return")})
+        summary["runs"].append(
+            {
+                **row,
+                "status": status,
+                "final_normalized_score": final.get("normalized_score"),
+                "final_return": final.get("return"),
+            }
+        )
     tmp = out_dir / "summary.json.partial"
     tmp.write_text(json.dumps(summary, indent=2))
     tmp.replace(out_dir / "summary.json")
@@ -456,8 +567,10 @@ def _check_reachable(address: str | None, timeout: float = 5.0) -> None:
     try:
         socket.create_connection((host, int(port)), timeout=timeout).close()
     except OSError as e:
-        raise EnotoError(f"--ray: no Ray cluster answers at {address} ({type(e).__name__}: {e}); start one with "
-                         "`ray start --head` or leave out the address for a local instance") from None
+        raise EnotoError(
+            f"--ray: no Ray cluster answers at {address} ({type(e).__name__}: {e}); start one with "
+            "`ray start --head` or leave out the address for a local instance"
+        ) from None
 
 
 def _require_ray():
@@ -474,32 +587,47 @@ def _execute_after(task: Task, *_pretrainings) -> list[dict]:
     return execute(task)
 
 
-def _schedule(pretrains: list[Task], finetunes: list[Task], workers: int, use_ray: bool, ray_address: str | None,
-              progress: bool):
+def _ray_started(ray_address: str | None):
+    """The ray module, its instance started (or the cluster at ``ray_address`` joined), or one line."""
+    ray = _require_ray()
+    if not ray.is_initialized():
+        _check_reachable(ray_address)
+        try:
+            ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
+        except Exception as e:  # ray raises many kinds (ConnectionError, AuthenticationError, …)
+            where = f"the Ray cluster at {ray_address}" if ray_address else "a local Ray instance"
+            first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+            raise EnotoError(f"--ray: could not start or reach {where} ({type(e).__name__}: {first})") from None
+    return ray
+
+
+def _schedule(
+    pretrains: list[Task], finetunes: list[Task], workers: int, use_ray: bool, ray_address: str | None, progress: bool
+):
     """Yield each task's results. Longest tasks go first, and a fine-tuning starts as soon as the
     pre-trainings it loads are done, so no worker waits for a stage to end."""
     pretrains = sorted(pretrains, key=_work, reverse=True)
     finetunes = sorted(finetunes, key=_work, reverse=True)
     owner = {out: i for i, task in enumerate(pretrains) for out in task.outs}
-    needs = [{owner[str(Path(c).parent.parent)] for c in task.checkpoints if c and str(Path(c).parent.parent) in owner}
-             for task in finetunes]  # a variant's given checkpoints (the zoo's) need no task
+    needs = [
+        {owner[str(Path(c).parent.parent)] for c in task.checkpoints if c and str(Path(c).parent.parent) in owner}
+        for task in finetunes
+    ]  # a variant's given checkpoints (the zoo's) need no task
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(pretrains) + len(finetunes), desc="tasks (seeds of one run together)",
-               disable=not progress or not sys.stderr.isatty(), dynamic_ncols=True)  # a log file gets the run lines only
+    bar = tqdm(
+        total=len(pretrains) + len(finetunes),
+        desc="tasks (seeds of one run together)",
+        disable=not progress or not sys.stderr.isatty(),
+        dynamic_ncols=True,
+    )  # a log file gets the run lines only
     if use_ray:
-        ray = _require_ray()
-        if not ray.is_initialized():
-            _check_reachable(ray_address)
-            try:
-                ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
-            except Exception as e:  # ray raises many kinds (ConnectionError, AuthenticationError, …)
-                where = f"the Ray cluster at {ray_address}" if ray_address else "a local Ray instance"
-                first = (str(e).strip().splitlines() or [type(e).__name__])[0]
-                raise EnotoError(f"--ray: could not start or reach {where} ({type(e).__name__}: {first})") from None
+        ray = _ray_started(ray_address)
         pre_refs = [ray.remote(num_cpus=1)(execute).remote(t) for t in pretrains]
         after = ray.remote(num_cpus=1)(_execute_after)
-        pending = pre_refs + [after.remote(t, *[pre_refs[i] for i in sorted(need)]) for t, need in zip(finetunes, needs)]
+        pending = pre_refs + [
+            after.remote(t, *[pre_refs[i] for i in sorted(need)]) for t, need in zip(finetunes, needs)
+        ]
         while pending:
             ready, pending = ray.wait(pending)
             for ref in ready:

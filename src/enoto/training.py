@@ -36,6 +36,7 @@ from enoto.methods import RunConfig
 from enoto.replay import Replay
 from enoto.run_folder import RunFolder
 
+
 @dataclasses.dataclass
 class PhaseContext:
     """What both loops share: where to write, how to evaluate, whether to show progress."""
@@ -54,8 +55,14 @@ class PhaseContext:
     """The latest evaluation of either loop (each phase ends with one)."""
 
     def evaluate(self, state: Any, phase: str, step: int, total_step: int) -> dict:
-        result = evaluate(state, self.eval_env, self.run.eval_episodes, seed=self.run.eval_seed,
-                          env_id=self.run.env_id, metadata=self.dataset_metadata)
+        result = evaluate(
+            state,
+            self.eval_env,
+            self.run.eval_episodes,
+            seed=self.run.eval_seed,
+            env_id=self.run.env_id,
+            metadata=self.dataset_metadata,
+        )
         self.last_eval = result
         if self.logger is not None:
             self.logger.log("eval", phase, step, result, total_step=total_step)
@@ -68,9 +75,18 @@ class PhaseContext:
 
 
 def _diverged(phase: str, step: int, ctx: PhaseContext) -> DivergedError:
-    kept = [p for p in sorted(ctx.folder.checkpoints.glob("*.ckpt"))] if ctx.folder and ctx.folder.checkpoints.is_dir() else []
-    where = f"; the last good checkpoints: {', '.join(p.name for p in kept)} in {ctx.folder.checkpoints}" if kept else \
-        "; no checkpoint was written before it" if ctx.folder else ""
+    kept = (
+        [p for p in sorted(ctx.folder.checkpoints.glob("*.ckpt"))]
+        if ctx.folder and ctx.folder.checkpoints.is_dir()
+        else []
+    )
+    where = (
+        f"; the last good checkpoints: {', '.join(p.name for p in kept)} in {ctx.folder.checkpoints}"
+        if kept
+        else "; no checkpoint was written before it"
+        if ctx.folder
+        else ""
+    )
     return DivergedError(f"{phase} phase diverged at step {step}: a loss or parameter became NaN or infinite{where}")
 
 
@@ -86,12 +102,17 @@ def pretrain(state: Any, config: Any, ctx: PhaseContext, start_step: int = 0) ->
     return learners.unstack(pretrain_seeds(learners.stack([state]), config, [ctx], start_step), 0)
 
 
-def finetune(state: Any, config: Any, env: gym.Env, ctx: PhaseContext, start_step: int = 0,
-             saved_replay: dict | None = None) -> Any:
+def finetune(
+    state: Any, config: Any, env: gym.Env, ctx: PhaseContext, start_step: int = 0, saved_replay: dict | None = None
+) -> Any:
     """Online phase of one seed (:func:`finetune_seeds` with K = 1)."""
     saved = None if saved_replay is None else [saved_replay]
-    return learners.unstack(finetune_seeds(learners.stack([state]), config, [env], [ctx], start_step, saved,
-                                           evaluate_start=scores_the_start(ctx.run)), 0)
+    return learners.unstack(
+        finetune_seeds(
+            learners.stack([state]), config, [env], [ctx], start_step, saved, evaluate_start=scores_the_start(ctx.run)
+        ),
+        0,
+    )
 
 
 def scores_the_start(run: RunConfig, from_checkpoint: bool = False) -> bool:
@@ -112,8 +133,7 @@ def _per_seed(values: dict, k: int) -> dict:
     return {name: float(np.asarray(v)[k]) for name, v in values.items()}
 
 
-def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext],
-                   start_step: int = 0) -> Any:
+def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext], start_step: int = 0) -> Any:
     """Offline phase: ``run.offline_steps`` gradient steps on the dataset, for K seeds stacked
     along the state's leading axis (one context each; the loop settings are shared). Updates
     run in fused chunks of ``log_interval`` that end at every evaluation; update t's batch and
@@ -230,12 +250,20 @@ def _online_loop(learner, states, streams: list["_Stream"], probes, base_keys, c
             infos = []
             if probes is not None:
                 means.update(jax.device_get(learners.diagnostics_seeds(learner, states, probes)))
-            extra = [{"updates": updates, "buffer_size": len(st.replay), "env_steps_per_sec": meter.rate(step),
-                      **({"train_return": st.last_return} if st.last_return is not None else {})} for st in streams]
+            extra = [
+                {
+                    "updates": updates,
+                    "buffer_size": len(st.replay),
+                    "env_steps_per_sec": meter.rate(step),
+                    **({"train_return": st.last_return} if st.last_return is not None else {}),
+                }
+                for st in streams
+            ]
             _log_train(ctxs, "online", step, step, means, extra, bar)
         if step % run.online_eval_interval == 0 or step == run.online_steps:
-            _evaluate_and_save(states, config, ctxs, "online", step, step, bar,
-                               streams=streams if step < run.online_steps else None)
+            _evaluate_and_save(
+                states, config, ctxs, "online", step, step, bar, streams=streams if step < run.online_steps else None
+            )
         if step < run.online_steps and _stop_if_asked(states, config, ctxs, "online", step, bar, streams):
             break
     return states, step
@@ -279,16 +307,22 @@ def _step_envs(streams: list[_Stream], actions: np.ndarray, config, step: int) -
         if terminated or truncated:
             st.replay.end_episode()
             if st.ctx.logger is not None:
-                st.ctx.logger.log("episode", "online", step, {"return": st.episode_return, "length": st.episode_length,
-                                                              "terminated": bool(terminated)}, total_step=step)
+                st.ctx.logger.log(
+                    "episode",
+                    "online",
+                    step,
+                    {"return": st.episode_return, "length": st.episode_length, "terminated": bool(terminated)},
+                    total_step=step,
+                )
             st.episode_length = 0
             st.last_return, st.episode_return = st.episode_return, 0.0
             st.obs, _ = st.env.reset()
             st.head = int(st.rng.integers(config.num_critics))
 
 
-def _update(learner, states, streams: list[_Stream], base_keys, config, step: int, bar,
-            act_next: bool) -> tuple[Any, list, np.ndarray | None]:
+def _update(
+    learner, states, streams: list[_Stream], base_keys, config, step: int, bar, act_next: bool
+) -> tuple[Any, list, np.ndarray | None]:
     """``utd_ratio`` updates, each on one batch per seed drawn by its replay, whose
     ``feedback_keys`` outputs of the update go back to it (Balanced Replay's priorities);
     returns the new states, each update's diagnostics and, when ``act_next``, the next step's
@@ -302,8 +336,9 @@ def _update(learner, states, streams: list[_Stream], base_keys, config, step: in
         batches, handles = zip(*[st.replay.sample(config.batch_size) for st in streams])
         batch = {key: np.stack([b[key] for b in batches]) for key in batches[0]}
         explore = u == run.utd_ratio - 1  # also when ``act_next`` is not: one compiled variant fewer
-        states, info, actions = learners.update_and_explore_seeds(learner, states, batch, base_keys, step, u, obs, heads,
-                                                                  config, explore)
+        states, info, actions = learners.update_and_explore_seeds(
+            learner, states, batch, base_keys, step, u, obs, heads, config, explore
+        )
         outputs = {key: info.pop(key) for key in feedback_keys}
         finite, actions, outputs = jax.device_get((info.pop("finite"), actions if act_next else None, outputs))
         _check_finite(np.asarray(finite), "online", step, [st.ctx for st in streams], bar)
@@ -329,8 +364,14 @@ class _Progress:
         self.phase, self.total, self.unit, self.seeds = phase, total, unit, len(ctxs)
         self.rate, self.step, self.shown = _Rate(initial), initial, {}
         desc = phase if len(ctxs) == 1 else f"{phase} ×{len(ctxs)} seeds"
-        self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, disable=mode is not True or self.lines,
-                        dynamic_ncols=True)
+        self.bar = tqdm(
+            total=total,
+            initial=initial,
+            desc=desc,
+            unit=unit,
+            disable=mode is not True or self.lines,
+            dynamic_ncols=True,
+        )
         self.started = False
         """Whether the first chunk or step is done: its time is mostly XLA compiling, which the rate
         (and the time left) leaves out."""
@@ -338,8 +379,12 @@ class _Progress:
             self.bar.set_postfix_str("compiling…")
             if self.lines:
                 first = "updates wait" if unit == "upd" else "steps wait"
-                print(f"{desc}: compiling (the first {first} for XLA; later runs of these sizes read the "
-                      "compilation cache)", file=sys.stderr, flush=True)
+                print(
+                    f"{desc}: compiling (the first {first} for XLA; later runs of these sizes read the "
+                    "compilation cache)",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
     def update(self, n: int) -> None:
         self.step += n
@@ -365,8 +410,12 @@ class _Progress:
         seeds = f" ×{self.seeds} seeds" if self.seeds > 1 else ""
         values = " ".join(f"{k} {self.shown[k]}" for k in ("critic", "actor", "q", "score") if k in self.shown)
         speed = f"{rate:.1f} {self.unit}/s" if rate > 0 else f"- {self.unit}/s"  # nothing timed past compiling yet
-        print(f"{self.phase}{seeds} {'eval' if evaluation else 'step'} {self.step}/{self.total} | {values} | "
-              f"{speed} | {_duration(left)} left", file=sys.stderr, flush=True)
+        print(
+            f"{self.phase}{seeds} {'eval' if evaluation else 'step'} {self.step}/{self.total} | {values} | "
+            f"{speed} | {_duration(left)} left",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def close(self) -> None:
         self.bar.close()
@@ -413,8 +462,9 @@ def _log_train(ctxs, phase: str, step: int, total_step: int, values: dict, extra
             ctx.logger.log("train", phase, step, record, total_step=total_step)
 
 
-def _evaluate_and_save(states, config, ctxs, phase: str, step: int, total_step: int, bar,
-                       streams: list[_Stream] | None = None) -> None:
+def _evaluate_and_save(
+    states, config, ctxs, phase: str, step: int, total_step: int, bar, streams: list[_Stream] | None = None
+) -> None:
     """Evaluate every seed and save its ``<phase>_latest`` checkpoint (and, online, its buffer
     replay's files: ``streams`` is None at the phase's end, which only the final checkpoint records)."""
     for k, ctx in enumerate(ctxs):
@@ -486,8 +536,10 @@ def load_replay(folder: RunFolder, at: str = "latest") -> dict[str, dict[str, np
     with one line; parts written before the step was stored are taken as they are."""
     checkpoint = folder.checkpoint(f"online_{at}")
     if not folder.replay_names(at):
-        raise EnotoError(f"--resume: '{folder.path}' has {checkpoint.name} without its replay (it stopped while "
-                         f"saving); delete {checkpoint} to go on from the previous checkpoint's phase, or start anew")
+        raise EnotoError(
+            f"--resume: '{folder.path}' has {checkpoint.name} without its replay (it stopped while "
+            f"saving); delete {checkpoint} to go on from the previous checkpoint's phase, or start anew"
+        )
     step = int(checkpoints.read_meta(checkpoint)["extra"]["step"]) if checkpoint.exists() else None
     out = {}
     for name in folder.replay_names(at):
@@ -495,9 +547,11 @@ def load_replay(folder: RunFolder, at: str = "latest") -> dict[str, dict[str, np
             arrays = dict(f)
         saved = arrays.pop(SAVED_AT, None)
         if saved is not None and step is not None and int(saved) != step:
-            raise EnotoError(f"--resume: '{folder.replay_file(name, at)}' was saved at online step {int(saved):,}, "
-                             f"{checkpoint.name} at step {step:,} (a stop while saving, or a file from another run); "
-                             f"delete {checkpoint} and the replay beside it to go on from the previous checkpoint's phase")
+            raise EnotoError(
+                f"--resume: '{folder.replay_file(name, at)}' was saved at online step {int(saved):,}, "
+                f"{checkpoint.name} at step {step:,} (a stop while saving, or a file from another run); "
+                f"delete {checkpoint} and the replay beside it to go on from the previous checkpoint's phase"
+            )
         out[name] = arrays
     return out
 

@@ -48,8 +48,10 @@ def recording_env(env_id: str, path: str | Path, kwargs: dict[str, Any] | None =
             del env
             gc.collect()  # the half-made renderer's finalisers fail too: inside _quiet
     if failure is not None:
-        raise EnotoError(f"--video: MuJoCo cannot render off-screen here with MUJOCO_GL={os.environ['MUJOCO_GL']} "
-                         f"({failure}); set MUJOCO_GL=egl or osmesa where its library is installed")
+        raise EnotoError(
+            f"--video: MuJoCo cannot render off-screen here with MUJOCO_GL={os.environ['MUJOCO_GL']} "
+            f"({failure}); set MUJOCO_GL=egl or osmesa where its library is installed"
+        )
     return FirstEpisodeVideo(env, Path(path), imageio)
 
 
@@ -83,7 +85,9 @@ class FirstEpisodeVideo(gym.Wrapper):
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fps = self.env.metadata.get("render_fps") or 30
             self._writer = self._imageio.get_writer(self.path, fps=fps, macro_block_size=2)
-            with warnings.catch_warnings():  # the first frame starts ffmpeg: fork + exec, which jax's warning is not about
+            with (
+                warnings.catch_warnings()
+            ):  # the first frame starts ffmpeg: fork + exec, which jax's warning is not about
                 warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
                 self._frame()
         return out

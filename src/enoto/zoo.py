@@ -73,9 +73,19 @@ class Entry:
         return self.path / "checkpoints" / ("offline_final.ckpt" if self.finished else "offline_latest.ckpt")
 
     def row(self) -> dict[str, Any]:
-        return {"name": self.name, "method": self.method, "env_id": self.env_id, "dataset": self.dataset,
-                "seed": self.seed, "step": self.step, "offline_steps": self.offline_steps,
-                "score": self.score, "finished": self.finished, "where": self.where, "checkpoint": str(self.checkpoint)}
+        return {
+            "name": self.name,
+            "method": self.method,
+            "env_id": self.env_id,
+            "dataset": self.dataset,
+            "seed": self.seed,
+            "step": self.step,
+            "offline_steps": self.offline_steps,
+            "score": self.score,
+            "finished": self.finished,
+            "where": self.where,
+            "checkpoint": str(self.checkpoint),
+        }
 
 
 def shipped_root() -> Path:
@@ -89,14 +99,26 @@ def entry(path: Path, where: str = "zoo") -> Entry:
         run = json.loads((path / "config.json").read_text())["run"]
     except (OSError, ValueError, KeyError) as e:
         raise ValueError(f"'{path}' is not a zoo entry (no run folder's config.json: {e})") from None
-    evals = [r for r in read_metrics(path / "metrics.jsonl") if r.get("kind") == "eval" and r.get("phase") == "offline"] \
-        if (path / "metrics.jsonl").exists() else []
+    evals = (
+        [r for r in read_metrics(path / "metrics.jsonl") if r.get("kind") == "eval" and r.get("phase") == "offline"]
+        if (path / "metrics.jsonl").exists()
+        else []
+    )
     finished = (path / "checkpoints" / "offline_final.ckpt").exists()
     step = int(evals[-1]["step"]) if evals else _checkpoint_step(path, finished)
-    return Entry(name=path.name, path=path, method=run["method"], env_id=run["env_id"], dataset=str(run.get("dataset")),
-                 seed=int(run["seed"]), offline_steps=int(run["offline_steps"]),
-                 step=step,
-                 score=float(evals[-1]["normalized_score"]) if evals else None, finished=finished, where=where)
+    return Entry(
+        name=path.name,
+        path=path,
+        method=run["method"],
+        env_id=run["env_id"],
+        dataset=str(run.get("dataset")),
+        seed=int(run["seed"]),
+        offline_steps=int(run["offline_steps"]),
+        step=step,
+        score=float(evals[-1]["normalized_score"]) if evals else None,
+        finished=finished,
+        where=where,
+    )
 
 
 def _checkpoint_step(path: Path, finished: bool) -> int:
@@ -116,8 +138,11 @@ def entries(folder: Path | None = None, shipped: bool = True) -> list[Entry]:
     found = [entry(p) for p in sorted(folder.iterdir()) if (p / "config.json").exists()] if folder.is_dir() else []
     names = {e.name for e in found}
     if shipped and shipped_root().is_dir():
-        found += [entry(p, "shipped") for p in sorted(shipped_root().iterdir())
-                  if (p / "config.json").exists() and p.name not in names]
+        found += [
+            entry(p, "shipped")
+            for p in sorted(shipped_root().iterdir())
+            if (p / "config.json").exists() and p.name not in names
+        ]
     return found
 
 
@@ -130,7 +155,7 @@ def resolve(spec: str | os.PathLike) -> Path:
     any other ``spec`` is a path and comes back as it is."""
     if not is_name(spec):
         return Path(spec)
-    name = str(spec)[len(PREFIX):]
+    name = str(spec)[len(PREFIX) :]
     folder = root()
     path = folder / name
     if not (path / "config.json").exists() and name and (shipped_root() / name / "config.json").exists():
@@ -140,8 +165,10 @@ def resolve(spec: str | os.PathLike) -> Path:
         raise EnotoError(f"no zoo entry '{name}' in {folder} (entries: {known}; `enoto zoo list` shows them)")
     found = entry(path)
     if not found.finished:
-        raise EnotoError(f"zoo entry '{name}' is an unfinished pre-training (step {found.step:,} of "
-                         f"{found.offline_steps:,}); copy {path} out and continue it with `enoto pretrain ... --resume`")
+        raise EnotoError(
+            f"zoo entry '{name}' is an unfinished pre-training (step {found.step:,} of "
+            f"{found.offline_steps:,}); copy {path} out and continue it with `enoto pretrain ... --resume`"
+        )
     return found.checkpoint
 
 
@@ -162,11 +189,18 @@ def cpu_model() -> str:
             fields.setdefault(key.strip(), value.strip())
     except OSError:
         return platform.processor() or platform.machine()
-    return f"{fields.get('model name', platform.processor())} (family {fields.get('cpu family')}, model {fields.get('model')})"
+    name = fields.get("model name", platform.processor())
+    return f"{name} (family {fields.get('cpu family')}, model {fields.get('model')})"
 
 
-def add(run: Path, name: str, folder: Path | None = None, dataset_name: str | None = None,
-        make_command: str | None = None, force: bool = False) -> Entry:
+def add(
+    run: Path,
+    name: str,
+    folder: Path | None = None,
+    dataset_name: str | None = None,
+    make_command: str | None = None,
+    force: bool = False,
+) -> Entry:
     """Copy pre-training ``run`` (an ``enoto pretrain`` or ``run`` folder) into the zoo as ``name``:
     its config, records and offline checkpoint (the final one, else the latest), never its online
     files or replay, and a card. ``dataset_name``: the name its dataset resolves by once made (default:
@@ -214,15 +248,20 @@ def _resolved_sha(name: str) -> str | None:
 def card(made: Entry, stored: dict, data_path: Path, data_sha: str | None, make_command: str | None) -> str:
     """An entry's CARD.md: what it is, the command in a user's form, provenance, the offline curve."""
     run = stored["run"]
-    evals = [r for r in read_metrics(made.path / "metrics.jsonl") if r.get("kind") == "eval"] \
-        if (made.path / "metrics.jsonl").exists() else []
+    evals = (
+        [r for r in read_metrics(made.path / "metrics.jsonl") if r.get("kind") == "eval"]
+        if (made.path / "metrics.jsonl").exists()
+        else []
+    )
     command = stored.get("command") or []
-    sets = command[command.index("--set") + 1:] if "--set" in command else []
+    sets = command[command.index("--set") + 1 :] if "--set" in command else []
     sets = [a for a in sets if "=" in a and not a.startswith("--")]
     offline = run.get("offline") or {}
-    pretrain = (f"enoto pretrain --method {run['method']} --dataset {made.dataset} --env {run['env_id']} "
-                f"--preset {run['preset']} --seed {run['seed']} --offline-steps {run['offline_steps']} --out RUN"
-                + (f" --set {' '.join(sets)}" if sets else ""))
+    pretrain = (
+        f"enoto pretrain --method {run['method']} --dataset {made.dataset} --env {run['env_id']} "
+        f"--preset {run['preset']} --seed {run['seed']} --offline-steps {run['offline_steps']} --out RUN"
+        + (f" --set {' '.join(sets)}" if sets else "")
+    )
     status = "finished" if made.finished else f"unfinished: step {made.step:,} of {made.offline_steps:,}"
     card_data = stored.get("dataset_card") or {}
     lines = [
@@ -240,18 +279,29 @@ def card(made: Entry, stored: dict, data_path: Path, data_sha: str | None, make_
         "",
         f"- **Commit**: {stored.get('enoto_commit')} (enoto {stored.get('enoto_version')}, "
         f"JAX {stored.get('jax_version')}, Python {stored.get('python')}).",
-        f"- **Dataset**: `{made.dataset}`" + (f", sha256 `{data_sha}`" if data_sha else "")
-        + (f" ({card_data['transitions']:,} transitions, mean normalised return "
-           f"{card_data['normalized_return_mean']:.1f})" if "transitions" in card_data and "normalized_return_mean" in card_data
-           else "") + ".",
+        f"- **Dataset**: `{made.dataset}`"
+        + (f", sha256 `{data_sha}`" if data_sha else "")
+        + (
+            f" ({card_data['transitions']:,} transitions, mean normalised return "
+            f"{card_data['normalized_return_mean']:.1f})"
+            if "transitions" in card_data and "normalized_return_mean" in card_data
+            else ""
+        )
+        + ".",
     ]
     if evals:
         last = evals[-1]
-        lines += [f"- **Offline score**: {last['normalized_score']:.1f} normalised (return {last['return']:.1f}) at step "
-                  f"{last['step']:,}, {run['eval_episodes']} deterministic episodes. Every evaluation "
-                  f"({run['offline_eval_interval']:,} steps apart): "
-                  + ", ".join(f"{e['normalized_score']:.1f}" for e in evals) + "."]
-    lines += [f"- **Machine**: {cpu_model()}; card written {datetime.date.today().isoformat()}.",
-              f"- **Files**: `{made.checkpoint.relative_to(made.path)}` sha256 `{sha256(made.checkpoint)}`; `config.json` is "
-              f"the run's, its `dataset` set to `{made.dataset}` (it was `{data_path}`).", ""]
+        lines += [
+            f"- **Offline score**: {last['normalized_score']:.1f} normalised (return {last['return']:.1f}) at step "
+            f"{last['step']:,}, {run['eval_episodes']} deterministic episodes. Every evaluation "
+            f"({run['offline_eval_interval']:,} steps apart): "
+            + ", ".join(f"{e['normalized_score']:.1f}" for e in evals)
+            + "."
+        ]
+    lines += [
+        f"- **Machine**: {cpu_model()}; card written {datetime.date.today().isoformat()}.",
+        f"- **Files**: `{made.checkpoint.relative_to(made.path)}` sha256 `{sha256(made.checkpoint)}`; `config.json` is "
+        f"the run's, its `dataset` set to `{made.dataset}` (it was `{data_path}`).",
+        "",
+    ]
     return "\n".join(lines)

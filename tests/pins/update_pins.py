@@ -23,8 +23,14 @@ from enoto.methods import build_run_config
 PIN_FILE = Path(__file__).with_name("update_pins.npz")
 BENCH_ALGOS = ("cql-n", "sac-n", "iql", "lapo-n", "awac")
 """Pinned through ``enoto bench``'s configs (N = 10 for every learner)."""
-METHOD_PINS = {"calql": "offline", "pex-online": "online", "br-offline": "offline", "br-online": "online",
-               "calql-online": "online", "lapo-online": "online"}
+METHOD_PINS = {
+    "calql": "offline",
+    "pex-online": "online",
+    "br-offline": "offline",
+    "br-online": "online",
+    "calql-online": "online",
+    "lapo-online": "online",
+}
 """Pinned with the method's own offline config (its N), or its online config after one offline
 update and the switch: the methods' other update paths. ``calql-online`` also z-scores the
 observations (CORL's normalisation, with the fixed statistics ``OBS_STATS``); ``lapo-online`` is
@@ -32,7 +38,9 @@ LAPO's online update (the official ``finetune`` branch's losses)."""
 ALGOS = BENCH_ALGOS + tuple(METHOD_PINS)
 SIZES = dict(num_critics=10, batch_size=64, hidden_dims=(64, 64), compute_dtype="float32")
 OBS, ACT, UPDATES = 11, 3, 3
-OBS_STATS = dict(observation_mean=tuple(0.1 * i for i in range(OBS)), observation_std=tuple(1.0 + 0.05 * i for i in range(OBS)))
+OBS_STATS = dict(
+    observation_mean=tuple(0.1 * i for i in range(OBS)), observation_std=tuple(1.0 + 0.05 * i for i in range(OBS))
+)
 """The dataset statistics ``calql-online`` normalises with (what ``sacn.prepare`` sets from data)."""
 
 
@@ -40,8 +48,13 @@ def _configs(algo: str) -> tuple[object, object | None]:
     """The offline config updated first, and the online config the state switches to (or None)."""
     if algo in BENCH_ALGOS:
         return bench.bench_config(algo, **SIZES), None
-    run = build_run_config(algo.split("-")[0], "Hopper-v5", "pins.hdf5", preset="smoke",
-                           overrides={"batch_size": "64", "hidden_dims": "64,64", "compute_dtype": "float32"})
+    run = build_run_config(
+        algo.split("-")[0],
+        "Hopper-v5",
+        "pins.hdf5",
+        preset="smoke",
+        overrides={"batch_size": "64", "hidden_dims": "64,64", "compute_dtype": "float32"},
+    )
     offline, online = run.offline, run.online
     if algo == "calql-online":
         offline, online = (dataclasses.replace(c, **OBS_STATS) for c in (offline, online))
@@ -62,8 +75,14 @@ def pinned_outputs(algo: str) -> dict[str, np.ndarray]:
     state = learner.create(jax.random.PRNGKey(0), OBS, ACT, config)
     batch = bench.synthetic_data(SIZES["batch_size"], OBS, ACT, seed=3)
     ratio = bench.synthetic_data(SIZES["batch_size"], OBS, ACT, seed=4)
-    batch.update({f"ratio_{side}_{k}": v for side in ("offline", "online") for k, v in ratio.items()
-                  if k in ("observations", "actions")})
+    batch.update(
+        {
+            f"ratio_{side}_{k}": v
+            for side in ("offline", "online")
+            for k, v in ratio.items()
+            if k in ("observations", "actions")
+        }
+    )
     batch["returns_to_go"] = 20.0 * ratio["rewards"]  # Cal-QL's bound
     update = jax.jit(learner.update, static_argnames="config")
     if online is not None:
@@ -71,8 +90,11 @@ def pinned_outputs(algo: str) -> dict[str, np.ndarray]:
     for i in range(UPDATES):
         state, metrics = update(state, batch, jax.random.PRNGKey(100 + i), config=config)
     leaves = jax.tree_util.tree_flatten_with_path(state)[0]
-    out = {f"{algo}/{jax.tree_util.keystr(path)}": fingerprint(leaf) for path, leaf in leaves
-           if np.issubdtype(np.asarray(leaf).dtype, np.floating)}
+    out = {
+        f"{algo}/{jax.tree_util.keystr(path)}": fingerprint(leaf)
+        for path, leaf in leaves
+        if np.issubdtype(np.asarray(leaf).dtype, np.floating)
+    }
     out.update({f"{algo}/metric/{k}": np.asarray(v) for k, v in metrics.items()})
     return out
 

@@ -30,9 +30,19 @@ import jax.numpy as jnp
 import optax
 from flax.training.train_state import TrainState
 
-from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics,
-                                  gaussian_explore, gaussian_mean_action, keep_networks, soft_update)
+from enoto.agents.base import (
+    Batch,
+    ConfigBase,
+    Learner,
+    all_finite,
+    ensemble_diagnostics,
+    gaussian_explore,
+    gaussian_mean_action,
+    keep_networks,
+    soft_update,
+)
 from enoto.networks import MLP, EnsembleCritic, GaussianActor, gaussian_log_prob, tanh_gaussian_sample
+
 
 @dataclasses.dataclass(frozen=True)
 class AWACConfig(ConfigBase):
@@ -95,8 +105,14 @@ class AWACState(flax.struct.PyTreeNode):
 def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: AWACConfig) -> AWACState:
     """Fresh networks and optimisers; target critics start equal to the critics."""
     config.validate()
-    actor = GaussianActor(action_dim, config.actor_hidden_dims or config.hidden_dims, config.log_std_min,
-                          config.log_std_max, config.log_std_parameterization, config.dtype)
+    actor = GaussianActor(
+        action_dim,
+        config.actor_hidden_dims or config.hidden_dims,
+        config.log_std_min,
+        config.log_std_max,
+        config.log_std_parameterization,
+        config.dtype,
+    )
     critic = EnsembleCritic(config.num_critics, config.hidden_dims, config.dtype)
     k_actor, k_critic = jax.random.split(key)
     obs = jnp.zeros((1, observation_dim), jnp.float32)
@@ -115,8 +131,9 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
 def pre_tanh_mean(actor: TrainState, params: Any, observations: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(m(s), log σ): the actor's mean before its tanh (the output of GaussianActor's MLP, whose
     tanh is the policy's mean) and its log σ, for the squashed Gaussian of the soft target."""
-    (_, log_std), captured = actor.apply_fn(params, observations, mutable=["intermediates"],
-                                            capture_intermediates=lambda module, _: isinstance(module, MLP))
+    (_, log_std), captured = actor.apply_fn(
+        params, observations, mutable=["intermediates"], capture_intermediates=lambda module, _: isinstance(module, MLP)
+    )
     return captured["intermediates"]["MLP_0"]["__call__"][0].astype(jnp.float32), log_std
 
 
@@ -154,8 +171,15 @@ def next_value(state: AWACState, next_obs: jax.Array, key: jax.Array, backup: st
     return q_next - log_prob, log_prob
 
 
-def state_value(critic: TrainState, mean: jax.Array, log_std: jax.Array, obs: jax.Array, key: jax.Array,
-                num_samples: int, clip: bool) -> jax.Array:
+def state_value(
+    critic: TrainState,
+    mean: jax.Array,
+    log_std: jax.Array,
+    obs: jax.Array,
+    key: jax.Array,
+    num_samples: int,
+    clip: bool,
+) -> jax.Array:
     """V(s) = mean_j min_i Q_i(s, a_j), a_j = mean + σ ε_j (clipped to [−1, 1] when ``clip``), j < k.
     Shapes: mean, log_std (B, act), obs (B, obs) -> (B,)."""
     sampled = mean[None] + jnp.exp(log_std)[None] * jax.random.normal(key, (num_samples, *mean.shape))
@@ -198,11 +222,20 @@ def update(state: AWACState, batch: Batch, key: jax.Array, config: AWACConfig) -
     a_loss, a_grads = jax.value_and_grad(actor_loss_fn)(state.actor.params)
     actor = state.actor.apply_gradients(grads=a_grads)
 
-    new_state = state.replace(actor=actor, critic=critic, step=state.step + 1,
-                              target_critic_params=soft_update(critic.params, state.target_critic_params, config.tau))
+    new_state = state.replace(
+        actor=actor,
+        critic=critic,
+        step=state.step + 1,
+        target_critic_params=soft_update(critic.params, state.target_critic_params, config.tau),
+    )
     info = {
-        "critic_loss": q_loss, "actor_loss": a_loss, "q_pred": jnp.mean(q_pred), "target_q": jnp.mean(y),
-        "value": jnp.mean(value), "advantage": jnp.mean(advantage), "awac_weight_max": jnp.max(weights),
+        "critic_loss": q_loss,
+        "actor_loss": a_loss,
+        "q_pred": jnp.mean(q_pred),
+        "target_q": jnp.mean(y),
+        "value": jnp.mean(value),
+        "advantage": jnp.mean(advantage),
+        "awac_weight_max": jnp.max(weights),
         "next_log_prob": jnp.mean(next_log_prob),
         "finite": all_finite(q_loss, a_loss, critic.params, actor.params),
     }
@@ -226,6 +259,13 @@ def switch_to_online(state: AWACState, online: AWACConfig, optimizers: str = "re
 
 
 LEARNER = Learner(
-    name="awac", config_type=AWACConfig, state_type=AWACState, create=create_agent, update=update,
-    eval_action=gaussian_mean_action, explore=gaussian_explore, diagnostics=diagnostics, switch=switch_to_online,
+    name="awac",
+    config_type=AWACConfig,
+    state_type=AWACState,
+    create=create_agent,
+    update=update,
+    eval_action=gaussian_mean_action,
+    explore=gaussian_explore,
+    diagnostics=diagnostics,
+    switch=switch_to_online,
 )

@@ -89,7 +89,6 @@ class ConfigBase:
             raise ValueError("tau must be in (0, 1], discount in [0, 1] and batch_size >= 1")
 
 
-
 def check_choices(obj: Any) -> None:
     """Raise ValueError naming the field when a field of the dataclass ``obj`` typed as a
     ``Literal`` holds none of its choices (learner configs and ``RunConfig`` alike)."""

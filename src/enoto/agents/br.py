@@ -38,10 +38,26 @@ from flax.training.train_state import TrainState
 
 from enoto import replay as replays
 from enoto.agents import sacn
-from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, key_from, soft_update, stack, unstack)
+from enoto.agents.base import (
+    Batch,
+    ConfigBase,
+    Learner,
+    all_finite,
+    ensemble_diagnostics,
+    key_from,
+    soft_update,
+    stack,
+    unstack,
+)
 from enoto.balanced_replay import balanced_replay
-from enoto.networks import (LOG_STD_MAX, LOG_STD_MIN, Temperature, deterministic_action, tanh_gaussian_sample,
-                            torch_default_init)
+from enoto.networks import (
+    LOG_STD_MAX,
+    LOG_STD_MIN,
+    Temperature,
+    deterministic_action,
+    tanh_gaussian_sample,
+    torch_default_init,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,24 +111,39 @@ class BRConfig(ConfigBase):
     def validate(self) -> None:
         self.validate_common()
         if self.num_agents < 1 or self.num_critics < 1:
-            raise ValueError(f"num_agents and num_critics must be at least 1, got {self.num_agents}, {self.num_critics}")
+            raise ValueError(
+                f"num_agents and num_critics must be at least 1, got {self.num_agents}, {self.num_critics}"
+            )
         if self.priority_temperature <= 0 or not 0 < self.init_online_fraction < 1:
             raise ValueError("priority_temperature must be positive and init_online_fraction in (0, 1)")
         if self.temperature_loss_form not in ("log_alpha", "alpha") or self.switch_target not in ("critic", "keep"):
-            raise ValueError(f"temperature_loss_form {self.temperature_loss_form!r} (log_alpha, alpha) or switch_target "
-                             f"{self.switch_target!r} (critic, keep) unknown")
+            raise ValueError(
+                f"temperature_loss_form {self.temperature_loss_form!r} (log_alpha, alpha) or switch_target "
+                f"{self.switch_target!r} (critic, keep) unknown"
+            )
         agent_config(self).validate()
 
 
 def agent_config(config: BRConfig) -> sacn.SACNConfig:
     """One agent's SAC / CQL config."""
     return sacn.SACNConfig(
-        num_critics=config.num_critics, hidden_dims=config.hidden_dims, actor_lr=config.actor_lr,
-        critic_lr=config.critic_lr, temperature_lr=config.temperature_lr, discount=config.discount, tau=config.tau,
-        batch_size=config.batch_size, initial_temperature=config.initial_temperature,
-        target_entropy=config.target_entropy, target_rule="min", conservative_weight=config.conservative_weight,
-        cql_num_samples=config.cql_num_samples, backup=config.backup if config.conservative_weight > 0 else "soft",
-        compute_dtype=config.compute_dtype, temperature_order=config.temperature_order)
+        num_critics=config.num_critics,
+        hidden_dims=config.hidden_dims,
+        actor_lr=config.actor_lr,
+        critic_lr=config.critic_lr,
+        temperature_lr=config.temperature_lr,
+        discount=config.discount,
+        tau=config.tau,
+        batch_size=config.batch_size,
+        initial_temperature=config.initial_temperature,
+        target_entropy=config.target_entropy,
+        target_rule="min",
+        conservative_weight=config.conservative_weight,
+        cql_num_samples=config.cql_num_samples,
+        backup=config.backup if config.conservative_weight > 0 else "soft",
+        compute_dtype=config.compute_dtype,
+        temperature_order=config.temperature_order,
+    )
 
 
 class DensityRatio(nn.Module):
@@ -143,17 +174,27 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
     """A fresh agents (each its own key), α, and the density ratio."""
     config.validate()
     k_agents, k_temp, k_ratio = jax.random.split(key, 3)
-    agents = stack([sacn.create_agent(k, observation_dim, action_dim, agent_config(config))
-                    for k in jax.random.split(k_agents, config.num_agents)])
+    agents = stack(
+        [
+            sacn.create_agent(k, observation_dim, action_dim, agent_config(config))
+            for k in jax.random.split(k_agents, config.num_agents)
+        ]
+    )
     temperature = Temperature(config.initial_temperature)
     ratio = DensityRatio(config.hidden_dims)
     obs, act = jnp.zeros((1, observation_dim)), jnp.zeros((1, action_dim))
     return BRState(
         agents=agents,
-        temperature=TrainState.create(apply_fn=temperature.apply, params=temperature.init(k_temp),
-                                      tx=optax.adam(config.temperature_lr)),
-        ratio=TrainState.create(apply_fn=ratio.apply, params=ratio.init(k_ratio, obs, act), tx=optax.adam(config.ratio_lr)),
-        step=jnp.zeros((), jnp.int32), observation_dim=observation_dim, action_dim=action_dim)
+        temperature=TrainState.create(
+            apply_fn=temperature.apply, params=temperature.init(k_temp), tx=optax.adam(config.temperature_lr)
+        ),
+        ratio=TrainState.create(
+            apply_fn=ratio.apply, params=ratio.init(k_ratio, obs, act), tx=optax.adam(config.ratio_lr)
+        ),
+        step=jnp.zeros((), jnp.int32),
+        observation_dim=observation_dim,
+        action_dim=action_dim,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -170,7 +211,9 @@ def ensemble_gaussian(means: jax.Array, log_stds: jax.Array) -> tuple[jax.Array,
 
 def ratio_loss(w_offline: jax.Array, w_online: jax.Array) -> jax.Array:
     """The Jensen-Shannon form whose minimiser is w = d_online / d_offline (both (B,) -> ())."""
-    return jnp.mean(-jnp.log(2.0 / (w_offline + 1.0) + 1e-10)) - jnp.mean(jnp.log(2.0 * w_online / (w_online + 1.0) + 1e-10))
+    return jnp.mean(-jnp.log(2.0 / (w_offline + 1.0) + 1e-10)) - jnp.mean(
+        jnp.log(2.0 * w_online / (w_online + 1.0) + 1e-10)
+    )
 
 
 def priorities(w_batch: jax.Array, w_offline: jax.Array, temperature: float) -> jax.Array:
@@ -204,6 +247,25 @@ def _step(train_states: TrainState, grads: Any) -> TrainState:
     return jax.vmap(lambda s, g: s.apply_gradients(grads=g))(train_states, grads)
 
 
+def _ratio_step(ratio: TrainState, batch: Batch, config: BRConfig) -> tuple[TrainState, jax.Array, jax.Array]:
+    """The density ratio's step on its offline and online samples, and the batch's new
+    priorities (B,) from the ratio before that step."""
+    w = lambda p, o, a: ratio.apply_fn(p, o, a)  # noqa: E731
+    off_obs, off_act = batch["ratio_offline_observations"], batch["ratio_offline_actions"]
+    on_obs, on_act = batch["ratio_online_observations"], batch["ratio_online_actions"]
+    w_loss, w_grads = jax.value_and_grad(lambda p: ratio_loss(w(p, off_obs, off_act), w(p, on_obs, on_act)))(
+        ratio.params
+    )
+    new_priorities = jax.lax.stop_gradient(
+        priorities(
+            w(ratio.params, batch["observations"], batch["actions"]),
+            w(ratio.params, off_obs, off_act),
+            config.priority_temperature,
+        )
+    )
+    return ratio.apply_gradients(grads=w_grads), w_loss, new_priorities
+
+
 def update(state: BRState, batch: Batch, key: jax.Array, config: BRConfig) -> tuple[BRState, dict]:
     """Offline: each agent's CQL update. Online: the ensemble's SAC update, the density ratio's
     step and the batch's new priorities (``info["priorities"]``, (B,))."""
@@ -220,10 +282,12 @@ def update(state: BRState, batch: Batch, key: jax.Array, config: BRConfig) -> tu
 
     next_actions, next_logp = tanh_gaussian_sample(k_next, *_policy(agents, agents.actor.params, next_obs))
     q_next = jnp.min(_q(agents, agents.target_critic_params, next_obs, next_actions), axis=1)  # (A, B)
-    y = jax.lax.stop_gradient(batch["rewards"] + config.discount * (1.0 - batch["terminals"])
-                              * (q_next - alpha * next_logp))  # (A, B)
+    y = jax.lax.stop_gradient(
+        batch["rewards"] + config.discount * (1.0 - batch["terminals"]) * (q_next - alpha * next_logp)
+    )  # (A, B)
     (c_loss, q_pred), c_grads = jax.value_and_grad(
-        lambda p: (lambda q: (critic_loss(q, y), q))(_q(agents, p, obs, actions)), has_aux=True)(agents.critic.params)
+        lambda p: (lambda q: (critic_loss(q, y), q))(_q(agents, p, obs, actions)), has_aux=True
+    )(agents.critic.params)
 
     def actor_loss_fn(params):
         sampled, logp = tanh_gaussian_sample(k_pi, *_policy(agents, params, obs))
@@ -232,27 +296,33 @@ def update(state: BRState, batch: Batch, key: jax.Array, config: BRConfig) -> tu
 
     (a_loss, logp), a_grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(agents.actor.params)
     t_loss, t_grads = jax.value_and_grad(
-        lambda p: sacn.temperature_objective(state.temperature.apply_fn, p, logp, target_entropy,
-                                             config.temperature_loss_form))(state.temperature.params)
+        lambda p: sacn.temperature_objective(
+            state.temperature.apply_fn, p, logp, target_entropy, config.temperature_loss_form
+        )
+    )(state.temperature.params)
 
-    w = lambda p, o, a: state.ratio.apply_fn(p, o, a)  # noqa: E731
-    off_obs, off_act = batch["ratio_offline_observations"], batch["ratio_offline_actions"]
-    on_obs, on_act = batch["ratio_online_observations"], batch["ratio_online_actions"]
-    w_loss, w_grads = jax.value_and_grad(
-        lambda p: ratio_loss(w(p, off_obs, off_act), w(p, on_obs, on_act)))(state.ratio.params)
-    new_priorities = jax.lax.stop_gradient(priorities(w(state.ratio.params, obs, actions),
-                                                      w(state.ratio.params, off_obs, off_act), config.priority_temperature))
+    ratio, w_loss, new_priorities = _ratio_step(state.ratio, batch, config)
 
     critic = _step(agents.critic, c_grads)
     actor = _step(agents.actor, a_grads)
-    agents = agents.replace(critic=critic, actor=actor, step=agents.step + 1,
-                            target_critic_params=soft_update(critic.params, agents.target_critic_params, config.tau))
+    agents = agents.replace(
+        critic=critic,
+        actor=actor,
+        step=agents.step + 1,
+        target_critic_params=soft_update(critic.params, agents.target_critic_params, config.tau),
+    )
     temperature = state.temperature.apply_gradients(grads=t_grads)
-    ratio = state.ratio.apply_gradients(grads=w_grads)
     info = {
-        "critic_loss": c_loss, "actor_loss": a_loss, "temperature_loss": t_loss, "temperature": alpha,
-        "entropy": -jnp.mean(logp), "q_pred": jnp.mean(q_pred), "target_q": jnp.mean(y), "ratio_loss": w_loss,
-        "priority": jnp.mean(new_priorities), "priorities": new_priorities,
+        "critic_loss": c_loss,
+        "actor_loss": a_loss,
+        "temperature_loss": t_loss,
+        "temperature": alpha,
+        "entropy": -jnp.mean(logp),
+        "q_pred": jnp.mean(q_pred),
+        "target_q": jnp.mean(y),
+        "ratio_loss": w_loss,
+        "priority": jnp.mean(new_priorities),
+        "priorities": new_priorities,
         "finite": all_finite(c_loss, a_loss, t_loss, w_loss, critic.params, actor.params, ratio.params),
     }
     return state.replace(agents=agents, temperature=temperature, ratio=ratio, step=state.step + 1), info
@@ -286,16 +356,27 @@ def switch_to_online(state: BRState, online: BRConfig, optimizers: str = "reset"
     shared α starts afresh at ``initial_temperature`` and the density ratio afresh (its key
     drawn from the agents' parameters, so that seeds differ); with ``switch_target = "critic"``
     each agent's target critics start as copies of its critics (the official code's loading)."""
-    agents = stack([sacn.switch_to_online(unstack(state.agents, a), agent_config(online), optimizers)
-                    for a in range(online.num_agents)])
+    agents = stack(
+        [
+            sacn.switch_to_online(unstack(state.agents, a), agent_config(online), optimizers)
+            for a in range(online.num_agents)
+        ]
+    )
     if online.switch_target == "critic":
         agents = agents.replace(target_critic_params=agents.critic.params)
     fresh = create_agent(key_from(state.agents.actor.params), state.observation_dim, state.action_dim, online)
     return fresh.replace(agents=agents, step=state.step if optimizers == "restore" else fresh.step)
 
 
-def make_replay(config: BRConfig, run: Any, observation_dim: int, action_dim: int, arrays: dict | None,
-                rng: np.random.Generator, saved: dict | None = None) -> replays.Replay:
+def make_replay(
+    config: BRConfig,
+    run: Any,
+    observation_dim: int,
+    action_dim: int,
+    arrays: dict | None,
+    rng: np.random.Generator,
+    saved: dict | None = None,
+) -> replays.Replay:
     """Online (β = 0), Balanced Replay over the dataset and the online buffer, the first 1,000
     online transitions holding ``init_online_fraction`` of the mass; with CQL kept (β > 0) the
     uniform replay."""
@@ -305,7 +386,14 @@ def make_replay(config: BRConfig, run: Any, observation_dim: int, action_dim: in
 
 
 LEARNER = Learner(
-    name="br", config_type=BRConfig, state_type=BRState, create=create_agent, update=update,
-    eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online,
+    name="br",
+    config_type=BRConfig,
+    state_type=BRState,
+    create=create_agent,
+    update=update,
+    eval_action=eval_action,
+    explore=explore,
+    diagnostics=diagnostics,
+    switch=switch_to_online,
     make_replay=make_replay,
 )

@@ -37,8 +37,16 @@ import jax.numpy as jnp
 import optax
 from flax.training.train_state import TrainState
 
-from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, gaussian_mean_action,
-                                  keep_networks, soft_update)
+from enoto.agents.base import (
+    Batch,
+    ConfigBase,
+    Learner,
+    all_finite,
+    ensemble_diagnostics,
+    gaussian_mean_action,
+    keep_networks,
+    soft_update,
+)
 from enoto.networks import EnsembleCritic, GaussianActor, ValueNetwork, gaussian_log_prob
 
 
@@ -132,8 +140,14 @@ def _actor_optimizer(config: IQLConfig) -> optax.GradientTransformation:
 def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: IQLConfig) -> IQLState:
     """Fresh networks and optimisers; target critics start equal to the critics."""
     config.validate()
-    actor = GaussianActor(action_dim, config.hidden_dims, config.log_std_min, config.log_std_max,
-                          config.log_std_parameterization, config.dtype)
+    actor = GaussianActor(
+        action_dim,
+        config.hidden_dims,
+        config.log_std_min,
+        config.log_std_max,
+        config.log_std_parameterization,
+        config.dtype,
+    )
     critic = EnsembleCritic(config.num_critics, config.hidden_dims, config.dtype)
     value = ValueNetwork(config.hidden_dims, config.dtype)
     k_actor, k_critic, k_value = jax.random.split(key, 3)
@@ -220,7 +234,9 @@ def update(state: IQLState, batch: Batch, key: jax.Array, config: IQLConfig) -> 
     actor = state.actor.apply_gradients(grads=a_grads)
 
     v_params = value.params if config.critic_target_value == "updated" else state.value.params
-    y = jax.lax.stop_gradient(rewards + config.discount * (1.0 - batch["terminals"]) * value.apply_fn(v_params, next_obs))
+    y = jax.lax.stop_gradient(
+        rewards + config.discount * (1.0 - batch["terminals"]) * value.apply_fn(v_params, next_obs)
+    )
 
     def critic_loss_fn(params):
         q = state.critic.apply_fn(params, obs, actions)  # (N, B)
@@ -230,12 +246,20 @@ def update(state: IQLState, batch: Batch, key: jax.Array, config: IQLConfig) -> 
     critic = state.critic.apply_gradients(grads=q_grads)
 
     new_state = state.replace(
-        actor=actor, critic=critic, value=value, step=state.step + 1,
+        actor=actor,
+        critic=critic,
+        value=value,
+        step=state.step + 1,
         target_critic_params=soft_update(critic.params, state.target_critic_params, config.tau),
     )
     info = {
-        "critic_loss": q_loss, "value_loss": v_loss, "actor_loss": a_loss, "q_pred": jnp.mean(q_pred),
-        "target_q": jnp.mean(y), "value": jnp.mean(v), "advantage": jnp.mean(advantage),
+        "critic_loss": q_loss,
+        "value_loss": v_loss,
+        "actor_loss": a_loss,
+        "q_pred": jnp.mean(q_pred),
+        "target_q": jnp.mean(y),
+        "value": jnp.mean(v),
+        "advantage": jnp.mean(advantage),
         "awr_weight": jnp.mean(weights),
         "finite": all_finite(q_loss, v_loss, a_loss, critic.params, actor.params, value.params),
     }
@@ -285,7 +309,14 @@ def switch_to_online(state: IQLState, online: IQLConfig, optimizers: str = "rest
 
 
 LEARNER = Learner(
-    name="iql", config_type=IQLConfig, state_type=IQLState, create=create_agent, update=update,
-    eval_action=gaussian_mean_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online,
+    name="iql",
+    config_type=IQLConfig,
+    state_type=IQLState,
+    create=create_agent,
+    update=update,
+    eval_action=gaussian_mean_action,
+    explore=explore,
+    diagnostics=diagnostics,
+    switch=switch_to_online,
     prepare=prepare,
 )

@@ -50,8 +50,7 @@ from flax.training.train_state import TrainState
 
 from enoto import exploration, targets
 from enoto import replay as replays
-from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks,
-                                  soft_update)
+from enoto.agents.base import Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, soft_update
 from enoto.choices import SunriseWeighting, TargetRuleName
 from enoto.networks import MLP, EnsembleCritic, ValueNetwork
 
@@ -194,10 +193,12 @@ def _stats(config: LAPOConfig, observation_dim: int, action_dim: int) -> dict:
     def get(value, size, fill):
         return jnp.asarray(value if (value is not None and config.normalize) else np.full(size, fill), jnp.float32)
 
-    return {"observation_mean": get(config.observation_mean, observation_dim, 0.0),
-            "observation_std": get(config.observation_std, observation_dim, 1.0),
-            "action_mean": get(config.action_mean, action_dim, 0.0),
-            "action_std": get(config.action_std, action_dim, 1.0)}
+    return {
+        "observation_mean": get(config.observation_mean, observation_dim, 0.0),
+        "observation_std": get(config.observation_std, observation_dim, 1.0),
+        "action_mean": get(config.action_mean, action_dim, 0.0),
+        "action_std": get(config.action_std, action_dim, 1.0),
+    }
 
 
 def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: LAPOConfig) -> LAPOState:
@@ -208,17 +209,29 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
     value, vae = ValueNetwork(config.hidden_dims), CVAE(action_dim, latent, config.hidden_dims)
     k_actor, k_critic, k_value, k_vae, k_noise = jax.random.split(key, 5)
     obs, act = jnp.zeros((1, observation_dim)), jnp.zeros((1, action_dim))
-    params = {"actor": actor.init(k_actor, obs), "critic": critic.init(k_critic, obs, act),
-              "value": value.init(k_value, obs), "vae": vae.init(k_vae, obs, act, k_noise)}
+    params = {
+        "actor": actor.init(k_actor, obs),
+        "critic": critic.init(k_critic, obs, act),
+        "value": value.init(k_value, obs),
+        "vae": vae.init(k_vae, obs, act, k_noise),
+    }
     ts = lambda module, p, lr: TrainState.create(apply_fn=module.apply, params=p, tx=optax.adam(lr))  # noqa: E731
     return LAPOState(
-        actor=ts(actor, params["actor"], config.actor_lr), critic=ts(critic, params["critic"], config.critic_lr),
-        value=ts(value, params["value"], config.critic_lr), vae=ts(vae, params["vae"], config.vae_lr),
-        target_actor_params=params["actor"], target_critic_params=params["critic"],
-        target_value_params=params["value"], target_vae_params=params["vae"],
-        stats=_stats(config, observation_dim, action_dim), step=jnp.zeros((), jnp.int32),
-        observation_dim=observation_dim, action_dim=action_dim, max_latent=float(config.max_latent),
-        act_online_decoder=config.losses == "finetune")
+        actor=ts(actor, params["actor"], config.actor_lr),
+        critic=ts(critic, params["critic"], config.critic_lr),
+        value=ts(value, params["value"], config.critic_lr),
+        vae=ts(vae, params["vae"], config.vae_lr),
+        target_actor_params=params["actor"],
+        target_critic_params=params["critic"],
+        target_value_params=params["value"],
+        target_vae_params=params["vae"],
+        stats=_stats(config, observation_dim, action_dim),
+        step=jnp.zeros((), jnp.int32),
+        observation_dim=observation_dim,
+        action_dim=action_dim,
+        max_latent=float(config.max_latent),
+        act_online_decoder=config.losses == "finetune",
+    )
 
 
 def prepare(config: LAPOConfig, dataset: Any) -> LAPOConfig:
@@ -235,7 +248,10 @@ def prepare(config: LAPOConfig, dataset: Any) -> LAPOConfig:
     if config.reward_normalization == "antmaze":
         clip = (0.0, 100.0)
     else:
-        clip = (float(rewards.min() * scale / (1 - config.discount)), float(rewards.max() * scale / (1 - config.discount)))
+        clip = (
+            float(rewards.min() * scale / (1 - config.discount)),
+            float(rewards.max() * scale / (1 - config.discount)),
+        )
     stats = {}
     if config.normalize:
         for name, arr in (("observation", dataset.observations), ("action", dataset.actions)):
@@ -259,8 +275,9 @@ def finetune_advantage(q: jax.Array, value: jax.Array, rule: str, key: jax.Array
     return targets.get_target_rule(rule)(q, key) - value
 
 
-def running_value_clip(clip: tuple[float, float], reward_min: jax.Array, reward_max: jax.Array,
-                       discount: float) -> tuple[jax.Array, jax.Array]:
+def running_value_clip(
+    clip: tuple[float, float], reward_min: jax.Array, reward_max: jax.Array, discount: float
+) -> tuple[jax.Array, jax.Array]:
     """The finetune branch's bounds of V's target: [r_min, r_max] / (1 − γ) of every (scaled)
     reward in the replay, here never narrower than ``clip`` (the dataset's, from :func:`prepare`).
     Scalars -> (v_min, v_max)."""
@@ -325,19 +342,37 @@ def _update_main(state: LAPOState, batch: Batch, key: jax.Array, config: LAPOCon
     noise = clipped_noise(k_noise, (obs.shape[0], latent), config.target_noise, 2 * config.target_noise)
     smoothed = _policy_action(state, state.target_actor_params, state.target_vae_params, obs, noise)
     q_smoothed = state.critic.apply_fn(state.target_critic_params, obs, smoothed)  # (N, B)
-    v_target = jax.lax.stop_gradient(jnp.clip(value_target(q_smoothed, config.value_lambda, config.target_rule, k_rule), lo, hi))
+    v_target = jax.lax.stop_gradient(
+        jnp.clip(value_target(q_smoothed, config.value_lambda, config.target_rule, k_rule), lo, hi)
+    )
     next_actions = _policy_action(state, state.target_actor_params, state.target_vae_params, next_obs)
     q_next = state.critic.apply_fn(state.target_critic_params, next_obs, next_actions)  # (N, B)
     weights_td = exploration.sunrise_weights(q_next, config.sunrise_temperature, config.sunrise_weighting)  # (B,)
     critic, value, losses = _fit_critics_and_value(state, obs, actions, y, v_target, weights_td)
 
-    advantage = (rewards + config.discount * not_done * value_target(q_next, config.value_lambda, config.target_rule, k_rule)
-                 - value.apply_fn(value.params, obs))
-    vae, losses["vae_loss"] = _fit_vae(state, obs, actions, advantage_weights(advantage, config.expectile), k_vae, config)
+    advantage = (
+        rewards
+        + config.discount * not_done * value_target(q_next, config.value_lambda, config.target_rule, k_rule)
+        - value.apply_fn(value.params, obs)
+    )
+    vae, losses["vae_loss"] = _fit_vae(
+        state, obs, actions, advantage_weights(advantage, config.expectile), k_vae, config
+    )
     actor, losses["actor_loss"] = _fit_actor(state, critic, state.target_vae_params, obs)
-    return _finish(state, actor, critic, value, vae, config.tau, losses,
-                   {"target_q": jnp.mean(y), "advantage_positive": jnp.mean(advantage > 0),
-                    **exploration.sunrise_weight_stats(weights_td)})
+    return _finish(
+        state,
+        actor,
+        critic,
+        value,
+        vae,
+        config.tau,
+        losses,
+        {
+            "target_q": jnp.mean(y),
+            "advantage_positive": jnp.mean(advantage > 0),
+            **exploration.sunrise_weight_stats(weights_td),
+        },
+    )
 
 
 def _update_finetune(state: LAPOState, batch: Batch, key: jax.Array, config: LAPOConfig) -> tuple[LAPOState, dict]:
@@ -351,12 +386,16 @@ def _update_finetune(state: LAPOState, batch: Batch, key: jax.Array, config: LAP
     not_done = 1.0 - batch["terminals"]
     lo, hi = _finetune_value_clip(config, batch)
 
-    y = jax.lax.stop_gradient(rewards + config.discount * not_done * state.value.apply_fn(state.target_value_params, next_obs))
+    y = jax.lax.stop_gradient(
+        rewards + config.discount * not_done * state.value.apply_fn(state.target_value_params, next_obs)
+    )
     latent = _latent_dim(config, state.action_dim)
     noise = clipped_noise(k_value, (obs.shape[0], latent), *FINETUNE_NOISE["value_target"])
     smoothed = _policy_action(state, state.target_actor_params, state.target_vae_params, obs, noise)
     q_smoothed = state.critic.apply_fn(state.target_critic_params, obs, smoothed)  # (N, B)
-    v_target = jax.lax.stop_gradient(jnp.clip(value_target(q_smoothed, config.value_lambda, config.target_rule, k_rule), lo, hi))
+    v_target = jax.lax.stop_gradient(
+        jnp.clip(value_target(q_smoothed, config.value_lambda, config.target_rule, k_rule), lo, hi)
+    )
     if config.sunrise_weighting == "none":
         weights_td = jnp.ones_like(rewards)
     else:  # ENOTO's addition: the std over the target critics at the policy's next action
@@ -366,15 +405,31 @@ def _update_finetune(state: LAPOState, batch: Batch, key: jax.Array, config: LAP
     critic, value, losses = _fit_critics_and_value(state, obs, actions, y, v_target, weights_td)
 
     noisy = actions + clipped_noise(k_data, actions.shape, *FINETUNE_NOISE["data_action"])
-    advantage = finetune_advantage(state.critic.apply_fn(state.target_critic_params, obs, noisy),
-                                   state.value.apply_fn(state.target_value_params, obs), config.target_rule, k_adv)
+    advantage = finetune_advantage(
+        state.critic.apply_fn(state.target_critic_params, obs, noisy),
+        state.value.apply_fn(state.target_value_params, obs),
+        config.target_rule,
+        k_adv,
+    )
     vae, losses["vae_loss"] = _fit_vae(state, obs, noisy, advantage_weights(advantage, config.expectile), k_vae, config)
     policy_noise = clipped_noise(k_policy, actions.shape, *FINETUNE_NOISE["policy_action"])
     actor, losses["actor_loss"] = _fit_actor(state, critic, vae.params, obs, policy_noise)
-    return _finish(state, actor, critic, value, vae, config.tau, losses,
-                   {"target_q": jnp.mean(y), "advantage_positive": jnp.mean(advantage > 0),
-                    **exploration.sunrise_weight_stats(weights_td),
-                    "value_clip_low": jnp.asarray(lo, jnp.float32), "value_clip_high": jnp.asarray(hi, jnp.float32)})
+    return _finish(
+        state,
+        actor,
+        critic,
+        value,
+        vae,
+        config.tau,
+        losses,
+        {
+            "target_q": jnp.mean(y),
+            "advantage_positive": jnp.mean(advantage > 0),
+            **exploration.sunrise_weight_stats(weights_td),
+            "value_clip_low": jnp.asarray(lo, jnp.float32),
+            "value_clip_high": jnp.asarray(hi, jnp.float32),
+        },
+    )
 
 
 def _finetune_value_clip(config: LAPOConfig, batch: Batch) -> tuple[jax.Array, jax.Array]:
@@ -384,28 +439,35 @@ def _finetune_value_clip(config: LAPOConfig, batch: Batch) -> tuple[jax.Array, j
     clip = config.value_clip or (-jnp.inf, jnp.inf)
     if config.reward_normalization == "antmaze" or "reward_min" not in batch:
         return clip
-    return running_value_clip(clip, config.reward_scale * jnp.min(batch["reward_min"]),
-                              config.reward_scale * jnp.max(batch["reward_max"]), config.discount)
+    return running_value_clip(
+        clip,
+        config.reward_scale * jnp.min(batch["reward_min"]),
+        config.reward_scale * jnp.max(batch["reward_max"]),
+        config.discount,
+    )
 
 
 def _fit_critics_and_value(state: LAPOState, obs, actions, y, v_target, weights_td):
     """One Adam step of the critics on :func:`critic_loss` and one of V on mean_b (V(s) − target)²
     (the official code's one optimiser over both: Adam is per parameter and the losses share no
     parameter, so two optimisers step the same). Returns (critic, value, losses)."""
+
     def critic_loss_fn(params):
         q = state.critic.apply_fn(params, obs, actions)  # (N, B)
         return critic_loss(q, y, weights_td), q
 
     (q_loss, q_pred), q_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(state.critic.params)
     critic = state.critic.apply_gradients(grads=q_grads)
-    v_loss, v_grads = jax.value_and_grad(
-        lambda p: jnp.mean((state.value.apply_fn(p, obs) - v_target) ** 2))(state.value.params)
+    v_loss, v_grads = jax.value_and_grad(lambda p: jnp.mean((state.value.apply_fn(p, obs) - v_target) ** 2))(
+        state.value.params
+    )
     value = state.value.apply_gradients(grads=v_grads)
     return critic, value, {"critic_loss": q_loss, "value_loss": v_loss, "q_pred": jnp.mean(q_pred)}
 
 
 def _fit_vae(state: LAPOState, obs, actions, weights, key, config: LAPOConfig):
     """One Adam step of the CVAE on the weighted :func:`cvae_loss` of reconstructing ``actions``."""
+
     def vae_loss_fn(params):
         reconstruction, mean, log_var = state.vae.apply_fn(params, obs, actions, key)
         return cvae_loss(reconstruction, actions, mean, log_var, weights, config.kl_weight)
@@ -417,6 +479,7 @@ def _fit_vae(state: LAPOState, obs, actions, weights, key, config: LAPOConfig):
 def _fit_actor(state: LAPOState, critic: TrainState, vae_params, obs, action_noise=None):
     """One Adam step of π on −mean_b Q_1(s, D(s, z_max tanh π(s)) + noise), Q_1 the updated first
     critic (the official code's) and D the decoder of ``vae_params``."""
+
     def actor_loss_fn(params):
         decoded = _policy_action(state, params, vae_params, obs)
         if action_noise is not None:
@@ -427,16 +490,31 @@ def _fit_actor(state: LAPOState, critic: TrainState, vae_params, obs, action_noi
     return state.actor.apply_gradients(grads=a_grads), a_loss
 
 
-def _finish(state: LAPOState, actor, critic, value, vae, tau: float, losses: dict, extra: dict) -> tuple[LAPOState, dict]:
+def _finish(
+    state: LAPOState, actor, critic, value, vae, tau: float, losses: dict, extra: dict
+) -> tuple[LAPOState, dict]:
     """The updated networks, every target moved by τ, and the step's metrics."""
     new_state = state.replace(
-        actor=actor, critic=critic, value=value, vae=vae, step=state.step + 1,
+        actor=actor,
+        critic=critic,
+        value=value,
+        vae=vae,
+        step=state.step + 1,
         target_actor_params=soft_update(actor.params, state.target_actor_params, tau),
         target_critic_params=soft_update(critic.params, state.target_critic_params, tau),
         target_value_params=soft_update(value.params, state.target_value_params, tau),
-        target_vae_params=soft_update(vae.params, state.target_vae_params, tau))
-    finite = all_finite(losses["critic_loss"], losses["value_loss"], losses["vae_loss"], losses["actor_loss"],
-                        critic.params, value.params, vae.params, actor.params)
+        target_vae_params=soft_update(vae.params, state.target_vae_params, tau),
+    )
+    finite = all_finite(
+        losses["critic_loss"],
+        losses["value_loss"],
+        losses["vae_loss"],
+        losses["actor_loss"],
+        critic.params,
+        value.params,
+        vae.params,
+        actor.params,
+    )
     return new_state, {**losses, **extra, "finite": finite}
 
 
@@ -523,19 +601,38 @@ class RewardRangeReplay(replays.Replay):
     def sample(self, batch_size: int):
         batch, handle = super().sample(batch_size)
         size = len(batch["rewards"])
-        return {**batch, "reward_min": np.full(size, self.reward_min, np.float32),
-                "reward_max": np.full(size, self.reward_max, np.float32)}, handle
+        return {
+            **batch,
+            "reward_min": np.full(size, self.reward_min, np.float32),
+            "reward_max": np.full(size, self.reward_max, np.float32),
+        }, handle
 
 
-def make_replay(config: LAPOConfig, run: Any, observation_dim: int, action_dim: int, arrays: dict | None,
-                rng: np.random.Generator, saved: dict | None = None) -> replays.Replay:
-    """The uniform replay; with the ``finetune`` losses, one that tracks the reward range (:class:`RewardRangeReplay`)."""
+def make_replay(
+    config: LAPOConfig,
+    run: Any,
+    observation_dim: int,
+    action_dim: int,
+    arrays: dict | None,
+    rng: np.random.Generator,
+    saved: dict | None = None,
+) -> replays.Replay:
+    """The uniform replay; with the ``finetune`` losses, one that tracks the reward range
+    (:class:`RewardRangeReplay`)."""
     replay = replays.uniform_replay(config, run, observation_dim, action_dim, arrays, rng, saved)
     return RewardRangeReplay(replay) if config.losses == "finetune" else replay
 
 
 LEARNER = Learner(
-    name="lapo", config_type=LAPOConfig, state_type=LAPOState, create=create_agent, update=update,
-    eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online, prepare=prepare,
+    name="lapo",
+    config_type=LAPOConfig,
+    state_type=LAPOState,
+    create=create_agent,
+    update=update,
+    eval_action=eval_action,
+    explore=explore,
+    diagnostics=diagnostics,
+    switch=switch_to_online,
+    prepare=prepare,
     make_replay=make_replay,
 )

@@ -31,9 +31,21 @@ import jax
 import jax.numpy as jnp
 
 import enoto.agents
-from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, carry_train_state,  # noqa: F401  (re-exported)
-                               ensemble_diagnostics, gaussian_explore, gaussian_mean_action, keep_networks, key_from,
-                               soft_update, stack, unstack)
+from enoto.agents.base import (  # noqa: F401  (the helpers every host reads from here, re-exported)
+    Batch,
+    ConfigBase,
+    Learner,
+    all_finite,
+    carry_train_state,
+    ensemble_diagnostics,
+    gaussian_explore,
+    gaussian_mean_action,
+    keep_networks,
+    key_from,
+    soft_update,
+    stack,
+    unstack,
+)
 
 NOT_LEARNERS = ("base", "learner")
 """Modules of ``enoto.agents`` that hold no learner."""
@@ -72,8 +84,9 @@ def learner_for(obj: Any) -> Learner:
 # Several seeds in one process: the same pure functions vmapped over a leading seed axis.
 
 
-def _update_many(learner: Learner, state: Any, data: Batch, key: jax.Array, config: Any, num_steps: int,
-                 first_step: Any = 0):
+def _update_many(
+    learner: Learner, state: Any, data: Batch, key: jax.Array, config: Any, num_steps: int, first_step: Any = 0
+):
     size = data["rewards"].shape[0]
 
     def body(state, step_key):
@@ -90,8 +103,9 @@ def _update_many(learner: Learner, state: Any, data: Batch, key: jax.Array, conf
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "config", "num_steps"))
-def update_many(learner: Learner, state: Any, data: Batch, key: jax.Array, config: Any, num_steps: int,
-                first_step: Any = 0):
+def update_many(
+    learner: Learner, state: Any, data: Batch, key: jax.Array, config: Any, num_steps: int, first_step: Any = 0
+):
     """``num_steps`` updates fused in one ``lax.scan``, each on a batch drawn uniformly (with
     replacement) from the device-resident arrays ``data``. Update i draws its batch and noise
     from ``fold_in(key, first_step + i)``, so a run cut into chunks at any places (log and
@@ -101,8 +115,9 @@ def update_many(learner: Learner, state: Any, data: Batch, key: jax.Array, confi
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "config", "num_steps"))
-def update_many_seeds(learner: Learner, states: Any, data: Batch, keys: jax.Array, config: Any, num_steps: int,
-                      first_step: Any = 0):
+def update_many_seeds(
+    learner: Learner, states: Any, data: Batch, keys: jax.Array, config: Any, num_steps: int, first_step: Any = 0
+):
     """:func:`update_many` for K seeds sharing one dataset: states and keys carry axis K."""
     return jax.vmap(lambda s, k: _update_many(learner, s, data, k, config, num_steps, first_step))(states, keys)
 
@@ -120,8 +135,9 @@ def update_seeds(learner: Learner, states: Any, batches: Batch, keys: jax.Array,
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "config"))
-def explore_actions(learner: Learner, states: Any, observations: jax.Array, keys: jax.Array, heads: jax.Array,
-                    config: Any):
+def explore_actions(
+    learner: Learner, states: Any, observations: jax.Array, keys: jax.Array, heads: jax.Array, config: Any
+):
     """Exploration actions for K seeds: observations (K, obs), keys (K,), heads (K,) -> (K, act)."""
     return jax.vmap(lambda s, o, k, h: learner.explore(s, o, k, h, config))(states, observations, keys, heads)
 
@@ -131,8 +147,18 @@ fold_in_seeds = jax.vmap(jax.random.fold_in, in_axes=(0, None))
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "config", "explore"), donate_argnames=("states",))
-def update_and_explore_seeds(learner: Learner, states: Any, batches: Batch, base_keys: jax.Array, step: jax.Array,
-                             u: int, observations: jax.Array, heads: jax.Array, config: Any, explore: bool = True):
+def update_and_explore_seeds(
+    learner: Learner,
+    states: Any,
+    batches: Batch,
+    base_keys: jax.Array,
+    step: jax.Array,
+    u: int,
+    observations: jax.Array,
+    heads: jax.Array,
+    config: Any,
+    explore: bool = True,
+):
     """The online loop's update ``u`` of environment step ``step`` for K seeds and, when
     ``explore``, the exploring actions of step ``step + 1`` from the updated states: one call and
     one transfer back per step instead of an acting call, an update call and the key derivations

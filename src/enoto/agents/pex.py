@@ -73,9 +73,17 @@ class PEXState(flax.struct.PyTreeNode):
 def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: PEXConfig) -> PEXState:
     """IQL's fresh networks; π_β starts as a copy of the policy (it matters only after the switch)."""
     base = iql.create_agent(key, observation_dim, action_dim, config)
-    return PEXState(actor=base.actor, critic=base.critic, target_critic_params=base.target_critic_params,
-                    value=base.value, frozen_actor_params=base.actor.params, expanded=jnp.asarray(False),
-                    step=base.step, observation_dim=observation_dim, action_dim=action_dim)
+    return PEXState(
+        actor=base.actor,
+        critic=base.critic,
+        target_critic_params=base.target_critic_params,
+        value=base.value,
+        frozen_actor_params=base.actor.params,
+        expanded=jnp.asarray(False),
+        step=base.step,
+        observation_dim=observation_dim,
+        action_dim=action_dim,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -85,7 +93,9 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
 def min_q(critic: TrainState, params: Any, observations: jax.Array, actions: jax.Array) -> jax.Array:
     """min_i Q_i(s, a) for any leading shape: (..., obs), (..., act) -> (...)."""
     lead = observations.shape[:-1]
-    q = critic.apply_fn(params, observations.reshape(-1, observations.shape[-1]), actions.reshape(-1, actions.shape[-1]))
+    q = critic.apply_fn(
+        params, observations.reshape(-1, observations.shape[-1]), actions.reshape(-1, actions.shape[-1])
+    )
     return jnp.min(q, axis=0).reshape(lead)
 
 
@@ -97,8 +107,9 @@ def choose(q: jax.Array, inv_temperature: float, key: jax.Array | None) -> jax.A
     return jax.random.categorical(key, inv_temperature * q, axis=-1)
 
 
-def composite_action(state: PEXState, observations: jax.Array, key: jax.Array | None, inv_temperature: float,
-                     clip: bool = False) -> tuple[jax.Array, jax.Array]:
+def composite_action(
+    state: PEXState, observations: jax.Array, key: jax.Array | None, inv_temperature: float, clip: bool = False
+) -> tuple[jax.Array, jax.Array]:
     """The expanded policy's action and choice (1 = the new policy). With a key: π_θ's action is
     a Gaussian sample (clipped to [−1, 1] only with ``clip``; the official code never clips) and
     the choice a Boltzmann draw; without: π_θ's mean and the argmax.
@@ -110,8 +121,13 @@ def composite_action(state: PEXState, observations: jax.Array, key: jax.Array | 
     else:
         key, k_sample = jax.random.split(key)
         proposal_new = iql.gaussian_sample(mean, log_std, k_sample, clip)
-    q = jnp.stack([min_q(state.critic, state.critic.params, observations, proposal_frozen),
-                   min_q(state.critic, state.critic.params, observations, proposal_new)], axis=-1)  # (..., 2)
+    q = jnp.stack(
+        [
+            min_q(state.critic, state.critic.params, observations, proposal_frozen),
+            min_q(state.critic, state.critic.params, observations, proposal_new),
+        ],
+        axis=-1,
+    )  # (..., 2)
     k = choose(q, inv_temperature, key)
     return jnp.where((k == 1)[..., None], proposal_new, proposal_frozen), k
 
@@ -157,9 +173,15 @@ def update(state: PEXState, batch: Batch, key: jax.Array, config: PEXConfig) -> 
     a_loss, a_grads = jax.value_and_grad(actor_loss_fn)(state.actor.params)
     actor = state.actor.apply_gradients(grads=a_grads)
     info = {
-        "critic_loss": q_loss, "value_loss": v_loss, "actor_loss": a_loss, "q_pred": jnp.mean(q_pred),
-        "target_q": jnp.mean(y), "value": jnp.mean(v), "advantage": jnp.mean(advantage),
-        "awr_weight": jnp.mean(weights), "new_policy_share": jnp.mean(k.astype(jnp.float32)),
+        "critic_loss": q_loss,
+        "value_loss": v_loss,
+        "actor_loss": a_loss,
+        "q_pred": jnp.mean(q_pred),
+        "target_q": jnp.mean(y),
+        "value": jnp.mean(v),
+        "advantage": jnp.mean(advantage),
+        "awr_weight": jnp.mean(weights),
+        "new_policy_share": jnp.mean(k.astype(jnp.float32)),
         "finite": all_finite(q_loss, v_loss, a_loss, critic.params, actor.params, value.params),
     }
     return moved.replace(actor=actor, step=state.step + 1), info
@@ -205,6 +227,14 @@ def switch_to_online(state: PEXState, online: PEXConfig, optimizers: str = "rese
 
 
 LEARNER = Learner(
-    name="pex", config_type=PEXConfig, state_type=PEXState, create=create_agent, update=update,
-    eval_action=eval_action, explore=explore, diagnostics=diagnostics, switch=switch_to_online, prepare=iql.prepare,
+    name="pex",
+    config_type=PEXConfig,
+    state_type=PEXState,
+    create=create_agent,
+    update=update,
+    eval_action=eval_action,
+    explore=explore,
+    diagnostics=diagnostics,
+    switch=switch_to_online,
+    prepare=iql.prepare,
 )

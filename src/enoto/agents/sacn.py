@@ -56,8 +56,9 @@ from enoto import exploration, targets
 from enoto import replay as replays
 from enoto.data.dataset import returns_to_go
 from enoto.choices import Exploration, SunriseWeighting, TargetRuleName
-from enoto.agents.base import (Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, soft_update)
+from enoto.agents.base import Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, soft_update
 from enoto.networks import EnsembleCritic, TanhGaussianActor, Temperature, deterministic_action, tanh_gaussian_sample
+
 
 @dataclasses.dataclass(frozen=True)
 class SACNConfig(ConfigBase):
@@ -158,13 +159,20 @@ class SACNConfig(ConfigBase):
         self.validate_common()
         if self.target_rule in targets.NEEDS_PAIRS and self.num_critics < 2:
             raise ValueError(f"target_rule {self.target_rule!r} needs num_critics >= 2, got {self.num_critics}")
-        if self.backup == "max" and (self.sunrise_weighting == "sample"
-                                     or (self.sunrise_weighting == "batch" and self.sunrise_batch_samples == 0)):
-            raise ValueError("backup 'max' has no single next action for the SUNRISE weight; set sunrise_weighting=none")
-        if (self.sunrise_batch_samples or 0) < 0 or (self.critic_hidden_layers is not None and self.critic_hidden_layers < 1):
+        if self.backup == "max" and (
+            self.sunrise_weighting == "sample"
+            or (self.sunrise_weighting == "batch" and self.sunrise_batch_samples == 0)
+        ):
+            raise ValueError(
+                "backup 'max' has no single next action for the SUNRISE weight; set sunrise_weighting=none"
+            )
+        if (self.sunrise_batch_samples or 0) < 0 or (
+            self.critic_hidden_layers is not None and self.critic_hidden_layers < 1
+        ):
             raise ValueError("sunrise_batch_samples must be >= 0 and critic_hidden_layers >= 1 (or None)")
-        if self.ucb_std_ddof not in (0, 1) or (self.ucb_std_ddof == 1 and self.exploration == "ucb"
-                                              and self.num_critics < 2):
+        if self.ucb_std_ddof not in (0, 1) or (
+            self.ucb_std_ddof == 1 and self.exploration == "ucb" and self.num_critics < 2
+        ):
             raise ValueError(f"ucb_std_ddof must be 0 or 1 (and 1 needs num_critics >= 2), got {self.ucb_std_ddof}")
 
 
@@ -192,17 +200,28 @@ def _restore_state(target: AgentState, saved: dict) -> AgentState:
     missing = [n for n in names if n not in saved and n != "observation_stats"]
     if missing or set(saved) - set(names):
         raise ValueError(f"checkpoint state has fields {sorted(saved)}, expected {names}")
-    restored = {n: flax.serialization.from_state_dict(getattr(target, n), saved[n], name=n)
-                for n in names if n != "observation_stats"}
+    restored = {
+        n: flax.serialization.from_state_dict(getattr(target, n), saved[n], name=n)
+        for n in names
+        if n != "observation_stats"
+    }
     stats = saved.get("observation_stats")
-    restored["observation_stats"] = None if stats is None else {k: jnp.asarray(v, jnp.float32) for k, v in stats.items()}
+    restored["observation_stats"] = (
+        None if stats is None else {k: jnp.asarray(v, jnp.float32) for k, v in stats.items()}
+    )
     return target.replace(**restored)
 
 
 flax.serialization.register_serialization_state(
-    AgentState, lambda state: {f.name: flax.serialization.to_state_dict(getattr(state, f.name))
-                               for f in dataclasses.fields(AgentState) if f.metadata.get("pytree_node", True)},
-    _restore_state, override=True)
+    AgentState,
+    lambda state: {
+        f.name: flax.serialization.to_state_dict(getattr(state, f.name))
+        for f in dataclasses.fields(AgentState)
+        if f.metadata.get("pytree_node", True)
+    },
+    _restore_state,
+    override=True,
+)
 
 
 def networks(config: SACNConfig, action_dim: int) -> tuple[TanhGaussianActor, EnsembleCritic, Temperature]:
@@ -222,7 +241,10 @@ def observation_stats(config: SACNConfig) -> dict | None:
     """{"mean": μ, "std": σ} when ``normalize_observations`` and :func:`prepare` has set them."""
     if not config.normalize_observations or config.observation_mean is None:
         return None
-    return {"mean": jnp.asarray(config.observation_mean, jnp.float32), "std": jnp.asarray(config.observation_std, jnp.float32)}
+    return {
+        "mean": jnp.asarray(config.observation_mean, jnp.float32),
+        "std": jnp.asarray(config.observation_std, jnp.float32),
+    }
 
 
 def normalize(state: AgentState, observations: jax.Array) -> jax.Array:
@@ -246,7 +268,9 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
         actor=TrainState.create(apply_fn=actor.apply, params=actor_params, tx=optax.adam(config.actor_lr)),
         critic=TrainState.create(apply_fn=critic.apply, params=critic_params, tx=optax.adam(config.critic_lr)),
         target_critic_params=critic_params,
-        temperature=TrainState.create(apply_fn=temperature.apply, params=temp_params, tx=optax.adam(config.temperature_lr)),
+        temperature=TrainState.create(
+            apply_fn=temperature.apply, params=temp_params, tx=optax.adam(config.temperature_lr)
+        ),
         step=jnp.zeros((), jnp.int32),
         observation_dim=observation_dim,
         action_dim=action_dim,
@@ -318,8 +342,9 @@ def log_temperature_loss(log_alpha: jax.Array, log_prob: jax.Array, target_entro
     return log_alpha * jnp.mean(-jax.lax.stop_gradient(log_prob) - target_entropy)
 
 
-def temperature_objective(apply_fn: Callable, params: Any, log_prob: jax.Array, target_entropy: float,
-                          form: str) -> jax.Array:
+def temperature_objective(
+    apply_fn: Callable, params: Any, log_prob: jax.Array, target_entropy: float, form: str
+) -> jax.Array:
     """The loss of the ``Temperature`` parameters ``params`` in ``form`` (``temperature_loss_form``):
     :func:`temperature_loss` ("alpha") or :func:`log_temperature_loss` ("log_alpha"). BR's
     ensemble α uses it too."""
@@ -338,8 +363,11 @@ def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) 
     k_next, k_rule, k_cql, k_actor = jax.random.split(key, 4)
     target_entropy = -float(state.action_dim) if config.target_entropy is None else config.target_entropy
     if state.observation_stats is not None:
-        batch = {**batch, "observations": normalize(state, batch["observations"]),
-                 "next_observations": normalize(state, batch["next_observations"])}
+        batch = {
+            **batch,
+            "observations": normalize(state, batch["observations"]),
+            "next_observations": normalize(state, batch["next_observations"]),
+        }
     obs = batch["observations"]
     form = config.temperature_loss_form
     if config.temperature_order == "first":
@@ -355,8 +383,13 @@ def update(state: AgentState, batch: Batch, key: jax.Array, config: SACNConfig) 
     actor, (a_loss, log_prob) = _actor_step(state, actor_reads, obs, alpha, k_actor, config)
     if config.temperature_order == "last":
         temperature, t_loss = _temperature_step(state.temperature, log_prob, target_entropy, form)
-    new_state = state.replace(actor=actor, critic=critic, temperature=temperature, step=state.step + 1,
-                              target_critic_params=soft_update(critic.params, state.target_critic_params, config.tau))
+    new_state = state.replace(
+        actor=actor,
+        critic=critic,
+        temperature=temperature,
+        step=state.step + 1,
+        target_critic_params=soft_update(critic.params, state.target_critic_params, config.tau),
+    )
     info = {
         "critic_loss": td,
         "conservative_penalty": penalty,
@@ -376,12 +409,14 @@ def _temperature_step(temperature: TrainState, log_prob: jax.Array, target_entro
     """log α's gradient step on :func:`temperature_loss` (``form="alpha"``) or
     :func:`log_temperature_loss` (``"log_alpha"``); log_prob: (B,). Returns (state, loss)."""
     t_loss, grads = jax.value_and_grad(
-        lambda p: temperature_objective(temperature.apply_fn, p, log_prob, target_entropy, form))(temperature.params)
+        lambda p: temperature_objective(temperature.apply_fn, p, log_prob, target_entropy, form)
+    )(temperature.params)
     return temperature.apply_gradients(grads=grads), t_loss
 
 
-def bellman_target(state: AgentState, batch: Batch, keys: tuple[jax.Array, jax.Array], alpha: jax.Array,
-                   config: SACNConfig) -> tuple[jax.Array, jax.Array]:
+def bellman_target(
+    state: AgentState, batch: Batch, keys: tuple[jax.Array, jax.Array], alpha: jax.Array, config: SACNConfig
+) -> tuple[jax.Array, jax.Array]:
     """y = r + γ(1 − d) V(s') and SUNRISE's weights, both (B,), stop-gradient. V(s') is the target
     rule over the target critics at a' ~ π(·|s') minus α log π(a'|s') (``backup="soft"``), without
     that entropy term (``"sampled"``), at a' = tanh μ(s') (``"deterministic"``), or the max over n
@@ -396,9 +431,13 @@ def bellman_target(state: AgentState, batch: Batch, keys: tuple[jax.Array, jax.A
     if config.backup == "max":
         n_max = config.cql_num_samples
         shape = (n_max, *next_mean.shape)
-        next_actions, _ = tanh_gaussian_sample(k_next, jnp.broadcast_to(next_mean, shape), jnp.broadcast_to(next_log_std, shape))
+        next_actions, _ = tanh_gaussian_sample(
+            k_next, jnp.broadcast_to(next_mean, shape), jnp.broadcast_to(next_log_std, shape)
+        )
         obs_n = jnp.broadcast_to(next_obs, (n_max, *next_obs.shape)).reshape(-1, next_obs.shape[-1])
-        q_samples = state.critic.apply_fn(state.target_critic_params, obs_n, next_actions.reshape(-1, action_dim))  # (N, n B)
+        q_samples = state.critic.apply_fn(
+            state.target_critic_params, obs_n, next_actions.reshape(-1, action_dim)
+        )  # (N, n B)
         values = jnp.max(rule(q_samples, k_rule).reshape(n_max, batch_size), axis=0)  # (B,)
         q_next = q_samples[:, :batch_size]  # (N, B), for the (disabled) SUNRISE weight's shape
     elif config.backup == "deterministic":
@@ -414,17 +453,22 @@ def bellman_target(state: AgentState, batch: Batch, keys: tuple[jax.Array, jax.A
     q_draws = None
     if config.sunrise_weighting == "batch" and config.sunrise_batch_samples != 0:
         draws = config.sunrise_batch_samples or config.num_critics
-        q_draws = _target_values_of_draws(state, next_obs, (next_mean, next_log_std), jax.random.fold_in(k_next, 1), draws)
+        q_draws = _target_values_of_draws(
+            state, next_obs, (next_mean, next_log_std), jax.random.fold_in(k_next, 1), draws
+        )
     return y, exploration.sunrise_weights(q_next, config.sunrise_temperature, config.sunrise_weighting, q_draws)
 
 
-def _target_values_of_draws(state: AgentState, next_obs: jax.Array, policy: tuple[jax.Array, jax.Array], key: jax.Array,
-                            draws: int) -> jax.Array:
+def _target_values_of_draws(
+    state: AgentState, next_obs: jax.Array, policy: tuple[jax.Array, jax.Array], key: jax.Array, draws: int
+) -> jax.Array:
     """The target critics at ``draws`` fresh actions a'_j ~ π(·|s') (the reference code's SUNRISE
     batch weight, one ``self._policy.sample`` per member): (draws, N, B)."""
     mean, log_std = policy
     shape = (draws, *mean.shape)
-    actions, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, shape), jnp.broadcast_to(log_std, shape))  # (K, B, act)
+    actions, _ = tanh_gaussian_sample(
+        key, jnp.broadcast_to(mean, shape), jnp.broadcast_to(log_std, shape)
+    )  # (K, B, act)
     obs = jnp.broadcast_to(next_obs, (draws, *next_obs.shape)).reshape(-1, next_obs.shape[-1])
     q = state.critic.apply_fn(state.target_critic_params, obs, actions.reshape(-1, mean.shape[-1]))  # (N, K B)
     return jnp.swapaxes(q.reshape(q.shape[0], draws, mean.shape[0]), 0, 1)  # (K, N, B)
@@ -442,8 +486,11 @@ def _penalty_actions(state: AgentState, batch: Batch, key: jax.Array, n: int):
     pis = []
     for k, o in ((k_pi, obs), (k_pi_next, batch["next_observations"])):
         mean, log_std = state.actor.apply_fn(state.actor.params, o)
-        pis.append(tanh_gaussian_sample(k, jnp.broadcast_to(mean, (n, *mean.shape)),
-                                        jnp.broadcast_to(log_std, (n, *log_std.shape))))  # (n, B, act), (n, B)
+        pis.append(
+            tanh_gaussian_sample(
+                k, jnp.broadcast_to(mean, (n, *mean.shape)), jnp.broadcast_to(log_std, (n, *log_std.shape))
+            )
+        )  # (n, B, act), (n, B)
     (pi_actions, pi_log_prob), (pi_next_actions, pi_next_log_prob) = pis
     sampled = jnp.concatenate([uniform, pi_actions, pi_next_actions], axis=0)  # (3n, B, act)
     all_obs = jnp.broadcast_to(obs, (3 * n + 1, *obs.shape)).reshape(-1, obs.shape[-1])
@@ -451,8 +498,7 @@ def _penalty_actions(state: AgentState, batch: Batch, key: jax.Array, n: int):
     return jax.lax.stop_gradient((all_obs, all_actions, pi_log_prob, pi_next_log_prob))
 
 
-def _critic_step(state: AgentState, batch: Batch, y: jax.Array, weights: jax.Array, key: jax.Array,
-                 config: SACNConfig):
+def _critic_step(state: AgentState, batch: Batch, y: jax.Array, weights: jax.Array, key: jax.Array, config: SACNConfig):
     """The critics' gradient step on TD loss + β · reduce_i(penalty_i) (β = 0: SAC-N)."""
     conservative, n = config.conservative_weight > 0, config.cql_num_samples
     batch_size, action_dim = batch["actions"].shape
@@ -466,9 +512,18 @@ def _critic_step(state: AgentState, batch: Batch, y: jax.Array, weights: jax.Arr
             q_pred = q_all[:, 0]  # (N, B)
             q_policy, q_next_policy = q_all[:, n + 1 : 2 * n + 1], q_all[:, 2 * n + 1 :]  # (N, n, B) each
             if config.cql_lower_bound == "returns_to_go":  # Cal-QL: max(Q, G) for the policy's actions
-                q_policy, q_next_policy = calibrate(q_policy, batch["returns_to_go"]), calibrate(q_next_policy, batch["returns_to_go"])
+                q_policy, q_next_policy = (
+                    calibrate(q_policy, batch["returns_to_go"]),
+                    calibrate(q_next_policy, batch["returns_to_go"]),
+                )
             penalty = conservative_penalty(
-                q_pred, q_all[:, 1 : n + 1], q_policy, pi_log_prob, q_next_policy, pi_next_log_prob, action_dim,
+                q_pred,
+                q_all[:, 1 : n + 1],
+                q_policy,
+                pi_log_prob,
+                q_next_policy,
+                pi_next_log_prob,
+                action_dim,
             )  # (N,)
         else:
             q_pred = state.critic.apply_fn(critic_params, batch["observations"], batch["actions"])  # (N, B)
@@ -481,9 +536,11 @@ def _critic_step(state: AgentState, batch: Batch, y: jax.Array, weights: jax.Arr
     return state.critic.apply_gradients(grads=grads), aux
 
 
-def _actor_step(state: AgentState, critic: TrainState, obs: jax.Array, alpha: jax.Array, key: jax.Array,
-                config: SACNConfig):
+def _actor_step(
+    state: AgentState, critic: TrainState, obs: jax.Array, alpha: jax.Array, key: jax.Array, config: SACNConfig
+):
     """The actor's gradient step, against the updated critics."""
+
     def loss_fn(actor_params):
         mean, log_std = state.actor.apply_fn(actor_params, obs)
         new_actions, log_prob = tanh_gaussian_sample(key, mean, log_std)
@@ -520,21 +577,24 @@ def _explore(state: AgentState, observation: jax.Array, key: jax.Array, head: ja
     if config.exploration != "none":
         observation = normalize(state, observation)  # sample_action normalises its own
     if config.exploration == "ucb":
-        return exploration.ucb_action(state.actor, state.critic, observation, key, k, float(config.ucb_lambda),
-                                      int(config.ucb_std_ddof))
+        return exploration.ucb_action(
+            state.actor, state.critic, observation, key, k, float(config.ucb_lambda), int(config.ucb_std_ddof)
+        )
     if config.exploration == "bootstrapped-dqn":
         return exploration.head_action(state.actor, state.critic, observation, key, k, head)
     if config.exploration == "oac":
-        return exploration.oac_action(state.actor, state.critic, observation, key, float(config.oac_beta_ub),
-                                      float(config.oac_delta))
+        return exploration.oac_action(
+            state.actor, state.critic, observation, key, float(config.oac_beta_ub), float(config.oac_delta)
+        )
     return sample_action(state, observation, key)
 
 
 _explore_jit = jax.jit(_explore, static_argnames="config")
 
 
-def explore_action(state: AgentState, observation: np.ndarray, key: jax.Array, config: SACNConfig,
-                   head: int = 0) -> np.ndarray:
+def explore_action(
+    state: AgentState, observation: np.ndarray, key: jax.Array, config: SACNConfig, head: int = 0
+) -> np.ndarray:
     """The data-collecting action the config asks for (``exploration``); ``head`` is the member
     Bootstrapped DQN follows in this episode. observation (obs,) -> (act,)."""
     return np.asarray(_explore_jit(state, jnp.asarray(observation, jnp.float32), key, jnp.asarray(head), config))
@@ -578,8 +638,11 @@ def prepare(config: SACNConfig, dataset: Any) -> SACNConfig:
             return config
         raise ValueError("normalize_observations needs the offline dataset's statistics")
     observations = np.asarray(dataset.observations, np.float64)
-    return dataclasses.replace(config, observation_mean=tuple(float(x) for x in observations.mean(0)),
-                               observation_std=tuple(float(x) + 1e-3 for x in observations.std(0)))
+    return dataclasses.replace(
+        config,
+        observation_mean=tuple(float(x) for x in observations.mean(0)),
+        observation_std=tuple(float(x) + 1e-3 for x in observations.std(0)),
+    )
 
 
 def dataset_arrays(config: SACNConfig, dataset: Any) -> dict[str, np.ndarray]:
@@ -587,21 +650,47 @@ def dataset_arrays(config: SACNConfig, dataset: Any) -> dict[str, np.ndarray]:
     episodes when ``cql_lower_bound`` asks for it (docs/algorithms.md, "Cal-QL")."""
     arrays = dataset.transitions()
     if config.cql_lower_bound == "returns_to_go":
-        arrays["returns_to_go"] = returns_to_go(dataset.rewards, dataset.terminals, dataset.episode_ids, config.discount)
+        arrays["returns_to_go"] = returns_to_go(
+            dataset.rewards, dataset.terminals, dataset.episode_ids, config.discount
+        )
     return arrays
 
 
-def make_replay(config: SACNConfig, run: Any, observation_dim: int, action_dim: int, arrays: dict | None,
-                rng: np.random.Generator, saved: dict | None = None) -> replays.Replay:
+def make_replay(
+    config: SACNConfig,
+    run: Any,
+    observation_dim: int,
+    action_dim: int,
+    arrays: dict | None,
+    rng: np.random.Generator,
+    saved: dict | None = None,
+) -> replays.Replay:
     """The uniform replay, with SUNRISE's bootstrap masks (``bootstrap_masks``) and, for Cal-QL,
     whole episodes stored with their returns-to-go."""
-    return replays.uniform_replay(config, run, observation_dim, action_dim, arrays, rng, saved,
-                                  num_masks=config.num_critics if config.bootstrap_masks else 0,
-                                  episode_discount=config.discount if config.cql_lower_bound == "returns_to_go" else None)
+    return replays.uniform_replay(
+        config,
+        run,
+        observation_dim,
+        action_dim,
+        arrays,
+        rng,
+        saved,
+        num_masks=config.num_critics if config.bootstrap_masks else 0,
+        episode_discount=config.discount if config.cql_lower_bound == "returns_to_go" else None,
+    )
 
 
 LEARNER = Learner(
-    name="sacn", config_type=SACNConfig, state_type=AgentState, create=create_agent, update=update,
-    eval_action=eval_action, explore=_explore, diagnostics=diagnostics, switch=switch_to_online,
-    dataset_arrays=dataset_arrays, make_replay=make_replay, prepare=prepare,
+    name="sacn",
+    config_type=SACNConfig,
+    state_type=AgentState,
+    create=create_agent,
+    update=update,
+    eval_action=eval_action,
+    explore=_explore,
+    diagnostics=diagnostics,
+    switch=switch_to_online,
+    dataset_arrays=dataset_arrays,
+    make_replay=make_replay,
+    prepare=prepare,
 )

@@ -23,9 +23,26 @@ from enoto.data.dataset import TRANSITION_KEYS, Dataset
 from enoto.envs import EnvSpec, normalized_score, reference_scores
 from enoto.errors import EnotoError, did_you_mean
 
-__all__ = ["Dataset", "TRANSITION_KEYS", "load", "resolve", "check_compatible", "summary", "from_arrays",
-           "read_hdf5", "write_hdf5", "slice_episodes", "cache_dir", "shipped_dir", "guess_env",
-           "env_from_name", "preset_name", "output_path", "refuse_existing", "listing"]
+__all__ = [
+    "Dataset",
+    "TRANSITION_KEYS",
+    "load",
+    "resolve",
+    "check_compatible",
+    "summary",
+    "from_arrays",
+    "read_hdf5",
+    "write_hdf5",
+    "slice_episodes",
+    "cache_dir",
+    "shipped_dir",
+    "guess_env",
+    "env_from_name",
+    "preset_name",
+    "output_path",
+    "refuse_existing",
+    "listing",
+]
 
 
 def guess_env(path: str, dataset: Dataset) -> str | None:
@@ -94,7 +111,7 @@ def resolve(path_or_name: str | os.PathLike) -> Path:
     """The file a ``--dataset`` argument means: an existing path, else a cached or shipped name,
     else (``d4rl:NAME``) D4RL's file, downloaded into the cache the first time."""
     if str(path_or_name).startswith(download.D4RL_PREFIX):
-        return download.d4rl_path(str(path_or_name)[len(download.D4RL_PREFIX):])
+        return download.d4rl_path(str(path_or_name)[len(download.D4RL_PREFIX) :])
     p = Path(path_or_name)
     if p.exists():
         if p.is_dir():
@@ -108,8 +125,10 @@ def resolve(path_or_name: str | os.PathLike) -> Path:
                 if folder == cache_dir() and not name.endswith(tuple(f"-{p}" for p in SMALLER_PRESETS)):
                     _note_smaller_preset(name, candidate)
                 return candidate
-        raise EnotoError(f"dataset '{name}' not found: no such file, nor a cached or shipped dataset of that name "
-                         f"(looked in {cache_dir()} and {shipped_dir()}); {_how_to_get(name)}")
+        raise EnotoError(
+            f"dataset '{name}' not found: no such file, nor a cached or shipped dataset of that name "
+            f"(looked in {cache_dir()} and {shipped_dir()}); {_how_to_get(name)}"
+        )
     raise EnotoError(f"dataset file '{name}' not found; expected a path to a D4RL-layout .hdf5 file or a dataset name")
 
 
@@ -119,16 +138,21 @@ def _how_to_get(name: str) -> str:
         return f"D4RL's own file is `--dataset {download.D4RL_PREFIX}{name}` (downloaded once into the cache)"
     made = sorted(p.stem for p in cache_dir().glob(f"{name}-*.hdf5")) if cache_dir().exists() else []
     if made:
-        return f"the cache holds {', '.join(made)} (a smaller preset's file); name it, or make this one with " \
-               f"`enoto data make {name} --preset {FULL_SIZE_PRESET}`"
+        return (
+            f"the cache holds {', '.join(made)} (a smaller preset's file); name it, or make this one with "
+            f"`enoto data make {name} --preset {FULL_SIZE_PRESET}`"
+        )
     base, preset = name, FULL_SIZE_PRESET
     for smaller in SMALLER_PRESETS:
         if name.endswith(f"-{smaller}"):
             base, preset = name[: -len(smaller) - 1], smaller
     if base in makeable_names():
         return f"make it with `enoto data make {base} --preset {preset}`"
-    known = [*makeable_names(), *(f"{n}-{p}" for n in makeable_names() for p in SMALLER_PRESETS),
-             *(r["name"] for r in listing())]
+    known = [
+        *makeable_names(),
+        *(f"{n}-{p}" for n in makeable_names() for p in SMALLER_PRESETS),
+        *(r["name"] for r in listing()),
+    ]
     hint = did_you_mean(name, known).removeprefix("; ")
     return hint or "`enoto data list` shows the datasets there are; `enoto data make --help` the names it makes"
 
@@ -156,16 +180,18 @@ def _note_smaller_preset(name: str, path: Path) -> None:
         return  # an unreadable file is refused by the reader, with its own message
     preset = preset.decode() if isinstance(preset, bytes) else preset
     if preset and preset != FULL_SIZE_PRESET:
-        print(f"enoto: note: dataset '{name}' is {path}, made with --preset {preset} ({size:,} transitions), not the "
-              f"full-size file the bare name means; `enoto data make` names such a file {preset_name(name, preset)}",
-              file=sys.stderr)
+        print(
+            f"enoto: note: dataset '{name}' is {path}, made with --preset {preset} ({size:,} transitions), not the "
+            f"full-size file the bare name means; `enoto data make` names such a file {preset_name(name, preset)}",
+            file=sys.stderr,
+        )
 
 
 def load(path_or_name: str | os.PathLike, max_episode_steps: int = 1000) -> Dataset:
     """Load a dataset (see the module docstring); ``minari:<dataset_id>`` reads a Minari dataset.
     Raises :class:`EnotoError` on bad input."""
     if str(path_or_name).startswith(minari_source.PREFIX):
-        return minari_source.load_minari(str(path_or_name)[len(minari_source.PREFIX):])
+        return minari_source.load_minari(str(path_or_name)[len(minari_source.PREFIX) :])
     return read_hdf5(resolve(path_or_name), max_episode_steps=max_episode_steps)
 
 
@@ -178,7 +204,8 @@ def check_compatible(dataset: Dataset, spec: EnvSpec, tolerance: float = 1e-4) -
         )
     if dataset.action_dim != spec.action_dim:
         raise EnotoError(
-            f"{dataset.source}: key 'actions' has dimension {dataset.action_dim}, expected {spec.action_dim} for {spec.env_id}"
+            f"{dataset.source}: key 'actions' has dimension {dataset.action_dim}, "
+            f"expected {spec.action_dim} for {spec.env_id}"
         )
     low, high = dataset.actions.min(axis=0), dataset.actions.max(axis=0)
     if np.any(low < spec.action_low - tolerance) or np.any(high > spec.action_high + tolerance):
@@ -214,7 +241,9 @@ def summary(dataset: Dataset, env_id: str | None = None) -> dict[str, Any]:
     ref = reference_scores(env_id, dataset.metadata) if env_id else None
     if ref is not None:
         for stat in ("mean", "min", "max"):
-            card[f"normalized_return_{stat}"] = float(normalized_score(env_id, float(getattr(returns, stat)()), dataset.metadata))
+            card[f"normalized_return_{stat}"] = float(
+                normalized_score(env_id, float(getattr(returns, stat)()), dataset.metadata)
+            )
         card["reference"] = ref[2]
     card["metadata"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in dataset.metadata.items()}
     return card
@@ -227,8 +256,14 @@ def listing() -> list[dict[str, Any]]:
     rows = []
     for label, folder in (("shipped", shipped_dir()), ("cached", cache_dir()), ("d4rl", cache_dir() / "d4rl")):
         for path in sorted(Path(folder).glob("*.hdf5")) if Path(folder).is_dir() else []:
-            rows.append({"where": label, "name": (f"d4rl:{path.stem}" if label == "d4rl" else path.stem),
-                         "path": str(path), **_file_card(path)})
+            rows.append(
+                {
+                    "where": label,
+                    "name": (f"d4rl:{path.stem}" if label == "d4rl" else path.stem),
+                    "path": str(path),
+                    **_file_card(path),
+                }
+            )
     return rows
 
 
@@ -245,8 +280,13 @@ def _file_card(path: Path) -> dict[str, Any]:
                 ends |= np.asarray(f["timeouts"][()]).reshape(-1) > 0.5
             meta = {k: f[f"metadata/{k}"][()] for k in ("preset", "env_id", "sliced_from") if f"metadata/{k}" in f}
     except (OSError, KeyError) as e:
-        return {"preset": None, "transitions": None, "episodes": None, "score": None,
-                "error": f"{e.__class__.__name__}: {e}"}
+        return {
+            "preset": None,
+            "transitions": None,
+            "episodes": None,
+            "score": None,
+            "error": f"{e.__class__.__name__}: {e}",
+        }
     meta = {k: v.decode() if isinstance(v, bytes) else v for k, v in meta.items()}
     ends[-1] = True
     episode_returns = np.add.reduceat(rewards, np.concatenate([[0], np.flatnonzero(ends[:-1]) + 1]))
@@ -255,5 +295,9 @@ def _file_card(path: Path) -> dict[str, Any]:
     preset = meta.get("preset")
     if preset and meta.get("sliced_from"):
         preset = f"{preset}/slice"  # a slice of that preset's file, not the file itself
-    return {"preset": preset, "transitions": int(rewards.size), "episodes": int(ends.sum()),
-            "score": None if score is None else round(float(score), 1)}
+    return {
+        "preset": preset,
+        "transitions": int(rewards.size),
+        "episodes": int(ends.sum()),
+        "score": None if score is None else round(float(score), 1),
+    }

@@ -46,6 +46,16 @@ def read_hdf5(path: str | os.PathLike, max_episode_steps: int = 1000) -> Dataset
     return from_arrays(raw, metadata=metadata, source=path, max_episode_steps=max_episode_steps)
 
 
+def _check_finite(source: str, n: int, **arrays: np.ndarray | None) -> None:
+    """Refuse, in one line naming the key and the first row, arrays with NaN or infinite values."""
+    for key, arr in arrays.items():
+        if arr is not None and not np.all(np.isfinite(arr)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(arr.reshape(n, -1)), axis=1))[0])
+            raise EnotoError(
+                f"{source}: key '{key}' holds NaN or infinite values (first at row {bad}); expected finite numbers"
+            )
+
+
 def from_arrays(
     raw: dict[str, np.ndarray], metadata: dict | None = None, source: str = "<arrays>", max_episode_steps: int = 1000
 ) -> Dataset:
@@ -67,10 +77,7 @@ def from_arrays(
         next_obs = _as_2d(raw["next_observations"], "next_observations", source)
         if next_obs.shape != obs.shape:
             raise EnotoError(f"{source}: key 'next_observations' has shape {next_obs.shape}, expected {obs.shape}")
-    for key, arr in (("observations", obs), ("actions", actions), ("rewards", rewards), ("next_observations", next_obs)):
-        if arr is not None and not np.all(np.isfinite(arr)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(arr.reshape(n, -1)), axis=1))[0])
-            raise EnotoError(f"{source}: key '{key}' holds NaN or infinite values (first at row {bad}); expected finite numbers")
+    _check_finite(source, n, observations=obs, actions=actions, rewards=rewards, next_observations=next_obs)
     if n == 0:
         raise EnotoError(f"{source}: the dataset is empty; expected at least one transition")
 
@@ -90,7 +97,9 @@ def from_arrays(
         next_obs[:-1] = obs[1:]
         next_obs[terminals] = obs[terminals]  # placeholder, masked by d = 1
     if not keep.any():
-        raise EnotoError(f"{source}: no row has a successor state; expected 'next_observations' or episodes longer than one step")
+        raise EnotoError(
+            f"{source}: no row has a successor state; expected 'next_observations' or episodes longer than one step"
+        )
     return Dataset(
         observations=obs[keep],
         actions=actions[keep],
@@ -154,7 +163,9 @@ def _as_1d(arr: np.ndarray, key: str, n: int, source: str) -> np.ndarray:
     if arr.ndim == 2 and arr.shape[1] == 1:
         arr = arr[:, 0]
     if arr.shape != (n,):
-        raise EnotoError(f"{source}: key '{key}' has shape {arr.shape}, expected ({n},) or ({n}, 1) like 'observations'")
+        raise EnotoError(
+            f"{source}: key '{key}' has shape {arr.shape}, expected ({n},) or ({n}, 1) like 'observations'"
+        )
     return np.asarray(arr, dtype=np.float32)
 
 
@@ -182,16 +193,27 @@ def slice_episodes(source: str | os.PathLike, out: str | os.PathLike, transition
         missing = [k for k in ("rewards", "terminals", "timeouts") if k not in f]
         if missing:
             raise EnotoError(f"'{source}': no key '{missing[0]}'; slicing needs a D4RL v1/v2 layout with timeouts")
-        ends = np.flatnonzero(np.asarray(f["terminals"]).reshape(-1).astype(bool)
-                              | np.asarray(f["timeouts"]).reshape(-1).astype(bool)) + 1
+        ends = (
+            np.flatnonzero(
+                np.asarray(f["terminals"]).reshape(-1).astype(bool) | np.asarray(f["timeouts"]).reshape(-1).astype(bool)
+            )
+            + 1
+        )
         ends = np.union1d(ends, [f["rewards"].shape[0]])  # the file's last episode ends with it
         n = int(ends[ends <= transitions].max()) if np.any(ends <= transitions) else 0
         if n == 0:
             raise EnotoError(f"'{source}': its first episode is longer than {transitions} steps; ask for more")
         arrays: dict[str, np.ndarray] = {}
-        f.visititems(lambda key, item: arrays.__setitem__(key, np.asarray(item[:n]))
-                     if isinstance(item, h5py.Dataset) and not key.startswith("metadata/") and item.shape
-                     and item.shape[0] == f["rewards"].shape[0] else None)
+        f.visititems(
+            lambda key, item: (
+                arrays.__setitem__(key, np.asarray(item[:n]))
+                if isinstance(item, h5py.Dataset)
+                and not key.startswith("metadata/")
+                and item.shape
+                and item.shape[0] == f["rewards"].shape[0]
+                else None
+            )
+        )
         metadata = _read_metadata(f)
     for key in ("mean_return", "mean_normalized_return"):  # the whole file's, not the slice's
         metadata.pop(key, None)

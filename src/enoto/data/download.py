@@ -22,8 +22,13 @@ D4RL_PREFIX = "d4rl:"
 D4RL_BASE_URL = "http://rail.eecs.berkeley.edu/datasets/offline_rl/"
 LOCOMOTION_TASKS = ("halfcheetah", "hopper", "walker2d", "ant")
 
-_V0_FILES = {"random": "random", "medium": "medium", "expert": "expert", "medium-replay": "mixed",
-             "medium-expert": "medium_expert"}
+_V0_FILES = {
+    "random": "random",
+    "medium": "medium",
+    "expert": "expert",
+    "medium-replay": "mixed",
+    "medium-expert": "medium_expert",
+}
 """D4RL v0's file stem per kind (``walker2d-medium-replay-v0`` is ``walker_mixed``)."""
 
 _ANTMAZE_LAYOUTS = {"umaze": ("u-maze", "umaze"), "medium": ("big-maze", "medium"), "large": ("hardest-maze", "large")}
@@ -39,10 +44,14 @@ def d4rl_urls() -> dict[str, str]:
     urls: dict[str, str] = {}
     for task in LOCOMOTION_TASKS:
         for kind, stem in _V0_FILES.items():
-            urls[f"{task}-{kind}-v0"] = f"gym_mujoco/{'walker' if (task, kind) == ('walker2d', 'medium-replay') else task}_{stem}.hdf5"
+            urls[f"{task}-{kind}-v0"] = (
+                f"gym_mujoco/{'walker' if (task, kind) == ('walker2d', 'medium-replay') else task}_{stem}.hdf5"
+            )
         for kind in (*_V0_FILES, "full-replay"):
             for version in ("v1", "v2"):
-                urls[f"{task}-{kind}-{version}"] = f"gym_mujoco_{version}/{task}_{kind.replace('-', '_')}-{version}.hdf5"
+                urls[f"{task}-{kind}-{version}"] = (
+                    f"gym_mujoco_{version}/{task}_{kind.replace('-', '_')}-{version}.hdf5"
+                )
     for maze, (big_name, v1_name) in _ANTMAZE_LAYOUTS.items():
         for suffix, (multistart, multigoal) in _ANTMAZE_DATASETS.items():
             if suffix == ("-play" if maze == "umaze" else ""):
@@ -65,10 +74,12 @@ def d4rl_path(name: str, progress: bool = True) -> Path:
 
     urls = d4rl_urls()
     if name not in urls:
-        raise EnotoError(f"'{D4RL_PREFIX}{name}' is not a D4RL dataset enoto knows; expected "
-                         f"{{{','.join(LOCOMOTION_TASKS)}}}-{{random,medium,medium-replay,medium-expert,expert,full-replay}}"
-                         "-v{0,1,2} (no full-replay in v0) or antmaze-{umaze,umaze-diverse,medium-play,medium-diverse,"
-                         "large-play,large-diverse}-v{0,1,2}")
+        raise EnotoError(
+            f"'{D4RL_PREFIX}{name}' is not a D4RL dataset enoto knows; expected "
+            f"{{{','.join(LOCOMOTION_TASKS)}}}-{{random,medium,medium-replay,medium-expert,expert,full-replay}}"
+            "-v{0,1,2} (no full-replay in v0) or antmaze-{umaze,umaze-diverse,medium-play,medium-diverse,"
+            "large-play,large-diverse}-v{0,1,2}"
+        )
     path = cache_dir() / "d4rl" / f"{name}.hdf5"
     if not path.exists():
         fetch(base_url() + urls[name], path, progress=progress)
@@ -89,8 +100,10 @@ def fetch(url: str, path: Path, progress: bool = True) -> None:
     except (urllib.error.URLError, OSError, ValueError) as e:
         partial.unlink(missing_ok=True)
         reason = getattr(e, "reason", None) or e
-        raise EnotoError(f"cannot download {url} ({reason}); set ENOTO_D4RL_URL to a mirror, or download the file "
-                         "and pass its path to --dataset") from None
+        raise EnotoError(
+            f"cannot download {url} ({reason}); set ENOTO_D4RL_URL to a mirror, or download the file "
+            "and pass its path to --dataset"
+        ) from None
     except BaseException:  # Ctrl-C: no partial file left behind
         partial.unlink(missing_ok=True)
         raise
@@ -103,8 +116,9 @@ def _copy_with_bar(source, out, total: int | None, desc: str, progress: bool, ch
         return
     from tqdm import tqdm
 
-    with tqdm(total=total, unit="B", unit_scale=True, unit_divisor=1024, desc=desc, file=sys.stderr,
-              disable=None) as bar:
+    with tqdm(
+        total=total, unit="B", unit_scale=True, unit_divisor=1024, desc=desc, file=sys.stderr, disable=None
+    ) as bar:
         while block := source.read(chunk):
             out.write(block)
             bar.update(len(block))

@@ -64,21 +64,27 @@ def download(minari, dataset_id: str) -> None:
     """Minari's own download of a dataset that is not on disk; an id without a version, a missing
     download package, no network or an id the server does not know: one line saying which."""
     if not MINARI_ID.fullmatch(dataset_id):
-        raise EnotoError(f"'minari:{dataset_id}' is not a Minari dataset id: one ends with its version, e.g. "
-                         "minari:D4RL/door/human-v2 (`minari list remote` lists them)")
+        raise EnotoError(
+            f"'minari:{dataset_id}' is not a Minari dataset id: one ends with its version, e.g. "
+            "minari:D4RL/door/human-v2 (`minari list remote` lists them)"
+        )
     print(f"enoto: minari:{dataset_id} is not under {datasets_root()}; downloading it with minari", file=sys.stderr)
     try:
         minari.download_dataset(dataset_id)
     except ImportError as e:  # minari's remote storage needs huggingface_hub (minari[hf])
-        raise EnotoError(f"minari cannot download without {e.name or 'its download extra'}: "
-                         "pip install 'enoto[minari]' (it brings minari[hf])") from None
+        raise EnotoError(
+            f"minari cannot download without {e.name or 'its download extra'}: "
+            "pip install 'enoto[minari]' (it brings minari[hf])"
+        ) from None
     except Exception as e:  # requests' connection errors, minari's ValueError for unknown ids, ...
         first = str(e).splitlines()[0] if str(e) else ""
         offline = isinstance(e, (ConnectionError, OSError, TimeoutError)) or "connect" in type(e).__name__.lower()
         cause = "no network reached the dataset server" if offline else "the server does not give it"
-        raise EnotoError(f"dataset 'minari:{dataset_id}' is not on disk under {datasets_root()} and minari could not "
-                         f"download it: {cause} ({e.__class__.__name__}: {first}); copy the dataset folder there "
-                         "or set MINARI_DATASETS_PATH") from None
+        raise EnotoError(
+            f"dataset 'minari:{dataset_id}' is not on disk under {datasets_root()} and minari could not "
+            f"download it: {cause} ({e.__class__.__name__}: {first}); copy the dataset folder there "
+            "or set MINARI_DATASETS_PATH"
+        ) from None
 
 
 def load_minari(dataset_id: str) -> Dataset:
@@ -92,11 +98,14 @@ def load_minari(dataset_id: str) -> Dataset:
     try:
         ds = minari.load_dataset(dataset_id, download=False)
     except Exception as e:  # minari raises several types for a missing or malformed dataset
-        raise EnotoError(f"dataset '{source}' not found or unreadable under {datasets_root()} "
-                         f"({e.__class__.__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
-                         "expected <root>/<namespace>/<name>-v<k>/data/main_data.hdf5") from None
-    rows: dict[str, list[np.ndarray]] = {k: [] for k in ("observations", "actions", "rewards", "next_observations",
-                                                         "terminals", "timeouts")}
+        raise EnotoError(
+            f"dataset '{source}' not found or unreadable under {datasets_root()} "
+            f"({e.__class__.__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+            "expected <root>/<namespace>/<name>-v<k>/data/main_data.hdf5"
+        ) from None
+    rows: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("observations", "actions", "rewards", "next_observations", "terminals", "timeouts")
+    }
     for episode in ds.iterate_episodes():
         obs = flatten_observation(episode.observations)  # (T + 1, d)
         steps = len(episode.actions)
