@@ -702,7 +702,7 @@ def test_resume_with_more_steps_extends_a_finished_run(tmp_path, hopper_file, ca
 
 
 def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_path, hopper_file, capsys):
-    """The long runs (docs/results/cpu-long.md) resume after their process ends and branch one-switch runs
+    """The long runs (benchmarks/long/README.md) resume after their process ends and branch one-switch runs
     from their checkpoints, so a pre-training stopped at step 20 and resumed, from its final
     checkpoint (a run extended with --offline-steps) or from its latest one (a crash), must end
     with the uninterrupted run's parameters and write its evaluation returns and training

@@ -98,7 +98,7 @@ def test_enoto_lapo_runs_on_a_maze_and_reports_success_rates(pointmaze_dataset, 
 
 
 def test_enoto_lapo_on_a_minari_antmaze_dataset_takes_its_env_task_and_settings(tmp_path, monkeypatch):
-    """The issue's command, ``enoto run --method enoto-lapo --dataset minari:<antmaze>``, on a
+    """The documented command, ``enoto run --method enoto-lapo --dataset minari:<antmaze>``, on a
     dataset the real AntMaze_UMaze-v4 wrote through minari's DataCollector: the environment comes
     from the dataset's spec, the fixed goal from its eval_env_spec, LAPO's AntMaze settings apply."""
     import gymnasium as gym

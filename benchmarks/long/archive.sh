@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Keep the long runs' records in the repository (the home directory was wiped between sessions once):
+# Keep the long runs' records in the repository (~/enoto-long is not guaranteed to survive):
 # archive.sh [ROOT] copies config.json, metrics.jsonl and evaluations.csv of every run folder under ROOT
 # (default ~/enoto-long) into docs/results/cpu-long/records/, in the same layout, and the d3rlpy peer's
 # evaluations (peer/cql10/seed*.jsonl); checkpoints and the worktrees (wt*) stay behind.

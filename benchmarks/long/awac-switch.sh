@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 20: which of AWAC's changed defaults (2150f6d) lowers its 3,000-step pre-training on the cpu
+# Which of AWAC's changed defaults (2150f6d) lowers its 3,000-step pre-training on the cpu
 # hopper-medium-v5 data; each run reverts one to its value before, three seeds vmapped, the report
 # grid's settings (cpu preset, float32), from the worktree of 5cf403b (the grid's), on core 0
 set -u

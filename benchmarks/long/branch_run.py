@@ -1,4 +1,5 @@
-"""A one-switch branch of a long pre-training from one of its checkpoints (docs/results/cpu-long.md):
+"""A one-switch branch of a long pre-training from one of its checkpoints (docs/results/cpu-claims.md,
+"Earlier long runs on Hopper"):
 
     python benchmarks/long/branch_run.py SRC_RUN CHECKPOINT OUT --offline-steps N [--set KEY=VALUE ...]
 

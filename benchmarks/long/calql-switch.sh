@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 20: Cal-QL on hopper-medium-v5 stays at 1.8 through its 8,000 online steps at today's
+# Cal-QL on hopper-medium-v5 stays at 1.8 through its 8,000 online steps at the source-following
 # defaults (the report grid, all three seeds; was 2.4 -> 25.2 before 2150f6d). Which online
 # setting keeps it there: one switch at a time back to its value before 2150f6d, fine-tuning the
 # grid's own pre-training of the run's seed (same config as the grid's fine-tuning but for the

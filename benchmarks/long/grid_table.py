@@ -1,6 +1,7 @@
-"""Stage 2 of the long runs (docs/results/cpu-long.md): per method and seed, the pre-training's
-last offline score, the lowest online score in the first 5,000 steps, the final score and the
-mean of the last five evaluations, as Markdown rows; and one figure of the online curves.
+"""Fine-tuning from the long runs' pre-trainings (docs/results/cpu-claims.md, "Earlier long runs on
+Hopper"): per method and seed, the pre-training's last offline score, the lowest online score in
+the first 5,000 steps, the final score and the mean of the last five evaluations, as Markdown rows;
+and one figure of the online curves.
 
     python benchmarks/long/grid_table.py [--root ~/enoto-long | docs/results/cpu-long/records]
         [--figure docs/results/cpu-long/grid-curves.png]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# issue 20: IQL at PEX's settings, 5 more seeds (3-7) on both sides, into the same results.jsonl
+# IQL at PEX's settings, 5 more seeds (3-7) on both sides, into the same results.jsonl
 cd ~/enoto-long/wt-drop
 PYTHONPATH=src XLA_FLAGS=--xla_cpu_multi_thread_eigen=false /work/main/.venv/bin/python benchmarks/parity_d3rlpy.py \
   --peer-python ~/peer-venv/bin/python --dataset ~/enoto-long/data/hopper-medium-v5.hdf5 --cases iql-pex --seeds 3,4,5,6,7 \

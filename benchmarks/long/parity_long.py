@@ -1,11 +1,11 @@
-"""Issue 24's long parity: enoto's CQL-10 in float32 and in bfloat16 against d3rlpy 2.8.1's CQL-10,
+"""The long parity: enoto's CQL-10 in float32 and in bfloat16 against d3rlpy 2.8.1's CQL-10,
 per evaluation, from the long runs' folders (benchmarks/long/queue-jobs.sh, queue-peer.sh) or their
 records in the repository (benchmarks/long/archive.sh):
 
     python benchmarks/long/parity_long.py [--root ~/enoto-long | docs/results/cpu-long/records]
         [--steps 40000] [--out docs/results/cpu-long/parity-long.png]
 
-The criterion (issue 24), for each enoto dtype against d3rlpy, over the seeds both sides have
+The criterion, for each enoto dtype against d3rlpy, over the seeds both sides have
 reached: at each evaluation from the first one where either side's mean exceeds 15, enoto's mean
 is no lower than d3rlpy's by more than max(3, d3rlpy's population std over seeds, as
 docs/benchmarks.md's parity criterion defines it); and the same for each seed's mean over the

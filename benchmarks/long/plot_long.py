@@ -1,5 +1,5 @@
-"""The long runs' curves (docs/results/cpu-long.md) from their output folders in ~/enoto-long, or
-from their records kept in the repository (benchmarks/long/archive.sh):
+"""The long runs' curves (docs/results/cpu-claims.md, "Earlier long runs on Hopper") from their
+output folders in ~/enoto-long, or from their records kept in the repository (benchmarks/long/archive.sh):
     python benchmarks/long/plot_long.py [--root ~/enoto-long | docs/results/cpu-long/records] [--seed 0]
         [--out docs/results/cpu-long/cql-seed0-curves.png]
 Prints the table rows (normalised score at each evaluation) it draws."""
@@ -40,8 +40,8 @@ def read(kind: str, path: Path) -> list[tuple[int, float]]:
 
 
 EARLIER = Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu-long" / "intel-2026-12-15-stage1.csv"
-"""Seed 0's scores of 2026-12-13..15 on an Intel Xeon (family 6, model 167), as cpu-long.md's table
-printed them: their run folders were lost with the home directory, these numbers are all that is left."""
+"""Seed 0's scores of 2026-12-13..15 on an Intel Xeon (family 6, model 167), to one decimal as
+printed when they ran: their run folders were lost with the home directory, these numbers are all that is left."""
 
 
 def earlier() -> dict[str, list[tuple[int, float]]]:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Resumable chain of long runs on one core (docs/results/cpu-long.md), from the worktree
+# Resumable chain of long runs on one core (benchmarks/long/README.md), from the worktree
 # $ENOTO_WT (default ~/enoto-long/wt) into ~/enoto-long/:
 #   queue-jobs.sh CORE JOB ...   with JOB one of
 #     pre:NAME:METHOD:SEED:STEPS[:KEY=VALUE,...]  `enoto pretrain` (cpu preset, bfloat16, evaluations every

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Resumable d3rlpy 2.8.1 CQL-10 runs (issue 24's peer): queue-peer.sh "SEED:STEPS ..."; rerun after an interruption.
+# Resumable d3rlpy 2.8.1 CQL-10 runs (the long-parity peer, parity_long.py): queue-peer.sh "SEED:STEPS ..."; rerun after an interruption.
 set -u
 DATA=~/enoto-long/data/hopper-medium-v5.hdf5
 mkdir -p ~/enoto-long/peer/cql10

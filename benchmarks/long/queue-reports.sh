@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 20's report rows again, at the baselines' source-following defaults (docs/results/cpu-baselines.md
+# The report rows again, at the baselines' source-following defaults (docs/results/cpu-baselines.md
 # and cpu-maze.md), resumable, on one core, from the worktree $ENOTO_WT_REPORTS (default
 # ~/enoto-long/wt-reports) into ~/enoto-long/reports/:
 #   queue-reports.sh CORE STAGE ...   with STAGE one of
@@ -16,7 +16,7 @@ W=${ENOTO_WT_REPORTS:-~/enoto-long/wt-reports}
 PY=${ENOTO_PY:-/work/main/.venv/bin/python}
 L=~/enoto-long; R=$L/reports
 export ENOTO_DATA_DIR=$L/data XLA_FLAGS=--xla_cpu_multi_thread_eigen=false PYTHONPATH=$W/src
-# what `import enoto` sets since the ninth session (enoto.allocator), for the older worktree: XLA's per-call
+# what `import enoto` sets since d329c2d (enoto.allocator), for the older worktree: XLA's per-call
 # scratch buffer reused instead of mapped anew each online step (Cal-QL online 2.0x faster, same numbers)
 export MALLOC_ARENA_MAX=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824
 mkdir -p "$R"

@@ -203,8 +203,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "cpu": {
         # actor_lr 1e-4, a departure from the paper's 3e-5 (docs/algorithms.md, "Hyperparameters and
         # presets"): on the cpu hopper-medium-v5 data CQL-10 first passes 15 at 15,000 offline steps
-        # with 1e-4 and at 20,000 with 3e-5 (float32, seed 0; docs/results/cpu-long.md). At this
-        # preset's own 5,000 offline steps neither rate has learnt a policy (4.3 and 2.9).
+        # with 1e-4 and at 20,000 with 3e-5 (float32, seed 0; docs/results/cpu-claims.md, "Earlier
+        # long runs on Hopper"). At this preset's own 5,000 offline steps neither rate has learnt a
+        # policy (4.3 and 2.9).
         "agent": dict(hidden_dims=(128, 128)),
         "sacn": dict(actor_lr=1e-4, **BF16_LEARNERS["sacn"]),
         "loop": dict(
