@@ -1,0 +1,193 @@
+"""Online SAC-N from scratch: enoto against Stable-Baselines-Jax (``sbx-rl``), equal settings, alternating.
+
+    python benchmarks/compare_sbx.py --peer-python PY [--envs Hopper-v5,HalfCheetah-v5] [--critics 10,2]
+        [--hidden 256,256 256,256,256] [--steps 6000] [--window 2000:6000] [--rounds 2]
+    python benchmarks/compare_sbx.py --peer-python PY --curves [--seeds 3] [--curve-steps 20000] ...
+
+``--peer-python`` is a Python with ``sbx-rl`` (benchmarks/sbx_peer.py runs there). Each round
+runs, per setting, enoto then SBX in fresh processes, and reads environment steps per second
+over the window (after compilation, one update per step from step 1,000, evaluations off).
+enoto runs its ``sac`` method with the settings SBX's SAC has: N critics, the minimum in the
+target and in the actor's objective, float32, batch 256, Adam 3e-4 for actor, critics and α,
+α stepped last on log α (``temperature_order=last temperature_loss_form=log_alpha``), 1,000
+uniform random steps. Prints one JSON line per measurement, then a summary with the median
+ratio (enoto / SBX) per setting. ``--curves`` runs both sides' learning curves instead (the
+evaluations every 2,000 steps, 10 episodes, on enoto's evaluation seeds), so that equal speed is
+seen to be equal work.
+"""
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from enoto.bench import steady_rate
+
+HERE = Path(__file__).resolve().parent
+
+EQUAL = [
+    "compute_dtype=float32",
+    "actor_lr=3e-4",
+    "critic_lr=3e-4",
+    "temperature_lr=3e-4",
+    "temperature_order=last",
+    "temperature_loss_form=log_alpha",
+    "batch_size=256",
+    "learning_starts=1000",
+    "random_steps=1000",
+]
+"""enoto's ``sac`` at SBX SAC's settings (benchmarks/sbx_peer.py's docstring lists them)."""
+
+
+def last_json(stdout: str) -> dict:
+    return json.loads([line for line in stdout.splitlines() if line.startswith("{")][-1])
+
+
+def enoto_side(
+    env: str, critics: int, hidden: list[int], steps: int, window: tuple[int, int], seed: int, eval_interval: int
+) -> dict:
+    """enoto's env steps per second over ``window`` (its log lines there), and its evaluations."""
+    lo, hi = window
+    with tempfile.TemporaryDirectory() as out:
+        settings = [
+            *EQUAL,
+            f"num_critics={critics}",
+            f"hidden_dims={','.join(map(str, hidden))}",
+            f"online_eval_interval={eval_interval or 10 * steps}",
+            "log_interval=500",
+            "eval_episodes=10",
+        ]
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "enoto",
+                "run",
+                "--method",
+                "sac",
+                "--env",
+                env,
+                "--preset",
+                "cpu",
+                "--seed",
+                str(seed),
+                "--online-steps",
+                str(steps),
+                "--out",
+                out,
+                "--no-progress",
+                "--set",
+                *settings,
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        records = [json.loads(line) for line in (Path(out) / "metrics.jsonl").read_text().splitlines()]
+    train = [r for r in records if r.get("kind") == "train" and r.get("phase") == "online" and lo <= r["step"] <= hi]
+    evals = [
+        {"step": r["step"], "return": r["return"]}
+        for r in records
+        if r.get("kind") == "eval" and r.get("phase") == "online" and r["step"] > 0
+    ]
+    rate = steady_rate(train, "env_steps_per_sec") if not eval_interval else None
+    return {
+        "side": "enoto",
+        "env": env,
+        "critics": critics,
+        "hidden": hidden,
+        "seed": seed,
+        "steps": steps,
+        "window": list(window),
+        "env_steps_per_sec": rate,
+        "evaluations": evals,
+    }
+
+
+def sbx_side(
+    peer: str,
+    env: str,
+    critics: int,
+    hidden: list[int],
+    steps: int,
+    window: tuple[int, int],
+    seed: int,
+    eval_interval: int,
+) -> dict:
+    cmd = [
+        peer,
+        str(HERE / "sbx_peer.py"),
+        "--env",
+        env,
+        "--critics",
+        str(critics),
+        "--hidden",
+        *map(str, hidden),
+        "--steps",
+        str(steps),
+        "--window",
+        f"{window[0]}:{window[1]}",
+        "--seed",
+        str(seed),
+        "--eval-interval",
+        str(eval_interval),
+    ]
+    return last_json(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--peer-python", required=True)
+    p.add_argument("--envs", default="Hopper-v5,HalfCheetah-v5")
+    p.add_argument("--critics", default="10,2")
+    p.add_argument("--hidden", nargs="+", default=["256,256", "256,256,256"])
+    p.add_argument("--steps", type=int, default=6000)
+    p.add_argument("--window", default="2000:6000")
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--curves", action="store_true")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--curve-steps", type=int, default=20000)
+    a = p.parse_args()
+    window = tuple(int(x) for x in a.window.split(":"))
+    settings = [
+        (env, int(n), [int(h) for h in hidden.split(",")])
+        for env in a.envs.split(",")
+        for n in a.critics.split(",")
+        for hidden in a.hidden
+    ]
+    if a.curves:
+        for env, n, hidden in settings:
+            for seed in range(a.seeds):
+                for side in (enoto_side, lambda *x: sbx_side(a.peer_python, *x)):
+                    print(json.dumps(side(env, n, hidden, a.curve_steps, window, seed, 2000)), flush=True)
+        return
+    rates: dict[tuple, dict[str, list[float]]] = {}
+    for _ in range(a.rounds):
+        for env, n, hidden in settings:
+            for name, side in (("enoto", enoto_side), ("sbx", lambda *x: sbx_side(a.peer_python, *x))):
+                row = side(env, n, hidden, a.steps, window, 0, 0)
+                print(json.dumps(row), flush=True)
+                rates.setdefault((env, n, tuple(hidden)), {}).setdefault(name, []).append(row["env_steps_per_sec"])
+    for (env, n, hidden), r in rates.items():
+        ratios = [e / s for e, s in zip(r["enoto"], r["sbx"])]
+        print(
+            json.dumps(
+                {
+                    "summary": True,
+                    "env": env,
+                    "critics": n,
+                    "hidden": list(hidden),
+                    "enoto": r["enoto"],
+                    "sbx": r["sbx"],
+                    "ratios": ratios,
+                    "median_ratio": statistics.median(ratios),
+                }
+            )
+        )
+
+
+if __name__ == "__main__":
+    main()
