@@ -3,7 +3,7 @@ continued for as many updates as the online window, at each online seed, evaluat
 episodes as that seed's fine-tuning (docs/results/cpu-claims.md, "Controls").
 
     python benchmarks/long/offline_control.py --checkpoint zoo:NAME|PATH|shipped --out DIR \
-        [--seeds 10] [--updates 4000] [--eval-interval 500]
+        [--seeds 10 | --seed S] [--updates 4000] [--eval-interval 500]
 
 Seed s writes DIR/seed<s>/: the checkpoint's run (its config.json: learner, data, preset) with
 seed s, going on from the checkpoint's step, optimiser states included, for ``--updates`` more
@@ -11,7 +11,8 @@ gradient steps (a fine-tuning of ``--steps`` online steps makes ``steps − lear
 updates), evaluated every ``--eval-interval`` updates with 10 episodes. Its records' steps are
 the checkpoint's step plus the updates made. Rerunning resumes. The seeds run one process each,
 one after another (vmapped seeds match a lone run to rounding only, and these are compared with
-lone fine-tunings seed by seed).
+lone fine-tunings seed by seed). ``--seed S`` runs seed S alone: the control of a grid whose seed S
+fine-tunes pre-training seed S (``--checkpoint zoo:cql10-DATASET-seedS``).
 """
 
 import argparse
@@ -28,6 +29,7 @@ def main() -> None:
     p.add_argument("--checkpoint", required=True, help="zoo:NAME, a run folder's offline checkpoint, or 'shipped'")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--seed", type=int, default=None, help="this seed alone")
     p.add_argument("--updates", type=int, default=4000)
     p.add_argument("--eval-interval", type=int, default=500)
     a = p.parse_args()
@@ -45,7 +47,7 @@ def main() -> None:
         log_interval=a.eval_interval,
         keep_offline_checkpoints=0,
     )
-    for seed in range(a.seeds):
+    for seed in range(a.seeds) if a.seed is None else [a.seed]:
         out = a.out / f"seed{seed}"
         if (out / "checkpoints" / "offline_final.ckpt").exists():
             continue
