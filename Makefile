@@ -21,6 +21,7 @@ test: $(BIN)/enoto
 	$(BIN)/pip install -q -e '.[test]'
 	$(BIN)/ruff format --check src tests benchmarks
 	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/mypy
 	$(BIN)/python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup --durations=30
 
 format: $(BIN)/enoto

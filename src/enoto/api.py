@@ -80,9 +80,8 @@ class Agent:
     ):
         run = dataclasses.replace(self.run, **run_changes)
         out = Path(out) if out else None
-        logger = MetricsLogger(out, append=True) if out else None
-        if callback is not None:
-            logger = CallbackLogger(callback, logger)
+        files = MetricsLogger(out, append=True) if out else None
+        logger: MetricsLogger | CallbackLogger | None = files if callback is None else CallbackLogger(callback, files)
         return PhaseContext(
             run,
             logger,
@@ -100,7 +99,7 @@ class Agent:
         out: str | Path | None = None,
         progress: bool = False,
         callback: Callback | None = None,
-    ) -> dict:
+    ) -> dict | None:
         """Offline phase on ``dataset`` for ``steps`` gradient steps (default: the preset's).
         ``callback`` gets each train and eval record (:data:`Callback`)."""
         if not self.run.pretrained:
@@ -118,7 +117,7 @@ class Agent:
         out: str | Path | None = None,
         progress: bool = False,
         callback: Callback | None = None,
-    ) -> dict:
+    ) -> dict | None:
         """Online phase in a fresh environment; the first call after :meth:`fit` makes the switch.
         ``callback`` gets each train and eval record (:data:`Callback`)."""
         if self.phase == "offline":
@@ -132,8 +131,8 @@ class Agent:
             env.close()
         return self._close(ctx)
 
-    def _close(self, ctx: PhaseContext) -> dict:
-        result = ctx.last_eval  # the loop's final evaluation: no second pass over the episodes
+    def _close(self, ctx: PhaseContext) -> dict | None:
+        result = ctx.last_eval  # the loop's final evaluation (None when a callback stopped it before one)
         if ctx.logger:
             ctx.logger.close()
         ctx.eval_env.close()

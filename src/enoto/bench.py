@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 import types
-from typing import Any
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +12,7 @@ import numpy as np
 
 from enoto import methods
 from enoto.choices import BENCH_ALGOS
+from enoto.data.dataset import Dataset
 from enoto.agents import learner as learners
 
 
@@ -65,7 +66,8 @@ def prepared_on_synthetic_data(
     it (``Learner.prepare``), so that what a run computes from its dataset (Cal-QL's observation
     normalisation) is timed too."""
     data = synthetic_data(size, observation_dim, action_dim)
-    return learners.learner_for(config).prepare(config, types.SimpleNamespace(**data)), data
+    dataset = cast(Dataset, types.SimpleNamespace(**data))  # the transition columns, under a Dataset's names
+    return learners.learner_for(config).prepare(config, dataset), data
 
 
 def update_cost(learner, state: Any, batch: dict, config: Any) -> dict:

@@ -86,7 +86,8 @@ def load(path: str | os.PathLike, config: Any = None) -> tuple[Any, Any, dict[st
 
 
 def _same_shapes(a: Any, b: Any) -> bool:
-    return jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b) and all(
+    structure = jax.tree_util.tree_structure(a)  # PyTreeDef: jaxlib's compiled type, without a stub
+    return structure == jax.tree_util.tree_structure(b) and all(  # type: ignore[operator]
         np.shape(x) == np.shape(y) for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b))
     )
 

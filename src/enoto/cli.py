@@ -19,7 +19,7 @@ from typing import Annotated, Literal
 import tyro
 
 from enoto import choices
-from enoto.cli_help import optional
+from enoto.cli_help import optional_arg
 from enoto.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
 from enoto.errors import EnotoError
 
@@ -39,11 +39,11 @@ flag used to replace an earlier one silently)."""
 class OnlineSwitches:
     """The online phase's three switches, as flags of their own (each also a `--set` key)."""
 
-    exploration: optional(choices.Exploration) = None
+    exploration: Annotated[choices.Exploration | None, optional_arg(choices.Exploration)] = None
     """Online action selection (default: the method's)."""
-    sunrise_weighting: optional(choices.SunriseWeighting) = None
+    sunrise_weighting: Annotated[choices.SunriseWeighting | None, optional_arg(choices.SunriseWeighting)] = None
     """Online SUNRISE weighted backup (default: the method's)."""
-    target_rule: optional(choices.TargetRuleName) = None
+    target_rule: Annotated[choices.TargetRuleName | None, optional_arg(choices.TargetRuleName)] = None
     """Online ensemble target rule (default: the method's)."""
 
 
@@ -775,7 +775,7 @@ def _refuse_unknown_flags(commands: dict, prog: str, args: list[str]) -> None:
     if not args or args[0] not in commands or "--help" in args or "-h" in args:
         return
     unknown = [a.split("=", 1)[0] for a in args[1:] if a.startswith("--")]
-    flags = command_flags(commands[args[0]]) if unknown else None
+    flags = (command_flags(commands[args[0]]) if unknown else None) or []  # [] when tyro cannot say
     for flag in unknown if flags else ():
         if flag not in flags:
             print(

@@ -34,10 +34,11 @@ def _without_none(hint: Any) -> Any | None:
     return None
 
 
-def optional(hint: Any) -> Any:
-    """``hint | None`` for a dataclass field defaulting to None, drawn as ``hint`` alone (its
-    choices without ``None``) and without ``(default: None)``."""
-    return Annotated[hint | None, tyro.conf.arg(metavar=metavar(hint), help_behavior_hint="")]
+def optional_arg(hint: Any) -> Any:
+    """tyro's marker of a dataclass field ``Annotated[hint | None, optional_arg(hint)]`` defaulting
+    to None, drawn as ``hint`` alone (its choices without ``None``) and without ``(default: None)``
+    (the field's type written out, as a type checker reads it)."""
+    return tyro.conf.arg(metavar=metavar(hint), help_behavior_hint="")
 
 
 def plain_help(fn):

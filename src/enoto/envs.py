@@ -8,7 +8,7 @@ import io
 import json
 import os
 import re
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -46,7 +46,7 @@ class GoalObservation(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        spaces = env.observation_space.spaces
+        spaces = cast(Any, env.observation_space).spaces  # a goal-conditioned maze's: a Dict of Boxes
         size = spaces["achieved_goal"].shape[0] + spaces["observation"].shape[0]
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float64)
 
@@ -181,18 +181,18 @@ def goal_positions(env_id: str, kwargs: dict[str, Any]) -> np.ndarray | None:
     env = make_env(env_id, kwargs=kwargs)
     try:
         return np.stack(
-            [np.asarray(env.unwrapped.maze.cell_rowcol_to_xy(np.array(cell)), np.float64) for cell in cells]
+            [np.asarray(cast(Any, env.unwrapped).maze.cell_rowcol_to_xy(np.array(cell)), np.float64) for cell in cells]
         )
     finally:
         env.close()
 
 
 def env_spec(env: gym.Env) -> EnvSpec:
-    space = env.action_space
+    space = cast(gym.spaces.Box, env.action_space)  # continuous control: a Box, as the observations
     max_steps = env.spec.max_episode_steps if env.spec and env.spec.max_episode_steps else 1000
     return EnvSpec(
         env_id=env.spec.id if env.spec else "?",
-        observation_dim=int(np.prod(env.observation_space.shape)),
+        observation_dim=int(np.prod(cast(gym.spaces.Box, env.observation_space).shape)),
         action_dim=int(np.prod(space.shape)),
         action_low=np.asarray(space.low, np.float32),
         action_high=np.asarray(space.high, np.float32),

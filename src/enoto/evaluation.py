@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import gymnasium as gym
 import jax.numpy as jnp
 import numpy as np
@@ -12,7 +14,7 @@ from enoto.envs import normalized_score, reference_scores
 
 def evaluate(
     state, env: gym.Env, num_episodes: int, seed: int, env_id: str, metadata: dict | None = None
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Mean undiscounted return over ``num_episodes`` episodes, and its normalised score.
 
     Episodes are seeded ``seed, seed + 1, …`` so that evaluations are reproducible. A task
@@ -36,11 +38,12 @@ def evaluate(
         successes.append(success)
     mean_return = float(np.mean(returns))
     score = normalized_score(env_id, mean_return, metadata)
+    ref = None if score is None else reference_scores(env_id, metadata)  # a task with a score has them
     return {
         "return": mean_return,
         "return_std": float(np.std(returns)),
         "normalized_score": None if score is None else float(score),
-        "reference": None if score is None else reference_scores(env_id, metadata)[2],
+        "reference": None if ref is None else ref[2],
         "episode_length": float(np.mean(lengths)),
-        **({"success_rate": float(np.mean(successes))} if None not in successes else {}),
+        **({"success_rate": float(np.mean(cast(list[bool], successes)))} if None not in successes else {}),
     }

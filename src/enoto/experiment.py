@@ -136,6 +136,7 @@ def run_experiments(
         raise
     finally:
         for ctx in ctxs:
+            assert ctx.logger is not None  # every context here writes to its folder's logger
             ctx.logger.close()
         for env in [*envs, *eval_envs]:
             env.close()
@@ -230,7 +231,13 @@ def _dataset_card(dataset, env_id: str) -> dict | None:
 def _load_each(ctxs: list[PhaseContext], name: str, config: Any) -> Any:
     """Each seed's checkpoint ``name``, its optimisers built from the run's ``config`` (the
     checkpoint's stored config would silently keep the rates it was written with)."""
-    return learners.stack([checkpoints.load(c.folder.checkpoint(name), config=config)[0] for c in ctxs])
+    return learners.stack([checkpoints.load(_folder(c).checkpoint(name), config=config)[0] for c in ctxs])
+
+
+def _folder(ctx: PhaseContext) -> RunFolder:
+    """The context's run folder: every context of :func:`run_experiments` has one."""
+    assert ctx.folder is not None
+    return ctx.folder
 
 
 def _fresh(runs: Sequence[RunConfig], spec, config: Any) -> Any:
@@ -284,9 +291,9 @@ def _online_phase(
     if "online_final" in resume_points:
         if resume_points["online_final"] >= run.online_steps:
             return
-        if not all(c.folder.replay_file("buffer", "final").exists() for c in ctxs):
+        if not all(_folder(c).replay_file("buffer", "final").exists() for c in ctxs):
             raise EnotoError(
-                f"--resume: '{ctxs[0].folder.path}' finished before enoto saved the replay at the end of "
+                f"--resume: '{_folder(ctxs[0]).path}' finished before enoto saved the replay at the end of "
                 "a run, so it cannot be extended; start a new run"
             )
         finetune_seeds(
@@ -295,7 +302,7 @@ def _online_phase(
             envs,
             ctxs,
             start_step=resume_points["online_final"],
-            saved_replays=[load_replay(c.folder, "final") for c in ctxs],
+            saved_replays=[load_replay(_folder(c), "final") for c in ctxs],
         )
         return
     if "online_latest" in resume_points:  # its replay is checked against it (load_replay)
@@ -305,7 +312,7 @@ def _online_phase(
             envs,
             ctxs,
             start_step=resume_points["online_latest"],
-            saved_replays=[load_replay(c.folder) for c in ctxs],
+            saved_replays=[load_replay(_folder(c)) for c in ctxs],
         )
         return
     if states is None:  # from scratch

@@ -121,7 +121,9 @@ def head_action(
     return head_select(*_candidates(actor, critic, observation, key, num_candidates), head)
 
 
-def _candidates(actor: TrainState, critic: TrainState, observation: jax.Array, key: jax.Array, num: int):
+def _candidates(
+    actor: TrainState, critic: TrainState, observation: jax.Array, key: jax.Array, num: int
+) -> tuple[jax.Array, jax.Array]:
     """K actions drawn from π(·|s) and every member's value of them: (K, act), (N, K)."""
     mean, log_std = actor.apply_fn(actor.params, observation)
     shape = (num, mean.shape[-1])

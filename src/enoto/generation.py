@@ -20,8 +20,9 @@ import math
 import re
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
+import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -111,7 +112,7 @@ def _sample_with_log_prob(state: Any, obs: jax.Array, key: jax.Array):
 class _Recorder:
     """Per-step arrays in the D4RL layout."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.rows: dict[str, list] = {
             k: []
             for k in (
@@ -157,7 +158,7 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     """SAC (N = 2, MinQ, the paper's learning rates but 3e-4 for the actor as in standard SAC)
     on the task; returns the snapshots, their returns, and the replay buffer as a recorder."""
     env, eval_env = make_env(env_id, seed=seed), make_env(env_id)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    obs_dim, act_dim = _box(env.observation_space).shape[0], _box(env.action_space).shape[0]
     sac = learners.get(BEHAVIOUR_LEARNER)
     config = sac.config_type(
         num_critics=2, hidden_dims=cfg.hidden_dims, actor_lr=3e-4, temperature_lr=3e-4, temperature_order="last"
@@ -204,10 +205,15 @@ def train_behaviour(env_id: str, cfg: GenerationConfig, seed: int, progress: boo
     return {"snapshots": snapshots, "buffer": recorder, "config": config}
 
 
+def _box(space: gym.Space) -> gym.spaces.Box:
+    """A task's observation or action space: a Box (the tasks are continuous control)."""
+    return cast(gym.spaces.Box, space)
+
+
 def rollout(env_id: str, state: Any, transitions: int, seed: int, progress: bool, desc: str):
     """Stochastic-policy samples (uniform actions when ``state`` is None)."""
     env = make_env(env_id, seed=seed)
-    act_dim = env.action_space.shape[0]
+    act_dim = _box(env.action_space).shape[0]
     rng, key = np.random.default_rng(seed), jax.random.PRNGKey(seed)
     recorder = _Recorder()
     obs, _ = env.reset(seed=seed)
@@ -372,7 +378,8 @@ def _cut_ends_episode(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     tmp = path.with_name(path.stem + ".partial.npz")
-    np.savez(tmp, **{k.replace("/", "__"): v for k, v in arrays.items()})
+    columns: dict[str, Any] = {k.replace("/", "__"): v for k, v in arrays.items()}  # Any: as training's savez
+    np.savez(tmp, **columns)
     tmp.replace(path)
 
 

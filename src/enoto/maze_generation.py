@@ -43,7 +43,7 @@ import contextlib
 import io
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -85,7 +85,7 @@ def transitions_for(maze: str, preset: str) -> int:
 
 def eval_maze_map(maze_map: list[list[int]], goal_cell: tuple[int, int]) -> list[list[Any]]:
     """The maze with its one goal cell marked "g" (gymnasium-robotics' notation)."""
-    out = [list(row) for row in maze_map]
+    out: list[list[Any]] = [list(row) for row in maze_map]
     row, col = goal_cell
     if out[row][col] != 0:
         raise EnotoError(f"evaluation goal cell {goal_cell} is a wall")
@@ -128,7 +128,7 @@ class WaypointController:
         self._previous: np.ndarray | None = None
 
     def _cell(self, xy: np.ndarray) -> tuple[int, int]:
-        return tuple(int(v) for v in self.maze.cell_xy_to_rowcol(xy))
+        return cast(tuple[int, int], tuple(int(v) for v in self.maze.cell_xy_to_rowcol(xy)))  # (row, col)
 
     def plan(self, position: np.ndarray, target: np.ndarray) -> list[np.ndarray]:
         """Waypoints from ``position`` to ``target``: the centres of the cells on a shortest path
@@ -174,7 +174,7 @@ def collect(
     env = gym.make(
         env_id, continuing_task=True, reset_target=True, max_episode_steps=10**12
     )  # never cut: the stream is cut into episodes here
-    controller = WaypointController(env.unwrapped.maze)
+    controller = WaypointController(cast(Any, env.unwrapped).maze)  # gymnasium-robotics' Maze
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     rows = {
@@ -235,9 +235,11 @@ def make(
     transitions = transitions_for(maze, preset)
     out = output_path(name, preset, out, force)
     probe = make_env(env_id)  # registers gymnasium-robotics, or says to install it
-    maze_map = [list(row) for row in probe.unwrapped.maze.maze_map]
+    unwrapped = cast(Any, probe.unwrapped)  # a gymnasium-robotics maze environment, with its Maze
+    maze_map = [list(row) for row in unwrapped.maze.maze_map]
     goal_cell = EVAL_GOAL_CELLS[maze]
-    goal_xy = np.asarray(probe.unwrapped.maze.cell_rowcol_to_xy(np.array(goal_cell)), np.float64)
+    goal_xy = np.asarray(unwrapped.maze.cell_rowcol_to_xy(np.array(goal_cell)), np.float64)
+    assert probe.spec is not None and probe.spec.max_episode_steps is not None  # registered with a limit
     max_steps = int(probe.spec.max_episode_steps)
     probe.close()
     with contextlib.redirect_stderr(io.StringIO()):

@@ -314,15 +314,17 @@ def resolve(
                 put(one, {name: value}, source)
     _put_derived(layers, spec)
     fields, sources = layers.fields, layers.sources
+    offline, online, loop = fields["offline"], fields["online"], fields["loop"]
+    assert online is not None and loop is not None  # only the offline side is ever None
     run = RunConfig(
         method=method,
         preset=preset,
         env_id=env_id,
         dataset=dataset if spec.offline is not None or dataset else None,
         seed=seed,
-        offline=learner.config_type(**fields["offline"]) if fields["offline"] is not None else None,
-        online=learner.config_type(**fields["online"]),
-        **fields["loop"],
+        offline=learner.config_type(**offline) if offline is not None else None,
+        online=learner.config_type(**online),
+        **loop,
     )
     run.validate()
     return run, sources
@@ -332,11 +334,12 @@ def _put_derived(layers: "_Layers", spec: Method) -> None:
     """The two values that follow from others unless ``--set`` gave them: ``random_steps: None``
     becomes ``learning_starts``, and a ``decay_actor_lr_offline`` method's offline
     ``actor_lr_decay_steps`` the offline steps."""
-    fields, sources = layers.fields, layers.sources
+    loop, sources = layers.fields["loop"], layers.sources
+    assert loop is not None  # only the offline side is ever None
     if spec.decay_actor_lr_offline and "offline.actor_lr_decay_steps" not in sources:
-        layers.put("offline", {"actor_lr_decay_steps": fields["loop"]["offline_steps"]}, "derived")
-    if fields["loop"].get("random_steps", 0) is None:
-        layers.put("loop", {"random_steps": fields["loop"]["learning_starts"]}, "derived")
+        layers.put("offline", {"actor_lr_decay_steps": loop["offline_steps"]}, "derived")
+    if loop.get("random_steps", 0) is None:
+        layers.put("loop", {"random_steps": loop["learning_starts"]}, "derived")
 
 
 class _Layers:
@@ -348,9 +351,10 @@ class _Layers:
         self.sources: dict[str, str] = {}
 
     def put(self, side: str, values: dict[str, Any], source: str) -> None:
-        if self.fields[side] is None:
+        settings = self.fields[side]
+        if settings is None:
             return
-        self.fields[side].update(values)
+        settings.update(values)
         self.sources.update({(k if side == "loop" else f"{side}.{k}"): source for k in values})
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -96,7 +96,7 @@ def _is_maze(env_id: str | None) -> bool:
     """Whether ``env_id`` is a maze of gymnasium-robotics (PointMaze_*, AntMaze_*: :data:`enoto.envs.MAZES`)."""
     from enoto.envs import MAZES, task_family
 
-    return bool(env_id) and task_family(env_id) in MAZES
+    return bool(env_id and task_family(env_id) in MAZES)
 
 
 def legend_outside(ax, fontsize: int = 7):
@@ -123,6 +123,7 @@ def plot_returns_histogram(dataset, path: str | Path, env_id: str | None = None)
     returns = dataset.episode_returns
     ref = reference_scores(env_id, dataset.metadata) if env_id else None
     if ref is not None:
+        assert env_id is not None  # a reference is looked up only for an environment
         returns = [normalized_score(env_id, float(r), dataset.metadata) for r in returns]
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=110)
     ax.hist(returns, bins=40, color="tab:blue", alpha=0.85)
@@ -413,7 +414,8 @@ def improvement_section(rows: list[dict]) -> list[str]:
 def _read_all(dirs: list[Path]) -> tuple[list[dict], dict[str, list[str]]]:
     """The summary rows of several folders drawn as one, and their figure groups, those of one
     name joined."""
-    runs, figures = [], {}
+    runs: list[dict] = []
+    figures: dict[str, list[str]] = {}
     names = _folder_labels(dirs)
     for d in dirs:
         more_runs, more_figures = _read_summary(d, names[d])
@@ -488,6 +490,7 @@ def _row_env_id(row: dict) -> str | None:
 def _run_row(run_dir: Path, label: str) -> dict:
     """A run folder as a sweep's summary row (its pre-training, if any, in its own folder)."""
     run = RunFolder(run_dir).stored_json()
+    assert run is not None  # the caller's folders have their config.json
     return {
         "label": label,
         "dataset": run.get("dataset") or run["env_id"],
@@ -503,6 +506,8 @@ class _Canvas:
     whether each dataset's task is a maze, and the files written."""
 
     def __init__(self, out: Path, labels: list[str], fmt: str = "png"):
+        self.files: list[str]
+        self.mazes: dict[str, bool]
         self.out, self.fmt, self.files, self.mazes = out, fmt, [], {}
         self.colors = {label: plt.get_cmap("tab10")(i % 10) for i, label in enumerate(labels)}
         self.dashes = {label: ("-", "--", ":")[i // 10 % 3] for i, label in enumerate(labels)}  # past ten labels
@@ -662,7 +667,7 @@ def _drawn_phases(steps, offline_only: bool = False) -> set[str]:
     return {"online", "offline"} if any(s < 0 for s in steps) else {"online"}
 
 
-def _write_scores(out: Path, rows: list[dict], more: list[str] = ()) -> list[str]:
+def _write_scores(out: Path, rows: list[dict], more: Sequence[str] = ()) -> list[str]:
     """scores.csv and scores.md: each row's score columns as mean ± std over seeds (of each seed's
     mean over datasets in the "mean over datasets" rows), and the IQM of the final scores of the
     row's runs (its seeds; every seed on every dataset in the "mean over datasets" rows) with its

@@ -176,6 +176,7 @@ class Replay:
 
     def end_episode(self) -> None:
         if self.pending:
+            assert self.episode_discount is not None  # steps wait in pending only with it
             self.buffer.extend(episode_with_returns(self.pending, self.episode_discount))
             self.pending = []
 
@@ -260,8 +261,8 @@ def new_buffer(
 def episode_with_returns(steps: list[tuple], discount: float) -> dict[str, np.ndarray]:
     """An ended episode's (s, a, r, s', d, mask) steps as buffer columns, with its returns-to-go
     (no bootstrap at a timeout, as for the dataset)."""
-    obs, actions, rewards, next_obs, terminals, masks = zip(*steps)
-    rewards, terminals = np.asarray(rewards, np.float32), np.asarray(terminals, np.float32)
+    obs, actions, step_rewards, next_obs, step_terminals, masks = zip(*steps)
+    rewards, terminals = np.asarray(step_rewards, np.float32), np.asarray(step_terminals, np.float32)
     out = {
         "observations": np.asarray(obs, np.float32),
         "actions": np.asarray(actions, np.float32),

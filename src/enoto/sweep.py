@@ -42,7 +42,7 @@ import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from enoto.errors import EnotoError, did_you_mean
 from enoto.methods import RunConfig, build_run_config, run_config_from_json
@@ -200,11 +200,11 @@ def _views(path: str | os.PathLike, raw: dict, labels: set[str]) -> tuple[tuple,
             )
         figures.append((_slug(str(name)), tuple(str(label) for label in group)))
     states = raw.get("states") or []
-    unknown = [label for label in states if str(label) not in labels] if isinstance(states, list) else None
-    if unknown is None or unknown:
+    unknown_states = [label for label in states if str(label) not in labels] if isinstance(states, list) else None
+    if unknown_states is None or unknown_states:
         raise EnotoError(
             f"sweep file '{path}': 'states' must list labels of the variants, e.g. [ENOTO, CQL-CQL]"
-            + (f"; unknown labels {unknown}" if unknown else "")
+            + (f"; unknown labels {unknown_states}" if unknown_states else "")
         )
     return tuple(figures), tuple(dict.fromkeys(str(label) for label in states))
 
@@ -294,7 +294,8 @@ OFFLINE_FIELDS = (
 def _offline_key(run: RunConfig) -> str:
     fields = {k: getattr(run, k) for k in OFFLINE_FIELDS}
     blob = json.dumps(
-        {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v) for k, v in fields.items()}, sort_keys=True
+        {k: (dataclasses.asdict(cast(Any, v)) if dataclasses.is_dataclass(v) else v) for k, v in fields.items()},
+        sort_keys=True,
     )
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
@@ -453,7 +454,7 @@ def execute(task: Task) -> list[dict]:
             point = tuple(sorted(RunFolder(task.outs[i]).resume_points().items()))
             batches.setdefault(point, []).append(i)
     phases = ("offline",) if task.kind == "pretrain" else ("online",)
-    results = [{"out": out, "status": "skipped"} for out in task.outs]
+    results: list[dict[str, Any]] = [{"out": out, "status": "skipped"} for out in task.outs]
     for members in batches.values():
         summaries = run_experiments(
             [run_config_from_json(task.runs[i]) for i in members],

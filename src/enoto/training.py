@@ -31,7 +31,7 @@ from enoto.agents import learner as learners
 from enoto.data import Dataset
 from enoto.errors import DivergedError, EnotoError, write_or_explain
 from enoto.evaluation import evaluate
-from enoto.logger import MetricsLogger
+from enoto.logger import CallbackLogger, MetricsLogger
 from enoto.methods import RunConfig
 from enoto.replay import Replay
 from enoto.run_folder import RunFolder
@@ -42,7 +42,7 @@ class PhaseContext:
     """What both loops share: where to write, how to evaluate, whether to show progress."""
 
     run: RunConfig
-    logger: MetricsLogger | None
+    logger: MetricsLogger | CallbackLogger | None
     folder: RunFolder | None
     """Where checkpoints go (none for an in-memory API run)."""
     eval_env: gym.Env
@@ -75,16 +75,13 @@ class PhaseContext:
 
 
 def _diverged(phase: str, step: int, ctx: PhaseContext) -> DivergedError:
-    kept = (
-        [p for p in sorted(ctx.folder.checkpoints.glob("*.ckpt"))]
-        if ctx.folder and ctx.folder.checkpoints.is_dir()
-        else []
-    )
+    folder = ctx.folder
+    kept = [p for p in sorted(folder.checkpoints.glob("*.ckpt"))] if folder and folder.checkpoints.is_dir() else []
     where = (
-        f"; the last good checkpoints: {', '.join(p.name for p in kept)} in {ctx.folder.checkpoints}"
-        if kept
+        f"; the last good checkpoints: {', '.join(p.name for p in kept)} in {folder.checkpoints}"
+        if folder and kept
         else "; no checkpoint was written before it"
-        if ctx.folder
+        if folder
         else ""
     )
     return DivergedError(f"{phase} phase diverged at step {step}: a loss or parameter became NaN or infinite{where}")
@@ -140,6 +137,7 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext], start_ste
     noise come from fold_in(seed key, t), so the chunks change
     nothing but when the host looks."""
     run, dataset = ctxs[0].run, ctxs[0].dataset
+    assert dataset is not None  # the offline phase trains on one
     learner = learners.learner_for(config)
     data = {k: jnp.asarray(v) for k, v in learner.dataset_arrays(config, dataset).items()}
     probes = learners.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs])
@@ -362,6 +360,7 @@ class _Progress:
         mode = ctxs[0].progress
         self.lines = mode == "lines" or (mode is True and not sys.stderr.isatty())
         self.phase, self.total, self.unit, self.seeds = phase, total, unit, len(ctxs)
+        self.shown: dict[str, str]
         self.rate, self.step, self.shown = _Rate(initial), initial, {}
         desc = phase if len(ctxs) == 1 else f"{phase} ×{len(ctxs)} seeds"
         self.bar = tqdm(
@@ -514,7 +513,8 @@ def _save_final(states, config, ctxs, phase: str, step: int, streams: list[_Stre
 
 def _save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write an .npz atomically (a crash leaves the previous file)."""
-    write_or_explain(path, lambda tmp: np.savez(tmp, **arrays))
+    columns: dict[str, Any] = arrays  # Any: mypy would match ** against savez's allow_pickle: bool too
+    write_or_explain(path, lambda tmp: np.savez(tmp, **columns))
 
 
 SAVED_AT = "saved_at_step"

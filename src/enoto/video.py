@@ -74,6 +74,9 @@ class FirstEpisodeVideo(gym.Wrapper):
     environment's ``render_fps``; later episodes run unrecorded. The file is complete when that
     episode ends (or the environment closes)."""
 
+    _writer: Any
+    """imageio's writer while the first episode records, else None."""
+
     def __init__(self, env: gym.Env, path: Path, imageio: Any):
         super().__init__(env)
         self.path, self._imageio, self._writer, self._done = path, imageio, None, False

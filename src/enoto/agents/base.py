@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
-from typing import Any, Callable, Literal
+from typing import TYPE_CHECKING, Any, Callable, Generic, Literal, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -16,6 +16,10 @@ import numpy as np
 from flax.training.train_state import TrainState
 
 from enoto import replay as replays
+from enoto.data.dataset import Dataset
+
+if TYPE_CHECKING:
+    from enoto.run_config import RunConfig  # enoto.run_config imports the registry, which imports this
 
 Batch = dict[str, jax.Array]
 """Keys ``observations`` (B, obs), ``actions`` (B, act), ``rewards`` (B,),
@@ -23,39 +27,59 @@ Batch = dict[str, jax.Array]
 may ask for more (Cal-QL's ``returns_to_go``, SUNRISE's ``masks``)."""
 
 
+StateT = TypeVar("StateT")
+"""A learner's state pytree."""
+ConfigT = TypeVar("ConfigT", bound="ConfigBase")
+"""A learner's config dataclass."""
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
-class Learner:
+class Learner(Generic[StateT, ConfigT]):
     """What a loop needs from a learner; every function is pure (no jit: the transforms below
-    jit them). Hashable by identity, so it can be a static argument."""
+    jit them). Hashable by identity, so it can be a static argument. Generic over the learner's
+    state and config types, which ``state_type`` and ``config_type`` name."""
 
     name: str
     """The name written into checkpoints and config.json (``learner``)."""
-    config_type: type
+    config_type: type[ConfigT]
     """The learner's config dataclass (frozen; the same field names across learners)."""
-    state_type: type
+    state_type: type[StateT]
     """The learner's state pytree."""
-    create: Callable[..., Any]
+    create: Callable[[jax.Array, int, int, ConfigT], StateT]
     """(key, observation_dim, action_dim, config) -> a fresh state."""
-    update: Callable[..., tuple[Any, dict]]
+    update: Callable[[StateT, Batch, jax.Array, ConfigT], tuple[StateT, dict]]
     """(state, batch, key, config) -> (state, info); info holds scalar metrics and ``finite``."""
-    eval_action: Callable[..., jax.Array]
+    eval_action: Callable[[StateT, jax.Array], jax.Array]
     """(state, observation) -> the deterministic evaluation action."""
-    explore: Callable[..., jax.Array]
+    explore: Callable[[StateT, jax.Array, jax.Array, jax.Array, ConfigT], jax.Array]
     """(state, observation (obs,), key, head, config) -> the data-collecting action (act,);
     ``head`` is the member Bootstrapped DQN follows in this episode."""
-    diagnostics: Callable[..., dict]
+    diagnostics: Callable[[StateT, Batch], dict]
     """(state, batch) -> mean Q(s, a_data), ensemble std, distance of π's action to the data's."""
-    switch: Callable[..., Any]
+    switch: Callable[[StateT, ConfigT, str], StateT]
     """(state, online_config, optimizers: "restore" | "reset") -> the online learner's state."""
-    dataset_arrays: Callable[[Any, Any], dict[str, np.ndarray]] = lambda config, dataset: dataset.transitions()
+    dataset_arrays: Callable[[ConfigT, Dataset], dict[str, np.ndarray]] = lambda config, dataset: dataset.transitions()
     """(config, dataset) -> the dataset's transitions as the update reads them, columns beyond the
     five of ``Batch`` included (Cal-QL's ``returns_to_go``): the offline phase's data and the
     online phase's offline share."""
-    make_replay: Callable[..., Any] = replays.uniform_replay
-    """(config, run, observation_dim, action_dim, arrays or None, rng) -> the online phase's
-    replay (``enoto.replay.Replay``): what it stores per step, how it writes an episode, how it
-    draws batches and what it learns back from an update (``feedback_keys``)."""
-    prepare: Callable[[Any, Any], Any] = lambda config, dataset: config
+    make_replay: Callable[
+        [
+            ConfigT,
+            RunConfig,
+            int,
+            int,
+            dict[str, np.ndarray] | None,
+            np.random.Generator,
+            dict[str, dict[str, np.ndarray]] | None,
+        ],
+        replays.Replay,
+    ] = replays.uniform_replay
+    """(config, run, observation_dim, action_dim, arrays or None, rng, saved or None) -> the online
+    phase's replay (``enoto.replay.Replay``): what it stores per step, how it writes an episode, how
+    it draws batches and what it learns back from an update (``feedback_keys``). ``arrays`` are the
+    dataset's (:attr:`dataset_arrays`) when the online phase mixes them in; ``saved`` is the
+    buffer a resumed run saved (``Replay.state_dict``)."""
+    prepare: Callable[[ConfigT, Dataset | None], ConfigT] = lambda config, dataset: config
     """(config, dataset or None) -> the config training uses, with settings that depend on the
     data resolved (IQL's reward normalisation); raises ValueError when it needs a dataset."""
 
@@ -73,6 +97,31 @@ class ConfigBase:
     """Dtype of the matrix multiplies, accumulated in float32 (bfloat16 is faster on CPUs with
     AVX512-BF16 or AMX and on GPUs; the cpu and paper presets choose it for the SAC-N / CQL-N
     learner, docs/algorithms.md); parameters, losses and optimiser states stay float32."""
+
+    if TYPE_CHECKING:
+        # The settings every learner has, declared for the type checker only: each learner's
+        # config declares them as fields with its source's defaults, in its own field order
+        # (config.json's, --print-config's), which fields declared here would change.
+
+        @property
+        def num_critics(self) -> int:
+            """N, the critics of the ensemble."""
+
+        @property
+        def hidden_dims(self) -> tuple[int, ...]:
+            """The networks' hidden layer widths."""
+
+        @property
+        def actor_lr(self) -> float:
+            """The actor's learning rate."""
+
+        @property
+        def critic_lr(self) -> float:
+            """The critics' learning rate."""
+
+        @property
+        def batch_size(self) -> int:
+            """Transitions per update."""
 
     @property
     def dtype(self):

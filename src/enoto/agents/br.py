@@ -26,7 +26,7 @@ batches.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import flax.linen as nn
 import flax.struct
@@ -140,7 +140,7 @@ def agent_config(config: BRConfig) -> sacn.SACNConfig:
         target_rule="min",
         conservative_weight=config.conservative_weight,
         cql_num_samples=config.cql_num_samples,
-        backup=config.backup if config.conservative_weight > 0 else "soft",
+        backup=cast(Any, config.backup) if config.conservative_weight > 0 else "soft",  # a str: SACN checks it
         compute_dtype=config.compute_dtype,
         temperature_order=config.temperature_order,
     )

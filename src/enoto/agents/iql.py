@@ -29,7 +29,7 @@ to offline and online rewards alike.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import flax.struct
 import jax
@@ -165,7 +165,11 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
     )
 
 
-def prepare(config: IQLConfig, dataset: Any) -> IQLConfig:
+IQLConfigT = TypeVar("IQLConfigT", bound=IQLConfig)
+"""IQL's config or one extending it (PEX's): :func:`prepare` returns the type it is given."""
+
+
+def prepare(config: IQLConfigT, dataset: Any) -> IQLConfigT:
     """Resolve ``reward_normalization`` from the dataset into ``reward_scale``."""
     if config.reward_normalization == "none":
         return config

@@ -38,7 +38,7 @@ latent (or from prior samples).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import flax.linen as nn
 import flax.struct
@@ -252,7 +252,7 @@ def prepare(config: LAPOConfig, dataset: Any) -> LAPOConfig:
             float(rewards.min() * scale / (1 - config.discount)),
             float(rewards.max() * scale / (1 - config.discount)),
         )
-    stats = {}
+    stats: dict[str, Any] = {}
     if config.normalize:
         for name, arr in (("observation", dataset.observations), ("action", dataset.actions)):
             stats[f"{name}_mean"] = tuple(float(x) for x in np.mean(arr, 0))
@@ -266,13 +266,14 @@ def prepare(config: LAPOConfig, dataset: Any) -> LAPOConfig:
 
 def value_target(q: jax.Array, value_lambda: float, rule: str, key: jax.Array | None = None) -> jax.Array:
     """M_λ(q) = λ T(q) + (1 − λ) max_i q_i over the N critics: (N, B) -> (B,)."""
-    return value_lambda * targets.get_target_rule(rule)(q, key) + (1.0 - value_lambda) * jnp.max(q, axis=0)
+    rule_key = cast(jax.Array, key)  # None only for the rules that draw nothing (they ignore it)
+    return value_lambda * targets.get_target_rule(rule)(q, rule_key) + (1.0 - value_lambda) * jnp.max(q, axis=0)
 
 
 def finetune_advantage(q: jax.Array, value: jax.Array, rule: str, key: jax.Array | None = None) -> jax.Array:
     """The finetune branch's Â = T(Q̄(s, ȧ)) − V̄(s): (N, B), (B,) -> (B,). T is the min over the
     critics there (``algos_vae_finetune.py`` lines 242-246; no λ-mix); ENOTO-LAPO's rule otherwise."""
-    return targets.get_target_rule(rule)(q, key) - value
+    return targets.get_target_rule(rule)(q, cast(jax.Array, key)) - value  # None: a rule that draws nothing
 
 
 def running_value_clip(
@@ -432,7 +433,7 @@ def _update_finetune(state: LAPOState, batch: Batch, key: jax.Array, config: LAP
     )
 
 
-def _finetune_value_clip(config: LAPOConfig, batch: Batch) -> tuple[jax.Array, jax.Array]:
+def _finetune_value_clip(config: LAPOConfig, batch: Batch) -> tuple[float | jax.Array, float | jax.Array]:
     """V's bounds online: [0, 100] on AntMaze (the official code's), else :func:`running_value_clip`
     of the range :class:`RewardRangeReplay` hands each batch (``reward_min``, ``reward_max``: raw
     rewards, scaled here); ``config.value_clip`` alone for a batch without them."""

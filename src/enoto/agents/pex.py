@@ -21,7 +21,7 @@ mean of π_θ); the official code draws π_θ's sample and the choice ε-greedil
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import flax.struct
 import jax
@@ -139,8 +139,8 @@ def composite_action(
 def update(state: PEXState, batch: Batch, key: jax.Array, config: PEXConfig) -> tuple[PEXState, dict]:
     """Offline (``expand`` False): IQL's update. Online: V, Q, the target update, then π_θ on
     the composite policy's actions (the official code's order)."""
-    if not config.expand:
-        return iql.update(state, batch, key, config)
+    if not config.expand:  # PEXState holds IQLState's fields, all IQL's update reads and replaces
+        return cast("tuple[PEXState, dict]", iql.update(cast(iql.IQLState, state), batch, key, config))
     obs, actions, next_obs = batch["observations"], batch["actions"], batch["next_observations"]
     rewards = config.reward_scale * batch["rewards"] + config.reward_shift
     q_target = min_q(state.critic, state.target_critic_params, obs, actions)  # (B,)
@@ -202,7 +202,7 @@ def eval_action(state: PEXState, observation: jax.Array) -> jax.Array:
 def explore(state: PEXState, observation: jax.Array, key: jax.Array, head: jax.Array, config: PEXConfig) -> jax.Array:
     """Online: the composite policy's Boltzmann draw; offline configs: IQL's Gaussian sample."""
     if not config.expand:
-        return iql.explore(state, observation, key, head, config)
+        return iql.explore(cast(iql.IQLState, state), observation, key, head, config)  # IQLState's fields
     return composite_action(state, observation, key, config.inv_temperature, config.clip_sample)[0]
 
 

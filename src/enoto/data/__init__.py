@@ -241,9 +241,9 @@ def summary(dataset: Dataset, env_id: str | None = None) -> dict[str, Any]:
     ref = reference_scores(env_id, dataset.metadata) if env_id else None
     if ref is not None:
         for stat in ("mean", "min", "max"):
-            card[f"normalized_return_{stat}"] = float(
-                normalized_score(env_id, float(getattr(returns, stat)()), dataset.metadata)
-            )
+            score = normalized_score(env_id, float(getattr(returns, stat)()), dataset.metadata)
+            assert score is not None  # the task has reference scores (ref)
+            card[f"normalized_return_{stat}"] = float(score)
         card["reference"] = ref[2]
     card["metadata"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in dataset.metadata.items()}
     return card
