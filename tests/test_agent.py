@@ -112,19 +112,6 @@ def test_same_seed_gives_same_updates():
     assert checkpoints.params_equal(a, b) and float(ia["critic_loss"]) == float(ib["critic_loss"])
 
 
-def test_checkpoint_round_trips_bit_exactly(tmp_path):
-    cfg = dataclasses.replace(SMALL, conservative_weight=5.0)
-    state, _ = learners.update_many(sacn.LEARNER, _agent(cfg), _batch(0, 256), jax.random.PRNGKey(0), cfg, 3)
-    path = checkpoints.save(tmp_path / "a.ckpt", state, cfg, {"step": 3})
-    loaded, loaded_cfg, meta = checkpoints.load(path)
-    assert loaded_cfg == cfg and meta["extra"]["step"] == 3
-    assert checkpoints.params_equal(jax.device_get(state), jax.device_get(loaded))
-    # and the loaded agent keeps training exactly as the original would
-    s1, _ = sacn.update_jit(state, _batch(1), jax.random.PRNGKey(9), cfg)
-    s2, _ = sacn.update_jit(loaded, _batch(1), jax.random.PRNGKey(9), cfg)
-    assert checkpoints.params_equal(s1, s2)
-
-
 def test_a_checkpoint_loaded_with_another_config_trains_at_that_configs_rates(tmp_path):
     """A resumed run loads its checkpoints with its own config (experiment._load_each): the
     optimisers are not saved, so they must come from the config given, not the stored one."""

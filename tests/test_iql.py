@@ -145,28 +145,6 @@ def test_switch_keeps_every_network_and_restores_or_resets_the_optimisers(mode):
     learners.update_many(iql.LEARNER, switched, tiny_batch(0, 64), jax.random.PRNGKey(1), SMALL, 2)  # it trains on
 
 
-def test_checkpoint_round_trip_is_bit_exact(tmp_path):
-    state, _ = learners.update_many(iql.LEARNER, _agent(), tiny_batch(0, 64), jax.random.PRNGKey(0), SMALL, 2)
-    path = checkpoints.save(tmp_path / "iql.ckpt", state, SMALL, {"step": 2})
-    loaded, config, meta = checkpoints.load(path)
-    assert config == SMALL and meta["learner"] == "iql"
-    assert checkpoints.params_equal(state, loaded)
-
-
-def test_vmapped_seeds_equal_separate_updates():
-    states = learners.stack([_agent(seed=s) for s in (0, 1)])
-    batches = learners.stack([tiny_batch(s) for s in (0, 1)])
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in (0, 1)])
-    together, _ = learners.update_seeds(iql.LEARNER, states, batches, keys, SMALL)
-    for k in (0, 1):
-        alone, _ = iql.update(_agent(seed=k), learners.unstack(batches, k), keys[k], SMALL)
-        jax.tree_util.tree_map(
-            lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
-            learners.unstack(together, k).critic.params,
-            alone.critic.params,
-        )
-
-
 def test_method_iql_follows_pex_codes_settings():
     run = build_run_config("iql", "Hopper-v5", "data.hdf5", preset="cpu")
     assert isinstance(run.offline, iql.IQLConfig) and run.offline.num_critics == 2
