@@ -111,6 +111,24 @@ def test_plot_draws_the_figures_and_the_table(grid, tmp_path):
     assert "| ENOTO |" in table and "| REM |" in table and " ± " in table
 
 
+def test_plot_draws_a_grid_run_in_part(grid, tmp_path):
+    """Rows a selection left out and never ran (no folder: another dataset, another seed) are not
+    drawn; the runs that exist are, as without those rows."""
+    from enoto.plotting import plot_sweep
+
+    _, out, _ = grid
+    summary = json.loads((out / "summary.json").read_text())
+    missing = {**summary["runs"][0], "dataset": "walker2d-medium-v5-cpu", "status": "excluded"}
+    missing["out"] = str(tmp_path / "never-ran" / "seed0")
+    part = tmp_path / "part"
+    part.mkdir()
+    (part / "summary.json").write_text(json.dumps({**summary, "runs": [*summary["runs"], missing]}))
+    drawn = plot_sweep(part, tmp_path / "plots-part")
+    whole = plot_sweep(out, tmp_path / "plots-whole")
+    assert sorted(Path(f).name for f in drawn["files"]) == sorted(Path(f).name for f in whole["files"])
+    assert drawn["rows"] == whole["rows"]
+
+
 def test_plot_draws_several_sweeps_as_one(grid, tmp_path):
     _, out, _ = grid
     summary = json.loads((out / "summary.json").read_text())

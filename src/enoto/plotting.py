@@ -478,7 +478,8 @@ def _read_summary(sweep_dir: Path, label: str | None = None) -> tuple[list[dict]
         return [_run_row(d, label or Path(os.path.abspath(sweep_dir)).name) for d in seeds], {}
     summary = json.loads(summary_path.read_text())
     figures = {str(k): list(v) for k, v in dict(summary.get("spec", {}).get("figures") or {}).items()}
-    return summary["runs"], figures
+    # a grid run in parts (``--only``, ``--only-datasets``, ``--only-seeds``) draws the runs it has
+    return [r for r in summary["runs"] if RunFolder(r["out"]).config.exists()], figures
 
 
 def _row_env_id(row: dict) -> str | None:
