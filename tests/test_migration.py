@@ -118,6 +118,7 @@ def test_a_format1_api_save_without_its_run_reloads_with_its_old_behaviour(tmp_p
         "reset",
         old.learning_starts,
     )
+    assert old.eval_seed_stride == 1 and agent.run.eval_seed_stride == 1000  # format 1's evaluation seeds
 
 
 @pytest.mark.parametrize("entry", zoo.entries(), ids=lambda e: e.name)

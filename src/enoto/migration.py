@@ -124,15 +124,9 @@ def saved_agent_run(current: dict[str, Any], phase: str, config: dict[str, Any])
     """The run of a format-1 ``Agent.save`` file that kept only its method, preset and seed:
     the method's run as format 1 wrote it (warm-up included: ``random_steps`` was
     ``learning_starts`` for every method then), with the saved learner config in its phase."""
-    old = {k: v for k, v in current.items() if k not in FORMAT1_RUN}
-    old["random_steps"] = old["learning_starts"]
+    old = {**current, **FORMAT1_RUN, "random_steps": current["learning_starts"]}
     for side in ("offline", "online"):
         if old.get(side) is not None:
-            learner = old[side]["learner"]
-            legacy = FORMAT1_LEARNERS.get(learner, {})
-            old[side] = {
-                "learner": learner,
-                **{k: v for k, v in old[side].items() if k not in legacy and k != "learner"},
-            }
+            old[side] = {**old[side], **FORMAT1_LEARNERS.get(old[side]["learner"], {})}
     old[phase] = {"learner": old[phase]["learner"] if old.get(phase) else "sacn", **config}
-    return run_json(old, 1)
+    return old
