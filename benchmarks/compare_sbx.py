@@ -24,6 +24,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from compare_d3rlpy import run_json  # the last JSON line a command prints
+
 from enoto.bench import steady_rate
 
 HERE = Path(__file__).resolve().parent
@@ -40,10 +42,6 @@ EQUAL = [
     "random_steps=1000",
 ]
 """enoto's ``sac`` at SBX SAC's settings (benchmarks/sbx_peer.py's docstring lists them)."""
-
-
-def last_json(stdout: str) -> dict:
-    return json.loads([line for line in stdout.splitlines() if line.startswith("{")][-1])
 
 
 def enoto_side(
@@ -135,7 +133,7 @@ def sbx_side(
         "--eval-interval",
         str(eval_interval),
     ]
-    return last_json(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+    return run_json(cmd)
 
 
 def main() -> None:

@@ -11,8 +11,6 @@ online steps. Lines are means over seeds, bands one standard deviation.
 """
 
 import argparse
-import csv
-import json
 from pathlib import Path
 
 import matplotlib
@@ -20,22 +18,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from drop_controls import continuation_start, curve  # noqa: E402  (the records' readers, shared)
+from peer_table import peer_curve  # noqa: E402
 
 LEARNING_STARTS = 1000
 """Online steps before the first update in the runs the records hold."""
-SWITCH_STEP = 60_000
-"""The shipped agent's offline step, where both the fine-tuning and the continuation start (the
-continuation's first evaluation is 500 updates later)."""
-
-
-def csv_curve(path: Path, phase: str) -> dict[int, float]:
-    with path.open() as f:
-        return {int(r["step"]): float(r["normalized_score"]) for r in csv.DictReader(f) if r["phase"] == phase}
-
-
-def jsonl_curve(path: Path) -> dict[int, float]:
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    return {r["step"]: r["normalized_score"] for r in rows if "step" in r}
 
 
 def band(ax, curves: list[dict[int, float]], shift: int, label: str, color: str) -> None:
@@ -54,16 +41,16 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("docs/results/cpu-claims/headline.png"))
     a = p.parse_args()
     r = a.records
-    online = [
-        csv_curve(d / "evaluations.csv", "online") for d in sorted((r / "explore/exploration=none").glob("seed*"))
-    ]
-    offline = [csv_curve(d / "evaluations.csv", "offline") for d in sorted((r / "offline-control").glob("seed*"))]
-    enoto_peer = [csv_curve(d / "evaluations.csv", "online") for d in sorted((r / "peer-control/enoto").glob("seed*"))]
-    d3rlpy = [jsonl_curve(f) for f in sorted((r / "peer-control").glob("d3rlpy-seed*.jsonl"))]
+    online = [curve(d, "online") for d in sorted((r / "explore/exploration=none").glob("seed*"))]
+    control = sorted((r / "offline-control").glob("seed*"))
+    offline = [curve(d, "offline") for d in control]
+    (start,) = {continuation_start(d) for d in control}  # the shipped agent's step, where both start
+    enoto_peer = [curve(d, "online") for d in sorted((r / "peer-control/enoto").glob("seed*"))]
+    d3rlpy = [peer_curve(f) for f in sorted((r / "peer-control").glob("d3rlpy-seed*.jsonl"))]
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
     band(left, online, LEARNING_STARTS, "fine-tuned online (enoto-cql)", "tab:red")
-    band(left, offline, SWITCH_STEP, "offline training continued", "tab:blue")
+    band(left, offline, start, "offline training continued", "tab:blue")
     left.set_xlabel("gradient updates since the switch")
     left.set_ylabel("normalised return")
     left.set_title("the shipped CQL-10 agent (Hopper-v5, cpu data)")

@@ -14,22 +14,13 @@ import json
 import statistics
 from pathlib import Path
 
+from drop_controls import curve
 from explore_table import welch_interval
-
-from enoto.logger import read_metrics
 
 
 def peer_curve(path: Path) -> dict[int, float]:
     rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     return {r["step"]: r["normalized_score"] for r in rows if "step" in r}
-
-
-def enoto_curve(seed_dir: Path) -> dict[int, float]:
-    return {
-        r["step"]: r["normalized_score"]
-        for r in read_metrics(seed_dir / "metrics.jsonl")
-        if r["kind"] == "eval" and r["phase"] == "online"
-    }
 
 
 def main() -> None:
@@ -47,7 +38,7 @@ def main() -> None:
     )
     sides = {
         "d3rlpy 2.8.1": [peer_curve(a.peer / f"d3rlpy-seed{s}.jsonl") for s in seeds],
-        "enoto": [enoto_curve(a.enoto / f"seed{s}") for s in seeds],
+        "enoto": [curve(a.enoto / f"seed{s}", "online") for s in seeds],
     }
     steps = sorted(set.intersection(*(set(c) for curves in sides.values() for c in curves)))
     print(f"seeds {seeds}\n\n| side | " + " | ".join(f"{s:,}" for s in steps) + " |")
