@@ -4,6 +4,9 @@ import jax.numpy as jnp
 
 from enoto.bench import synthetic_data
 
+METHOD_OF = {"sacn": "enoto-cql", "iql": "iql", "pex": "pex", "awac": "awac", "br": "br", "lapo": "enoto-lapo"}
+"""Per registered learner, a method whose offline and online configs exercise it."""
+
 
 def tiny_batch(seed: int = 0, size: int = 8) -> dict:
     """A batch of ``size`` synthetic transitions, observations 5-d and actions 2-d, as jax arrays."""

@@ -10,13 +10,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto import bench, checkpoints
+from enoto import checkpoints
 from enoto.agents import learner as learners
 from enoto.methods import build_run_config
-from pins.update_pins import ALGOS, _configs
+from helpers import METHOD_OF
+from pins.update_pins import ALGOS, _configs, learner_batch
 
-METHOD_OF = {"sacn": "enoto-cql", "iql": "iql", "pex": "pex", "awac": "awac", "br": "br", "lapo": "enoto-lapo"}
-"""A method whose offline and online configs exercise each learner."""
 OBS, ACT, B = 5, 2, 16
 
 
@@ -38,13 +37,7 @@ def _configs_of(name: str):
 
 
 def _batch(seed: int) -> dict:
-    """A batch with every column some learner reads (BR's density-ratio samples, Cal-QL's bound)."""
-    batch = bench.synthetic_data(B, OBS, ACT, seed=seed)
-    other = bench.synthetic_data(B, OBS, ACT, seed=seed + 100)
-    for side in ("offline", "online"):
-        batch[f"ratio_{side}_observations"], batch[f"ratio_{side}_actions"] = other["observations"], other["actions"]
-    batch["returns_to_go"] = 20.0 * other["rewards"]
-    return {k: jnp.asarray(v) for k, v in batch.items()}
+    return {k: jnp.asarray(v) for k, v in learner_batch(B, OBS, ACT, seed, seed + 100).items()}
 
 
 def _trained(name: str, seed: int = 0, updates: int = 2):

@@ -12,8 +12,7 @@ from enoto.agents import learner as learners
 from enoto.errors import EnotoError
 from enoto.methods import build_run_config, run_config_from_json
 from enoto.run_folder import RunFolder
-
-METHOD_OF = {"sacn": "cql-sac", "iql": "iql", "pex": "pex", "awac": "awac", "br": "br", "lapo": "lapo"}
+from helpers import METHOD_OF
 
 
 def _format1_run(run) -> dict:
