@@ -16,8 +16,8 @@ import tempfile
 from pathlib import Path
 
 from enoto import bench
-from enoto.experiment import run_experiments
-from enoto.methods import build_run_config
+from enoto.run.experiment import run_experiments
+from enoto.run.methods import build_run_config
 
 
 def loop_rate(method: str, env: str, steps: int, seeds: int, log_interval: int) -> tuple[float, object]:

@@ -110,7 +110,7 @@ def done(results: Path) -> set[tuple]:
 
 
 def run_peer(a, case: str, seed: int) -> dict:
-    from enoto.methods import build_run_config
+    from enoto.run.methods import build_run_config
 
     method, n = CASES[case]  # the settings enoto's side runs with, so both sides read the same values
     run = build_run_config(method, a.env, a.dataset, seed=seed, preset="cpu", overrides=PARITY_OVERRIDES.get(case, {}))
@@ -232,9 +232,9 @@ def run_enoto(a, case: str, seeds: list[int]) -> dict[int, dict]:
     import dataclasses
     import importlib.metadata
 
-    from enoto.experiment import run_experiments
-    from enoto.logger import read_metrics
-    from enoto.methods import build_run_config
+    from enoto.run.experiment import run_experiments
+    from enoto.run.logger import read_metrics
+    from enoto.run.methods import build_run_config
 
     method, _ = CASES[case]
     overrides = {

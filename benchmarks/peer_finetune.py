@@ -140,8 +140,9 @@ def export(a) -> None:
     import mujoco
 
     import enoto
-    from enoto import checkpoints, envs, methods
+    from enoto import envs
     from enoto.agents import sacn
+    from enoto.run import checkpoints, methods
 
     ckpt = Path(a.checkpoint)
     state, config, meta = checkpoints.load(ckpt)

@@ -17,7 +17,7 @@ def cli_main(capsys, *args) -> tuple[int, str, str]:
     """`enoto ARGS` in this process: (exit code, stdout, stderr)."""
     import pytest
 
-    from enoto import cli
+    from enoto.cli import main as cli
 
     with pytest.raises(SystemExit) as e:
         cli.main([str(a) for a in args])
@@ -33,9 +33,9 @@ def crash_after_online_step(out, step: int = 150) -> dict:
     resumed run's."""
     import json
 
-    from enoto.logger import read_metrics
-    from enoto.run_folder import RunFolder
-    from enoto.training import load_replay
+    from enoto.run.folder import RunFolder
+    from enoto.run.logger import read_metrics
+    from enoto.run.training import load_replay
 
     folder = RunFolder(out)
     saved = load_replay(folder, "latest")
@@ -54,9 +54,9 @@ def assert_resumed(out, saved: dict, online_steps: int = 300, step: int = 150, w
     transition per online step, or, ``whole_episodes``, only ended episodes, as Cal-QL's bound stores them)."""
     import numpy as np
 
-    from enoto.logger import read_metrics
-    from enoto.run_folder import RunFolder
-    from enoto.training import load_replay
+    from enoto.run.folder import RunFolder
+    from enoto.run.logger import read_metrics
+    from enoto.run.training import load_replay
 
     resumed = read_metrics(out / "metrics.jsonl")
     keys = [(r["kind"], r["phase"], r["step"]) for r in resumed]

@@ -5,12 +5,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto import checkpoints, exploration
 from enoto.agents import learner as learners
 from enoto.agents import sacn
 from enoto.bench import synthetic_data
+from enoto.ensemble import exploration
 from enoto.errors import EnotoError
-from enoto.experiment import switch_to_online
+from enoto.run import checkpoints
+from enoto.run.experiment import switch_to_online
 
 SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(32, 32), batch_size=64, cql_num_samples=4)
 
@@ -82,7 +83,7 @@ def test_soft_target_update_follows_tau():
 def test_acting_and_evaluation_leave_parameters_unchanged(tmp_path):
     import gymnasium as gym
 
-    from enoto.evaluation import evaluate
+    from enoto.run.evaluation import evaluate
 
     cfg = dataclasses.replace(SMALL, exploration="ucb")
     env = gym.make("Hopper-v5")
@@ -172,7 +173,7 @@ def test_bootstrapped_dqn_acts_with_the_argmax_of_its_head():
     state = _agent(cfg)
     obs, key = jnp.ones(5), jax.random.PRNGKey(4)
     mean, log_std = state.actor.apply_fn(state.actor.params, obs)
-    from enoto.networks import tanh_gaussian_sample
+    from enoto.ensemble.networks import tanh_gaussian_sample
 
     cands, _ = tanh_gaussian_sample(key, jnp.broadcast_to(mean, (6, 2)), jnp.broadcast_to(log_std, (6, 2)))
     q = state.critic.apply_fn(state.critic.params, jnp.broadcast_to(obs, (6, 5)), cands)  # (N, K)
@@ -193,7 +194,7 @@ def test_oac_moves_the_mean_along_the_upper_bound_gradient():
         q = state.critic.apply_fn(state.critic.params, obs[None], jnp.tanh(u)[None])[:, 0]
         return jnp.mean(q) + cfg.oac_beta_ub * jnp.std(q)
 
-    from enoto import exploration
+    from enoto.ensemble import exploration
 
     shifted = exploration.oac_shift(mean, log_std, jax.grad(q_ub)(mean), cfg.oac_delta)
     assert float(q_ub(shifted)) > float(q_ub(mean))

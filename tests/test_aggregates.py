@@ -4,7 +4,7 @@ function, and its stratified-bootstrap interval."""
 import numpy as np
 import pytest
 
-from enoto.aggregates import probability_of_improvement, probability_of_improvement_interval
+from enoto.views.aggregates import probability_of_improvement, probability_of_improvement_interval
 
 
 def test_probability_of_improvement_is_rliables():
@@ -32,7 +32,7 @@ def test_its_interval_is_a_reproducible_stratified_bootstrap():
 def test_scores_md_gives_the_first_labels_probability_of_improvement(tmp_path):
     from test_plotting import _seeds_folder
 
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     a = _seeds_folder(tmp_path / "A", finals=(40.0, 60.0, 80.0))
     b = _seeds_folder(tmp_path / "B", finals=(30.0, 60.0, 70.0))

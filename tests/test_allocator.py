@@ -1,4 +1,4 @@
-"""glibc's allocator as ``import enoto`` sets it (enoto.allocator): a large buffer freed by a worker
+"""glibc's allocator as ``import enoto`` sets it (enoto.machine.allocator): a large buffer freed by a worker
 thread is reused without new page faults, ``ENOTO_MALLOC=system`` opts out, and a run computes
 the same numbers either way."""
 
@@ -10,13 +10,13 @@ import sys
 
 import pytest
 
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 
 pytestmark = pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="mallopt is glibc's")
 
 _FAULTS = """
 import ctypes, json, resource, threading
-import enoto, enoto.allocator
+import enoto, enoto.machine.allocator
 libc = ctypes.CDLL("libc.so.6")
 libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, (ctypes.c_size_t,)
 libc.free.argtypes = (ctypes.c_void_p,)
@@ -30,7 +30,8 @@ def rounds():  # as XLA's scratch buffer: allocated, written, freed, once per ca
         faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 t = threading.Thread(target=rounds)
 t.start(); t.join()
-print(json.dumps({"applied": enoto.allocator.reuse_freed_memory(), "faults": faults[1:], "pages": size // 4096}))
+applied = enoto.machine.allocator.reuse_freed_memory()
+print(json.dumps({"applied": applied, "faults": faults[1:], "pages": size // 4096}))
 """
 
 

@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 import enoto
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 
 
 def test_fit_and_fit_online_call_back_with_every_record_they_log(tmp_path, hopper_file):
@@ -65,7 +65,7 @@ def test_zero_steps_train_nothing_and_negative_ones_are_refused(hopper_file):
     import jax
     import pytest
 
-    from enoto import checkpoints
+    from enoto.run import checkpoints
 
     agent = enoto.Agent("enoto-cql", env_id="Hopper-v5", preset="smoke")
     before = jax.device_get(agent.state)
@@ -88,7 +88,7 @@ def test_a_callback_returning_false_ends_the_phase_there(tmp_path, hopper_file):
     agent.fit(str(hopper_file), steps=40, out=tmp_path / "offline", callback=stop_at_the_first_evaluation)
     assert [(r["kind"], r["step"]) for r in seen] == [("train", 20), ("eval", 20)]
     assert int(agent.state.step) == 20
-    from enoto import checkpoints
+    from enoto.run import checkpoints
 
     assert checkpoints.read_meta(tmp_path / "offline" / "checkpoints" / "offline_final.ckpt")["extra"]["step"] == 20
     online = []

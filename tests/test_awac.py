@@ -8,14 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import tiny_batch
 
-from enoto import checkpoints
 from enoto.agents import awac
 from enoto.agents import learner as learners
-from enoto.methods import build_run_config, run_config_from_json
-from enoto.networks import gaussian_log_prob
-
-from helpers import tiny_batch
+from enoto.ensemble.networks import gaussian_log_prob
+from enoto.run import checkpoints
+from enoto.run.methods import build_run_config, run_config_from_json
 
 SMALL = awac.AWACConfig(hidden_dims=(16, 16), batch_size=8)
 WIDE = dataclasses.replace(SMALL, log_std_min=-1.0, log_std_max=1.0)
@@ -102,7 +101,7 @@ def test_log_std_starts_at_the_middle_of_its_sigmoid_range():
 
 
 def test_a_config_reads_back_as_itself():
-    assert checkpoints.config_from_dict(dataclasses.asdict(SMALL), learner="awac") == SMALL
+    assert learners.config_from_dict(dataclasses.asdict(SMALL), learner="awac") == SMALL
 
 
 @pytest.mark.parametrize("mode", ["restore", "reset"])

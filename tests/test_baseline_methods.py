@@ -8,11 +8,10 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import assert_resumed, crash_after_online_step
 
-from enoto import checkpoints
-from enoto.logger import read_metrics
+from enoto.run import checkpoints
+from enoto.run.logger import read_metrics
 
 EXPECTED = {
     "iql": lambda cfg: cfg.expectile == 0.9 and cfg.advantage_value == "before_step" and cfg.switch_target == "critic",

@@ -10,13 +10,13 @@ import numpy as np
 import optax
 import pytest
 
-from enoto import checkpoints
 from enoto.agents import br, sacn
 from enoto.agents import learner as learners
-from enoto.balanced_replay import BalancedReplay, SumTree
 from enoto.bench import synthetic_data
-from enoto.methods import build_run_config
-from enoto.replay import ReplayBuffer
+from enoto.replay.balanced import BalancedReplay, SumTree
+from enoto.replay.buffer import ReplayBuffer
+from enoto.run import checkpoints
+from enoto.run.methods import build_run_config
 
 OFFLINE = br.BRConfig(num_agents=3, hidden_dims=(16, 16), batch_size=8, conservative_weight=5.0, cql_num_samples=3)
 ONLINE = dataclasses.replace(OFFLINE, conservative_weight=0.0)

@@ -10,14 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto import checkpoints, methods
 from enoto.agents import sacn
 from enoto.bench import synthetic_data
 from enoto.data.dataset import returns_to_go
+from enoto.ensemble.networks import tanh_gaussian_sample
 from enoto.envs import make_env
-from enoto.methods import build_run_config
-from enoto.networks import tanh_gaussian_sample
-from enoto.training import PhaseContext, finetune
+from enoto.run import checkpoints, methods
+from enoto.run.methods import build_run_config
+from enoto.run.training import PhaseContext, finetune
 
 CALQL = sacn.SACNConfig(
     num_critics=2,
@@ -85,7 +85,8 @@ def test_with_the_bound_kept_online_episodes_enter_the_buffer_when_they_end_with
     monkeypatch, hopper_file
 ):
     """The official code's online Cal-QL (``--set online.cql_lower_bound=returns_to_go``)."""
-    from enoto import data, replay
+    from enoto import data
+    from enoto.replay import buffer as replay
 
     run = build_run_config(
         "calql",

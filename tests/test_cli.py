@@ -7,10 +7,9 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import assert_resumed, cli_main, crash_after_online_step
 
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 
 
 def enoto(*args, check=True):
@@ -501,8 +500,8 @@ def test_several_seeds_in_one_process_match_separate_runs(smoke_run, tmp_path, h
 
 
 def test_demo_fine_tunes_the_shipped_agent_and_prints_its_three_scores(tmp_path):
-    from enoto import checkpoints
-    from enoto.cli import demo_agent
+    from enoto.cli.main import demo_agent
+    from enoto.run import checkpoints
 
     proc = enoto("demo", "--out", tmp_path / "demo", "--online-steps", 200, "--no-progress")
     assert "of the shipped agent at the switch" in proc.stdout and "lowest online" in proc.stdout
@@ -560,7 +559,7 @@ def test_repeated_set_flags_all_apply(tmp_path):
 
 
 def test_the_cli_keeps_compiled_programs_in_the_users_cache_unless_told_otherwise(monkeypatch, tmp_path):
-    from enoto import cli
+    from enoto.cli import main as cli
 
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
     monkeypatch.delenv("JAX_COMPILATION_CACHE_MAX_SIZE", raising=False)
@@ -606,7 +605,7 @@ def test_a_command_line_tyro_refuses_is_one_line_with_exit_2(args, says, tmp_pat
 def test_a_closed_pipe_ends_without_a_traceback(hopper_file):
     code = (
         "import os; r, w = os.pipe(); os.close(r); os.dup2(w, 1)\n"
-        f"from enoto.cli import main; main(['data', 'info', {str(hopper_file)!r}])"
+        f"from enoto.cli.main import main; main(['data', 'info', {str(hopper_file)!r}])"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
@@ -619,8 +618,8 @@ def test_sigterm_saves_where_the_run_stops_and_it_resumes_from_there(tmp_path, h
     import signal
     import time
 
-    from enoto.run_folder import RunFolder
-    from enoto.training import load_replay
+    from enoto.run.folder import RunFolder
+    from enoto.run.training import load_replay
 
     out = tmp_path / "preempted"
     args = [
@@ -707,7 +706,7 @@ def test_a_resumed_pre_training_computes_what_the_uninterrupted_one_does(tmp_pat
     checkpoint (a run extended with --offline-steps) or from its latest one (a crash), must end
     with the uninterrupted run's parameters and write its evaluation returns and training
     metrics. CQL-N, the long runs' learner; in this process, so that it compiles once."""
-    from enoto import checkpoints
+    from enoto.run import checkpoints
 
     common = [
         "--method",
@@ -772,8 +771,8 @@ def test_a_half_written_or_stale_replay_is_refused_on_resume(smoke_run, tmp_path
 
     import numpy as np
 
-    from enoto.run_folder import RunFolder
-    from enoto.training import SAVED_AT
+    from enoto.run.folder import RunFolder
+    from enoto.run.training import SAVED_AT
 
     args = [
         "run",
@@ -876,7 +875,7 @@ def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path,
 
 
 def test_with_stored_command_keeps_the_given_flags_and_fills_the_rest(tmp_path):
-    from enoto.cli import with_stored_command
+    from enoto.cli.main import with_stored_command
 
     (tmp_path / "config.json").write_text(
         json.dumps(

@@ -5,9 +5,9 @@ import re
 import pytest
 from helpers import cli_main
 
-from enoto import __version__, cli
-from enoto.cli_data import DATA_COMMANDS
-
+from enoto import __version__
+from enoto.cli import main as cli
+from enoto.cli.data import DATA_COMMANDS
 
 _main = cli_main
 
@@ -105,7 +105,7 @@ def test_the_readmes_command_list_names_real_commands_and_flags(capsys, line):
     if words[1] == "--version":
         assert _main(capsys, "--version")[0] == 0
         return
-    from enoto.cli_zoo import ZOO_COMMANDS
+    from enoto.cli.zoo import ZOO_COMMANDS
 
     groups = {"data": DATA_COMMANDS, "zoo": ZOO_COMMANDS}
     command = words[1:3] if words[1] in groups else words[1:2]

@@ -122,3 +122,114 @@ def test_every_config_field_has_a_docstring():
                     ):
                         missing.append(f"{p.relative_to(PACKAGE)}:{cls.name}.{node.target.id}")
     assert not missing
+
+
+LAYERS = (
+    ("errors", "choices", "machine"),
+    ("envs", "ensemble"),
+    ("data",),
+    ("replay",),
+    ("agents",),
+    ("run",),
+    ("views", "generation", "zoo", "bench"),
+    ("sweep", "api"),
+    ("cli", "__main__"),
+)
+"""docs/architecture.md's layers, bottom to top, by the part of ``enoto`` a module sits in (its
+sub-package, or the module itself at the top level)."""
+
+
+def _part(module: str) -> str:
+    """'enoto.run.training' -> 'run'; 'enoto' (the package's face) -> '__init__'."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    names = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(names)
+
+
+def _imports(path: Path, tree) -> set[str]:
+    """Every enoto module a file imports, at the top or inside a function, TYPE_CHECKING included
+    (``from enoto.x import y`` counts ``enoto.x.y`` where y is a module, else ``enoto.x``)."""
+    package = _module_name(path) if path.name == "__init__.py" else _module_name(path).rpartition(".")[0]
+    found = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Import):
+            found |= {a.name for a in n.names if a.name.split(".")[0] == "enoto"}
+        elif isinstance(n, ast.ImportFrom):
+            base = n.module or ""
+            if n.level:
+                base = ".".join(package.split(".")[: len(package.split(".")) - n.level + 1] + ([base] if base else []))
+            if base.split(".")[0] != "enoto":
+                continue
+            for a in n.names:
+                sub = f"{base}.{a.name}"
+                found.add(sub if (PACKAGE.parent / sub.replace(".", "/")).with_suffix(".py").exists() else base)
+    return found - {"enoto"}
+
+
+def _graph() -> dict[str, set[str]]:
+    return {_module_name(p): _imports(p, tree) for p, tree in _modules()}
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str]:
+    """One import cycle of ``graph`` (module -> modules it imports), or [] when there is none."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str]:
+        state[m], _ = 1, stack.append(m)
+        for n in sorted(graph.get(m, ())):
+            if state.get(n) == 1:
+                return stack[stack.index(n) :] + [n]
+            if n not in state and (found := visit(n)):
+                return found
+        state[m], _ = 2, stack.pop()
+        return []
+
+    for m in sorted(graph):
+        if m not in state and (found := visit(m)):
+            return found
+    return []
+
+
+def test_the_import_graph_sees_function_level_and_type_checking_imports_and_finds_cycles():
+    code = (
+        "from typing import TYPE_CHECKING\n"
+        "def f():\n    from enoto.run import training\n"
+        "if TYPE_CHECKING:\n    from enoto.run.config import RunConfig\n"
+        "from enoto import errors as e\n"
+    )
+    found = _imports(PACKAGE / "agents" / "x.py", ast.parse(code))
+    assert found == {"enoto.run.training", "enoto.run.config", "enoto.errors"}
+    assert _cycle({"enoto.a": {"enoto.b"}, "enoto.b": {"enoto.c"}, "enoto.c": {"enoto.a"}}) == [
+        "enoto.a",
+        "enoto.b",
+        "enoto.c",
+        "enoto.a",
+    ]
+    assert _cycle({"enoto.a": {"enoto.b"}, "enoto.b": set()}) == []
+
+
+def test_no_import_cycle_between_modules_even_inside_functions():
+    graph = _graph()
+    # the package's face names its lazy attributes (enoto.Agent, enoto.data) without a cycle
+    graph["enoto"] = set()
+    assert _cycle(graph) == []
+
+
+def test_every_module_imports_only_its_own_layer_and_those_below():
+    rank = {part: i for i, layer in enumerate(LAYERS) for part in layer}
+    parts = {_part(m) for m in _graph()} - {"__init__"}
+    assert parts <= set(rank), f"parts with no layer in LAYERS: {sorted(parts - set(rank))}"
+    upward = sorted(
+        f"{m} -> {n}"
+        for m, imported in _graph().items()
+        if m != "enoto"
+        for n in imported
+        if rank.get(_part(n), -1) > rank[_part(m)]
+    )
+    assert upward == []

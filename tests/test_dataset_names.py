@@ -15,7 +15,6 @@ from enoto import data
 from enoto.data import download
 from enoto.errors import EnotoError
 
-
 _main = cli_main
 
 
@@ -197,8 +196,9 @@ def test_a_missing_name_gets_advice_that_works(tmp_path, monkeypatch):
     name, never a `data make` command that data make would refuse."""
     import pytest
 
-    from enoto import data, generation
+    from enoto import data
     from enoto.errors import EnotoError
+    from enoto.generation import locomotion as generation
 
     monkeypatch.setenv("ENOTO_DATA_DIR", str(tmp_path))
     with pytest.raises(EnotoError, match=r"make it with `enoto data make walker2d-medium-v5 --preset cpu`"):

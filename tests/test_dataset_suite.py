@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from enoto import data
-from enoto import generation as generate
 from enoto.errors import EnotoError
+from enoto.generation import locomotion as generate
 
 # one pytest-xdist worker runs this file's tests, so its module fixture is built once (`make test`: --dist loadgroup)
 pytestmark = pytest.mark.xdist_group("dataset-suite")

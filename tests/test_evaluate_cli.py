@@ -8,8 +8,10 @@ import sys
 import gymnasium as gym
 import pytest
 
-from enoto import cli, envs, video
-from enoto.logger import read_metrics
+from enoto import envs
+from enoto.cli import main as cli
+from enoto.run.logger import read_metrics
+from enoto.views import video
 
 
 def _evaluate(capsys, *args) -> dict:
@@ -86,9 +88,9 @@ def _unset(monkeypatch, name):
 @pytest.mark.skipif(importlib.util.find_spec("imageio_ffmpeg") is None, reason="the video extra is not installed")
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # the test's reader starts ffmpeg (fork + exec)
 def test_video_records_the_first_episode_to_an_mp4(smoke_run, capsys, tmp_path, monkeypatch):
-    import imageio.v2 as imageio
-
     import ctypes.util
+
+    import imageio.v2 as imageio
 
     if ctypes.util.find_library("EGL") is None:
         pytest.skip("no EGL library here for MuJoCo's off-screen rendering")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from enoto.agents import sacn
-from enoto.evaluation import evaluate
-from enoto.methods import build_run_config
+from enoto.run.evaluation import evaluate
+from enoto.run.methods import build_run_config
 
 
 class _Scripted(gym.Env):

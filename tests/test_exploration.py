@@ -1,7 +1,7 @@
 import jax.numpy as jnp
 import numpy as np
 
-from enoto import exploration
+from enoto.ensemble import exploration
 
 
 def test_sunrise_weights_bounded_and_decreasing_in_spread():
@@ -77,7 +77,7 @@ def test_sacn_batch_weight_draws_n_fresh_policy_actions_and_the_legacy_setting_t
 
     from enoto.agents import sacn
     from enoto.bench import synthetic_data
-    from enoto.networks import tanh_gaussian_sample
+    from enoto.ensemble.networks import tanh_gaussian_sample
 
     cfg = sacn.SACNConfig(
         num_critics=4, hidden_dims=(16, 16), batch_size=8, sunrise_weighting="batch", sunrise_temperature=3.0
@@ -118,7 +118,7 @@ def test_sacn_sample_weights_follow_each_transitions_member_disagreement():
 
     from enoto.agents import sacn
     from enoto.bench import synthetic_data
-    from enoto.networks import tanh_gaussian_sample
+    from enoto.ensemble.networks import tanh_gaussian_sample
 
     cfg = sacn.SACNConfig(
         num_critics=5, hidden_dims=(16, 16), batch_size=32, sunrise_weighting="sample", sunrise_temperature=2.0

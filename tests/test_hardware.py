@@ -1,11 +1,11 @@
 """The bfloat16 hint: a preset's bfloat16 products on a CPU without bfloat16 instructions get one
-line saying float32 is faster there (enoto/hardware.py); every other case stays silent."""
+line saying float32 is faster there (enoto/machine/hardware.py); every other case stays silent."""
 
 import pytest
 from helpers import cli_main
 
-from enoto import hardware
-from enoto.methods import resolve
+from enoto.machine import hardware
+from enoto.run.methods import resolve
 
 ZEN3 = {"fpu", "avx", "avx2", "fma"}  # flags of a CPU without bfloat16 instructions
 ZEN4 = ZEN3 | {"avx512f", "avx512_bf16"}
@@ -47,7 +47,7 @@ def test_the_command_line_prints_the_hint_once_every_check_has_passed(capsys, mo
     """`enoto pretrain` prints the note before its first progress line; a refused command prints
     its one error line only; --resume, which keeps the folder's settings, prints no note. The smoke
     preset is given bfloat16 here so that the run stays small."""
-    from enoto import methods
+    from enoto.run import methods
 
     monkeypatch.setattr(hardware, "cpu_flags", lambda *a: ZEN3)
     monkeypatch.setattr(hardware, "default_backend", lambda: "cpu")

@@ -9,15 +9,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import tiny_batch
 
-from enoto import checkpoints
 from enoto.agents import iql
 from enoto.agents import learner as learners
 from enoto.data import Dataset
-from enoto.methods import build_run_config, run_config_from_json
-from enoto.networks import gaussian_log_prob
-
-from helpers import tiny_batch
+from enoto.ensemble.networks import gaussian_log_prob
+from enoto.run import checkpoints
+from enoto.run.methods import build_run_config, run_config_from_json
 
 SMALL = iql.IQLConfig(hidden_dims=(16, 16), batch_size=8)
 

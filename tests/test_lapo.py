@@ -10,13 +10,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from enoto import checkpoints, exploration, migration, targets
-from enoto.agents import lapo
-from enoto.data import Dataset
-from enoto.methods import build_run_config
-
 from helpers import tiny_batch
+
+from enoto.agents import lapo
+from enoto.agents import learner as learners
+from enoto.data import Dataset
+from enoto.ensemble import exploration, targets
+from enoto.run import checkpoints, migration
+from enoto.run.methods import build_run_config
 
 SMALL = lapo.LAPOConfig(hidden_dims=(16, 16), batch_size=8, num_critics=3, losses="main")
 FINETUNE = dataclasses.replace(SMALL, losses="finetune")
@@ -297,7 +298,7 @@ def test_format1_configs_without_losses_keep_branch_mains_losses(tmp_path):
     saved = dataclasses.asdict(FINETUNE)
     del saved["losses"]
     assert lapo.LAPOConfig().losses == "finetune"
-    old = checkpoints.config_from_dict(migration.learner_config(saved, "lapo"), learner="lapo")
+    old = learners.config_from_dict(migration.learner_config(saved, "lapo"), learner="lapo")
     assert old == SMALL  # main: what they computed
     state = lapo.create_agent(jax.random.PRNGKey(0), 5, 2, FINETUNE)
     loaded, _, _ = checkpoints.load(checkpoints.save(tmp_path / "ft.ckpt", state, FINETUNE))

@@ -9,12 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from enoto import checkpoints
-from enoto.agents import learner as learners
-from enoto.methods import build_run_config
 from helpers import METHOD_OF
 from pins.update_pins import ALGOS, _configs, learner_batch
+
+from enoto.agents import learner as learners
+from enoto.run import checkpoints
+from enoto.run.methods import build_run_config
 
 OBS, ACT, B = 5, 2, 16
 

@@ -11,10 +11,11 @@ from itertools import product
 import numpy as np
 import pytest
 
-from enoto import data, maze_generation
+from enoto import data
 from enoto.envs import MAZE_SUCCESS_DISTANCE, make_env, task_kwargs
 from enoto.errors import EnotoError
-from enoto.methods import TASK_SETTINGS, build_run_config
+from enoto.generation import maze as maze_generation
+from enoto.run.methods import TASK_SETTINGS, build_run_config
 
 pytest.importorskip("gymnasium_robotics", reason="the maze extra is not installed")
 
@@ -138,7 +139,7 @@ def test_a_minari_maze_dataset_takes_its_eval_task_and_is_relabelled_to_its_goal
 
 
 def test_online_training_and_evaluation_both_run_the_datasets_task(umaze_file, tmp_path, monkeypatch):
-    from enoto import experiment
+    from enoto.run import experiment
 
     made = []
     real = experiment.make_env

@@ -103,7 +103,7 @@ def test_enoto_lapo_on_a_minari_antmaze_dataset_takes_its_env_task_and_settings(
     from the dataset's spec, the fixed goal from its eval_env_spec, LAPO's AntMaze settings apply."""
     import gymnasium as gym
 
-    from enoto.maze_generation import eval_maze_map
+    from enoto.generation.maze import eval_maze_map
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     make_env("AntMaze_UMaze-v4").close()  # registers gymnasium-robotics

@@ -6,13 +6,14 @@ import json
 
 import flax.serialization
 import pytest
+from helpers import METHOD_OF
 
-from enoto import checkpoints, migration, zoo
+from enoto import zoo
 from enoto.agents import learner as learners
 from enoto.errors import EnotoError
-from enoto.methods import build_run_config, run_config_from_json
-from enoto.run_folder import RunFolder
-from helpers import METHOD_OF
+from enoto.run import checkpoints, migration
+from enoto.run.folder import RunFolder
+from enoto.run.methods import build_run_config, run_config_from_json
 
 
 def _format1_run(run) -> dict:
@@ -39,9 +40,9 @@ def test_a_format1_learner_config_reads_as_the_behaviour_it_was_made_with(learne
     saved = _format1_run(run)["offline"]
     saved.pop("learner")
     table = migration.FORMAT1_LEARNERS[learner]
-    old = checkpoints.config_from_dict(migration.learner_config(saved, learner), learner=learner)
+    old = learners.config_from_dict(migration.learner_config(saved, learner), learner=learner)
     assert {k: getattr(old, k) for k in table} == table
-    assert checkpoints.config_from_dict({**saved, **table}, learner=learner) == old
+    assert learners.config_from_dict({**saved, **table}, learner=learner) == old
     if any(getattr(run.offline, k) != v for k, v in table.items()):
         assert old != run.offline  # a format-1 file is not read with today's defaults
 

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto.networks import EnsembleCritic, tanh_gaussian_sample
+from enoto.ensemble.networks import EnsembleCritic, tanh_gaussian_sample
 
 
 @pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
@@ -38,7 +38,7 @@ def test_tanh_gaussian_log_prob_matches_change_of_variables():
 
 
 def test_bf16_feature_major_matmul_backward_matches_float32_autodiff():
-    from enoto.networks import _bf16_feature_major_matmul, _materialised_transpose
+    from enoto.ensemble.networks import _bf16_feature_major_matmul, _materialised_transpose
 
     rng = np.random.default_rng(1)
     w = jnp.asarray(rng.normal(size=(3, 8, 5)), jnp.bfloat16)  # (N, in, out)
@@ -85,7 +85,7 @@ def test_a_bfloat16_actor_returns_float32_means_accumulated_in_float32():
     import jax.numpy as jnp
     import numpy as np
 
-    from enoto.networks import OutputDense, TanhGaussianActor
+    from enoto.ensemble.networks import OutputDense, TanhGaussianActor
 
     actor = TanhGaussianActor(3, (16, 16), jnp.bfloat16)
     x = jax.random.normal(jax.random.PRNGKey(1), (64, 11))

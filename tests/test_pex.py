@@ -8,14 +8,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import tiny_batch
 
-from enoto import checkpoints
 from enoto.agents import iql, pex
 from enoto.agents import learner as learners
-from enoto.methods import build_run_config
-from enoto.networks import gaussian_log_prob
-
-from helpers import tiny_batch
+from enoto.ensemble.networks import gaussian_log_prob
+from enoto.run import checkpoints
+from enoto.run.methods import build_run_config
 
 OFFLINE = pex.PEXConfig(hidden_dims=(16, 16), batch_size=8)
 ONLINE = dataclasses.replace(OFFLINE, expand=True)
@@ -123,9 +122,9 @@ def test_the_update_fits_pi_theta_to_the_unclipped_composite_action():
 def test_the_online_loop_steps_and_stores_pi_thetas_unclipped_sample(monkeypatch):
     """training.py sends the exploring action to the environment and stores that same action;
     the environment (MuJoCo's ctrlrange) clamps the controls itself."""
-    import enoto.replay as replay
+    import enoto.replay.buffer as replay
     from enoto.envs import make_env
-    from enoto.training import PhaseContext, finetune
+    from enoto.run.training import PhaseContext, finetune
 
     run = build_run_config(
         "pex", "Hopper-v5", "d.hdf5", preset="smoke", overrides={"online_steps": 30, "learning_starts": 100}

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from enoto.plotting import _score_row, _seed_scores
+from enoto.views.plotting import _score_row, _seed_scores
 
 
 def test_seed_scores_read_the_switch_the_end_and_the_best():
@@ -27,7 +27,7 @@ def test_end_of_offline_is_the_pretrainings_not_the_fine_tunings_start(tmp_path)
     """A sweep's fine-tuning evaluates the loaded agent as its online step 0 (PEX's expanded
     policy set, LAPO's online decoder): the score table's *end of offline* is the pre-training's
     last evaluation whichever is larger (it took the larger until 2026-12-22)."""
-    from enoto.plotting import _eval_curve
+    from enoto.views.plotting import _eval_curve
 
     def folder(name, records):
         (tmp_path / name).mkdir()
@@ -65,8 +65,8 @@ def test_score_row_is_mean_and_std_over_seeds_and_blank_without_an_offline_phase
 
 
 def test_a_run_curve_is_titled_by_method_dataset_and_seed(tmp_path):
-    from enoto.methods import build_run_config
-    from enoto.plotting import _run_title
+    from enoto.run.methods import build_run_config
+    from enoto.views.plotting import _run_title
 
     run = build_run_config("cql-sac", "Hopper-v5", "data/hopper-medium-v5.hdf5", seed=2, preset="smoke")
     (tmp_path / "config.json").write_text(json.dumps({"run": run.to_json()}))
@@ -84,7 +84,7 @@ def _run_folder(path: Path, task=HOPPER, seed: int = 0, final: float = 50.0, onl
     """A run folder as `enoto run` leaves it, without training: config.json and the evaluation
     lines of metrics.jsonl (offline at gradient steps 20 and 40, drawn at -20 and 0; online at
     environment steps 100 and 200, the last scoring ``final``)."""
-    from enoto.methods import build_run_config
+    from enoto.run.methods import build_run_config
 
     path.mkdir(parents=True)
     run = build_run_config(*task, seed=seed, preset="smoke")
@@ -148,7 +148,7 @@ def saved(monkeypatch):
 
 
 def test_step_axis_names_each_phase_in_its_own_steps():
-    from enoto.plotting import step_axis_label
+    from enoto.views.plotting import step_axis_label
 
     assert step_axis_label({"online", "offline"}) == "offline: gradient steps | online: environment steps"
     assert step_axis_label(["offline"]) == "offline: gradient steps"
@@ -157,7 +157,7 @@ def test_step_axis_names_each_phase_in_its_own_steps():
 
 def test_score_axis_says_success_rate_on_mazes_because_their_score_is_one():
     from enoto.envs import normalized_score
-    from enoto.plotting import _is_maze, score_axis_label
+    from enoto.views.plotting import _is_maze, score_axis_label
 
     # a maze episode's return is 1 at the goal, 0 otherwise: the normalised score is 100 × the success rate
     assert normalized_score("AntMaze_UMaze-v4", 0.25, {"ref_min_score": 3.0, "ref_max_score": 9.0}) == 25.0
@@ -180,7 +180,7 @@ def _outside_and_kept(figure: dict) -> bool:
 
 
 def test_a_run_curve_labels_its_steps_by_phase_its_maze_score_and_keeps_its_legend_off_the_curves(tmp_path, saved):
-    from enoto.plotting import plot_run
+    from enoto.views.plotting import plot_run
 
     plot_run(_run_folder(tmp_path / "maze", MAZE))
     plot_run(_run_folder(tmp_path / "hopper", HOPPER, online=False))
@@ -192,7 +192,7 @@ def test_a_run_curve_labels_its_steps_by_phase_its_maze_score_and_keeps_its_lege
 
 
 def test_sweep_curves_label_their_steps_and_maze_scores_and_keep_every_legend_off_the_curves(tmp_path, saved):
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     plot_sweep([_seeds_folder(tmp_path / "maze", MAZE), _seeds_folder(tmp_path / "hopper", HOPPER)], tmp_path / "plots")
     figures = {f["name"]: f for f in saved}
@@ -216,7 +216,7 @@ MAGIC = {"png": b"\x89PNG\r\n\x1a\n", "pdf": b"%PDF"}
 def test_enoto_plot_writes_every_figure_in_the_chosen_format(tmp_path, capsys, monkeypatch, fmt):
     import signal
 
-    from enoto.cli import main
+    from enoto.cli.main import main
 
     monkeypatch.setattr(signal, "signal", lambda *args: None)  # main's SIGTERM handler stays out of pytest
     folder = _seeds_folder(tmp_path / "runs")
@@ -232,14 +232,14 @@ def test_enoto_plot_writes_every_figure_in_the_chosen_format(tmp_path, capsys, m
 
 def test_plot_sweep_refuses_an_unknown_format(tmp_path):
     from enoto.errors import EnotoError
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     with pytest.raises(EnotoError, match="png, pdf, svg"):
         plot_sweep(_seeds_folder(tmp_path / "runs"), tmp_path / "plots", fmt="jpg")
 
 
 def test_iqm_is_the_mean_of_the_middle_half_of_the_scores_pooled():
-    from enoto.aggregates import iqm
+    from enoto.views.aggregates import iqm
 
     # sorted: 0 1 | 2 3 4 5 | 6 10 — a quarter (2 of 8) cut from each end
     assert iqm([[10, 0, 3, 4, 5, 6, 1, 2]]) == pytest.approx((2 + 3 + 4 + 5) / 4)
@@ -248,7 +248,7 @@ def test_iqm_is_the_mean_of_the_middle_half_of_the_scores_pooled():
 
 
 def test_iqm_interval_is_a_reproducible_stratified_bootstrap():
-    from enoto.aggregates import iqm_interval
+    from enoto.views.aggregates import iqm_interval
 
     rng = np.random.default_rng(1)
     strata = [rng.normal(50, 10, 5), rng.normal(20, 5, 5)]
@@ -263,8 +263,8 @@ def test_iqm_interval_is_a_reproducible_stratified_bootstrap():
 
 
 def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_path):
-    from enoto.aggregates import iqm_interval
-    from enoto.plotting import plot_sweep
+    from enoto.views.aggregates import iqm_interval
+    from enoto.views.plotting import plot_sweep
 
     maze = _seeds_folder(tmp_path / "runs" / "maze", MAZE, finals=(10.0, 30.0, 80.0))
     for seed, final in enumerate((40.0, 60.0, 70.0)):  # the same label (the folder's name) on a second dataset
@@ -284,7 +284,7 @@ def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_pa
 
 
 def test_evaluations_csv_has_a_success_rate_column_and_old_files_stay_readable(tmp_path):
-    from enoto.logger import MetricsLogger
+    from enoto.run.logger import MetricsLogger
 
     logger = MetricsLogger(tmp_path / "maze")
     logger.log("eval", "online", 10, {"return": 0.25, "normalized_score": 25.0, "success_rate": 0.25}, total_step=10)
@@ -306,7 +306,7 @@ def test_evaluations_csv_has_a_success_rate_column_and_old_files_stay_readable(t
 def test_curves_name_their_seeds_and_a_success_rate_band_stays_within_0_to_100(tmp_path, monkeypatch):
     from matplotlib.axes import Axes
 
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     bands, legends = [], []
     original_fill, original_legend = Axes.fill_between, Axes.legend
@@ -330,7 +330,7 @@ def test_curves_name_their_seeds_and_a_success_rate_band_stays_within_0_to_100(t
 def test_one_seed_is_not_called_a_spread_and_an_unevaluated_run_says_so(tmp_path, monkeypatch):
     from matplotlib.axes import Axes
 
-    from enoto.plotting import plot_run, plot_sweep
+    from enoto.views.plotting import plot_run, plot_sweep
 
     titles, texts = [], []
     original_title, original_text = Axes.set_title, Axes.text

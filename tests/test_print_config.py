@@ -2,7 +2,7 @@
 
 from helpers import cli_main
 
-from enoto.methods import METHODS, Method, build_run_config, explained, resolve
+from enoto.run.methods import METHODS, Method, build_run_config, explained, resolve
 
 
 def test_every_method_is_one_record():

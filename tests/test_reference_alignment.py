@@ -8,14 +8,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto import checkpoints, exploration, methods, migration
 from enoto.agents import learner as learners
 from enoto.agents import sacn
 from enoto.bench import synthetic_data
+from enoto.ensemble import exploration
 from enoto.envs import make_env
-from enoto.experiment import switch_to_online
-from enoto.methods import RunConfig, build_run_config
-from enoto.training import PhaseContext, finetune
+from enoto.run import checkpoints, methods, migration
+from enoto.run.experiment import switch_to_online
+from enoto.run.methods import RunConfig, build_run_config
+from enoto.run.training import PhaseContext, finetune
 
 SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(32, 32), batch_size=64, cql_num_samples=4)
 
@@ -41,7 +42,7 @@ def test_only_methods_without_pretraining_get_a_random_warm_up(method):
 def test_first_online_transitions_are_the_policys_actions(monkeypatch, method, random_steps):
     """A pre-trained run's first stored actions are what the policy chose; only a run from
     scratch starts with uniform actions (the bug: every run began with 1,000 uniform steps)."""
-    import enoto.replay as replay
+    import enoto.replay.buffer as replay
 
     run = build_run_config(
         method,
@@ -123,7 +124,7 @@ def test_deterministic_backup_is_min_of_target_critics_at_the_mean_action_withou
 
 
 def test_soft_backup_samples_the_next_action_and_subtracts_the_entropy_term():
-    from enoto.networks import tanh_gaussian_sample
+    from enoto.ensemble.networks import tanh_gaussian_sample
 
     cfg = dataclasses.replace(SMALL, backup="soft", temperature_order="last")  # α before the update
     state, batch, key = _agent(cfg), _batch(), jax.random.PRNGKey(5)
@@ -173,7 +174,7 @@ def test_defaults_are_the_reference_codes():
 
 def _temperature_by_hand(state, obs, key, cfg):
     """log α after one Adam step on α · mean[−log π(a|s) + |A|], a ~ π(·|s) drawn with ``key``."""
-    from enoto.networks import tanh_gaussian_sample
+    from enoto.ensemble.networks import tanh_gaussian_sample
 
     _, log_prob = tanh_gaussian_sample(key, *state.actor.apply_fn(state.actor.params, obs))
     step, _ = sacn._temperature_step(state.temperature, log_prob, -float(state.action_dim))
@@ -183,7 +184,7 @@ def _temperature_by_hand(state, obs, key, cfg):
 def test_temperature_steps_first_and_the_critics_and_actor_use_the_new_alpha():
     """The reference order (d3rlpy 1.x ``_update``): α steps on a fresh sample of π(·|s) before the
     critics; the target's entropy term and the reported α are the new α."""
-    from enoto.networks import tanh_gaussian_sample
+    from enoto.ensemble.networks import tanh_gaussian_sample
 
     cfg = dataclasses.replace(SMALL, backup="soft", temperature_lr=0.1)
     assert cfg.temperature_order == "first"
@@ -226,8 +227,8 @@ def test_non_d3rlpy_sources_keep_their_temperature_order():
     format 1 keeps "last"."""
     import inspect
 
-    from enoto import generation
     from enoto.agents import br
+    from enoto.generation import locomotion as generation
 
     assert build_run_config("calql", "Hopper-v5", "data.hdf5").offline.temperature_order == "last"
     assert br.agent_config(br.BRConfig()).temperature_order == "first"
@@ -278,7 +279,7 @@ def test_ucb_exploration_scores_with_the_configs_ddof(monkeypatch, ddof):
 
 
 def test_evaluation_episodes_of_different_seeds_do_not_overlap(monkeypatch):
-    import enoto.training as training
+    import enoto.run.training as training
 
     first = {}
 

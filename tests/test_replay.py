@@ -7,9 +7,9 @@ import pytest
 
 from enoto import data
 from enoto.agents import learner as learners
-from enoto.methods import METHODS, build_run_config
-from enoto.run_folder import RunFolder
-from enoto.training import _save_replay, load_replay
+from enoto.run.folder import RunFolder
+from enoto.run.methods import METHODS, build_run_config
+from enoto.run.training import _save_replay, load_replay
 
 CASES = [(name, {}) for name in METHODS] + [
     ("scratch", {"online.bootstrap_masks": "true"}),
@@ -83,7 +83,7 @@ def test_a_resumed_replay_holds_what_was_saved_and_goes_on_as_the_uninterrupted_
 
 
 def test_the_ring_overwrites_its_oldest_rows_once_full_by_add_and_by_extend():
-    from enoto.replay import ReplayBuffer
+    from enoto.replay.buffer import ReplayBuffer
 
     buffer = ReplayBuffer(capacity=5, observation_dim=1, action_dim=1)
     for t in range(8):  # transitions 0..7 into 5 rows: rows 0, 1, 2 now hold 5, 6, 7

@@ -7,12 +7,12 @@ import json
 import jax
 import pytest
 
-from enoto import checkpoints
 from enoto.agents import sacn
 from enoto.errors import EnotoError
-from enoto.logger import MetricsLogger
-from enoto.methods import build_run_config
-from enoto.run_folder import RunFolder
+from enoto.run import checkpoints
+from enoto.run.folder import RunFolder
+from enoto.run.logger import MetricsLogger
+from enoto.run.methods import build_run_config
 
 RUN = build_run_config("cql-sac", "Hopper-v5", "data.hdf5", preset="smoke")
 
@@ -91,8 +91,8 @@ def test_resume_points_and_truncation_drop_what_a_resumed_phase_writes_again(tmp
 
 
 def test_a_folder_is_discarded_only_when_this_command_made_it_and_wrote_no_checkpoint(tmp_path):
-    from enoto.methods import build_run_config
-    from enoto.run_folder import RunFolder
+    from enoto.run.folder import RunFolder
+    from enoto.run.methods import build_run_config
 
     run = build_run_config("sac", "Hopper-v5", None, preset="smoke")
     made = RunFolder(tmp_path / "new")

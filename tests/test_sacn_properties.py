@@ -7,11 +7,11 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+from helpers import tiny_batch
 
 from enoto.agents import learner as learners
 from enoto.agents import sacn
-from enoto.networks import deterministic_action
-from helpers import tiny_batch
+from enoto.ensemble.networks import deterministic_action
 
 SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(16, 16), batch_size=8)
 
@@ -53,8 +53,8 @@ def test_members_start_apart_and_the_targets_start_equal():
 
 def test_each_seed_trained_together_gets_its_own_networks():
     from enoto.envs import env_spec, make_env
-    from enoto.experiment import _fresh
-    from enoto.methods import build_run_config
+    from enoto.run.experiment import _fresh
+    from enoto.run.methods import build_run_config
 
     run = build_run_config("sac", "Hopper-v5", None, preset="smoke")
     spec = env_spec(make_env("Hopper-v5"))

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from helpers import cli_main
 
-from enoto import state_coverage as sc
 from enoto.errors import EnotoError
-from enoto.replay import ReplayBuffer, buffer_columns
+from enoto.replay.buffer import ReplayBuffer, buffer_columns
+from enoto.views import state_coverage as sc
 
 
 def _brute_nearest(queries, reference, exclude_self=False):
@@ -103,8 +103,8 @@ def _fine_tuning(path: Path, method: str, dataset: Path, seed: int, online_obs: 
     """A finished fine-tuning folder: config.json, two online evaluations and the final replay
     (seeded with the dataset first for a method whose buffer starts with it); its summary row."""
     from enoto import data
-    from enoto.methods import build_run_config
-    from enoto.replay import new_buffer
+    from enoto.replay.buffer import new_buffer
+    from enoto.run.methods import build_run_config
 
     run = build_run_config(
         method,
@@ -206,7 +206,7 @@ def scatters(monkeypatch):
 def test_the_figure_draws_every_source_and_the_distances_are_nearest_neighbours(tiny_sweep, tmp_path, scatters):
     pytest.importorskip("openTSNE", reason="the tsne extra is not installed")
     from enoto import data
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     sweep, dataset = tiny_sweep
     result = plot_sweep(sweep, tmp_path / "plots")  # the labels of the sweep file's `states:`
@@ -263,7 +263,7 @@ def test_the_figure_draws_every_source_and_the_distances_are_nearest_neighbours(
 def test_states_are_refused_in_one_line_without_the_extra_or_for_unknown_labels(
     tiny_sweep, tmp_path, capsys, monkeypatch
 ):
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     sweep, _ = tiny_sweep
     with pytest.raises(EnotoError, match="unknown label.*nope"):

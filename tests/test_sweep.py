@@ -3,11 +3,11 @@
 import json
 import subprocess
 import sys
-
-import pytest
 from pathlib import Path
 
-from enoto.logger import read_metrics
+import pytest
+
+from enoto.run.logger import read_metrics
 
 # one pytest-xdist worker runs this file's tests, so its module fixture is built once (`make test`: --dist loadgroup)
 pytestmark = pytest.mark.xdist_group("sweep")
@@ -114,7 +114,7 @@ def test_plot_draws_the_figures_and_the_table(grid, tmp_path):
 def test_plot_draws_a_grid_run_in_part(grid, tmp_path):
     """Rows a selection left out and never ran (no folder: another dataset, another seed) are not
     drawn; the runs that exist are, as without those rows."""
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     _, out, _ = grid
     summary = json.loads((out / "summary.json").read_text())
@@ -141,7 +141,7 @@ def test_plot_draws_several_sweeps_as_one(grid, tmp_path):
     enoto("plot", out, second, "--out", tmp_path / "plots")
     table = (tmp_path / "plots" / "scores.md").read_text()
     assert "| ENOTO |" in table and "| REM-again |" in table
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     assert plot_sweep([out, second], tmp_path / "again")["figures"]["rules"] == ["REM", "REM-again"]  # groups joined
 
@@ -300,11 +300,9 @@ def test_runs_that_do_not_read_the_dataset_run_once_per_environment(tmp_path, ho
 def test_short_form_takes_env_for_a_file_whose_name_says_nothing(tmp_path, hopper_file):
     import shutil
 
-    from enoto.sweep import plan, spec_from_flags
-
     import h5py
 
-    from enoto.sweep import infer_env
+    from enoto.sweep import infer_env, plan, spec_from_flags
 
     named = tmp_path / "named-in-metadata.hdf5"
     shutil.copy(hopper_file, named)
@@ -327,8 +325,8 @@ def test_a_pretraining_under_another_key_but_the_same_settings_is_reused(tmp_pat
     import dataclasses
 
     from enoto import sweep
-    from enoto.methods import build_run_config
-    from enoto.run_folder import RunFolder
+    from enoto.run.folder import RunFolder
+    from enoto.run.methods import build_run_config
 
     spec = sweep.load_spec(_spec(tmp_path / "grid.yaml", hopper_file))
     out = tmp_path / "out"
@@ -452,7 +450,7 @@ def test_a_misspelled_grid_key_is_refused_with_the_closest_one(tmp_path, hopper_
 
 def test_a_misspelled_setting_names_the_closest_one():
     from enoto.errors import EnotoError
-    from enoto.methods import build_run_config
+    from enoto.run.methods import build_run_config
 
     with pytest.raises(EnotoError, match=r"unknown setting 'num_critic'; did you mean 'num_critics'\?"):
         build_run_config("enoto-cql", "Hopper-v5", None, preset="smoke", overrides={"num_critic": 5})

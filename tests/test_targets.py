@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto import targets
+from enoto.ensemble import targets
 
 
 @pytest.fixture(params=[2, 3, 10])

@@ -5,10 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import tiny_batch
 
 from enoto.agents import awac, iql, pex
 from enoto.agents import learner as learners
-from helpers import tiny_batch
 
 CONFIGS = {
     "iql": iql.IQLConfig(hidden_dims=(16, 16), batch_size=8),

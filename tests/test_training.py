@@ -6,13 +6,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto import checkpoints, data
+from enoto import data
 from enoto.agents import learner as learners
 from enoto.agents import sacn
 from enoto.envs import make_env
-from enoto.methods import build_run_config
-from enoto.run_folder import RunFolder
-from enoto.training import PhaseContext, finetune, pretrain
+from enoto.run import checkpoints
+from enoto.run.folder import RunFolder
+from enoto.run.methods import build_run_config
+from enoto.run.training import PhaseContext, finetune, pretrain
 
 
 def _count_updates(monkeypatch):
@@ -60,7 +61,7 @@ def test_online_update_count_and_buffer_contents(monkeypatch, utd, hopper_file):
     )
     calls = _count_updates(monkeypatch)
     buffers = []
-    import enoto.replay as replay
+    import enoto.replay.buffer as replay
 
     real_buffer = replay.new_buffer
 
@@ -122,7 +123,7 @@ def test_offline_batches_are_drawn_uniformly_from_the_whole_dataset():
 
 
 def test_online_batches_draw_the_offline_share_uniformly_from_the_whole_dataset():
-    from enoto.replay import ReplayBuffer, sample_mixed
+    from enoto.replay.buffer import ReplayBuffer, sample_mixed
 
     rows = 64
     online = ReplayBuffer(100, 1, 1)
@@ -144,7 +145,7 @@ def test_online_batches_draw_the_offline_share_uniformly_from_the_whole_dataset(
 
 
 def test_seeded_and_mixed_buffers(monkeypatch, hopper_file):
-    import enoto.replay as replay
+    import enoto.replay.buffer as replay
 
     ds = data.load(hopper_file)
     real_sample = replay.sample_mixed
@@ -171,7 +172,7 @@ def test_seeded_and_mixed_buffers(monkeypatch, hopper_file):
 
 
 def test_mixed_batches_hold_the_ratio():
-    from enoto.replay import ReplayBuffer, sample_mixed
+    from enoto.replay.buffer import ReplayBuffer, sample_mixed
 
     online = ReplayBuffer(100, 2, 1)
     for i in range(10):
@@ -208,7 +209,7 @@ def test_offline_phase_counts_steps_and_checkpoints(tmp_path, hopper_file):
 
 
 def test_bootstrap_masks_travel_with_the_stored_transitions(monkeypatch):
-    import enoto.replay as replay
+    import enoto.replay.buffer as replay
 
     run = build_run_config(
         "scratch",
@@ -342,7 +343,7 @@ def test_the_state_given_to_the_online_loop_stays_usable():
     )
     states = learners.stack([sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)])
     before = jax.tree_util.tree_map(lambda x: np.array(x, copy=True), states)  # no view that would block donation
-    from enoto.training import finetune_seeds
+    from enoto.run.training import finetune_seeds
 
     finetune_seeds(
         states,
@@ -359,7 +360,7 @@ def test_the_pipeline_and_the_loops_import_no_plotting():
     import subprocess
     import sys
 
-    code = "import sys, enoto.experiment, enoto.training, enoto.api; print('matplotlib' in sys.modules)"
+    code = "import sys, enoto.run.experiment, enoto.run.training, enoto.api; print('matplotlib' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
 
 
@@ -367,7 +368,7 @@ def test_a_progress_bar_shows_the_losses_and_the_last_score_together(monkeypatch
     import sys
     import types
 
-    from enoto.training import _Progress
+    from enoto.run.training import _Progress
 
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
     bar = _Progress("online", [types.SimpleNamespace(progress=True)], total=100, initial=0, unit="step")
@@ -416,7 +417,7 @@ def test_each_finished_exploration_episode_is_one_record_of_the_stored_transitio
     """The online loop's ``episode`` records: one per finished episode, in order, each ending at the
     step its length adds up to, its return the sum of the rewards stored for it, ``terminated``
     the stored flag of its last transition."""
-    from enoto.logger import read_metrics
+    from enoto.run.logger import read_metrics
 
     episodes = [r for r in read_metrics(smoke_run / "metrics.jsonl") if r["kind"] == "episode"]
     buffer = np.load(smoke_run / "checkpoints" / "online_final_buffer.npz")
@@ -457,7 +458,7 @@ def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterru
     its own way from the same weights."""
     import dataclasses
 
-    from enoto.experiment import run_experiments
+    from enoto.run.experiment import run_experiments
 
     def run(steps, seed=0):
         return build_run_config(
@@ -490,7 +491,7 @@ def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterru
 
 
 def test_offline_logs_land_on_every_multiple_of_the_log_interval_whatever_the_evaluations(tmp_path, hopper_file):
-    from enoto.logger import MetricsLogger, read_metrics
+    from enoto.run.logger import MetricsLogger, read_metrics
 
     ds = data.load(hopper_file)
     run = build_run_config(

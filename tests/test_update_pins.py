@@ -14,7 +14,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from pins.update_pins import ALGOS, PIN_FILE
 
 # one pytest-xdist worker runs this file's tests, so its module fixture is built once (`make test`: --dist loadgroup)

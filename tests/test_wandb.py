@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from enoto import cli
-from enoto.logger import MetricsLogger, read_metrics, scalars
+from enoto.cli import main as cli
+from enoto.run.logger import MetricsLogger, read_metrics, scalars
 
 HAS_WANDB = importlib.util.find_spec("wandb") is not None
 SMOKE = ["--env", "Hopper-v5", "--preset", "smoke", "--no-progress"]

@@ -4,10 +4,12 @@ import json
 import shutil
 
 import pytest
-
-from enoto import checkpoints, cli, zoo
-from enoto.logger import read_metrics
 from helpers import cli_main
+
+from enoto import zoo
+from enoto.cli import main as cli
+from enoto.run import checkpoints
+from enoto.run.logger import read_metrics
 
 
 @pytest.fixture

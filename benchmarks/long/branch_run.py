@@ -20,8 +20,9 @@ import shlex
 import shutil
 from pathlib import Path
 
-from enoto import checkpoints
-from enoto.run_config import run_config_from_json
+from enoto.agents import learner as learners
+from enoto.run import checkpoints
+from enoto.run.config import run_config_from_json
 
 
 def _value(raw: str):
@@ -53,7 +54,7 @@ def _rebuilt(checkpoint: Path, out: Path, offline: dict) -> None:
     checkpoints with its own config; before it, resuming took the optimisers (their learning
     rates) from the checkpoint's stored config, so a changed rate must be written there."""
     meta = checkpoints.read_meta(checkpoint)
-    config = checkpoints.config_from_dict(meta["config"], source=str(checkpoint), learner=meta.get("learner", "sacn"))
+    config = learners.config_from_dict(meta["config"], source=str(checkpoint), learner=meta.get("learner", "sacn"))
     config = dataclasses.replace(
         config,
         **{

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from scipy import stats
 
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 
 
 def curve(seed_dir: Path, phase: str) -> dict[int, float]:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from scipy import stats
 
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 
 
 def seeds_of(variant: Path) -> list[Path]:

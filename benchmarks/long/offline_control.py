@@ -19,9 +19,11 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from enoto import checkpoints, cli, zoo
-from enoto.experiment import run_experiments
-from enoto.run_folder import RunFolder
+from enoto import zoo
+from enoto.cli import main as cli
+from enoto.run import checkpoints
+from enoto.run.experiment import run_experiments
+from enoto.run.folder import RunFolder
 
 
 def main() -> None:

@@ -23,7 +23,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
 from plot_long import CURVES, read  # noqa: E402  (the same layout and score reading)
 
 PEER = "CQL-10 d3rlpy 2.8.1"

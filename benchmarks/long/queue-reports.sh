@@ -16,7 +16,7 @@ W=${ENOTO_WT_REPORTS:-~/enoto-long/wt-reports}
 PY=${ENOTO_PY:-/work/main/.venv/bin/python}
 L=~/enoto-long; R=$L/reports
 export ENOTO_DATA_DIR=$L/data XLA_FLAGS=--xla_cpu_multi_thread_eigen=false PYTHONPATH=$W/src
-# what `import enoto` sets since d329c2d (enoto.allocator), for the older worktree: XLA's per-call
+# what `import enoto` sets since d329c2d (enoto.machine.allocator), for the older worktree: XLA's per-call
 # scratch buffer reused instead of mapped anew each online step (Cal-QL online 2.0x faster, same numbers)
 export MALLOC_ARENA_MAX=1 MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1073741824
 mkdir -p "$R"

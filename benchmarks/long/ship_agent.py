@@ -15,7 +15,7 @@ import json
 import shutil
 from pathlib import Path
 
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 from enoto.zoo import cpu_model, sha256
 
 ASSETS = Path(__file__).resolve().parents[2] / "src" / "enoto" / "assets" / "agents"

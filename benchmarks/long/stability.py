@@ -13,7 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 
 
 def stability(run: Path, last: float, steps: int | None) -> dict:

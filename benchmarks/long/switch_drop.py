@@ -10,9 +10,10 @@ import csv
 import dataclasses
 from pathlib import Path
 
-from enoto import checkpoints, cli
-from enoto.experiment import run_experiments
-from enoto.methods import build_run_config, checkpoint_settings
+from enoto.cli import main as cli
+from enoto.run import checkpoints
+from enoto.run.experiment import run_experiments
+from enoto.run.methods import build_run_config, checkpoint_settings
 
 VARIANTS = {
     "enoto-cql": ("enoto-cql", []),

@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 from enoto.api import Agent
-from enoto.run_folder import RunFolder
+from enoto.run.folder import RunFolder
 
 
 def run_scores(run: Path, episodes: int) -> dict:

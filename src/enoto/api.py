@@ -6,7 +6,7 @@
     agent.evaluate(episodes=5); agent.save("agent.ckpt")
 
 ``fit`` and ``fit_online`` take ``callback=``, a function called with each record the loops log
-(:class:`enoto.logger.CallbackLogger`); ``Agent.load`` reads any checkpoint enoto writes.
+(:class:`enoto.run.logger.CallbackLogger`); ``Agent.load`` reads any checkpoint enoto writes.
 """
 
 from __future__ import annotations
@@ -20,17 +20,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from enoto import checkpoints, data, migration, zoo
+from enoto import data, zoo
 from enoto.agents import learner as learners
 from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.errors import EnotoError
-from enoto.evaluation import evaluate
-from enoto.experiment import prepare_run, switch_to_online
-from enoto.logger import CallbackLogger, MetricsLogger
-from enoto.methods import build_run_config, run_config_from_json
-from enoto.run_folder import RunFolder
-from enoto.training import PhaseContext, finetune, pretrain
-from enoto.video import recording_env
+from enoto.run import checkpoints, migration
+from enoto.run.evaluation import evaluate
+from enoto.run.experiment import prepare_run, switch_to_online
+from enoto.run.folder import RunFolder
+from enoto.run.logger import CallbackLogger, MetricsLogger
+from enoto.run.methods import build_run_config, run_config_from_json
+from enoto.run.training import PhaseContext, finetune, pretrain
+from enoto.views.video import recording_env
 
 Callback = Callable[[dict[str, Any]], Any]
 """Called after each log interval, each evaluation and each finished exploration episode with the
@@ -141,7 +142,7 @@ class Agent:
     def evaluate(self, episodes: int = 10, seed: int | None = None, video: str | Path | None = None) -> dict:
         """Mean return and normalised score of the deterministic policy, by the training loops'
         evaluation; episode e resets with ``seed + e`` (default: the run's evaluation seed).
-        ``video``: an mp4 of the first episode (the ``video`` extra, :mod:`enoto.video`)."""
+        ``video``: an mp4 of the first episode (the ``video`` extra, :mod:`enoto.views.video`)."""
         env = self._make_env() if video is None else recording_env(self.env_id, video, self.task)
         try:
             meta = self.dataset.metadata if self.dataset is not None else None
@@ -185,9 +186,9 @@ class Agent:
         (``offline_final``, ``online_latest``, …; the run read from the folder's config.json, the
         evaluation task from its dataset card). ``env_id``: act in another environment of the
         same dimensions (the dataset's task left out). A file of an older format is upgraded
-        first (:mod:`enoto.migration`). ``zoo:NAME``: that
+        first (:mod:`enoto.run.migration`). ``zoo:NAME``: that
         zoo entry's final checkpoint (:mod:`enoto.zoo`). A run folder: its last checkpoint
-        (:func:`enoto.run_folder.RunFolder.last_checkpoint`)."""
+        (:func:`enoto.run.folder.RunFolder.last_checkpoint`)."""
         path = zoo.resolve(path)
         if path.is_dir():
             path = RunFolder(path).last_checkpoint()

@@ -10,11 +10,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from enoto import methods
+from enoto.agents import learner as learners
 from enoto.choices import BENCH_ALGOS
 from enoto.data.dataset import Dataset
-from enoto.agents import learner as learners
-
+from enoto.run import methods
 
 BENCH_CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "cql-n": ("sacn", dict(methods.CQL)),  # CQL as the methods run it
@@ -29,7 +28,7 @@ BENCH_CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
 
 def bench_config(algo: str, num_critics: int, batch_size: int, hidden_dims, compute_dtype: str) -> Any:
     """sac-n: WeightedMinPair (min for N = 1) + per-sample SUNRISE; cql-n: CQL-N (β = 5, n = 10);
-    calql: Cal-QL's losses (``enoto.methods.CAL_QL``) without the returns-to-go bound; iql, awac,
+    calql: Cal-QL's losses (``enoto.run.methods.CAL_QL``) without the returns-to-go bound; iql, awac,
     lapo-n: their learners' defaults. N, batch size, layers and dtype are the arguments' for every
     learner (so not each method's own: IQL and Cal-QL run N = 2, AWAC a batch of 1024, LAPO 512),
     and synthetic data needs none of the dataset-dependent reward scalings and z-scoring."""

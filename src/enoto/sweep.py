@@ -45,9 +45,9 @@ from pathlib import Path
 from typing import Any, cast
 
 from enoto.errors import EnotoError, did_you_mean
-from enoto.methods import RunConfig, build_run_config, run_config_from_json
-from enoto.plotting import plot_run
-from enoto.run_folder import RunFolder
+from enoto.run.folder import RunFolder
+from enoto.run.methods import RunConfig, build_run_config, run_config_from_json
+from enoto.views.plotting import plot_run
 
 
 @dataclasses.dataclass(frozen=True)
@@ -302,8 +302,9 @@ def _offline_key(run: RunConfig) -> str:
 
 def _existing_pretraining(out_dir: Path, run: RunConfig, prefix: str) -> Path | None:
     """A pre-training folder already in the sweep whose run equals this one on the fields a
-    pre-training depends on, under another key: a folder of an older format hashes differently but reads, upgraded
-    (:mod:`enoto.migration`), as the same pre-training, so it is reused, not trained again. None when there is none."""
+    pre-training depends on, under another key: a folder of an older format hashes differently but
+    reads, upgraded (:mod:`enoto.run.migration`), as the same pre-training, so it is reused, not
+    trained again. None when there is none."""
     key = _offline_key(run)
     if (out_dir / "pretrained" / f"{prefix}-{key}").exists():
         return None  # the folder of this very key
@@ -419,8 +420,9 @@ def _given_checkpoint(variant: Variant, dataset: str, env_id: str, seed: int):
     """(checkpoint path, the settings it fixes) of a variant's ``pretrained`` for one run, or None."""
     if variant.pretrained is None:
         return None
-    from enoto import checkpoints, zoo
-    from enoto.methods import checkpoint_settings
+    from enoto import zoo
+    from enoto.run import checkpoints
+    from enoto.run.methods import checkpoint_settings
 
     name = variant.pretrained.format(dataset=Path(dataset).stem, env=env_id, seed=seed)
     path = zoo.resolve(name)
@@ -430,7 +432,7 @@ def _given_checkpoint(variant: Variant, dataset: str, env_id: str, seed: int):
 
 
 def _run_folder_of(checkpoint: Path) -> Path:
-    from enoto import checkpoints
+    from enoto.run import checkpoints
 
     return checkpoints.run_folder_of(checkpoint)
 
@@ -445,7 +447,7 @@ def status_of(kind: str, run_json: dict, out: str | Path) -> str:
 def execute(task: Task) -> list[dict]:
     """Run one task in this process (what each worker calls): its seeds that stopped at the same
     step (new ones and ones without a checkpoint alike) together, its finished seeds not at all."""
-    from enoto.experiment import run_experiments
+    from enoto.run.experiment import run_experiments
 
     statuses = [status_of(task.kind, run, out) for run, out in zip(task.runs, task.outs)]
     batches: dict[tuple, list[int]] = {}

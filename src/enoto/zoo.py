@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from enoto.errors import EnotoError
-from enoto.logger import read_metrics
+from enoto.run.logger import read_metrics
 
 PREFIX = "zoo:"
 KEPT = ("config.json", "metrics.jsonl", "evaluations.csv")
@@ -123,7 +123,7 @@ def entry(path: Path, where: str = "zoo") -> Entry:
 
 def _checkpoint_step(path: Path, finished: bool) -> int:
     """The step its checkpoint records, for an entry without records (the shipped agents)."""
-    from enoto import checkpoints
+    from enoto.run import checkpoints
 
     ckpt = path / "checkpoints" / ("offline_final.ckpt" if finished else "offline_latest.ckpt")
     try:

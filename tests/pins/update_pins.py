@@ -18,7 +18,7 @@ import numpy as np
 
 from enoto import bench
 from enoto.agents import learner as learners
-from enoto.methods import build_run_config
+from enoto.run.methods import build_run_config
 
 PIN_FILE = Path(__file__).with_name("update_pins.npz")
 BENCH_ALGOS = ("cql-n", "sac-n", "iql", "lapo-n", "awac")

@@ -41,7 +41,7 @@ from enoto.agents.base import (
     keep_networks,
     soft_update,
 )
-from enoto.networks import MLP, EnsembleCritic, GaussianActor, gaussian_log_prob, tanh_gaussian_sample
+from enoto.ensemble.networks import MLP, EnsembleCritic, GaussianActor, gaussian_log_prob, tanh_gaussian_sample
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,7 +7,6 @@ that finds them and the transforms the loops call are ``enoto.agents.learner``'s
 from __future__ import annotations
 
 import dataclasses
-import typing
 from typing import TYPE_CHECKING, Any, Callable, Generic, Literal, TypeVar
 
 import jax
@@ -15,11 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax.training.train_state import TrainState
 
-from enoto import replay as replays
+from enoto.choices import check_choices
 from enoto.data.dataset import Dataset
-
-if TYPE_CHECKING:
-    from enoto.run_config import RunConfig  # enoto.run_config imports the registry, which imports this
+from enoto.replay import buffer as replays
 
 Batch = dict[str, jax.Array]
 """Keys ``observations`` (B, obs), ``actions`` (B, act), ``rewards`` (B,),
@@ -65,7 +62,7 @@ class Learner(Generic[StateT, ConfigT]):
     make_replay: Callable[
         [
             ConfigT,
-            RunConfig,
+            replays.BufferSettings,
             int,
             int,
             dict[str, np.ndarray] | None,
@@ -75,7 +72,7 @@ class Learner(Generic[StateT, ConfigT]):
         replays.Replay,
     ] = replays.uniform_replay
     """(config, run, observation_dim, action_dim, arrays or None, rng, saved or None) -> the online
-    phase's replay (``enoto.replay.Replay``): what it stores per step, how it writes an episode, how
+    phase's replay (``enoto.replay.buffer.Replay``): what it stores per step, how it writes an episode, how
     it draws batches and what it learns back from an update (``feedback_keys``). ``arrays`` are the
     dataset's (:attr:`dataset_arrays`) when the online phase mixes them in; ``saved`` is the
     buffer a resumed run saved (``Replay.state_dict``)."""
@@ -136,16 +133,6 @@ class ConfigBase:
             raise ValueError(f"num_critics must be at least 1, got {self.num_critics}")
         if not 0 < self.tau <= 1 or not 0 <= self.discount <= 1 or self.batch_size < 1:
             raise ValueError("tau must be in (0, 1], discount in [0, 1] and batch_size >= 1")
-
-
-def check_choices(obj: Any) -> None:
-    """Raise ValueError naming the field when a field of the dataclass ``obj`` typed as a
-    ``Literal`` holds none of its choices (learner configs and ``RunConfig`` alike)."""
-    hints = typing.get_type_hints(type(obj))
-    for field in dataclasses.fields(obj):
-        choices = typing.get_args(hints[field.name]) if typing.get_origin(hints[field.name]) is Literal else None
-        if choices and getattr(obj, field.name) not in choices:
-            raise ValueError(f"{field.name} {getattr(obj, field.name)!r}: expected one of {list(choices)}")
 
 
 def stack(states: list[Any]) -> Any:

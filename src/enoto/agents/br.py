@@ -18,7 +18,7 @@ Online (``conservative_weight`` = 0), one update:
     density ratio    w(s, a) = relu(f(s, a)),  L_w = mean_off[−log(2 / (w + 1))] − mean_on[log(2w / (w + 1))]
     priorities       p_b = w(s_b, a_b)^{1/T} / mean_off w^{1/T}, clipped to [10⁻³, 10³]
 with every loss taken from the state before the step (the official code's single forward pass).
-The replay (``enoto.balanced_replay``, this learner's ``make_replay``) draws the RL batch from offline and online
+The replay (``enoto.replay.balanced``, this learner's ``make_replay``) draws the RL batch from offline and online
 transitions in proportion to p; the density ratio learns from uniform offline and online
 batches.
 """
@@ -36,7 +36,6 @@ import numpy as np
 import optax
 from flax.training.train_state import TrainState
 
-from enoto import replay as replays
 from enoto.agents import sacn
 from enoto.agents.base import (
     Batch,
@@ -49,8 +48,7 @@ from enoto.agents.base import (
     stack,
     unstack,
 )
-from enoto.balanced_replay import balanced_replay
-from enoto.networks import (
+from enoto.ensemble.networks import (
     LOG_STD_MAX,
     LOG_STD_MIN,
     Temperature,
@@ -58,6 +56,8 @@ from enoto.networks import (
     tanh_gaussian_sample,
     torch_default_init,
 )
+from enoto.replay import buffer as replays
+from enoto.replay.balanced import balanced_replay
 
 
 @dataclasses.dataclass(frozen=True)
@@ -370,7 +370,7 @@ def switch_to_online(state: BRState, online: BRConfig, optimizers: str = "reset"
 
 def make_replay(
     config: BRConfig,
-    run: Any,
+    run: replays.BufferSettings,
     observation_dim: int,
     action_dim: int,
     arrays: dict | None,

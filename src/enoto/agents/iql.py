@@ -17,7 +17,7 @@ step but for its ε (docs/algorithms.md).
 
 Field defaults follow PEX's code (its update rules, lr 3e-4, two critics, π's sample unclipped,
 the target critics reset to the critics at the switch); τ = 0.7 and β = 3 are ikostrikov's
-locomotion values, and the method ``iql`` sets PEX's (``enoto.methods.IQL``). The actor's
+locomotion values, and the method ``iql`` sets PEX's (``enoto.run.methods.IQL``). The actor's
 learning rate decays by a cosine over the offline steps when the method sets
 ``actor_lr_decay_steps`` (PEX's offline script) and is constant online (its online script builds
 new optimisers with no schedule). Rewards: as they are by default (PEX's locomotion rule);
@@ -47,7 +47,7 @@ from enoto.agents.base import (
     keep_networks,
     soft_update,
 )
-from enoto.networks import EnsembleCritic, GaussianActor, ValueNetwork, gaussian_log_prob
+from enoto.ensemble.networks import EnsembleCritic, GaussianActor, ValueNetwork, gaussian_log_prob
 
 
 @dataclasses.dataclass(frozen=True)

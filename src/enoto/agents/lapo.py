@@ -48,12 +48,11 @@ import numpy as np
 import optax
 from flax.training.train_state import TrainState
 
-from enoto import exploration, targets
-from enoto import replay as replays
 from enoto.agents.base import Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, soft_update
 from enoto.choices import SunriseWeighting, TargetRuleName
-from enoto.networks import MLP, EnsembleCritic, ValueNetwork
-
+from enoto.ensemble import exploration, targets
+from enoto.ensemble.networks import MLP, EnsembleCritic, ValueNetwork
+from enoto.replay import buffer as replays
 
 FINETUNE_NOISE = {"value_target": (0.2, 0.5), "data_action": (0.1, 0.3), "policy_action": (0.02, 0.05)}
 """(std, clip) of the finetune branch's three clipped Gaussian noises (``algos_vae_finetune.py``
@@ -89,7 +88,7 @@ class LAPOConfig(ConfigBase):
     value_lambda: float = 1.0
     """λ of V's target λ T(Q̄) + (1 − λ) max Q̄ (official: 1; AntMaze 0.7)."""
     target_rule: TargetRuleName = "min"
-    """T of that λ-mix: the min over the N critics (LAPO), or another rule (``enoto.targets``)."""
+    """T of that λ-mix: the min over the N critics (LAPO), or another rule (``enoto.ensemble.targets``)."""
     losses: Literal["finetune", "main"] = "finetune"
     """Which official update runs: ``finetune`` (branch finetune, the online phase: critics on the
     target V, its own advantage and noises, a running clip of V's target, acting through the online
@@ -611,7 +610,7 @@ class RewardRangeReplay(replays.Replay):
 
 def make_replay(
     config: LAPOConfig,
-    run: Any,
+    run: replays.BufferSettings,
     observation_dim: int,
     action_dim: int,
     arrays: dict | None,

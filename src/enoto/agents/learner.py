@@ -22,6 +22,7 @@ modules import ``enoto.agents.base``, never this module, so the package has no i
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import pkgutil
@@ -46,6 +47,7 @@ from enoto.agents.base import (  # noqa: F401  (the helpers every host reads fro
     stack,
     unstack,
 )
+from enoto.errors import EnotoError
 
 NOT_LEARNERS = ("base", "learner")
 """Modules of ``enoto.agents`` that hold no learner."""
@@ -187,3 +189,19 @@ def _eval_action(learner: Learner, state: Any, observation: jax.Array) -> jax.Ar
 def eval_action(state: Any, observation: jax.Array) -> jax.Array:
     """The deterministic evaluation action of any learner's state; observation (obs,) or (B, obs)."""
     return _eval_action(learner_for(state), state, observation)
+
+
+def config_from_dict(cfg: dict[str, Any], source: str = "config", learner: str = "sacn") -> Any:
+    """A learner's config from its current-format dict (a file's goes through
+    :mod:`enoto.run.migration` first, which :func:`read_meta` and ``RunFolder`` do)."""
+    try:
+        owner = get(learner)
+    except KeyError as e:
+        raise EnotoError(f"{source}: {e.args[0]}; written by a newer enoto?") from None
+    known = {f.name for f in dataclasses.fields(owner.config_type)}
+    unknown = sorted(set(cfg) - known)
+    if unknown:
+        raise EnotoError(
+            f"{source}: unknown learner setting(s) {', '.join(unknown)} for {learner}; written by a newer enoto?"
+        )
+    return owner.config_type(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})

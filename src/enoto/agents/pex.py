@@ -30,7 +30,7 @@ from flax.training.train_state import TrainState
 
 from enoto.agents import iql
 from enoto.agents.base import Batch, Learner, all_finite, ensemble_diagnostics, keep_networks, key_from, soft_update
-from enoto.networks import gaussian_log_prob
+from enoto.ensemble.networks import gaussian_log_prob
 
 
 @dataclasses.dataclass(frozen=True)

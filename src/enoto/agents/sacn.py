@@ -9,7 +9,7 @@ Critic target (``backup``):
     max (Cal-QL's own code):  y = r + γ (1 − d) max_k T({Q̄_i(s', a'_k)}_i), a'_k ~ π(·|s'), k = 1..n
 Critic loss:
     Σ_i mean_batch w · (Q_i(s, a) − y)²  +  β · R_i { mean_batch[ logsumexp_k {…} − Q_i(s, a) ] }
-where T is a target rule (``enoto.targets``), w the SUNRISE weight (``enoto.exploration``;
+where T is a target rule (``enoto.ensemble.targets``), w the SUNRISE weight (``enoto.ensemble.exploration``;
 w = 1 without SUNRISE), and the second term is CQL's conservative penalty (only when β > 0),
 reduced over members by R = mean (``conservative_reduction``, the reference code: each member's
 penalty weighs β/N) or sum (each member's weighs β). Cal-QL (``cql_lower_bound``) replaces the
@@ -52,12 +52,18 @@ import numpy as np
 import optax
 from flax.training.train_state import TrainState
 
-from enoto import exploration, targets
-from enoto import replay as replays
-from enoto.data.dataset import returns_to_go
-from enoto.choices import Exploration, SunriseWeighting, TargetRuleName
 from enoto.agents.base import Batch, ConfigBase, Learner, all_finite, ensemble_diagnostics, keep_networks, soft_update
-from enoto.networks import EnsembleCritic, TanhGaussianActor, Temperature, deterministic_action, tanh_gaussian_sample
+from enoto.choices import Exploration, SunriseWeighting, TargetRuleName
+from enoto.data.dataset import returns_to_go
+from enoto.ensemble import exploration, targets
+from enoto.ensemble.networks import (
+    EnsembleCritic,
+    TanhGaussianActor,
+    Temperature,
+    deterministic_action,
+    tanh_gaussian_sample,
+)
+from enoto.replay import buffer as replays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -658,7 +664,7 @@ def dataset_arrays(config: SACNConfig, dataset: Any) -> dict[str, np.ndarray]:
 
 def make_replay(
     config: SACNConfig,
-    run: Any,
+    run: replays.BufferSettings,
     observation_dim: int,
     action_dim: int,
     arrays: dict | None,

@@ -16,6 +16,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from enoto.data.paths import cache_dir
 from enoto.errors import EnotoError
 
 D4RL_PREFIX = "d4rl:"
@@ -70,8 +71,6 @@ def base_url() -> str:
 
 def d4rl_path(name: str, progress: bool = True) -> Path:
     """The cached file of D4RL dataset ``name``, downloaded first if it is not in the cache."""
-    from enoto.data import cache_dir
-
     urls = d4rl_urls()
     if name not in urls:
         raise EnotoError(

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from typing import Callable
 
-from enoto.choices import TARGET_RULE_NAMES
-
 import jax
 import jax.numpy as jnp
+
+from enoto.choices import TARGET_RULE_NAMES
 
 TargetRule = Callable[[jax.Array, jax.Array], jax.Array]
 

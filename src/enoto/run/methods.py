@@ -13,14 +13,13 @@ from typing import Any
 from enoto.agents import learner as learners
 from enoto.envs import task_family
 from enoto.errors import EnotoError, did_you_mean
-from enoto.run_config import (  # noqa: F401  (the schema, re-exported where it was first imported from)
+from enoto.run.config import (  # noqa: F401  (the schema, re-exported where it was first imported from)
     SHAPE_FIELDS,
     RunConfig,
     _coerce,
     parse_overrides,
     run_config_from_json,
 )
-
 
 # ---------------------------------------------------------------------------------------------
 # Methods: (offline learner, online learner, loop overrides), before the preset's sizes.
@@ -245,7 +244,7 @@ def checkpoint_settings(origin: dict[str, Any], method: str) -> dict[str, Any]:
     """The settings a pre-trained checkpoint fixes for ``method`` (``resolve``'s ``checkpoint``):
     the network sizes in its config (``SHAPE_FIELDS``), which both learners must share to load
     it; empty when ``method``'s learner is not the checkpoint's (refused later, with the reason).
-    ``origin`` is :func:`enoto.checkpoints.origin` of the checkpoint."""
+    ``origin`` is :func:`enoto.run.checkpoints.origin` of the checkpoint."""
     if method not in METHODS or METHODS[method].learner != origin["learner"]:
         return {}
     return {

@@ -23,10 +23,10 @@ import shutil
 from pathlib import Path
 from typing import Any, Iterable
 
-from enoto import migration
 from enoto.errors import EnotoError
-from enoto.logger import EVAL_CSV_COLUMNS, read_metrics
-from enoto.methods import RunConfig, run_config_from_json
+from enoto.run import migration
+from enoto.run.logger import EVAL_CSV_COLUMNS, read_metrics
+from enoto.run.methods import RunConfig, run_config_from_json
 
 PHASES = ("offline", "online")
 CHECKPOINTS = ("offline_latest", "offline_final", "online_latest", "online_final")
@@ -95,7 +95,7 @@ class RunFolder:
     # --- the configuration --------------------------------------------------------------------
 
     def stored_run(self) -> RunConfig | None:
-        """The run config.json describes (an older format's upgraded, :mod:`enoto.migration`)."""
+        """The run config.json describes (an older format's upgraded, :mod:`enoto.run.migration`)."""
         stored = self.stored_json()
         return None if stored is None else run_config_from_json(stored)
 
@@ -191,7 +191,7 @@ class RunFolder:
 
     def resume_points(self) -> dict[str, int]:
         """The step of every checkpoint there: where a resumed run picks up."""
-        from enoto import checkpoints
+        from enoto.run import checkpoints
 
         return {
             name: int(checkpoints.read_meta(self.checkpoint(name))["extra"]["step"])

@@ -12,8 +12,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from enoto.aggregates import iqm_interval, probability_of_improvement_interval  # noqa: E402
-from enoto.run_folder import RunFolder  # noqa: E402
+from enoto.run.folder import RunFolder  # noqa: E402
+from enoto.views.aggregates import iqm_interval, probability_of_improvement_interval  # noqa: E402
+from enoto.views.style import legend_outside  # noqa: E402
 
 
 def plot_run(out_dir: str | Path, path: str | Path | None = None) -> Path:
@@ -97,13 +98,6 @@ def _is_maze(env_id: str | None) -> bool:
     from enoto.envs import MAZES, task_family
 
     return bool(env_id and task_family(env_id) in MAZES)
-
-
-def legend_outside(ax, fontsize: int = 7):
-    """The legend to the right of the axes, its upper left corner at their upper right corner, so
-    that it never covers a curve (a column per 16 entries); saved with ``bbox_inches="tight"``."""
-    ncol = 1 + (len(ax.get_legend_handles_labels()[1]) - 1) // 16
-    return ax.legend(fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, ncol=ncol)
 
 
 def _run_title(out_dir: Path) -> str:
@@ -296,8 +290,8 @@ def plot_sweep(
     (their runs together, figure groups of one name joined), for a comparison whose parts were
     run as separate sweeps. The labels ``states`` names (default: the sweep files' ``states``)
     also get, per dataset, the t-SNE of their online states against the dataset's, and their
-    distances to it in states.csv and scores.md (:mod:`enoto.state_coverage`)."""
-    from enoto import state_coverage
+    distances to it in states.csv and scores.md (:mod:`enoto.views.state_coverage`)."""
+    from enoto.views import state_coverage
 
     if fmt not in FIGURE_FORMATS:
         from enoto.errors import EnotoError
@@ -355,7 +349,7 @@ def plot_sweep(
 
 def improvement_rows(labels: list[str], datasets: list[str], per_seed_of: dict, curves_of: dict) -> list[dict]:
     """The first label against each other one: the probability that a run of it scores above a run
-    of the other (rliable's, :func:`enoto.aggregates.probability_of_improvement_interval`), over the
+    of the other (rliable's, :func:`enoto.views.aggregates.probability_of_improvement_interval`), over the
     datasets both ran, on the final score and on the mean over the online evaluations (the area
     under the online curve over its length)."""
     if len(labels) < 2:
@@ -721,8 +715,8 @@ def _action_distances(row: dict):
     ckpt = RunFolder(row["out"]).checkpoint("online_final")
     if not ckpt.exists() or not row.get("has_dataset", True):
         return np.zeros(0)
-    from enoto import checkpoints
     from enoto.agents import learner as learners
+    from enoto.run import checkpoints
 
     state = checkpoints.load(ckpt)[0]
     dataset = _load_dataset(row["dataset"])

@@ -18,7 +18,6 @@ import dataclasses
 import json
 import math
 import re
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, cast
 
@@ -28,15 +27,16 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from enoto import checkpoints
 from enoto.agents import learner as learners
-from enoto.replay import ReplayBuffer
-from enoto.data.d4rl import from_arrays, write_hdf5
-from enoto.envs import TASKS, make_env, normalized_score
-from enoto.evaluation import evaluate
 from enoto.choices import DATASET_KINDS
+from enoto.data.d4rl import from_arrays, write_hdf5
+from enoto.ensemble.networks import tanh_gaussian_sample
+from enoto.envs import TASKS, make_env, normalized_score
 from enoto.errors import EnotoError
-from enoto.networks import tanh_gaussian_sample
+from enoto.generation.provenance import versions
+from enoto.replay.buffer import ReplayBuffer
+from enoto.run import checkpoints
+from enoto.run.evaluation import evaluate
 
 KINDS = DATASET_KINDS
 
@@ -311,14 +311,14 @@ def make(
     force: bool = False,
 ) -> Path:
     """Generate dataset ``name`` (e.g. 'hopper-medium-v5'; 'pointmaze-umaze-v3' by
-    :mod:`enoto.maze_generation`) and write it; returns the path. The default file is
+    :mod:`enoto.generation.maze`) and write it; returns the path. The default file is
     ``data.preset_name(name, preset)`` in the cache; an existing file is refused unless ``force``.
 
     The behaviour run of (task, seed, preset) is trained once and reused by every kind."""
     from enoto.data import cache_dir, output_path
 
     if name.startswith("pointmaze-"):
-        from enoto import maze_generation
+        from enoto.generation import maze as maze_generation
 
         return maze_generation.make(name, preset=preset, out=out, seed=seed, progress=progress, force=force)
     task, kind, env_id = parse_name(name)
@@ -394,14 +394,3 @@ def _jsonable(d: dict) -> dict:
 
 def _episode_returns(arrays: dict[str, np.ndarray]) -> np.ndarray:
     return from_arrays(arrays).episode_returns
-
-
-def versions() -> dict[str, str]:
-    """Versions of the packages a dataset's content depends on (its ``metadata/versions``)."""
-    out = {}
-    for pkg in ("enoto", "gymnasium", "gymnasium-robotics", "mujoco", "jax", "flax", "numpy"):
-        try:
-            out[pkg] = importlib_metadata.version(pkg)
-        except importlib_metadata.PackageNotFoundError:
-            out[pkg] = "unknown"
-    return out

@@ -19,9 +19,9 @@ from typing import Annotated, Literal
 import tyro
 
 from enoto import choices
-from enoto.cli_help import optional_arg
-from enoto.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
+from enoto.cli.help import optional_arg
 from enoto.errors import EnotoError
+from enoto.machine.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
 
 Overrides = Annotated[
     tuple[tuple[str, ...], ...],
@@ -86,12 +86,12 @@ def _build(
     print_config: bool = False,
 ):
     """The RunConfig a command line asks for, and the notes to print once it runs (a preset's
-    bfloat16 on a CPU without bfloat16 instructions, :func:`enoto.hardware.bfloat16_hint`);
+    bfloat16 on a CPU without bfloat16 instructions, :func:`enoto.machine.hardware.bfloat16_hint`);
     ``checkpoint``: the settings a pre-trained checkpoint fixes, which ``--set`` overrides
-    (:func:`enoto.methods.resolve`).
-    ``print_config``: print it with each value's source (:func:`enoto.methods.explained`) and stop."""
-    from enoto.hardware import bfloat16_hint
-    from enoto.methods import explained, parse_overrides, resolve
+    (:func:`enoto.run.methods.resolve`).
+    ``print_config``: print it with each value's source (:func:`enoto.run.methods.explained`) and stop."""
+    from enoto.machine.hardware import bfloat16_hint
+    from enoto.run.methods import explained, parse_overrides, resolve
 
     if env is None:  # the environment the dataset names
         from enoto import data
@@ -135,7 +135,7 @@ def _report(summary: dict) -> None:
 
 def _draw(outs) -> None:
     """Each run folder's curve.png (the pipeline leaves drawing to its hosts)."""
-    from enoto.plotting import plot_run
+    from enoto.views.plotting import plot_run
 
     for out in outs:
         plot_run(out)
@@ -172,7 +172,7 @@ def run(
         print_config: Print the merged configuration, each value with where it came from (preset, method,
             task, --set), and stop without running.
     """
-    from enoto.experiment import run_experiments
+    from enoto.run.experiment import run_experiments
 
     if seeds is not None and seed is not None:
         raise EnotoError("give --seed for one run or --seeds for several, not both")
@@ -240,7 +240,7 @@ def pretrain(
         print_config: Print the merged configuration, each value with where it came from (preset, method,
             task, --set), and stop without running.
     """
-    from enoto.experiment import run_experiment
+    from enoto.run.experiment import run_experiment
 
     config, notes = _build(
         method, env, dataset, seed, preset, offline_steps, None, overrides, print_config=print_config
@@ -282,7 +282,7 @@ def finetune(
             task, --set), and stop without running.
     """
     from enoto import zoo
-    from enoto.experiment import run_experiment
+    from enoto.run.experiment import run_experiment
 
     checkpoint = zoo.resolve(checkpoint)
     method, env, dataset, preset, sizes = _checkpoint_defaults(checkpoint, method, env, dataset, preset)
@@ -305,10 +305,11 @@ def finetune(
 
 def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
     """``finetune``'s method, environment, dataset and preset: those given, else the checkpoint's
-    (:func:`enoto.checkpoints.origin`); and its network sizes as settings of both learners (which
+    (:func:`enoto.run.checkpoints.origin`); and its network sizes as settings of both learners (which
     must match to load it), which ``--set`` still overrides."""
-    from enoto import checkpoints, data
-    from enoto.methods import checkpoint_settings
+    from enoto import data
+    from enoto.run import checkpoints
+    from enoto.run.methods import checkpoint_settings
 
     known = checkpoints.origin(checkpoint)
     method = method or known.get("method")
@@ -317,7 +318,7 @@ def _checkpoint_defaults(checkpoint: Path, method, env, dataset, preset):
             f"checkpoint '{checkpoint}' does not say which method trained it (no run folder's config.json "
             "beside it); give --method"
         )
-    from enoto.methods import METHODS
+    from enoto.run.methods import METHODS
 
     if method in METHODS and METHODS[method].offline is None:
         raise EnotoError(
@@ -360,9 +361,9 @@ def demo(
     """
     import shutil
 
-    from enoto.experiment import run_experiment
-    from enoto.methods import build_run_config, checkpoint_settings
-    from enoto.run_folder import RunFolder
+    from enoto.run.experiment import run_experiment
+    from enoto.run.folder import RunFolder
+    from enoto.run.methods import build_run_config, checkpoint_settings
 
     if offline_steps is not None and not pretrain:
         raise EnotoError("--offline-steps is for --pretrain: the shipped agent is already pre-trained")
@@ -390,7 +391,7 @@ def demo(
         summary = run_experiment(config, out, progress=True if progress else "lines")
         start, start_label = summary["offline"]["normalized_score"], "at the end of pre-training"
     else:
-        from enoto import checkpoints
+        from enoto.run import checkpoints
 
         agent = demo_agent()
         sizes = checkpoint_settings(checkpoints.origin(agent), "enoto-cql")
@@ -545,7 +546,7 @@ def sweep(
             as 0,1,2; 4, for seed 4 alone): run only these, as --only does for labels.
     """
     from enoto import sweep as sweeps
-    from enoto.methods import parse_overrides
+    from enoto.run.methods import parse_overrides
 
     if file is not None and (methods or datasets or env or overrides):
         raise EnotoError(
@@ -591,7 +592,7 @@ def plot(
             their distances to it in scores.md and states.csv (tsne extra; default: the grid file's
             `states:`, else none).
     """
-    from enoto.plotting import plot_sweep
+    from enoto.views.plotting import plot_sweep
 
     labels = _labels(states) if states else None
     result = plot_sweep(list(sweep_dirs), out, fmt=format, states=labels)
@@ -620,7 +621,7 @@ def evaluate(
         env: Gymnasium environment to act in (default: the run's), of the same dimensions.
     """
     from enoto.api import Agent
-    from enoto.video import require_writer
+    from enoto.views.video import require_writer
 
     if episodes is not None and episodes < 1:
         raise EnotoError(f"--episodes {episodes}: expected at least 1")
@@ -648,13 +649,13 @@ def evaluate(
 def zoo_commands() -> None:
     """Pre-trainings kept for fine-tuning: `enoto zoo list` (name, method, dataset, step, score),
     `enoto zoo add RUN --name NAME` (copy a pre-training in, with its card); `enoto zoo COMMAND --help`."""
-    raise AssertionError("main() dispatches `enoto zoo` to enoto.cli_zoo")  # listed for --help only
+    raise AssertionError("main() dispatches `enoto zoo` to enoto.cli.zoo")  # listed for --help only
 
 
 def data() -> None:
     """Datasets: `enoto data info FILE_OR_NAME` (the card and checks), `make NAME` (generate a
     D4RL-style dataset), `slice`, `list`; `enoto data COMMAND --help` for each."""
-    raise AssertionError("main() dispatches `enoto data` to enoto.cli_data")  # listed for --help only
+    raise AssertionError("main() dispatches `enoto data` to enoto.cli.data")  # listed for --help only
 
 
 COMMANDS = {
@@ -674,8 +675,8 @@ COMMANDS = {
 def _parse_only(fn):
     """``fn`` with the same signature, returning the call instead of making it, so that parsing
     (whose refusals :func:`_parse` condenses) and running are apart; its help made plain
-    (:func:`enoto.cli_help.plain_help`)."""
-    from enoto.cli_help import plain_help
+    (:func:`enoto.cli.help.plain_help`)."""
+    from enoto.cli.help import plain_help
 
     @functools.wraps(fn)
     def parsed(*args, **kwargs):
@@ -798,11 +799,11 @@ def main(argv: list[str] | None = None) -> None:
         return
     try:
         if argv[:1] == ["data"]:
-            from enoto.cli_data import DATA_COMMANDS
+            from enoto.cli.data import DATA_COMMANDS
 
             command = _parse(DATA_COMMANDS, "enoto data", argv[1:])
         elif argv[:1] == ["zoo"]:
-            from enoto.cli_zoo import ZOO_COMMANDS
+            from enoto.cli.zoo import ZOO_COMMANDS
 
             command = _parse(ZOO_COMMANDS, "enoto zoo", argv[1:])
         else:
@@ -843,7 +844,7 @@ def main(argv: list[str] | None = None) -> None:
 
 def _terminated(signum, frame) -> None:
     """SIGTERM (a cluster's preemption, ``kill``) ends a command as Ctrl-C does; inside a
-    training loop both are deferred to the step's end and saved there (:mod:`enoto.interrupts`)."""
+    training loop both are deferred to the step's end and saved there (:mod:`enoto.run.interrupts`)."""
     raise KeyboardInterrupt
 
 

@@ -35,7 +35,7 @@ def bfloat16_hint(
     """One line for a run whose bfloat16 products came from its preset on a CPU without bfloat16
     instructions; None where the products are float32, ``--set`` or a checkpoint chose the dtype,
     the backend is not the CPU, or the CPU's flags are unknown. ``run``: a RunConfig;
-    ``sources``: :func:`enoto.methods.resolve`'s."""
+    ``sources``: :func:`enoto.run.methods.resolve`'s."""
     from_preset = [
         side
         for side in ("offline", "online")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from enoto.replay import Replay, ReplayBuffer, new_buffer
+from enoto.replay.buffer import BufferSettings, Replay, ReplayBuffer, new_buffer
 
 
 class SumTree:
@@ -111,7 +111,7 @@ class BalancedReplay:
 
 
 class BalancedOnlineReplay(Replay):
-    """BR's online replay behind the loop's :class:`~enoto.replay.Replay` interface: every stored
+    """BR's online replay behind the loop's :class:`~enoto.replay.buffer.Replay` interface: every stored
     step enters the tree at the running maximum priority, each batch is a proportional draw over
     dataset and buffer plus the density ratio's uniform batches of both sides, and the update's
     ``priorities`` (B,) come back to the batch's leaves. Saved as ``buffer`` and ``priorities``."""
@@ -149,7 +149,7 @@ class BalancedOnlineReplay(Replay):
 
 
 def balanced_replay(
-    run,
+    run: BufferSettings,
     observation_dim: int,
     action_dim: int,
     arrays: dict[str, np.ndarray] | None,

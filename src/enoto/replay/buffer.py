@@ -5,12 +5,28 @@ learner's way of storing and drawing its data (docs/architecture.md)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from enoto.data.dataset import returns_to_go
-from enoto.exploration import bootstrap_masks
+from enoto.ensemble.exploration import bootstrap_masks
+
+
+class BufferSettings(Protocol):
+    """The run's settings an online replay reads (``enoto.run.config.RunConfig`` has them)."""
+
+    @property
+    def buffer_capacity(self) -> int:
+        """Transitions the buffer holds before it overwrites the oldest."""
+
+    @property
+    def online_buffer(self) -> str:
+        """ "empty", or "offline": the buffer starts holding the dataset."""
+
+    @property
+    def offline_ratio(self) -> float:
+        """The share of each batch drawn from the dataset."""
 
 
 class ReplayBuffer:
@@ -213,7 +229,7 @@ def buffer_columns(
 
 def uniform_replay(
     config: Any,
-    run: Any,
+    run: BufferSettings,
     observation_dim: int,
     action_dim: int,
     arrays: dict[str, np.ndarray] | None,
@@ -236,7 +252,7 @@ def uniform_replay(
 
 
 def new_buffer(
-    run: Any,
+    run: BufferSettings,
     observation_dim: int,
     action_dim: int,
     arrays: dict[str, np.ndarray] | None,

@@ -1,7 +1,7 @@
 """One experiment end to end: dataset and environment checks, the offline phase, the offline →
 online switch, the online phase and resume. The output folder itself (layout, same-configuration
-check, resume points) is :class:`enoto.run_folder.RunFolder`'s; the hosts that run experiments
-(the CLI, sweeps) draw its learning curve (``enoto.plotting.plot_run``): the pipeline imports no
+check, resume points) is :class:`enoto.run.folder.RunFolder`'s; the hosts that run experiments
+(the CLI, sweeps) draw its learning curve (``enoto.views.plotting.plot_run``): the pipeline imports no
 plotting."""
 
 from __future__ import annotations
@@ -15,14 +15,15 @@ from typing import Any, Sequence
 import jax
 
 import enoto
-from enoto import checkpoints, data
+from enoto import data
 from enoto.agents import learner as learners
 from enoto.envs import env_spec, make_env, task_kwargs
 from enoto.errors import EnotoError
-from enoto.logger import MetricsLogger, require_extras
-from enoto.methods import SHAPE_FIELDS, RunConfig
-from enoto.run_folder import PHASES, RunFolder
-from enoto.training import PhaseContext, finetune_seeds, load_replay, pretrain_seeds, scores_the_start
+from enoto.run import checkpoints
+from enoto.run.folder import PHASES, RunFolder
+from enoto.run.logger import MetricsLogger, require_extras
+from enoto.run.methods import SHAPE_FIELDS, RunConfig
+from enoto.run.training import PhaseContext, finetune_seeds, load_replay, pretrain_seeds, scores_the_start
 
 
 def switch_to_online(state: Any, online: Any, optimizers: str = "restore") -> Any:

@@ -15,7 +15,6 @@ from typing import Any, Callable
 
 from enoto.errors import EnotoError
 
-
 EVAL_CSV_COLUMNS = ("phase", "step", "total_step", "return", "normalized_score", "success_rate")
 """evaluations.csv's columns; ``success_rate`` (the share of evaluation episodes that reached the
 goal) is filled on the mazes and left empty on tasks without a goal. Files written before it

@@ -52,6 +52,7 @@ from tqdm.auto import tqdm
 from enoto.data.d4rl import from_arrays, write_hdf5
 from enoto.envs import MAZE_SUCCESS_DISTANCE, flatten_goal_observation
 from enoto.errors import EnotoError
+from enoto.generation.provenance import versions
 
 MAZES = {"umaze": "PointMaze_UMaze-v3", "medium": "PointMaze_Medium-v3", "large": "PointMaze_Large-v3"}
 """Dataset maze name -> the gymnasium-robotics environment."""
@@ -226,10 +227,9 @@ def make(
     force: bool = False,
 ) -> Path:
     """Generate ``pointmaze-{umaze,medium,large}-v3`` and write it; returns the path (the
-    default file and ``force`` as :func:`enoto.generation.make`)."""
+    default file and ``force`` as :func:`enoto.generation.locomotion.make`)."""
     from enoto.data import output_path
     from enoto.envs import make_env
-    from enoto.generation import versions
 
     maze, env_id = parse_name(name)
     transitions = transitions_for(maze, preset)

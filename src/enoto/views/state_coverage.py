@@ -41,7 +41,7 @@ from typing import Any, Callable
 import numpy as np
 
 from enoto.errors import EnotoError
-from enoto.run_folder import RunFolder
+from enoto.run.folder import RunFolder
 
 SAMPLE_SIZE = 1000
 """States sampled per source (the offline data and each label), fewer when a source has fewer."""
@@ -75,7 +75,7 @@ EXTRA = "pip install 'enoto[tsne]'"
 def online_indices(
     size: int, cursor: int, capacity: int, seeded: bool, dataset_rows: int, online_steps: int
 ) -> np.ndarray:
-    """The rows of a saved :class:`~enoto.replay.ReplayBuffer` (``size`` rows, its ``cursor``)
+    """The rows of a saved :class:`~enoto.replay.buffer.ReplayBuffer` (``size`` rows, its ``cursor``)
     that online steps wrote, oldest first, (K,) int.
 
     A ring buffer's rows in writing order are 0 … size − 1 until it is full, then cursor …
@@ -224,7 +224,7 @@ def draw(
     (``legend[source]`` beside each name) outside the axes and ``caption`` under them."""
     import matplotlib.pyplot as plt
 
-    from enoto.plotting import legend_outside
+    from enoto.views.style import legend_outside
 
     fig, ax = plt.subplots(figsize=(6.5, 5.5), dpi=110)
     for k, source in enumerate(sources):

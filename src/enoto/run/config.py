@@ -1,6 +1,6 @@
 """The run configuration schema (:class:`RunConfig`, written to config.json), its checks and the
 coercion of ``--set`` values; the
-methods and presets that fill it are :mod:`enoto.methods`."""
+methods and presets that fill it are :mod:`enoto.run.methods`."""
 
 from __future__ import annotations
 
@@ -10,9 +10,8 @@ import typing
 from typing import Any, Literal
 
 from enoto.agents import learner as learners
-from enoto.agents.base import check_choices
+from enoto.choices import check_choices
 from enoto.errors import EnotoError
-
 
 SHAPE_FIELDS = (
     "num_critics",
@@ -33,7 +32,7 @@ class RunConfig:
     """An offline → online experiment: everything ``enoto run`` uses, written to config.json."""
 
     method: str
-    """Named method (``enoto.methods.METHODS``)."""
+    """Named method (``enoto.run.methods.METHODS``)."""
     preset: str
     """``paper``, ``cpu`` or ``smoke``."""
     env_id: str
@@ -154,14 +153,12 @@ class RunConfig:
 
 def run_config_from_json(d: dict[str, Any]) -> RunConfig:
     """A RunConfig from its current-format dict (``to_json``'s; a file's goes through
-    ``enoto.migration.run_json`` first)."""
+    ``enoto.run.migration.run_json`` first)."""
     d = dict(d)
-    from enoto.checkpoints import config_from_dict
-
     for k in ("offline", "online"):
         if d.get(k) is not None:
             cfg = dict(d[k])
-            d[k] = config_from_dict(cfg, source=f"config.json '{k}'", learner=cfg.pop("learner", "sacn"))
+            d[k] = learners.config_from_dict(cfg, source=f"config.json '{k}'", learner=cfg.pop("learner", "sacn"))
     return RunConfig(**d)
 
 

@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax.training.train_state import TrainState
 
-from enoto.networks import tanh_gaussian_sample
 from enoto.choices import SUNRISE_WEIGHTINGS
+from enoto.ensemble.networks import tanh_gaussian_sample
 
 
 def sunrise_weights(q_next: jax.Array, temperature: float, mode: str, q_draws: jax.Array | None = None) -> jax.Array:

@@ -14,9 +14,9 @@ import jax
 import msgpack
 import numpy as np
 
-from enoto import migration
 from enoto.agents import learner as learners
 from enoto.errors import EnotoError, write_or_explain
+from enoto.run import migration
 
 FORMAT = migration.CHECKPOINT_FORMAT
 
@@ -39,22 +39,6 @@ def save(path: str | os.PathLike, state: Any, config: Any, extra: dict[str, Any]
     return path
 
 
-def config_from_dict(cfg: dict[str, Any], source: str = "config", learner: str = "sacn") -> Any:
-    """A learner's config from its current-format dict (a file's goes through
-    :mod:`enoto.migration` first, which :func:`read_meta` and ``RunFolder`` do)."""
-    try:
-        owner = learners.get(learner)
-    except KeyError as e:
-        raise EnotoError(f"{source}: {e.args[0]}; written by a newer enoto?") from None
-    known = {f.name for f in dataclasses.fields(owner.config_type)}
-    unknown = sorted(set(cfg) - known)
-    if unknown:
-        raise EnotoError(
-            f"{source}: unknown learner setting(s) {', '.join(unknown)} for {learner}; written by a newer enoto?"
-        )
-    return owner.config_type(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})
-
-
 def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     return _read(path)[0]
 
@@ -66,7 +50,7 @@ def load(path: str | os.PathLike, config: Any = None) -> tuple[Any, Any, dict[st
     saved) from this learner config instead of the one stored with the checkpoint, as a resumed
     run does with its own; it must give the stored networks' shapes. Returned as ``config``."""
     meta, agent = _read(path)
-    stored = config_from_dict(meta["config"], source=str(path), learner=meta["learner"])
+    stored = learners.config_from_dict(meta["config"], source=str(path), learner=meta["learner"])
     if config is not None and learners.learner_for(config).name != learners.learner_for(stored).name:
         raise EnotoError(
             f"checkpoint '{path}' holds the {learners.learner_for(stored).name} learner, "

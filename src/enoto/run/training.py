@@ -26,15 +26,15 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from enoto import checkpoints, interrupts
 from enoto.agents import learner as learners
 from enoto.data import Dataset
 from enoto.errors import DivergedError, EnotoError, write_or_explain
-from enoto.evaluation import evaluate
-from enoto.logger import CallbackLogger, MetricsLogger
-from enoto.methods import RunConfig
-from enoto.replay import Replay
-from enoto.run_folder import RunFolder
+from enoto.replay.buffer import Replay
+from enoto.run import checkpoints, interrupts
+from enoto.run.evaluation import evaluate
+from enoto.run.folder import RunFolder
+from enoto.run.logger import CallbackLogger, MetricsLogger
+from enoto.run.methods import RunConfig
 
 
 @dataclasses.dataclass
@@ -154,7 +154,7 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext], start_ste
 
 def _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step: int, bar, meter):
     """:func:`pretrain_seeds`' chunks of fused updates, from ``step`` to the run's offline steps;
-    a SIGTERM or Ctrl-C stops it after the chunk in flight, saved there (:mod:`enoto.interrupts`)."""
+    a SIGTERM or Ctrl-C stops it after the chunk in flight, saved there (:mod:`enoto.run.interrupts`)."""
     run = ctxs[0].run
     total = run.offline_steps
     while step < total:
@@ -228,7 +228,7 @@ def finetune_seeds(
 
 def _online_loop(learner, states, streams: list["_Stream"], probes, base_keys, config, ctxs, start_step: int, bar):
     """:func:`finetune_seeds`' environment steps after ``start_step``; a SIGTERM or Ctrl-C stops
-    it after the step in flight, saved there with the replays (:mod:`enoto.interrupts`); a
+    it after the step in flight, saved there with the replays (:mod:`enoto.run.interrupts`); a
     callback's ``False`` ends it there. Returns the states and the last step made."""
     run = ctxs[0].run
     meter, updates, actions, infos, step = _Rate(start_step), 0, None, [], start_step
@@ -488,9 +488,9 @@ def _save_latest(states, config, ctxs, phase: str, step: int, streams: list[_Str
 
 
 def _stop_if_asked(states, config, ctxs, phase: str, step: int, bar, streams: list[_Stream] | None = None) -> bool:
-    """After a step: when a SIGTERM or Ctrl-C came (:func:`enoto.interrupts.requested`), save
+    """After a step: when a SIGTERM or Ctrl-C came (:func:`enoto.run.interrupts.requested`), save
     there (:func:`_save_latest`), say so, and stop with ``KeyboardInterrupt``. True when a
-    callback returned ``False`` (:class:`enoto.logger.CallbackLogger`): the loop ends the phase
+    callback returned ``False`` (:class:`enoto.run.logger.CallbackLogger`): the loop ends the phase
     there, as after its last step."""
     signal_name = interrupts.requested()
     if signal_name is None:

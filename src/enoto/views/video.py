@@ -1,6 +1,6 @@
 """Videos of evaluation episodes: MuJoCo's off-screen renderer (``MUJOCO_GL``, egl unless set),
 frames streamed into an mp4 by imageio and its ffmpeg (the ``video`` extra). The episodes
-themselves are :func:`enoto.evaluation.evaluate`'s, on the environment :func:`recording_env` wraps."""
+themselves are :func:`enoto.run.evaluation.evaluate`'s, on the environment :func:`recording_env` wraps."""
 
 from __future__ import annotations
 

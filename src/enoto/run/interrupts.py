@@ -1,7 +1,7 @@
 """Stopping a training loop on SIGTERM or Ctrl-C at a step's end, with a checkpoint there.
 
 A cluster's scheduler sends SIGTERM before it preempts a job; a user presses Ctrl-C (SIGINT).
-Inside :func:`deferred` (the offline and online loops of ``enoto.training``) either signal only
+Inside :func:`deferred` (the offline and online loops of ``enoto.run.training``) either signal only
 sets a flag; the loop reads :func:`requested` after each fused chunk of updates (offline) or
 environment step (online), saves the phase's ``*_latest`` checkpoint (and the online replay) at
 that step, and raises ``KeyboardInterrupt``, which the CLI reports with exit code 130. So

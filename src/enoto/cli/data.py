@@ -38,7 +38,7 @@ def data_info(
         e.close()
     card = data.summary(dataset, env_id)
     if plot is not None:
-        from enoto.plotting import plot_returns_histogram
+        from enoto.views.plotting import plot_returns_histogram
 
         card["plot"] = str(plot_returns_histogram(dataset, plot, env_id))
     if json_output:
@@ -72,7 +72,7 @@ def data_make(
         progress: Show progress bars.
         force: Replace the output file if it exists.
     """
-    from enoto import generation as generate
+    from enoto.generation import locomotion as generate
 
     path = generate.make(name, preset=preset, out=out, seed=seed, progress=progress, force=force)
     print(json.dumps({"path": str(path)}))

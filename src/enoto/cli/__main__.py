@@ -1,0 +1,6 @@
+"""``python -m enoto.cli`` is the ``enoto`` command."""
+
+from enoto.cli.main import main
+
+if __name__ == "__main__":
+    main()

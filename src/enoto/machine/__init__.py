@@ -1,0 +1,2 @@
+"""This machine's settings that ``import enoto`` applies: XLA's compilation cache
+(``compilation_cache``), glibc's allocator (``allocator``), and the bfloat16 hint (``hardware``)."""
