@@ -3,7 +3,7 @@ Hopper"): per method and seed, the pre-training's last offline score, the lowest
 the first 5,000 steps, the final score and the mean of the last five evaluations, as Markdown rows;
 and one figure of the online curves.
 
-    python benchmarks/long/grid_table.py [--root ~/enoto-long | docs/results/cpu-long/records]
+    python benchmarks/long/grid_table.py [--root docs/results/cpu-long/records]
         [--figure docs/results/cpu-long/grid-curves.png]
 """
 
@@ -61,7 +61,9 @@ def _fmt(x: float | None) -> str:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--root", type=Path, default=Path.home() / "enoto-long")
+    p.add_argument(
+        "--root", type=Path, default=Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu-long" / "records"
+    )
     p.add_argument("--figure", type=Path, default=None)
     a = p.parse_args()
     rows = [r for m in METHODS for s in (0, 1, 2) if (r := row(a.root, m, s)) is not None]

@@ -2,7 +2,7 @@
 per evaluation, from the long runs' folders (benchmarks/long/queue-jobs.sh, queue-peer.sh) or their
 records in the repository (benchmarks/long/archive.sh):
 
-    python benchmarks/long/parity_long.py [--root ~/enoto-long | docs/results/cpu-long/records]
+    python benchmarks/long/parity_long.py [--root docs/results/cpu-long/records]
         [--steps 40000] [--out docs/results/cpu-long/parity-long.png]
 
 The criterion, for each enoto dtype against d3rlpy, over the seeds both sides have
@@ -175,7 +175,9 @@ def draw(root: Path, steps: int, out: Path) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--root", type=Path, default=Path.home() / "enoto-long")
+    p.add_argument(
+        "--root", type=Path, default=Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu-long" / "records"
+    )
     p.add_argument("--steps", type=int, default=40_000)
     p.add_argument("--out", type=Path, default=Path("docs/results/cpu-long/parity-long.png"))
     a = p.parse_args()

@@ -1,6 +1,6 @@
 """The long runs' curves (docs/results/cpu-claims.md, "Earlier long runs on Hopper") from their
-output folders in ~/enoto-long, or from their records kept in the repository (benchmarks/long/archive.sh):
-    python benchmarks/long/plot_long.py [--root ~/enoto-long | docs/results/cpu-long/records] [--seed 0]
+output folders, or from their records kept in the repository (docs/results/cpu-long/records):
+    python benchmarks/long/plot_long.py [--root docs/results/cpu-long/records] [--seed 0]
         [--out docs/results/cpu-long/cql-seed0-curves.png]
 Prints the table rows (normalised score at each evaluation) it draws."""
 
@@ -54,7 +54,9 @@ def earlier() -> dict[str, list[tuple[int, float]]]:
 
 def main() -> None:
     p = argparse.ArgumentParser()
-    p.add_argument("--root", type=Path, default=Path.home() / "enoto-long")
+    p.add_argument(
+        "--root", type=Path, default=Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu-long" / "records"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("docs/results/cpu-long/cql-seed0-curves.png"))
     p.add_argument("--machine", default="AMD EPYC", help="the machine of the runs under --root, for the legend")

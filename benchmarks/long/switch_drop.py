@@ -2,7 +2,7 @@
 for a few thousand online steps by ENOTO-CQL and by variants that change one of its online
 switches, several seeds vmapped from the same checkpoint; prints each variant's evaluations.
 
-    python benchmarks/long/switch_drop.py --out ~/enoto-long/switch-drop [--seeds 3] [--steps 5000] [--dataset F]
+    python benchmarks/long/switch_drop.py --out DIR [--seeds 3] [--steps 5000] [--dataset F]
 """
 
 import argparse
