@@ -35,7 +35,7 @@ def crash_after_online_step(out, step: int = 150) -> dict:
 
     from enoto.run.folder import RunFolder
     from enoto.run.logger import read_metrics
-    from enoto.run.training import load_replay
+    from enoto.run.replay_files import load_replay
 
     folder = RunFolder(out)
     saved = load_replay(folder, "latest")
@@ -56,7 +56,7 @@ def assert_resumed(out, saved: dict, online_steps: int = 300, step: int = 150, w
 
     from enoto.run.folder import RunFolder
     from enoto.run.logger import read_metrics
-    from enoto.run.training import load_replay
+    from enoto.run.replay_files import load_replay
 
     resumed = read_metrics(out / "metrics.jsonl")
     keys = [(r["kind"], r["phase"], r["step"]) for r in resumed]

@@ -619,7 +619,7 @@ def test_sigterm_saves_where_the_run_stops_and_it_resumes_from_there(tmp_path, h
     import time
 
     from enoto.run.folder import RunFolder
-    from enoto.run.training import load_replay
+    from enoto.run.replay_files import load_replay
 
     out = tmp_path / "preempted"
     args = [
@@ -772,7 +772,7 @@ def test_a_half_written_or_stale_replay_is_refused_on_resume(smoke_run, tmp_path
     import numpy as np
 
     from enoto.run.folder import RunFolder
-    from enoto.run.training import SAVED_AT
+    from enoto.run.replay_files import SAVED_AT
 
     args = [
         "run",

@@ -9,7 +9,7 @@ from enoto import data
 from enoto.agents import learner as learners
 from enoto.run.folder import RunFolder
 from enoto.run.methods import METHODS, build_run_config
-from enoto.run.training import _save_replay, load_replay
+from enoto.run.replay_files import load_replay, save_replay
 
 CASES = [(name, {}) for name in METHODS] + [
     ("scratch", {"online.bootstrap_masks": "true"}),
@@ -57,7 +57,7 @@ def test_a_resumed_replay_holds_what_was_saved_and_goes_on_as_the_uninterrupted_
     _feed(replay, np.random.default_rng(1), 81)
     folder = RunFolder(tmp_path)
     (tmp_path / "checkpoints").mkdir()
-    _save_replay(folder, replay)
+    save_replay(folder, replay)
     saved = _flat(replay.state_dict())
     resumed = learner.make_replay(config, run, 11, 3, arrays, np.random.default_rng(2), load_replay(folder))
     loaded = _flat(resumed.state_dict())

@@ -368,10 +368,10 @@ def test_a_progress_bar_shows_the_losses_and_the_last_score_together(monkeypatch
     import sys
     import types
 
-    from enoto.run.training import _Progress
+    from enoto.run.progress import Progress
 
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
-    bar = _Progress("online", [types.SimpleNamespace(progress=True)], total=100, initial=0, unit="step")
+    bar = Progress("online", [types.SimpleNamespace(progress=True)], total=100, initial=0, unit="step")
     assert not bar.lines
     bar.train({"critic_loss": 1.5, "actor_loss": -2.0})
     bar.evaluated({"normalized_score": 42.0})

@@ -23,7 +23,8 @@ from enoto.run import checkpoints
 from enoto.run.folder import PHASES, RunFolder
 from enoto.run.logger import MetricsLogger, require_extras
 from enoto.run.methods import SHAPE_FIELDS, RunConfig
-from enoto.run.training import PhaseContext, finetune_seeds, load_replay, pretrain_seeds, scores_the_start
+from enoto.run.replay_files import load_replay
+from enoto.run.training import PhaseContext, finetune_seeds, pretrain_seeds, scores_the_start
 
 
 def switch_to_online(state: Any, online: Any, optimizers: str = "restore") -> Any:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -24,17 +23,18 @@ import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
-from tqdm.auto import tqdm
 
 from enoto.agents import learner as learners
 from enoto.data import Dataset
-from enoto.errors import DivergedError, EnotoError, write_or_explain
+from enoto.errors import DivergedError, EnotoError
 from enoto.replay.buffer import Replay
 from enoto.run import checkpoints, interrupts
 from enoto.run.evaluation import evaluate
 from enoto.run.folder import RunFolder
 from enoto.run.logger import CallbackLogger, MetricsLogger
 from enoto.run.methods import RunConfig
+from enoto.run.progress import Progress, Rate
+from enoto.run.replay_files import save_replay
 
 
 @dataclasses.dataclass
@@ -49,7 +49,7 @@ class PhaseContext:
     dataset: Dataset | None
     progress: bool | str = True
     """True: bars on a terminal, lines elsewhere; "lines": one line per log interval and
-    evaluation; False: silent (:class:`_Progress`)."""
+    evaluation; False: silent (:class:`enoto.run.progress.Progress`)."""
     dataset_metadata: dict | None = None
     last_eval: dict | None = None
     """The latest evaluation of either loop (each phase ends with one)."""
@@ -136,44 +136,166 @@ def pretrain_seeds(states: Any, config: Any, ctxs: list[PhaseContext], start_ste
     run in fused chunks of ``log_interval`` that end at every evaluation; update t's batch and
     noise come from fold_in(seed key, t), so the chunks change
     nothing but when the host looks."""
-    run, dataset = ctxs[0].run, ctxs[0].dataset
-    assert dataset is not None  # the offline phase trains on one
-    learner = learners.learner_for(config)
-    data = {k: jnp.asarray(v) for k, v in learner.dataset_arrays(config, dataset).items()}
-    probes = learners.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs])
-    base_keys = _seed_keys(ctxs, 1)
-    total, step = run.offline_steps, start_step
-    bar = _Progress("offline", ctxs, total, step, "upd")
-    meter = _Rate(step)
+    loop = _OfflineLoop(states, config, ctxs, start_step)
     with interrupts.deferred():
-        states, step = _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step, bar, meter)
-    bar.close()
-    _save_final(states, config, ctxs, "offline", step)
-    return states
+        loop.run()
+    loop.bar.close()
+    loop.save_final()
+    return loop.states
 
 
-def _offline_loop(learner, states, data, probes, base_keys, config, ctxs, step: int, bar, meter):
-    """:func:`pretrain_seeds`' chunks of fused updates, from ``step`` to the run's offline steps;
-    a SIGTERM or Ctrl-C stops it after the chunk in flight, saved there (:mod:`enoto.run.interrupts`)."""
-    run = ctxs[0].run
-    total = run.offline_steps
-    while step < total:
-        next_eval = (step // run.offline_eval_interval + 1) * run.offline_eval_interval
-        to_log = run.log_interval - step % run.log_interval
-        chunk = min(to_log, total - step, next_eval - step)  # ends at every log step and every evaluation
-        states, info = learners.update_many_seeds(learner, states, data, base_keys, config, chunk, step)
-        step += chunk
-        info = jax.device_get(info)
-        _check_finite(np.asarray(info.pop("finite")), "offline", step, ctxs, bar)
-        bar.update(chunk)
-        if step % run.log_interval == 0 or step == total:
-            info.update(jax.device_get(learners.diagnostics_seeds(learner, states, probes)))
-            _log_train(ctxs, "offline", step, step - total, info, {"updates_per_sec": meter.rate(step)}, bar)
-        if step % run.offline_eval_interval == 0 or step == total:
-            _evaluate_and_save(states, config, ctxs, "offline", step, step - total, bar)
-        if _stop_if_asked(states, config, ctxs, "offline", step, bar):
-            break
-    return states, step
+def finetune_seeds(
+    states: Any,
+    config: Any,
+    envs: list[gym.Env],
+    ctxs: list[PhaseContext],
+    start_step: int = 0,
+    saved_replays: list[dict] | None = None,
+    evaluate_start: bool = False,
+) -> Any:
+    """Online phase: ``run.online_steps`` environment steps, updating after ``learning_starts``,
+    for K seeds stacked along the state's leading axis, each with its own environment, replay
+    and context; acting and updating are one vmapped call for all seeds. Each step: act
+    (:meth:`_OnlineLoop.act`), step the environments and store (:meth:`_OnlineLoop.step_envs`),
+    update and feed back (:meth:`_OnlineLoop.update`), log and evaluate-and-save on their
+    intervals. ``saved_replays``: each seed's replay as its last checkpoint saved it (a resume).
+    ``evaluate_start``: evaluate the starting agent as online step 0 (:func:`scores_the_start`
+    says when)."""
+    states = jax.tree_util.tree_map(lambda x: x.copy(), states)  # the loop donates its state: keep the caller's
+    loop = _OnlineLoop(states, config, envs, ctxs, start_step, saved_replays)
+    if start_step == 0 and evaluate_start:
+        for k, ctx in enumerate(ctxs):
+            ctx.evaluate(learners.unstack(loop.states, k), "online", 0, 0)
+    with interrupts.deferred():
+        loop.run()
+    loop.bar.close()
+    loop.save_final()
+    return loop.states
+
+
+class _Loop:
+    """What both phases' loops hold and do alike: the learner, its config and the K seeds'
+    stacked states and contexts, the progress bar; logging, evaluating, saving and stopping."""
+
+    phase: str
+    streams: list[_Stream] | None = None
+    """The online loop's seeds' environments and replays (None offline)."""
+
+    def __init__(self, states: Any, config: Any, ctxs: list[PhaseContext], step: int, total: int, unit: str):
+        self.states, self.config, self.ctxs, self.step = states, config, ctxs, step
+        self.run_config: RunConfig = ctxs[0].run
+        self.learner = learners.learner_for(config)
+        dataset = ctxs[0].dataset
+        self.probes = (
+            learners.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs]) if dataset is not None else None
+        )
+        self.bar = Progress(self.phase, ctxs, total, step, unit)
+        self.meter = Rate(step)
+
+    def check_finite(self, finite: np.ndarray) -> None:
+        """Stop with :class:`DivergedError` naming the first seed whose loss or parameters left the reals."""
+        if not finite.all():
+            self.bar.close()
+            raise _diverged(self.phase, self.step, self.ctxs[int(np.argmin(finite))])
+
+    def diagnostics(self) -> dict:
+        """The (K,) diagnostics on each seed's fixed dataset batch (none without a dataset)."""
+        if self.probes is None:
+            return {}
+        return jax.device_get(learners.diagnostics_seeds(self.learner, self.states, self.probes))
+
+    def log_train(self, total_step: int, values: dict, extra: dict | list[dict]) -> None:
+        """One train record per seed: the (K,) diagnostics' k-th entries, with ``extra`` (shared or per seed)."""
+        for k, ctx in enumerate(self.ctxs):
+            record = {**(extra[k] if isinstance(extra, list) else extra), **_per_seed(values, k)}
+            if k == 0:
+                self.bar.train(record)
+            if ctx.logger:
+                ctx.logger.log("train", self.phase, self.step, record, total_step=total_step)
+
+    def evaluate_and_save(self, total_step: int, with_replay: bool) -> None:
+        """Evaluate every seed and save its ``<phase>_latest`` checkpoint (and, online, its
+        replay's files; not at the phase's end, which only the final checkpoint records)."""
+        for k, ctx in enumerate(self.ctxs):
+            result = ctx.evaluate(learners.unstack(self.states, k), self.phase, self.step, total_step)
+            if k == 0:
+                self.bar.evaluated(result)
+        if self.phase == "offline" or with_replay:
+            self.save("latest")
+        if self.phase == "offline" and self.run_config.keep_offline_checkpoints:
+            for ctx in self.ctxs:
+                if ctx.folder is not None:
+                    ctx.folder.keep_checkpoint(self.step, self.run_config.keep_offline_checkpoints)
+
+    def save(self, at: str) -> None:
+        """Each seed's ``<phase>_<at>`` checkpoint at this step and, online, its replay's files
+        beside it, the replay first (a stop between the two leaves steps that disagree, refused on
+        resume): "latest" is where ``--resume`` picks up; "final" lets a longer ``--online-steps``
+        extend a finished run."""
+        for k, ctx in enumerate(self.ctxs):
+            if self.streams is not None and ctx.folder is not None:
+                save_replay(ctx.folder, self.streams[k].replay, at, step=self.step)
+            extra = {"phase": self.phase, "step": self.step}
+            ctx.save(f"{self.phase}_{at}", learners.unstack(self.states, k), self.config, extra)
+
+    def save_final(self) -> None:
+        self.save("final")
+
+    def stop_if_asked(self) -> bool:
+        """After a step: when a SIGTERM or Ctrl-C came (:func:`enoto.run.interrupts.requested`),
+        save there, say so, and stop with ``KeyboardInterrupt``. True when a callback returned
+        ``False`` (:class:`enoto.run.logger.CallbackLogger`): the loop ends the phase there, as
+        after its last step."""
+        signal_name = interrupts.requested()
+        if signal_name is None:
+            return any(getattr(c.logger, "stop_requested", False) for c in self.ctxs)
+        self.bar.close()
+        self.save("latest")
+        folder = self.ctxs[0].folder
+        where = f" in {folder.checkpoints}" if folder is not None else " (no run folder: nothing saved)"
+        print(
+            f"enoto: {signal_name} at {self.phase} step {self.step:,}: {self.phase}_latest saved{where}",
+            file=sys.stderr,
+        )
+        raise KeyboardInterrupt
+
+
+class _OfflineLoop(_Loop):
+    """:func:`pretrain_seeds`' chunks of fused updates on the device-resident dataset."""
+
+    phase = "offline"
+
+    def __init__(self, states: Any, config: Any, ctxs: list[PhaseContext], start_step: int):
+        super().__init__(states, config, ctxs, start_step, ctxs[0].run.offline_steps, "upd")
+        dataset = ctxs[0].dataset
+        assert dataset is not None  # the offline phase trains on one
+        self.data = {k: jnp.asarray(v) for k, v in self.learner.dataset_arrays(config, dataset).items()}
+        self.base_keys = _seed_keys(ctxs, 1)
+
+    def run(self) -> None:
+        """From the start step to the run's offline steps, in chunks that end at every log step
+        and every evaluation; a SIGTERM or Ctrl-C stops it after the chunk in flight, saved there
+        (:mod:`enoto.run.interrupts`)."""
+        run, total = self.run_config, self.run_config.offline_steps
+        self.meter = Rate(self.step)
+        while self.step < total:
+            next_eval = (self.step // run.offline_eval_interval + 1) * run.offline_eval_interval
+            to_log = run.log_interval - self.step % run.log_interval
+            chunk = min(to_log, total - self.step, next_eval - self.step)
+            self.states, info = learners.update_many_seeds(
+                self.learner, self.states, self.data, self.base_keys, self.config, chunk, self.step
+            )
+            self.step += chunk
+            info = jax.device_get(info)
+            self.check_finite(np.asarray(info.pop("finite")))
+            self.bar.update(chunk)
+            if self.step % run.log_interval == 0 or self.step == total:
+                info.update(self.diagnostics())
+                self.log_train(self.step - total, info, {"updates_per_sec": self.meter.rate(self.step)})
+            if self.step % run.offline_eval_interval == 0 or self.step == total:
+                self.evaluate_and_save(self.step - total, with_replay=False)
+            if self.stop_if_asked():
+                break
 
 
 @dataclasses.dataclass
@@ -192,256 +314,145 @@ class _Stream:
     last_return: float | None = None
 
 
-def finetune_seeds(
-    states: Any,
-    config: Any,
-    envs: list[gym.Env],
-    ctxs: list[PhaseContext],
-    start_step: int = 0,
-    saved_replays: list[dict] | None = None,
-    evaluate_start: bool = False,
-) -> Any:
-    """Online phase: ``run.online_steps`` environment steps, updating after ``learning_starts``,
-    for K seeds stacked along the state's leading axis, each with its own environment, replay
-    and context; acting and updating are one vmapped call for all seeds. Each step: act
-    (:func:`_act`), step the environments and store (:func:`_step_envs`), update and feed back
-    (:func:`_update`), log and evaluate-and-save on their intervals. ``saved_replays``: each
-    seed's replay as its last checkpoint saved it (a resume). ``evaluate_start``: evaluate the
-    starting agent as online step 0 (:func:`scores_the_start` says when)."""
-    run, dataset = ctxs[0].run, ctxs[0].dataset
-    learner = learners.learner_for(config)
-    states = jax.tree_util.tree_map(lambda x: x.copy(), states)  # the loop donates its state: keep the caller's
-    arrays = learner.dataset_arrays(config, dataset) if dataset is not None else None  # once, for every seed
-    probes = learners.stack([_fixed_dataset_batch(dataset, c.run.seed) for c in ctxs]) if dataset is not None else None
-    streams = _open_streams(states, config, learner, envs, ctxs, start_step, saved_replays, arrays)
-    base_keys = _seed_keys(ctxs, 2)
-    bar = _Progress("online", ctxs, run.online_steps, start_step, "step")
-    if start_step == 0 and evaluate_start:
-        for k, st in enumerate(streams):
-            st.ctx.evaluate(learners.unstack(states, k), "online", 0, 0)
-    with interrupts.deferred():
-        states, end = _online_loop(learner, states, streams, probes, base_keys, config, ctxs, start_step, bar)
-    bar.close()
-    _save_final(states, config, ctxs, "online", end, streams)
-    return states
+class _OnlineLoop(_Loop):
+    """:func:`finetune_seeds`' environment steps: each seed's stream (environment, replay, RNG),
+    the vmapped act and update calls for all seeds."""
 
+    phase = "online"
 
-def _online_loop(learner, states, streams: list["_Stream"], probes, base_keys, config, ctxs, start_step: int, bar):
-    """:func:`finetune_seeds`' environment steps after ``start_step``; a SIGTERM or Ctrl-C stops
-    it after the step in flight, saved there with the replays (:mod:`enoto.run.interrupts`); a
-    callback's ``False`` ends it there. Returns the states and the last step made."""
-    run = ctxs[0].run
-    meter, updates, actions, infos, step = _Rate(start_step), 0, None, [], start_step
-    for step in range(start_step + 1, run.online_steps + 1):
-        if actions is None:  # else the previous step's update call computed them
-            actions = _act(learner, states, streams, step, _fold_in_seeds(base_keys, step), config)
-        _step_envs(streams, actions, config, step)
-        actions = None
-        if step > run.learning_starts and all(st.replay.ready() for st in streams):
-            act_next = step < run.online_steps and step + 1 > run.random_steps
-            states, new, actions = _update(learner, states, streams, base_keys, config, step, bar, act_next)
-            infos += new
-            updates += len(new)
-        bar.update(1)
-        if step % run.log_interval == 0 or step == run.online_steps:
-            means = _mean_infos(infos)
-            infos = []
-            if probes is not None:
-                means.update(jax.device_get(learners.diagnostics_seeds(learner, states, probes)))
-            extra = [
-                {
-                    "updates": updates,
-                    "buffer_size": len(st.replay),
-                    "env_steps_per_sec": meter.rate(step),
-                    **({"train_return": st.last_return} if st.last_return is not None else {}),
-                }
-                for st in streams
-            ]
-            _log_train(ctxs, "online", step, step, means, extra, bar)
-        if step % run.online_eval_interval == 0 or step == run.online_steps:
-            _evaluate_and_save(
-                states, config, ctxs, "online", step, step, bar, streams=streams if step < run.online_steps else None
-            )
-        if step < run.online_steps and _stop_if_asked(states, config, ctxs, "online", step, bar, streams):
-            break
-    return states, step
+    def __init__(
+        self,
+        states: Any,
+        config: Any,
+        envs: list[gym.Env],
+        ctxs: list[PhaseContext],
+        start_step: int,
+        saved_replays: list[dict] | None,
+    ):
+        super().__init__(states, config, ctxs, start_step, ctxs[0].run.online_steps, "step")
+        dataset = ctxs[0].dataset
+        arrays = self.learner.dataset_arrays(config, dataset) if dataset is not None else None  # once, for every seed
+        self.streams = [
+            self._open_stream(k, ctx, env, arrays, saved_replays) for k, (ctx, env) in enumerate(zip(ctxs, envs))
+        ]
+        self.base_keys = _seed_keys(ctxs, 2)
 
-
-def _open_streams(states, config, learner, envs, ctxs, start_step, saved_replays, arrays) -> list[_Stream]:
-    """Each seed's stream: the learner's replay (new, or as saved for a resume), the environment
-    reset with the seed."""
-    streams = []
-    for k, (ctx, env) in enumerate(zip(ctxs, envs)):
-        rng = np.random.default_rng([ctx.run.seed, 2, start_step])
+    def _open_stream(self, k: int, ctx: PhaseContext, env: gym.Env, arrays, saved_replays) -> _Stream:
+        """Seed k's stream: the learner's replay (new, or as saved for a resume), the environment
+        reset with the seed."""
+        rng = np.random.default_rng([ctx.run.seed, 2, self.step])
         saved = None if saved_replays is None else saved_replays[k]
+        dims = self.states.observation_dim, self.states.action_dim
         try:
-            replay = learner.make_replay(config, ctx.run, states.observation_dim, states.action_dim, arrays, rng, saved)
+            replay = self.learner.make_replay(self.config, ctx.run, *dims, arrays, rng, saved)
         except ValueError as e:
             raise EnotoError(f"method '{ctx.run.method}': {e}") from None
-        obs, _ = env.reset(seed=ctx.run.seed + start_step)
-        streams.append(_Stream(ctx, env, replay, rng, obs, int(rng.integers(config.num_critics))))
-    return streams
+        obs, _ = env.reset(seed=ctx.run.seed + self.step)
+        return _Stream(ctx, env, replay, rng, obs, int(rng.integers(self.config.num_critics)))
 
+    @property
+    def _streams(self) -> list[_Stream]:
+        assert self.streams is not None
+        return self.streams
 
-def _act(learner, states, streams: list[_Stream], step: int, keys: jax.Array, config) -> np.ndarray:
-    """(K, act) actions: uniform during the ``random_steps`` warm-up, else the learner's
-    exploring actions (UCB, OAC, Bootstrapped DQN's head, or the policy's sample)."""
-    if step <= streams[0].ctx.run.random_steps:
-        return np.stack([st.rng.uniform(-1.0, 1.0, size=states.action_dim).astype(np.float32) for st in streams])
-    obs = jnp.asarray(np.stack([st.obs for st in streams]), jnp.float32)
-    heads = jnp.asarray([st.head for st in streams])
-    return np.asarray(learners.explore_actions(learner, states, obs, keys, heads, config))
+    def run(self) -> None:
+        """The environment steps after the start step; a SIGTERM or Ctrl-C stops it after the step
+        in flight, saved there with the replays (:mod:`enoto.run.interrupts`); a callback's
+        ``False`` ends it there."""
+        run = self.run_config
+        self.meter = Rate(self.step)  # after the start's evaluation: env steps/s of the loop alone
+        updates, actions, infos = 0, None, []
+        for step in range(self.step + 1, run.online_steps + 1):
+            self.step = step
+            if actions is None:  # else the previous step's update call computed them
+                actions = self.act(_fold_in_seeds(self.base_keys, step))
+            self.step_envs(actions)
+            actions = None
+            if step > run.learning_starts and all(st.replay.ready() for st in self._streams):
+                act_next = step < run.online_steps and step + 1 > run.random_steps
+                new, actions = self.update(act_next)
+                infos += new
+                updates += len(new)
+            self.bar.update(1)
+            if step % run.log_interval == 0 or step == run.online_steps:
+                self.log(infos, updates)
+                infos = []
+            if step % run.online_eval_interval == 0 or step == run.online_steps:
+                self.evaluate_and_save(step, with_replay=step < run.online_steps)
+            if step < run.online_steps and self.stop_if_asked():
+                break
 
+    def log(self, infos: list[dict], updates: int) -> None:
+        """The train records of a log interval: the updates' mean diagnostics, each seed's counts."""
+        means = _mean_infos(infos)
+        means.update(self.diagnostics())
+        extra = [
+            {
+                "updates": updates,
+                "buffer_size": len(st.replay),
+                "env_steps_per_sec": self.meter.rate(self.step),
+                **({"train_return": st.last_return} if st.last_return is not None else {}),
+            }
+            for st in self._streams
+        ]
+        self.log_train(self.step, means, extra)
 
-def _step_envs(streams: list[_Stream], actions: np.ndarray, config, step: int) -> None:
-    """One environment step per seed, stored in its replay; a truncation bootstraps (d = 0). Each
-    finished exploration episode is one ``episode`` record (its return, length and how it ended)."""
-    for st, action in zip(streams, actions):
-        next_obs, reward, terminated, truncated, _ = st.env.step(action)
-        st.replay.add(st.obs, action, reward, next_obs, terminated)
-        st.episode_return += float(reward)
-        st.episode_length += 1
-        st.obs = next_obs
-        if terminated or truncated:
-            st.replay.end_episode()
-            if st.ctx.logger is not None:
-                st.ctx.logger.log(
-                    "episode",
-                    "online",
-                    step,
-                    {"return": st.episode_return, "length": st.episode_length, "terminated": bool(terminated)},
-                    total_step=step,
-                )
-            st.episode_length = 0
-            st.last_return, st.episode_return = st.episode_return, 0.0
-            st.obs, _ = st.env.reset()
-            st.head = int(st.rng.integers(config.num_critics))
+    def act(self, keys: jax.Array) -> np.ndarray:
+        """(K, act) actions: uniform during the ``random_steps`` warm-up, else the learner's
+        exploring actions (UCB, OAC, Bootstrapped DQN's head, or the policy's sample)."""
+        if self.step <= self.run_config.random_steps:
+            dim = self.states.action_dim
+            return np.stack([st.rng.uniform(-1.0, 1.0, size=dim).astype(np.float32) for st in self._streams])
+        obs = jnp.asarray(np.stack([st.obs for st in self._streams]), jnp.float32)
+        heads = jnp.asarray([st.head for st in self._streams])
+        return np.asarray(learners.explore_actions(self.learner, self.states, obs, keys, heads, self.config))
 
+    def step_envs(self, actions: np.ndarray) -> None:
+        """One environment step per seed, stored in its replay; a truncation bootstraps (d = 0).
+        Each finished exploration episode is one ``episode`` record (its return, length and how it
+        ended)."""
+        for st, action in zip(self._streams, actions):
+            next_obs, reward, terminated, truncated, _ = st.env.step(action)
+            st.replay.add(st.obs, action, reward, next_obs, terminated)
+            st.episode_return += float(reward)
+            st.episode_length += 1
+            st.obs = next_obs
+            if terminated or truncated:
+                st.replay.end_episode()
+                if st.ctx.logger is not None:
+                    record = {"return": st.episode_return, "length": st.episode_length, "terminated": bool(terminated)}
+                    st.ctx.logger.log("episode", "online", self.step, record, total_step=self.step)
+                st.episode_length = 0
+                st.last_return, st.episode_return = st.episode_return, 0.0
+                st.obs, _ = st.env.reset()
+                st.head = int(st.rng.integers(self.config.num_critics))
 
-def _update(
-    learner, states, streams: list[_Stream], base_keys, config, step: int, bar, act_next: bool
-) -> tuple[Any, list, np.ndarray | None]:
-    """``utd_ratio`` updates, each on one batch per seed drawn by its replay, whose
-    ``feedback_keys`` outputs of the update go back to it (Balanced Replay's priorities);
-    returns the new states, each update's diagnostics and, when ``act_next``, the next step's
-    (K, act) exploring actions, computed in the last update's call
-    (``learners.update_and_explore_seeds``: one call and one transfer back per step)."""
-    run, infos, actions = streams[0].ctx.run, [], None
-    obs = np.stack([st.obs for st in streams]).astype(np.float32)  # the next step's, for the last update's call
-    heads = np.asarray([st.head for st in streams])
-    feedback_keys = streams[0].replay.feedback_keys
-    for u in range(run.utd_ratio):
-        batches, handles = zip(*[st.replay.sample(config.batch_size) for st in streams])
-        batch = {key: np.stack([b[key] for b in batches]) for key in batches[0]}
-        explore = u == run.utd_ratio - 1  # also when ``act_next`` is not: one compiled variant fewer
-        states, info, actions = learners.update_and_explore_seeds(
-            learner, states, batch, base_keys, step, u, obs, heads, config, explore
-        )
-        outputs = {key: info.pop(key) for key in feedback_keys}
-        finite, actions, outputs = jax.device_get((info.pop("finite"), actions if act_next else None, outputs))
-        _check_finite(np.asarray(finite), "online", step, [st.ctx for st in streams], bar)
-        for k, (st, handle) in enumerate(zip(streams, handles)):
-            if feedback_keys:
-                st.replay.feedback(handle, {key: np.asarray(v)[k] for key, v in outputs.items()})
-        infos.append(info)
-    return states, infos, actions
-
-
-# --- steps both loops share -------------------------------------------------------------------
-
-
-class _Progress:
-    """A phase's progress, as the context's ``progress`` asks: True draws a tqdm bar on a terminal
-    (losses and the last score together) and prints lines elsewhere; "lines" prints one line per
-    log interval and per evaluation (phase, step, losses, score, steps/s, time left), readable in
-    a log file; False prints nothing. The first seed's values stand for a vmapped group's."""
-
-    def __init__(self, phase: str, ctxs: list[PhaseContext], total: int, initial: int, unit: str):
-        mode = ctxs[0].progress
-        self.lines = mode == "lines" or (mode is True and not sys.stderr.isatty())
-        self.phase, self.total, self.unit, self.seeds = phase, total, unit, len(ctxs)
-        self.shown: dict[str, str]
-        self.rate, self.step, self.shown = _Rate(initial), initial, {}
-        desc = phase if len(ctxs) == 1 else f"{phase} ×{len(ctxs)} seeds"
-        self.bar = tqdm(
-            total=total,
-            initial=initial,
-            desc=desc,
-            unit=unit,
-            disable=mode is not True or self.lines,
-            dynamic_ncols=True,
-        )
-        self.started = False
-        """Whether the first chunk or step is done: its time is mostly XLA compiling, which the rate
-        (and the time left) leaves out."""
-        if initial < total:
-            self.bar.set_postfix_str("compiling…")
-            if self.lines:
-                first = "updates wait" if unit == "upd" else "steps wait"
-                print(
-                    f"{desc}: compiling (the first {first} for XLA; later runs of these sizes read the "
-                    "compilation cache)",
-                    file=sys.stderr,
-                    flush=True,
-                )
-
-    def update(self, n: int) -> None:
-        self.step += n
-        self.bar.update(n)
-        if not self.started:
-            self.started, self.rate = True, _Rate(self.step)  # steps/s and time left after compilation
-
-    def train(self, record: dict) -> None:
-        shown = {"critic": record.get("critic_loss"), "actor": record.get("actor_loss"), "q": record.get("dataset_q")}
-        self.shown.update({k: f"{v:.3g}" for k, v in shown.items() if v is not None})
-        self._show()
-
-    def evaluated(self, result: dict) -> None:
-        self.shown["score"] = _fmt(result["normalized_score"])
-        self._show(evaluation=True)
-
-    def _show(self, evaluation: bool = False) -> None:
-        if not self.lines:
-            self.bar.set_postfix(self.shown)
-            return
-        rate = self.rate.rate(self.step)
-        left = (self.total - self.step) / rate if rate > 0 else float("nan")
-        seeds = f" ×{self.seeds} seeds" if self.seeds > 1 else ""
-        values = " ".join(f"{k} {self.shown[k]}" for k in ("critic", "actor", "q", "score") if k in self.shown)
-        speed = f"{rate:.1f} {self.unit}/s" if rate > 0 else f"- {self.unit}/s"  # nothing timed past compiling yet
-        print(
-            f"{self.phase}{seeds} {'eval' if evaluation else 'step'} {self.step}/{self.total} | {values} | "
-            f"{speed} | {_duration(left)} left",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    def close(self) -> None:
-        self.bar.close()
-
-
-def _duration(seconds: float) -> str:
-    if not np.isfinite(seconds):
-        return "?"
-    minutes = int(round(seconds / 60))
-    return f"{minutes // 60}h{minutes % 60:02d}m" if minutes >= 60 else f"{minutes}m" if minutes else f"{int(seconds)}s"
-
-
-class _Rate:
-    """Steps per second since the loop (re)started."""
-
-    def __init__(self, step: int):
-        self.t0, self.step0 = time.perf_counter(), step
-
-    def rate(self, step: int) -> float:
-        return (step - self.step0) / max(time.perf_counter() - self.t0, 1e-9)
-
-
-def _check_finite(finite: np.ndarray, phase: str, step: int, ctxs: list[PhaseContext], bar) -> None:
-    """Stop with :class:`DivergedError` naming the first seed whose loss or parameters left the reals."""
-    if not finite.all():
-        bar.close()
-        raise _diverged(phase, step, ctxs[int(np.argmin(finite))])
+    def update(self, act_next: bool) -> tuple[list, np.ndarray | None]:
+        """``utd_ratio`` updates, each on one batch per seed drawn by its replay, whose
+        ``feedback_keys`` outputs of the update go back to it (Balanced Replay's priorities);
+        returns each update's diagnostics and, when ``act_next``, the next step's (K, act)
+        exploring actions, computed in the last update's call
+        (``learners.update_and_explore_seeds``: one call and one transfer back per step)."""
+        streams, infos, actions = self._streams, [], None
+        obs = np.stack([st.obs for st in streams]).astype(np.float32)  # the next step's, for the last update's call
+        heads = np.asarray([st.head for st in streams])
+        feedback_keys = streams[0].replay.feedback_keys
+        utd = self.run_config.utd_ratio
+        for u in range(utd):
+            batches, handles = zip(*[st.replay.sample(self.config.batch_size) for st in streams])
+            batch = {key: np.stack([b[key] for b in batches]) for key in batches[0]}
+            explore = u == utd - 1  # also when ``act_next`` is not: one compiled variant fewer
+            self.states, info, actions = learners.update_and_explore_seeds(
+                self.learner, self.states, batch, self.base_keys, self.step, u, obs, heads, self.config, explore
+            )
+            outputs = {key: info.pop(key) for key in feedback_keys}
+            finite, actions, outputs = jax.device_get((info.pop("finite"), actions if act_next else None, outputs))
+            self.check_finite(np.asarray(finite))
+            for k, (st, handle) in enumerate(zip(streams, handles)):
+                if feedback_keys:
+                    st.replay.feedback(handle, {key: np.asarray(v)[k] for key, v in outputs.items()})
+            infos.append(info)
+        return infos, actions
 
 
 def _mean_infos(infos: list[dict]) -> dict:
@@ -449,112 +460,3 @@ def _mean_infos(infos: list[dict]) -> dict:
         return {}
     stacked = jax.device_get(infos)
     return {name: np.mean([i[name] for i in stacked], axis=0) for name in stacked[0] if name != "finite"}
-
-
-def _log_train(ctxs, phase: str, step: int, total_step: int, values: dict, extra: dict | list[dict], bar) -> None:
-    """One train record per seed: the (K,) diagnostics' k-th entries, with ``extra`` (shared or per seed)."""
-    for k, ctx in enumerate(ctxs):
-        record = {**(extra[k] if isinstance(extra, list) else extra), **_per_seed(values, k)}
-        if k == 0:
-            bar.train(record)
-        if ctx.logger:
-            ctx.logger.log("train", phase, step, record, total_step=total_step)
-
-
-def _evaluate_and_save(
-    states, config, ctxs, phase: str, step: int, total_step: int, bar, streams: list[_Stream] | None = None
-) -> None:
-    """Evaluate every seed and save its ``<phase>_latest`` checkpoint (and, online, its buffer
-    replay's files: ``streams`` is None at the phase's end, which only the final checkpoint records)."""
-    for k, ctx in enumerate(ctxs):
-        result = ctx.evaluate(learners.unstack(states, k), phase, step, total_step)
-        if k == 0:
-            bar.evaluated(result)
-    if phase == "offline" or streams is not None:
-        _save_latest(states, config, ctxs, phase, step, streams)
-    if phase == "offline" and ctxs[0].run.keep_offline_checkpoints:
-        for ctx in ctxs:
-            if ctx.folder is not None:
-                ctx.folder.keep_checkpoint(step, ctxs[0].run.keep_offline_checkpoints)
-
-
-def _save_latest(states, config, ctxs, phase: str, step: int, streams: list[_Stream] | None = None) -> None:
-    """Each seed's ``<phase>_latest`` checkpoint at ``step`` and, online (``streams``), its
-    replay's files beside it: where ``--resume`` picks up."""
-    for k, ctx in enumerate(ctxs):
-        if streams is not None and ctx.folder is not None:  # the replay first: a stop between the two leaves
-            _save_replay(ctx.folder, streams[k].replay, step=step)  # steps that disagree, refused on resume
-        ctx.save(f"{phase}_latest", learners.unstack(states, k), config, {"phase": phase, "step": step})
-
-
-def _stop_if_asked(states, config, ctxs, phase: str, step: int, bar, streams: list[_Stream] | None = None) -> bool:
-    """After a step: when a SIGTERM or Ctrl-C came (:func:`enoto.run.interrupts.requested`), save
-    there (:func:`_save_latest`), say so, and stop with ``KeyboardInterrupt``. True when a
-    callback returned ``False`` (:class:`enoto.run.logger.CallbackLogger`): the loop ends the phase
-    there, as after its last step."""
-    signal_name = interrupts.requested()
-    if signal_name is None:
-        return any(getattr(c.logger, "stop_requested", False) for c in ctxs)
-    bar.close()
-    _save_latest(states, config, ctxs, phase, step, streams)
-    where = f" in {ctxs[0].folder.checkpoints}" if ctxs[0].folder is not None else " (no run folder: nothing saved)"
-    print(f"enoto: {signal_name} at {phase} step {step:,}: {phase}_latest saved{where}", file=sys.stderr)
-    raise KeyboardInterrupt
-
-
-def _save_final(states, config, ctxs, phase: str, step: int, streams: list[_Stream] | None = None) -> None:
-    """Each seed's ``<phase>_final`` checkpoint and, online, its replay beside it (so that a
-    longer ``--online-steps`` can extend the finished run)."""
-    for k, ctx in enumerate(ctxs):
-        if streams is not None and ctx.folder is not None:
-            _save_replay(ctx.folder, streams[k].replay, "final", step=step)
-        ctx.save(f"{phase}_final", learners.unstack(states, k), config, {"phase": phase, "step": step})
-
-
-def _save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write an .npz atomically (a crash leaves the previous file)."""
-    columns: dict[str, Any] = arrays  # Any: mypy would match ** against savez's allow_pickle: bool too
-    write_or_explain(path, lambda tmp: np.savez(tmp, **columns))
-
-
-SAVED_AT = "saved_at_step"
-"""The key of a saved replay part that holds the online step it was saved at, which its checkpoint
-must record too."""
-
-
-def _save_replay(folder: RunFolder, replay: Replay, at: str = "latest", step: int | None = None) -> None:
-    """A replay's parts beside the ``online_<at>`` checkpoint (what :func:`load_replay` reads),
-    each with the online ``step`` it was saved at."""
-    for name, arrays in replay.state_dict().items():
-        _save_arrays(folder.replay_file(name, at), arrays if step is None else {**arrays, SAVED_AT: np.asarray(step)})
-
-
-def load_replay(folder: RunFolder, at: str = "latest") -> dict[str, dict[str, np.ndarray]]:
-    """A run folder's online replay saved beside its ``online_<at>`` checkpoint (file name ->
-    arrays), as :meth:`Replay.state_dict` wrote it. A part saved at another step than the
-    checkpoint (a run stopped between the two writes, or a file copied from elsewhere) is refused
-    with one line; parts written before the step was stored are taken as they are."""
-    checkpoint = folder.checkpoint(f"online_{at}")
-    if not folder.replay_names(at):
-        raise EnotoError(
-            f"--resume: '{folder.path}' has {checkpoint.name} without its replay (it stopped while "
-            f"saving); delete {checkpoint} to go on from the previous checkpoint's phase, or start anew"
-        )
-    step = int(checkpoints.read_meta(checkpoint)["extra"]["step"]) if checkpoint.exists() else None
-    out = {}
-    for name in folder.replay_names(at):
-        with np.load(folder.replay_file(name, at)) as f:
-            arrays = dict(f)
-        saved = arrays.pop(SAVED_AT, None)
-        if saved is not None and step is not None and int(saved) != step:
-            raise EnotoError(
-                f"--resume: '{folder.replay_file(name, at)}' was saved at online step {int(saved):,}, "
-                f"{checkpoint.name} at step {step:,} (a stop while saving, or a file from another run); "
-                f"delete {checkpoint} and the replay beside it to go on from the previous checkpoint's phase"
-            )
-        out[name] = arrays
-    return out
-
-
-def _fmt(score: float | None) -> str:
-    return "n/a" if score is None else f"{score:.1f}"
