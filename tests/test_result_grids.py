@@ -58,12 +58,19 @@ def missing_zoo_entries(spec) -> list[str]:
     return sorted(n for n in names if n.startswith(zoo.PREFIX) and n not in held)
 
 
+def with_held_datasets(spec):
+    """The grid on the datasets whose every zoo entry it fine-tunes is in the zoo (None if none is)."""
+    import dataclasses
+
+    held = tuple(d for d in spec.datasets if not missing_zoo_entries(dataclasses.replace(spec, datasets=(d,))))
+    return dataclasses.replace(spec, datasets=held) if held else None
+
+
 @pytest.mark.parametrize("grid", GRIDS, ids=lambda p: p.name)
 def test_grid_plans_with_valid_settings(grid, tmp_path):
-    spec = load_spec(grid)
-    missing = missing_zoo_entries(spec)
-    if missing:
-        pytest.skip(f"{len(missing)} zoo entries it fine-tunes are not in the zoo yet, e.g. {missing[0]}")
+    spec = with_held_datasets(load_spec(grid))
+    if spec is None:
+        pytest.skip("no dataset of the grid has all the zoo entries it fine-tunes yet")
     pretrains, finetunes, rows = plan(spec, tmp_path)  # build_run_config refuses unknown settings
     assert len(rows) == len(spec.datasets) * len(spec.variants) * len(spec.seeds)
     assert finetunes
