@@ -128,3 +128,29 @@ def test_a_misspelled_flag_is_one_short_line_with_the_closest_flag(capsys, args,
     code, _, err = _main(capsys, *args)
     (line,) = err.strip().splitlines()
     assert code == 2 and f"unknown flag {flag}" in line and f"did you mean '{closest}'?" in line and len(line) < 160
+
+
+def _every_command():
+    from enoto.cli.zoo import ZOO_COMMANDS
+
+    groups = {"": {k: f for k, f in cli.COMMANDS.items() if k not in ("data", "zoo")}, "data ": DATA_COMMANDS}
+    groups["zoo "] = ZOO_COMMANDS
+    return [(f"{prefix}{name}", fn) for prefix, commands in groups.items() for name, fn in commands.items()]
+
+
+@pytest.mark.parametrize("command, fn", _every_command(), ids=[c for c, _ in _every_command()])
+def test_the_flags_read_from_a_signature_are_the_ones_tyro_parses(command, fn):
+    """``command_flags`` (the did-you-mean of an unknown flag) names the flags tyro's own parser
+    of the command has, no more, no fewer."""
+    import warnings
+
+    import tyro
+
+    get_parser = getattr(tyro.extras, "get_parser", None)
+    if get_parser is None:
+        pytest.skip("this tyro has no get_parser to compare with")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        parser = get_parser(cli._parse_only(fn))
+    parsed = {o for action in parser._actions for o in action.option_strings if o.startswith("--") and o != "--help"}
+    assert set(cli.command_flags(fn)) == parsed, command

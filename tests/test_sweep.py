@@ -184,7 +184,7 @@ variants:
   - {{label: SAC, method: sac}}
 """)
     result = json.loads(
-        enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "--no-progress").stdout.strip().splitlines()[-1]
+        enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "local", "--no-progress").stdout.strip().splitlines()[-1]
     )
     assert result["status"] == {"ran": 1}
 

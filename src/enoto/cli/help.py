@@ -50,7 +50,7 @@ def plain_help(fn):
         hint = hints.get(name)
         if hint is None:
             continue
-        if _positional(hint):
+        if positional(hint):
             shown = name.upper()
             if typing.get_origin(typing.get_args(hint)[0]) is tuple:  # one or more
                 shown = f"{shown.removesuffix('S')} [{shown.removesuffix('S')} ...]"
@@ -80,7 +80,7 @@ def plain_help(fn):
     return wrapped
 
 
-def _positional(hint: Any) -> bool:
+def positional(hint: Any) -> bool:
     """Whether ``hint`` is ``tyro.conf.Positional[...]``."""
     return typing.get_origin(hint) is Annotated and any(
         m is tyro.conf.Positional

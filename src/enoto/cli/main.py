@@ -4,22 +4,20 @@ what was expected; a diverged run with exit code 3."""
 from __future__ import annotations
 
 import collections
-import contextlib
 import dataclasses
 import functools
-import io
 import json
 import os
-import re
 import signal
 import sys
+import typing
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import tyro
 
 from enoto import choices
-from enoto.cli.help import optional_arg
+from enoto.cli.help import optional_arg, positional
 from enoto.errors import EnotoError
 from enoto.machine.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
 
@@ -515,8 +513,7 @@ def sweep(
     env: str | None = None,
     overrides: Overrides = (),
     workers: int = 1,
-    ray: bool = False,
-    ray_address: str | None = None,
+    ray: str | None = None,
     progress: bool = True,
     only: str | None = None,
     only_datasets: str | None = None,
@@ -535,8 +532,8 @@ def sweep(
         online_steps: Short form: online environment steps (default: the preset's).
         env: Short form: the Gymnasium environment of every dataset (default: inferred from each name).
         workers: Local worker processes.
-        ray: Run the runs as Ray tasks (the ray extra); `--ray ADDRESS` joins a cluster.
-        ray_address: Address of the Ray cluster (default: a local instance).
+        ray: Run the runs as Ray tasks (the ray extra): `--ray local` on a local instance,
+            `--ray ADDRESS` on a cluster.
         progress: Show progress bars.
         only: Comma-separated labels: run only these variants of the grid (and the pre-trainings they
             start from); summary.json still lists every run, the others as excluded.
@@ -565,8 +562,8 @@ def sweep(
         spec,
         out,
         workers=workers,
-        use_ray=ray or ray_address is not None,
-        ray_address=ray_address,
+        use_ray=ray is not None,
+        ray_address=None if ray in (None, "local") else ray,
         progress=progress,
         selection=_selection(only, only_datasets, only_seeds),
     )
@@ -649,13 +646,13 @@ def evaluate(
 def zoo_commands() -> None:
     """Pre-trainings kept for fine-tuning: `enoto zoo list` (name, method, dataset, step, score),
     `enoto zoo add RUN --name NAME` (copy a pre-training in, with its card); `enoto zoo COMMAND --help`."""
-    raise AssertionError("main() dispatches `enoto zoo` to enoto.cli.zoo")  # listed for --help only
+    main(["zoo", "--help"])  # main() parses `enoto zoo …` itself: this entry is the top-level help's line
 
 
 def data() -> None:
     """Datasets: `enoto data info FILE_OR_NAME` (the card and checks), `make NAME` (generate a
     D4RL-style dataset), `slice`, `list`; `enoto data COMMAND --help` for each."""
-    raise AssertionError("main() dispatches `enoto data` to enoto.cli.data")  # listed for --help only
+    main(["data", "--help"])  # main() parses `enoto data …` itself: this entry is the top-level help's line
 
 
 COMMANDS = {
@@ -685,35 +682,68 @@ def _parse_only(fn):
     return plain_help(parsed)
 
 
-_BOX = re.compile(r"[╭╮╰╯│─]+")
+def _refusal(event: Any, commands: dict, args: list[str]) -> str | None:
+    """One line for a command line tyro refuses, from the event of its parse-error hook
+    (``tyro._errors.on_parse_error``); None for an event this does not know, whose refusal
+    tyro then prints itself. A flag the chosen command does not take names the closest one it
+    does (:func:`command_flags`)."""
+    from tyro import _errors as events
+
+    from enoto.errors import did_you_mean
+
+    def name(argument: Any) -> str:
+        return argument.display_name() if argument is not None else "a value"
+
+    if isinstance(event, events.UnrecognizedArgs):
+        command = args[0] if args and args[0] in commands else None
+        flags = command_flags(commands[command]) if command else []
+        flag = next((t.split("=", 1)[0] for t in event.tokens if t.startswith("--")), None)
+        if flag is not None:
+            where = f"{event.prog} {command}" if command else event.prog
+            return f"unknown flag {flag} for `{where}`{did_you_mean(flag, flags)}"
+        return f"unknown command {event.tokens[0]!r}{did_you_mean(event.tokens[0], list(commands))}"
+    if isinstance(event, events.MissingArgs):
+        missing = event.missing_arguments
+        where = " ".join([event.prog, missing[0].source_parser.prog_suffix]).strip() if missing else event.prog
+        shown = [a.arg.display_name().upper() if a.arg.is_positional() else a.arg.display_name() for a in missing]
+        return f"{where} needs {', '.join(shown)}"
+    if isinstance(event, events.MissingSubcommand):
+        return f"{event.prog} needs a command: {', '.join(event.subcommand_spec.parser_from_name)}"
+    if isinstance(event, events.InvalidChoice):
+        choices = ", ".join(sorted(c for c in event.choices if c != "None"))  # None: the flag not given
+        return f"{name(event.argument)} {event.value!r}: expected one of {choices}"
+    if isinstance(event, events.BadValue):
+        given = f" {event.offending_value!r}" if event.offending_value is not None else ""
+        needs = "needs a value" if event.reason == "too_few_values" else "takes no value"
+        return f"{name(event.argument)}{given}: {needs}"
+    if isinstance(event, events.InstantiationFailure):
+        reason = event.message.splitlines()[-1].removeprefix("- ").split(": ", 1)[-1]  # the last type tried
+        return f"{name(event.argument)}: {reason}"
+    return None
+
+
+class _Refused(Exception):
+    """A command line refused, with its one line (raised from tyro's parse-error hook)."""
 
 
 def _parse(commands: dict, prog: str, args: list[str], description: str | None = None):
     """The chosen command, ready to run; a refused command line (unknown flag, bad choice, missing
-    argument) exits with code 2 and tyro's message on one line, help prints as tyro draws it."""
-    captured = io.StringIO()
+    argument) exits with code 2 and one line, help prints as tyro draws it."""
+    from tyro import _errors as events
+
+    def refuse(event: Any) -> None:
+        line = _refusal(event, commands, args)
+        if line is not None:
+            raise _Refused(line)
+
     try:
-        with contextlib.redirect_stderr(captured):
+        with events.on_parse_error(refuse):
             return tyro.extras.subcommand_cli_from_dict(
                 {k: _parse_only(f) for k, f in commands.items()}, prog=prog, args=args, description=description
             )
-    except SystemExit as e:
-        text = captured.getvalue()
-        if e.code in (0, None) or not text.strip():
-            sys.stderr.write(text)
-            raise
-        _refuse_unknown_flags(commands, prog, args)  # on the refusal path only: tyro's parser built once more
-        lines = [line for line in (_BOX.sub(" ", line).strip() for line in text.splitlines()) if line]
-        if len(lines) > 1 and lines[1].lower().startswith(lines[0].lower()):
-            lines = lines[1:]  # the box's title, repeated by its first line
-        message = " ".join(line for line in lines if not line.startswith(("For full helptext", f"{prog} ")))
-        message = re.sub(r"\s+", " ", re.sub(r"'None', |, 'None'", "", message)).strip()  # None: "not given"
-        print(
-            f"{prog}: error: {message} (see {prog} {args[0] if args and args[0] in commands else ''} --help)".replace(
-                "  --help", " --help"
-            ),
-            file=sys.stderr,
-        )
+    except _Refused as e:
+        command = args[0] if args and args[0] in commands else ""
+        print(f"{prog}: error: {e} (see {' '.join([prog, command, '--help']).replace('  ', ' ')})", file=sys.stderr)
         sys.exit(2)
 
 
@@ -755,36 +785,24 @@ def with_stored_command(argv: list[str]) -> list[str]:
     return [argv[0], *kept, *argv[1:]]
 
 
-def command_flags(fn) -> list[str] | None:
-    """The flags a command takes, from the parser tyro builds for it (None if tyro cannot say)."""
-    import warnings
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            parser = tyro.extras.get_parser(_parse_only(fn))
-        return [o for action in parser._actions for o in action.option_strings if o.startswith("--")]
-    except Exception:  # a tyro without get_parser: tyro's own message stands
-        return None
-
-
-def _refuse_unknown_flags(commands: dict, prog: str, args: list[str]) -> None:
-    """A flag the chosen command does not take: one line naming it and the closest one it does,
-    before tyro lists every other command's flags."""
-    from enoto.errors import did_you_mean
-
-    if not args or args[0] not in commands or "--help" in args or "-h" in args:
-        return
-    unknown = [a.split("=", 1)[0] for a in args[1:] if a.startswith("--")]
-    flags = (command_flags(commands[args[0]]) if unknown else None) or []  # [] when tyro cannot say
-    for flag in unknown if flags else ():
-        if flag not in flags:
-            print(
-                f"{prog}: error: unknown flag {flag} for `{prog} {args[0]}`{did_you_mean(flag, flags)} "
-                f"(see {prog} {args[0]} --help)",
-                file=sys.stderr,
-            )
-            sys.exit(2)
+def command_flags(fn) -> list[str]:
+    """The flags a command takes, read from its signature as tyro names them: ``--name-with-dashes``
+    for each parameter (the name ``tyro.conf.arg`` gives it, if any), ``--no-name`` beside a boolean,
+    the fields of a dataclass parameter without its prefix (``OmitArgPrefixes``); none for a
+    positional one (``tests/test_cli_help.py`` checks them against tyro's own parser)."""
+    flags: list[str] = []
+    for param_name, hint in typing.get_type_hints(fn, include_extras=True).items():
+        if param_name == "return" or positional(hint):
+            continue
+        annotated = typing.get_origin(hint) is Annotated
+        base, metadata = (typing.get_args(hint)[0], hint.__metadata__) if annotated else (hint, ())
+        if dataclasses.is_dataclass(base):
+            flags += command_flags(base)
+            continue
+        given = next((m.name for m in metadata if getattr(m, "name", None)), None)
+        flag = "--" + (given or param_name).replace("_", "-")
+        flags += [flag, f"--no-{flag[2:]}"] if base is bool else [flag]
+    return flags
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -807,10 +825,6 @@ def main(argv: list[str] | None = None) -> None:
 
             command = _parse(ZOO_COMMANDS, "enoto zoo", argv[1:])
         else:
-            if argv[:1] == ["sweep"] and "--ray" in argv:  # `--ray ADDRESS`: the address is optional
-                i = argv.index("--ray")
-                if i + 1 < len(argv) and not argv[i + 1].startswith("-"):
-                    argv[i : i + 2] = ["--ray", "--ray-address", argv[i + 1]]
             command = _parse(
                 COMMANDS,
                 "enoto",
