@@ -183,9 +183,8 @@ datasets:
 variants:
   - {{label: SAC, method: sac}}
 """)
-    result = json.loads(
-        enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "local", "--no-progress").stdout.strip().splitlines()[-1]
-    )
+    ran = enoto("sweep", spec, "--out", tmp_path / "out", "--ray", "local", "--no-progress")
+    result = json.loads(ran.stdout.strip().splitlines()[-1])
     assert result["status"] == {"ran": 1}
 
 
