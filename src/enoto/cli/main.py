@@ -4,8 +4,10 @@ what was expected; a diverged run with exit code 3."""
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
 import functools
+import importlib
 import json
 import os
 import signal
@@ -729,15 +731,16 @@ class _Refused(Exception):
 def _parse(commands: dict, prog: str, args: list[str], description: str | None = None):
     """The chosen command, ready to run; a refused command line (unknown flag, bad choice, missing
     argument) exits with code 2 and one line, help prints as tyro draws it."""
-    from tyro import _errors as events
 
     def refuse(event: Any) -> None:
         line = _refusal(event, commands, args)
         if line is not None:
             raise _Refused(line)
 
+    # tyro's hook is private (tyro._errors, pinned in pyproject.toml); without it tyro's own box stands
+    hook = getattr(importlib.import_module("tyro._errors"), "on_parse_error", None)
     try:
-        with events.on_parse_error(refuse):
+        with hook(refuse) if hook is not None else contextlib.nullcontext():
             return tyro.extras.subcommand_cli_from_dict(
                 {k: _parse_only(f) for k, f in commands.items()}, prog=prog, args=args, description=description
             )
