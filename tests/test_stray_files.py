@@ -16,22 +16,26 @@ for env_id in {env_ids!r}:
     env = make_env(env_id, seed=0)
     env.step(env.action_space.sample())
     env.close()
+if {maze!r}:  # the maze recipe's controller stream (enoto data make pointmaze-*)
+    import numpy as np
+    from enoto.generation.maze import collect
+    collect("PointMaze_UMaze-v3", 20, np.zeros(2), 10, seed=0, progress=False)
 """
 
 
 def test_environments_leave_no_file_in_the_working_directory_or_tmp(tmp_path):
-    env_ids = ["HalfCheetah-v5", "Hopper-v5"]
+    env_ids, maze = ["HalfCheetah-v5", "Hopper-v5"], False
     try:
         import gymnasium_robotics  # noqa: F401
 
-        env_ids += ["PointMaze_UMaze-v3", "AntMaze_UMaze-v4"]
+        env_ids, maze = env_ids + ["PointMaze_UMaze-v3", "AntMaze_UMaze-v4"], True
     except ImportError:
         pass
     # the subprocess's own temporary folder: another test process's mazes cannot show up in it
     private_tmp, cwd = tmp_path / "tmp", tmp_path / "cwd"
     private_tmp.mkdir(), cwd.mkdir()
     proc = subprocess.run(
-        [sys.executable, "-W", "always", "-c", SCRIPT.format(env_ids=env_ids)],
+        [sys.executable, "-W", "always", "-c", SCRIPT.format(env_ids=env_ids, maze=maze)],
         cwd=cwd,
         env={**os.environ, "TMPDIR": str(private_tmp)},
         capture_output=True,

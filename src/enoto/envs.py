@@ -90,7 +90,7 @@ def make_env(env_id: str, seed: int | None = None, kwargs: dict[str, Any] | None
             else gym.make(env_id, **kwargs)
         )
         if maze:
-            _remove_maze_xml(env)
+            remove_maze_xml(env)
     except gym.error.Error as e:
         raise EnotoError(
             f"unknown environment '{env_id}' ({e.__class__.__name__}); expected a Gymnasium id such as Hopper-v5"
@@ -133,7 +133,7 @@ def _route_mujoco_warnings() -> None:
         mujoco.set_mju_user_warning(_mujoco_warning)
 
 
-def _remove_maze_xml(env: gym.Env) -> None:
+def remove_maze_xml(env: gym.Env) -> None:
     """gymnasium-robotics writes each maze's model to ``/tmp/ant_maze<time>.xml`` (PointMaze too)
     and never deletes it; the model is compiled once the environment exists, so the file goes."""
     path = getattr(env.unwrapped, "tmp_xml_file_path", None)

@@ -50,7 +50,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from enoto.data.d4rl import from_arrays, write_hdf5
-from enoto.envs import MAZE_SUCCESS_DISTANCE, flatten_goal_observation
+from enoto.envs import MAZE_SUCCESS_DISTANCE, flatten_goal_observation, remove_maze_xml
 from enoto.errors import EnotoError
 from enoto.generation.provenance import versions
 
@@ -175,6 +175,7 @@ def collect(
     env = gym.make(
         env_id, continuing_task=True, reset_target=True, max_episode_steps=10**12
     )  # never cut: the stream is cut into episodes here
+    remove_maze_xml(env)
     controller = WaypointController(cast(Any, env.unwrapped).maze)  # gymnasium-robotics' Maze
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
