@@ -830,7 +830,8 @@ def test_a_full_disk_is_one_line_with_its_own_exit_code_and_the_run_resumes(tmp_
     real = Path.write_bytes
 
     def full(self, data):
-        if self.name.startswith("online_latest"):
+        if self.name.startswith("online_latest"):  # the disk fills halfway through the file
+            real(self, data[: len(data) // 2])
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(self, data)
 
