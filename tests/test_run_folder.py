@@ -33,8 +33,14 @@ def test_open_writes_the_run_and_refuses_a_second_open_without_resume(tmp_path):
     folder = _folder(tmp_path)
     assert folder.stored_run() == RUN
     assert json.loads(folder.config.read_text())["enoto_version"] == "test"
-    with pytest.raises(EnotoError, match="already holds files"):
+    with pytest.raises(EnotoError, match="already holds files of a run; pass --resume"):
         folder.open(RUN, resume=False, dataset_card=None, versions={})
+    stray = tmp_path / "stray"
+    stray.mkdir()
+    (stray / "notes.txt").write_text("mine")
+    with pytest.raises(EnotoError, match="files of no enoto run; choose another --out") as refused:
+        RunFolder(stray).open(RUN, resume=False, dataset_card=None, versions={})
+    assert "--resume" not in str(refused.value)  # advice a folder that holds no run cannot follow
     folder.open(RUN, resume=True, dataset_card=None, versions={})  # the same run resumes
     for other in (
         dataclasses.replace(RUN, online_steps=RUN.online_steps - 1),

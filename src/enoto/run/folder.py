@@ -111,10 +111,14 @@ class RunFolder:
         same run; a folder with files is never overwritten."""
         self.created = None
         if self.path.exists() and any(self.path.iterdir()):
+            if not resume and self.config.exists():
+                raise EnotoError(
+                    f"output folder '{self.path}' already holds files of a run; pass --resume to continue it "
+                    "(enoto run, pretrain, finetune), or choose another --out"
+                )
             if not resume:
                 raise EnotoError(
-                    f"output folder '{self.path}' already holds files; pass --resume to continue that run, "
-                    "or choose another --out"
+                    f"output folder '{self.path}' already holds files of no enoto run; choose another --out"
                 )
             previous = self.stored_run()
             if previous is None:
