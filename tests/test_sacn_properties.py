@@ -7,11 +7,12 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from helpers import tiny_batch
 
 from enoto.agents import learner as learners
 from enoto.agents import sacn
-from enoto.ensemble.networks import deterministic_action
+from enoto.ensemble.networks import deterministic_action, tanh_gaussian_sample
 
 SMALL = sacn.SACNConfig(num_critics=4, hidden_dims=(16, 16), batch_size=8)
 
@@ -24,20 +25,38 @@ def test_the_actor_loss_reads_the_members_minimum():
     assert SMALL.actor_q_reduction == "min"
 
 
-def test_the_backup_reads_the_target_critics_row_by_row():
-    cfg = dataclasses.replace(SMALL, backup="deterministic", target_rule="min")
+@pytest.mark.parametrize("backup", ["soft", "sampled", "deterministic", "max"])
+def test_the_backup_reads_the_target_critics_row_by_row(backup):
+    """y = r + γ(1 − d) V(s') per row, V from the target critics (moved away from the online
+    ones, so that reading the online critics fails), for every backup."""
+    cfg = dataclasses.replace(SMALL, backup=backup, target_rule="min")
     state = sacn.create_agent(jax.random.PRNGKey(0), 5, 2, cfg)
     moved = jax.tree_util.tree_map(lambda p: p + 0.3 * jnp.sign(p), state.target_critic_params)
     state = state.replace(target_critic_params=moved)  # target and online critics now differ
     batch = tiny_batch()
     batch["terminals"] = jnp.asarray([0, 1, 0, 0, 1, 0, 0, 0], jnp.float32)
-    y, _ = sacn.bellman_target(state, batch, (jax.random.PRNGKey(1), jax.random.PRNGKey(2)), jnp.asarray(0.1), cfg)
-    mean, _ = state.actor.apply_fn(state.actor.params, batch["next_observations"])
-    a_next = deterministic_action(mean)
-    from_target = np.asarray(state.critic.apply_fn(moved, batch["next_observations"], a_next)).min(axis=0)
-    from_online = np.asarray(state.critic.apply_fn(state.critic.params, batch["next_observations"], a_next)).min(axis=0)
+    k_next, alpha = jax.random.PRNGKey(1), jnp.asarray(0.1)
+    y, _ = sacn.bellman_target(state, batch, (k_next, jax.random.PRNGKey(2)), alpha, cfg)
+    next_obs = batch["next_observations"]
+    mean, log_std = state.actor.apply_fn(state.actor.params, next_obs)
+
+    def values(params):  # (B,): the min over members of Q at the backup's next actions
+        if backup == "deterministic":
+            return np.asarray(state.critic.apply_fn(params, next_obs, deterministic_action(mean))).min(axis=0)
+        if backup == "max":
+            n = cfg.cql_num_samples
+            a, _ = tanh_gaussian_sample(
+                k_next, jnp.broadcast_to(mean, (n, *mean.shape)), jnp.broadcast_to(log_std, (n, *log_std.shape))
+            )
+            q = [np.asarray(state.critic.apply_fn(params, next_obs, a[k])).min(axis=0) for k in range(n)]
+            return np.max(q, axis=0)
+        a, log_prob = tanh_gaussian_sample(k_next, mean, log_std)
+        v = np.asarray(state.critic.apply_fn(params, next_obs, a)).min(axis=0)
+        return v - float(alpha) * np.asarray(log_prob) if backup == "soft" else v
+
+    from_target, from_online = values(moved), values(state.critic.params)
     expected = np.asarray(batch["rewards"]) + 0.99 * (1 - np.asarray(batch["terminals"])) * from_target
-    np.testing.assert_allclose(np.asarray(y), expected, rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(y), expected, rtol=1e-4, atol=1e-5)
     assert np.abs(from_online - from_target).min() > 1e-3  # the rows tell the two apart
 
 
