@@ -46,7 +46,8 @@ def write_or_explain(path, write) -> None:
         kept = "the previous one is kept" if path.exists() else "no earlier one exists"
         raise WriteError(
             f"could not write {path} ({e.strerror or e}); {kept}, and every checkpoint written before "
-            "is complete: once it can be written (space freed, the folder back), run the same command with --resume"
+            "is complete: once it can be written (space freed, the folder back), go on from there (enoto run, "
+            "pretrain, finetune: the same command with --resume; enoto sweep: the same command)"
         ) from None
 
 
