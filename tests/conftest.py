@@ -53,14 +53,14 @@ def rollout_arrays(env_id="Hopper-v5", steps=400, seed=0, max_len=60):
     return {k: np.asarray(v) for k, v in rows.items()}
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # built once for the tests/ folder
 def hopper_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("data") / "hopper-random-small.hdf5"
     write_hdf5(path, rollout_arrays(), {"env_id": "Hopper-v5"})
     return path
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # built once for the tests/ folder
 def smoke_run(tmp_path_factory, hopper_file):
     """One ENOTO-CQL run of the smoke preset (with TensorBoard files), shared by the tests that
     only read its folder or copy its checkpoints."""

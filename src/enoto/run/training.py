@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import gymnasium as gym
 import jax
@@ -178,8 +178,8 @@ class _Loop:
     stacked states and contexts, the progress bar; logging, evaluating, saving and stopping."""
 
     phase: str
-    streams: list[_Stream] | None = None
-    """The online loop's seeds' environments and replays (None offline)."""
+    streams: Sequence[_Stream] = ()
+    """The online loop's seeds' environments and replays (none offline)."""
 
     def __init__(self, states: Any, config: Any, ctxs: list[PhaseContext], step: int, total: int, unit: str):
         self.states, self.config, self.ctxs, self.step = states, config, ctxs, step
@@ -233,7 +233,7 @@ class _Loop:
         resume): "latest" is where ``--resume`` picks up; "final" lets a longer ``--online-steps``
         extend a finished run."""
         for k, ctx in enumerate(self.ctxs):
-            if self.streams is not None and ctx.folder is not None:
+            if self.streams and ctx.folder is not None:
                 save_replay(ctx.folder, self.streams[k].replay, at, step=self.step)
             extra = {"phase": self.phase, "step": self.step}
             ctx.save(f"{self.phase}_{at}", learners.unstack(self.states, k), self.config, extra)
@@ -350,11 +350,6 @@ class _OnlineLoop(_Loop):
         obs, _ = env.reset(seed=ctx.run.seed + self.step)
         return _Stream(ctx, env, replay, rng, obs, int(rng.integers(self.config.num_critics)))
 
-    @property
-    def _streams(self) -> list[_Stream]:
-        assert self.streams is not None
-        return self.streams
-
     def run(self) -> None:
         """The environment steps after the start step; a SIGTERM or Ctrl-C stops it after the step
         in flight, saved there with the replays (:mod:`enoto.run.interrupts`); a callback's
@@ -368,7 +363,7 @@ class _OnlineLoop(_Loop):
                 actions = self.act(_fold_in_seeds(self.base_keys, step))
             self.step_envs(actions)
             actions = None
-            if step > run.learning_starts and all(st.replay.ready() for st in self._streams):
+            if step > run.learning_starts and all(st.replay.ready() for st in self.streams):
                 act_next = step < run.online_steps and step + 1 > run.random_steps
                 new, actions = self.update(act_next)
                 infos += new
@@ -393,7 +388,7 @@ class _OnlineLoop(_Loop):
                 "env_steps_per_sec": self.meter.rate(self.step),
                 **({"train_return": st.last_return} if st.last_return is not None else {}),
             }
-            for st in self._streams
+            for st in self.streams
         ]
         self.log_train(self.step, means, extra)
 
@@ -402,16 +397,16 @@ class _OnlineLoop(_Loop):
         exploring actions (UCB, OAC, Bootstrapped DQN's head, or the policy's sample)."""
         if self.step <= self.run_config.random_steps:
             dim = self.states.action_dim
-            return np.stack([st.rng.uniform(-1.0, 1.0, size=dim).astype(np.float32) for st in self._streams])
-        obs = jnp.asarray(np.stack([st.obs for st in self._streams]), jnp.float32)
-        heads = jnp.asarray([st.head for st in self._streams])
+            return np.stack([st.rng.uniform(-1.0, 1.0, size=dim).astype(np.float32) for st in self.streams])
+        obs = jnp.asarray(np.stack([st.obs for st in self.streams]), jnp.float32)
+        heads = jnp.asarray([st.head for st in self.streams])
         return np.asarray(learners.explore_actions(self.learner, self.states, obs, keys, heads, self.config))
 
     def step_envs(self, actions: np.ndarray) -> None:
         """One environment step per seed, stored in its replay; a truncation bootstraps (d = 0).
         Each finished exploration episode is one ``episode`` record (its return, length and how it
         ended)."""
-        for st, action in zip(self._streams, actions):
+        for st, action in zip(self.streams, actions):
             next_obs, reward, terminated, truncated, _ = st.env.step(action)
             st.replay.add(st.obs, action, reward, next_obs, terminated)
             st.episode_return += float(reward)
@@ -433,7 +428,7 @@ class _OnlineLoop(_Loop):
         returns each update's diagnostics and, when ``act_next``, the next step's (K, act)
         exploring actions, computed in the last update's call
         (``learners.update_and_explore_seeds``: one call and one transfer back per step)."""
-        streams, infos, actions = self._streams, [], None
+        streams, infos, actions = self.streams, [], None
         obs = np.stack([st.obs for st in streams]).astype(np.float32)  # the next step's, for the last update's call
         heads = np.asarray([st.head for st in streams])
         feedback_keys = streams[0].replay.feedback_keys
