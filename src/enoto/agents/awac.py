@@ -193,14 +193,20 @@ def state_value(
 # The update.
 
 
+def bellman_target(state: AWACState, batch: Batch, key: jax.Array, config: AWACConfig) -> tuple[jax.Array, jax.Array]:
+    """y = r + c + γ (1 − d) V̄(s') per row, V̄ the target critics' ``next_value`` (c the reward
+    shift), and log π̃(a'|s'): (B,), (B,), without gradient."""
+    q_next, next_log_prob = next_value(state, batch["next_observations"], key, config.backup)
+    rewards = batch["rewards"] + config.reward_shift
+    return jax.lax.stop_gradient(rewards + config.discount * (1.0 - batch["terminals"]) * q_next), next_log_prob
+
+
 def update(state: AWACState, batch: Batch, key: jax.Array, config: AWACConfig) -> tuple[AWACState, dict]:
     """One critic step, then one actor step against the updated critics, then the target update
     (d3rlpy's ``DDPGBaseImpl.inner_update`` order)."""
     k_next, k_value = jax.random.split(key)
     obs, actions = batch["observations"], batch["actions"]
-    q_next, next_log_prob = next_value(state, batch["next_observations"], k_next, config.backup)
-    rewards = batch["rewards"] + config.reward_shift
-    y = jax.lax.stop_gradient(rewards + config.discount * (1.0 - batch["terminals"]) * q_next)
+    y, next_log_prob = bellman_target(state, batch, k_next, config)
 
     def critic_loss_fn(params):
         q = state.critic.apply_fn(params, obs, actions)  # (N, B)

@@ -266,6 +266,20 @@ def _ratio_step(ratio: TrainState, batch: Batch, config: BRConfig) -> tuple[Trai
     return ratio.apply_gradients(grads=w_grads), w_loss, new_priorities
 
 
+def bellman_target(
+    agents: sacn.AgentState, batch: Batch, key: jax.Array, alpha: jax.Array, discount: float
+) -> jax.Array:
+    """Online, each agent's soft backup from the ensemble policy π_E: y_a = r + γ (1 − d)
+    (min_k Q̄_{a,k}(s', a') − α log π_E(a'|s')), one a' ~ π_E(·|s') shared by the agents, Q̄ the
+    agents' target critics. -> (A, B), without gradient."""
+    next_obs = batch["next_observations"]
+    next_actions, next_logp = tanh_gaussian_sample(key, *_policy(agents, agents.actor.params, next_obs))
+    q_next = jnp.min(_q(agents, agents.target_critic_params, next_obs, next_actions), axis=1)  # (A, B)
+    return jax.lax.stop_gradient(
+        batch["rewards"] + discount * (1.0 - batch["terminals"]) * (q_next - alpha * next_logp)
+    )
+
+
 def update(state: BRState, batch: Batch, key: jax.Array, config: BRConfig) -> tuple[BRState, dict]:
     """Offline: each agent's CQL update. Online: the ensemble's SAC update, the density ratio's
     step and the batch's new priorities (``info["priorities"]``, (B,))."""
@@ -276,15 +290,11 @@ def update(state: BRState, batch: Batch, key: jax.Array, config: BRConfig) -> tu
         return state.replace(agents=agents, step=state.step + 1), {**info, "finite": jnp.all(infos["finite"])}
     agents = state.agents
     k_next, k_pi = jax.random.split(key)
-    obs, actions, next_obs = batch["observations"], batch["actions"], batch["next_observations"]
+    obs, actions = batch["observations"], batch["actions"]
     alpha = state.temperature.apply_fn(state.temperature.params)
     target_entropy = -float(state.action_dim) if config.target_entropy is None else config.target_entropy
 
-    next_actions, next_logp = tanh_gaussian_sample(k_next, *_policy(agents, agents.actor.params, next_obs))
-    q_next = jnp.min(_q(agents, agents.target_critic_params, next_obs, next_actions), axis=1)  # (A, B)
-    y = jax.lax.stop_gradient(
-        batch["rewards"] + config.discount * (1.0 - batch["terminals"]) * (q_next - alpha * next_logp)
-    )  # (A, B)
+    y = bellman_target(agents, batch, k_next, alpha, config.discount)  # (A, B)
     (c_loss, q_pred), c_grads = jax.value_and_grad(
         lambda p: (lambda q: (critic_loss(q, y), q))(_q(agents, p, obs, actions)), has_aux=True
     )(agents.critic.params)

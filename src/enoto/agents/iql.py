@@ -210,6 +210,12 @@ def critic_loss(q_pred: jax.Array, target: jax.Array) -> jax.Array:
 # The update.
 
 
+def target_q(state: Any, observations: jax.Array, actions: jax.Array) -> jax.Array:
+    """min_i Q̄_i(s, a) from the target critics Q̄: V's expectile target and the advantage's Q
+    (PEX's learner reads it too). (B, obs), (B, act) -> (B,)."""
+    return jnp.min(state.critic.apply_fn(state.target_critic_params, observations, actions), axis=0)
+
+
 def update(state: IQLState, batch: Batch, key: jax.Array, config: IQLConfig) -> tuple[IQLState, dict]:
     """One step of V, π and Q, then the target update. π's advantage and Q's target read V
     before its step or after it (``advantage_value``, ``critic_target_value``; PEX's code:
@@ -217,7 +223,7 @@ def update(state: IQLState, batch: Batch, key: jax.Array, config: IQLConfig) -> 
     del key  # IQL's update draws no random numbers
     obs, actions, next_obs = batch["observations"], batch["actions"], batch["next_observations"]
     rewards = config.reward_scale * batch["rewards"] + config.reward_shift
-    q_target = jnp.min(state.critic.apply_fn(state.target_critic_params, obs, actions), axis=0)  # (B,)
+    q_target = target_q(state, obs, actions)  # (B,)
 
     def value_loss_fn(params):
         v = state.value.apply_fn(params, obs)  # (B,)

@@ -143,7 +143,7 @@ def update(state: PEXState, batch: Batch, key: jax.Array, config: PEXConfig) -> 
         return cast("tuple[PEXState, dict]", iql.update(cast(iql.IQLState, state), batch, key, config))
     obs, actions, next_obs = batch["observations"], batch["actions"], batch["next_observations"]
     rewards = config.reward_scale * batch["rewards"] + config.reward_shift
-    q_target = min_q(state.critic, state.target_critic_params, obs, actions)  # (B,)
+    q_target = iql.target_q(state, obs, actions)  # (B,)
     next_v = state.value.apply_fn(state.value.params, next_obs)  # (B,), V before its step
 
     def value_loss_fn(params):
