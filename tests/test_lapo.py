@@ -119,16 +119,22 @@ def test_acting_decodes_the_latent_policy_and_ucb_picks_the_best_decoded_candida
     decoded = state.vae.apply_fn(state.target_vae_params, norm, z, method=lapo.CVAE.decode)
     expected = np.clip(decoded * state.stats["action_std"] + state.stats["action_mean"], -1, 1)
     np.testing.assert_allclose(lapo.eval_action(state, obs), expected, rtol=1e-5)
-    key = jax.random.PRNGKey(3)
-    z_k = jnp.broadcast_to(z, (6, z.shape[-1])) + cfg.latent_noise * jax.random.normal(key, (6, z.shape[-1]))
-    cands = state.vae.apply_fn(state.target_vae_params, jnp.broadcast_to(norm, (6, 5)), z_k, method=lapo.CVAE.decode)
-    q = state.critic.apply_fn(state.critic.params, jnp.broadcast_to(norm, (6, 5)), cands)
-    best = cands[int(jnp.argmax(exploration.ucb_scores(q, cfg.ucb_lambda, 1)))]
-    np.testing.assert_allclose(
-        lapo.explore(state, obs, key, jnp.asarray(0), cfg),
-        np.clip(best * state.stats["action_std"] + state.stats["action_mean"], -1, 1),
-        rtol=1e-5,
-    )
+    lambda_decides = 0  # draws where mean + λ std picks another candidate than the mean alone
+    for seed in range(8):
+        key = jax.random.PRNGKey(seed)
+        z_k = jnp.broadcast_to(z, (6, z.shape[-1])) + cfg.latent_noise * jax.random.normal(key, (6, z.shape[-1]))
+        cands = state.vae.apply_fn(
+            state.target_vae_params, jnp.broadcast_to(norm, (6, 5)), z_k, method=lapo.CVAE.decode
+        )
+        q = state.critic.apply_fn(state.critic.params, jnp.broadcast_to(norm, (6, 5)), cands)  # (N, K)
+        pick = int(jnp.argmax(exploration.ucb_scores(q, cfg.ucb_lambda, 1)))
+        lambda_decides += pick != int(jnp.argmax(jnp.mean(q, axis=0)))
+        np.testing.assert_allclose(
+            lapo.explore(state, obs, key, jnp.asarray(0), cfg),
+            np.clip(cands[pick] * state.stats["action_std"] + state.stats["action_mean"], -1, 1),
+            rtol=1e-5,
+        )
+    assert lambda_decides >= 2  # so that acting with λ = 0 fails
 
 
 def test_switch_and_checkpoint_keep_every_network_and_the_statistics(tmp_path):
