@@ -24,10 +24,19 @@ class WriteError(EnotoError):
     exit_code = 4
 
 
-def write_or_explain(path, write) -> None:
+GO_ON = (
+    "every checkpoint written before is complete: once it can be written (space freed, the folder back), go on "
+    "from there (enoto run, pretrain, finetune: the same command with --resume; enoto sweep: the same command)"
+)
+"""What a write that failed leaves, and how a run goes on from it."""
+DATA_GO_ON = "the files made before are complete: once it can be written, the same `enoto data make` reuses them"
+"""The same for ``enoto data make`` (behaviour runs, samples and datasets are renamed into place whole)."""
+
+
+def write_or_explain(path, write, then: str = GO_ON) -> None:
     """``write(tmp)`` to ``path``'s temporary name, then rename it into place; an ``OSError``
     removes the temporary file and becomes one :class:`WriteError` line that names the file, the
-    cause, and what stays complete (the previous file of that name)."""
+    cause, what stays complete (the previous file of that name) and ``then``, how to go on."""
     import os
     from pathlib import Path
 
@@ -44,11 +53,23 @@ def write_or_explain(path, write) -> None:
     except OSError as e:
         tmp.unlink(missing_ok=True)
         kept = "the previous one is kept" if path.exists() else "no earlier one exists"
-        raise WriteError(
-            f"could not write {path} ({e.strerror or e}); {kept}, and every checkpoint written before "
-            "is complete: once it can be written (space freed, the folder back), go on from there (enoto run, "
-            "pretrain, finetune: the same command with --resume; enoto sweep: the same command)"
-        ) from None
+        raise WriteError(f"could not write {path} ({e.strerror or e}); {kept}; {then}") from None
+
+
+def write_text(path, text: str, then: str = GO_ON) -> None:
+    """``path.write_text(text)`` through :func:`write_or_explain`: whole or not at all."""
+    write_or_explain(path, lambda tmp: tmp.write_text(text), then)
+
+
+def disk_full(error: OSError) -> str | None:
+    """The one line for an ``OSError`` of a full disk or quota (any writer, an appended log line
+    included), or None for any other ``OSError``."""
+    import errno
+
+    if error.errno not in (errno.ENOSPC, errno.EDQUOT):
+        return None
+    where = f"write {error.filename}" if error.filename else "write to the disk"
+    return f"could not {where} ({error.strerror or error}); {GO_ON}"
 
 
 class DivergedError(EnotoError):

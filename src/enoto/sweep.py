@@ -44,7 +44,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, cast
 
-from enoto.errors import EnotoError, did_you_mean
+from enoto.errors import EnotoError, did_you_mean, write_text
 from enoto.run.folder import RunFolder
 from enoto.run.methods import RunConfig, build_run_config, run_config_from_json
 from enoto.views.plotting import plot_run
@@ -516,9 +516,7 @@ def run_sweep(
                 "final_return": final.get("return"),
             }
         )
-    tmp = out_dir / "summary.json.partial"
-    tmp.write_text(json.dumps(summary, indent=2))
-    tmp.replace(out_dir / "summary.json")
+    write_text(out_dir / "summary.json", json.dumps(summary, indent=2))
     return summary
 
 

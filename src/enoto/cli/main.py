@@ -20,7 +20,7 @@ import tyro
 
 from enoto import choices
 from enoto.cli.help import optional_arg, positional
-from enoto.errors import EnotoError
+from enoto.errors import EnotoError, WriteError, disk_full
 from enoto.machine.compilation_cache import use_compilation_cache  # noqa: F401  (cli.use_compilation_cache, as before)
 
 Overrides = Annotated[
@@ -857,6 +857,12 @@ def main(argv: list[str] | None = None) -> None:
     except BrokenPipeError:  # `enoto data info … | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         sys.exit(1)
+    except OSError as e:  # a full disk met by a writer that does not explain itself (a log line, a figure)
+        line = disk_full(e)
+        if line is None:
+            raise
+        print(f"enoto: error: {line}", file=sys.stderr)
+        sys.exit(WriteError.exit_code)
 
 
 def _terminated(signum, frame) -> None:

@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 from enoto.data.dataset import Dataset
-from enoto.errors import EnotoError
+from enoto.errors import DATA_GO_ON, EnotoError, write_or_explain
 
 REQUIRED_KEYS = ("observations", "actions", "rewards", "terminals")
 
@@ -118,10 +118,11 @@ def from_arrays(
 def write_hdf5(path: str | os.PathLike, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
     """Write per-step arrays in the D4RL layout (float32; ``infos/*`` from keys ``infos/...``)
     plus ``metadata/*``, atomically: a temporary file renamed at the end."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    with h5py.File(tmp, "w") as f:
+    write_or_explain(path, lambda tmp: _write_layout(tmp, arrays, metadata), DATA_GO_ON)
+
+
+def _write_layout(path: Path, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+    with h5py.File(path, "w") as f:
         for key, value in arrays.items():
             value = np.asarray(value)
             if value.dtype == np.float64:
@@ -129,7 +130,6 @@ def write_hdf5(path: str | os.PathLike, arrays: dict[str, np.ndarray], metadata:
             f.create_dataset(key, data=value, compression="gzip", compression_opts=4, shuffle=True)
         for key, value in metadata.items():
             f[f"metadata/{key}"] = json.dumps(value) if isinstance(value, (dict, list)) else value
-    os.replace(tmp, path)
 
 
 def _read_metadata(f: h5py.File) -> dict[str, Any]:

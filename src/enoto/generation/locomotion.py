@@ -32,7 +32,7 @@ from enoto.choices import DATASET_KINDS
 from enoto.data.d4rl import from_arrays, write_hdf5
 from enoto.ensemble.networks import tanh_gaussian_sample
 from enoto.envs import TASKS, make_env, normalized_score
-from enoto.errors import EnotoError
+from enoto.errors import DATA_GO_ON, EnotoError, write_or_explain, write_text
 from enoto.generation.provenance import versions
 from enoto.replay.buffer import ReplayBuffer
 from enoto.run import checkpoints
@@ -273,9 +273,7 @@ class BehaviourRun:
             "generation_config": _jsonable(dataclasses.asdict(self.cfg)),
             "snapshots": [{"step": s["step"], "return": s["return"]} for s in run["snapshots"]],
         }
-        tmp = self.info_path.with_name("run.json.partial")
-        tmp.write_text(json.dumps(info, indent=2))
-        tmp.replace(self.info_path)
+        write_text(self.info_path, json.dumps(info, indent=2), DATA_GO_ON)
 
     def policy(self, snapshot: dict) -> Any:
         return checkpoints.load(self.folder / f"snapshot-{snapshot['step']}.ckpt")[0]
@@ -377,10 +375,8 @@ def _cut_ends_episode(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(path.stem + ".partial.npz")
     columns: dict[str, Any] = {k.replace("/", "__"): v for k, v in arrays.items()}  # Any: as training's savez
-    np.savez(tmp, **columns)
-    tmp.replace(path)
+    write_or_explain(path, lambda tmp: np.savez(tmp, **columns), DATA_GO_ON)
 
 
 def _load_npz(path: Path) -> dict[str, np.ndarray]:

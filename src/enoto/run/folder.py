@@ -23,7 +23,7 @@ import shutil
 from pathlib import Path
 from typing import Any, Iterable
 
-from enoto.errors import EnotoError
+from enoto.errors import EnotoError, write_or_explain, write_text
 from enoto.run import migration
 from enoto.run.logger import EVAL_CSV_COLUMNS, read_metrics
 from enoto.run.methods import RunConfig, run_config_from_json
@@ -132,8 +132,8 @@ class RunFolder:
                 )
             if grown:  # a longer run: config.json says what the folder now holds
                 stored = json.loads(self.config.read_text())
-                self.config.write_text(
-                    json.dumps({**stored, "format": migration.RUN_FORMAT, "run": run.to_json()}, indent=2)
+                write_text(
+                    self.config, json.dumps({**stored, "format": migration.RUN_FORMAT, "run": run.to_json()}, indent=2)
                 )
             return
         self.created = "folder" if not self.path.exists() else "files"
@@ -145,7 +145,7 @@ class RunFolder:
             "python": platform.python_version(),
             "dataset_card": dataset_card,
         }
-        self.config.write_text(json.dumps(config, indent=2))
+        write_text(self.config, json.dumps(config, indent=2))
 
     def discard_if_unstarted(self) -> None:
         """Remove what :meth:`open` and the run's first lines created, when this command created
@@ -214,13 +214,8 @@ class RunFolder:
         for r in kept:
             if run is not None and r["phase"] == "offline" and "total_step" in r:
                 r["total_step"] = r["step"] - run.offline_steps
-        self.metrics.write_text("".join(json.dumps(r) + "\n" for r in kept))
-        with open(self.evaluations_csv, "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(EVAL_CSV_COLUMNS)
-            for r in kept:
-                if r["kind"] == "eval":
-                    writer.writerow([r.get(c) for c in EVAL_CSV_COLUMNS])
+        write_text(self.metrics, "".join(json.dumps(r) + "\n" for r in kept))
+        write_or_explain(self.evaluations_csv, lambda tmp: _write_evaluations(tmp, kept))
 
     # --- reading results ----------------------------------------------------------------------
 
@@ -238,3 +233,13 @@ class RunFolder:
             if last:
                 out[phase] = {k: last[-1][k] for k in ("step", "return", "normalized_score")}
         return out
+
+
+def _write_evaluations(path: Path, records: list[dict[str, Any]]) -> None:
+    """evaluations.csv from the metrics' records: a header, then one row per evaluation."""
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(EVAL_CSV_COLUMNS)
+        for r in records:
+            if r["kind"] == "eval":
+                writer.writerow([r.get(c) for c in EVAL_CSV_COLUMNS])

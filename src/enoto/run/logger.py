@@ -230,5 +230,15 @@ def _jsonable(v: Any) -> Any:
 
 
 def read_metrics(path: str | Path) -> list[dict[str, Any]]:
+    """The records of a metrics.jsonl. A last line cut short (the disk filled, or the process was
+    killed, while it was written) is left out: a resume writes that step again."""
     with open(path) as f:
-        return [json.loads(line) for line in f if line.strip()]
+        lines = [line for line in f if line.strip()]
+    records = []
+    for i, line in enumerate(lines):
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i < len(lines) - 1 or line.endswith("\n"):
+                raise EnotoError(f"{path}, line {i + 1}: not a JSON record; the file is damaged") from None
+    return records
