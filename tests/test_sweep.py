@@ -489,3 +489,14 @@ def test_a_sweep_writing_to_a_log_file_prints_lines_not_bars(tmp_path, hopper_fi
         timeout=900,
     )  # progress on, stderr a pipe (a log file); bytes: \r kept
     assert proc.returncode == 0 and b"\r" not in proc.stderr and proc.stderr.count(b"sweep: ran") == 1
+
+
+def test_only_seeds_names_the_seeds_themselves():
+    from enoto.cli.main import _selection
+    from enoto.errors import EnotoError
+
+    assert _selection(None, None, "3").seeds == (3,)  # seed 3, not a count of three
+    assert _selection(None, None, "0,2").seeds == (0, 2) and _selection(None, None, None).seeds == ()
+    for bad in ("x", "1,1", "-1", ","):
+        with pytest.raises(EnotoError, match="--only-seeds"):
+            _selection(None, None, bad)

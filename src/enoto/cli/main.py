@@ -500,7 +500,19 @@ def _selection(only: str | None, only_datasets: str | None, only_seeds: str | No
         raise EnotoError(
             "--only-datasets: give comma-separated datasets of the grid, e.g. --only-datasets hopper-medium-v5"
         )
-    return Selection(labels, names, tuple(parse_seeds(only_seeds, "--only-seeds")) if only_seeds else ())
+    return Selection(labels, names, tuple(_only_seeds(only_seeds)) if only_seeds is not None else ())
+
+
+def _only_seeds(text: str) -> list[int]:
+    """``--only-seeds``: the grid's seeds themselves, ``3`` for seed 3 and ``0,1,2`` for three
+    (never a count, which would select seeds the user did not write)."""
+    try:
+        seeds = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        seeds = []
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise EnotoError(f"--only-seeds '{text}': expected distinct seeds of the grid, such as 3 or 0,1,2")
+    return seeds
 
 
 def sweep(
@@ -541,8 +553,8 @@ def sweep(
             start from); summary.json still lists every run, the others as excluded.
         only_datasets: Comma-separated datasets of the grid (as it names them, or without .hdf5): run
             only these, as --only does for labels.
-        only_seeds: Seeds of the grid, as --seeds writes them (a count K: seeds 0..K-1, or a list such
-            as 0,1,2; 4, for seed 4 alone): run only these, as --only does for labels.
+        only_seeds: Seeds of the grid themselves (4 for seed 4, 0,1,2 for three; not a count): run only
+            these, as --only does for labels.
     """
     from enoto import sweep as sweeps
     from enoto.run.methods import parse_overrides
