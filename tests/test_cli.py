@@ -875,6 +875,21 @@ def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path,
     assert other.returncode == 2 and "used other settings (seed)" in other.stderr
 
 
+def test_a_seeds_run_resumes_from_its_folder_and_one_seed_folder_is_pointed_there(tmp_path):
+    from enoto.cli.main import with_stored_command
+    from enoto.errors import EnotoError
+
+    out = tmp_path / "many"
+    command = ["/x/enoto", "run", "--method", "iql", "--seeds", "2", "--out", str(out), "--no-progress"]
+    for k in (0, 1):
+        (out / f"seed{k}").mkdir(parents=True)
+        (out / f"seed{k}" / "config.json").write_text(json.dumps({"command": command}))
+    filled = with_stored_command(["run", "--out", str(out), "--resume"])
+    assert filled == ["run", "--method", "iql", "--seeds", "2", "--no-progress", "--out", str(out), "--resume"]
+    with pytest.raises(EnotoError, match=f"resume the run: enoto run --out {out} --resume"):
+        with_stored_command(["run", "--out", str(out / "seed0"), "--resume"])  # not nested seed runs in seed0/
+
+
 def test_with_stored_command_keeps_the_given_flags_and_fills_the_rest(tmp_path):
     from enoto.cli.main import with_stored_command
 

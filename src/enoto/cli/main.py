@@ -783,13 +783,22 @@ def with_stored_command(argv: list[str]) -> list[str]:
     same-configuration check then compares with the run it holds); any other command line as it is."""
     if argv[:1] not in [[c] for c in RESUMABLE] or "--resume" not in argv or "--out" not in argv[:-1]:
         return argv
-    config = Path(argv[argv.index("--out") + 1]) / "config.json"
+    out = Path(argv[argv.index("--out") + 1])
+    config = out / "config.json"
+    seed_folders = sorted(out.glob("seed*/config.json"))
+    if not config.exists() and seed_folders:  # a --seeds run: each seed's folder holds the command
+        config = seed_folders[0]
     try:
         stored = json.loads(config.read_text()).get("command") or []
     except (OSError, ValueError):
         return argv
     if argv[0] not in stored[1:2]:
         return argv
+    if config.parent == out and "--seeds" in stored:
+        raise EnotoError(
+            f"--out {out}: one seed of the --seeds run in {out.parent}; resume the run: "
+            f"enoto {argv[0]} --out {out.parent} --resume"
+        )
     given = {group[0] for group in _flag_groups(argv[1:])}
     kept = [
         arg
@@ -821,7 +830,12 @@ def command_flags(fn) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    argv = with_stored_command(list(sys.argv[1:] if argv is None else argv))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        argv = with_stored_command(argv)
+    except EnotoError as e:
+        print(f"enoto: error: {e}", file=sys.stderr)
+        sys.exit(e.exit_code)
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
     use_compilation_cache()
     signal.signal(signal.SIGTERM, _terminated)
