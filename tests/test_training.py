@@ -89,6 +89,22 @@ def test_online_update_count_and_buffer_contents(monkeypatch, utd, hopper_file):
     assert chained[~ends[:149]].all() and not chained[ends[:149]].any()
 
 
+def test_the_time_left_online_is_timed_from_after_the_first_update(monkeypatch):
+    """The first update compiles, and the steps before it only collect: the rate restarts once that
+    step is done, so neither is in the time left."""
+    from enoto.run.progress import Progress
+
+    run = build_run_config(
+        "sac", "Hopper-v5", None, preset="smoke", overrides={"online_steps": 110, "learning_starts": 100}
+    )
+    restarts = []
+    monkeypatch.setattr(Progress, "restart", lambda self: restarts.append(self.step))
+    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.online)
+    ctx = PhaseContext(run, None, None, make_env("Hopper-v5"), None, progress=False)
+    finetune(state, run.online, make_env("Hopper-v5"), ctx)
+    assert restarts == [101]
+
+
 def test_offline_batches_are_drawn_uniformly_from_the_whole_dataset():
     """The offline loop's fused updates draw each batch uniformly (with replacement) from every
     row: a learner that counts the rows it is given sees each row about equally often."""

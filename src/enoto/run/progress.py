@@ -58,6 +58,11 @@ class Progress:
         if not self.started:
             self.started, self.rate = True, Rate(self.step)  # steps/s and time left after compilation
 
+    def restart(self) -> None:
+        """Time the rate (and the time left) from this step: the online loop's first update has
+        just compiled, and the steps before it collected without updating, at another pace."""
+        self.rate = Rate(self.step)
+
     def train(self, record: dict) -> None:
         shown = {"critic": record.get("critic_loss"), "actor": record.get("actor_loss"), "q": record.get("dataset_q")}
         self.shown.update({k: f"{v:.3g}" for k, v in shown.items() if v is not None})

@@ -367,8 +367,12 @@ class _OnlineLoop(_Loop):
                 act_next = step < run.online_steps and step + 1 > run.random_steps
                 new, actions = self.update(act_next)
                 infos += new
-                updates += len(new)
+                first_update, updates = updates == 0, updates + len(new)
+            else:
+                first_update = False
             self.bar.update(1)
+            if first_update:
+                self.bar.restart()
             if step % run.log_interval == 0 or step == run.online_steps:
                 self.log(infos, updates)
                 infos = []
