@@ -939,6 +939,15 @@ def test_negative_steps_name_their_flag(capsys):
     assert code == 2 and err.strip() == "enoto: error: --online-steps -5: expected 0 or more"
 
 
+def test_a_misspelled_setting_on_the_command_line_names_the_closest_one(capsys, tmp_path):
+    out = tmp_path / "never"
+    code, _, err = cli_main(
+        capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", out, "--set", "num_critic=5"
+    )
+    assert code == 2 and err.strip() == "enoto: error: unknown setting 'num_critic'; did you mean 'num_critics'?"
+    assert not out.exists()
+
+
 def test_a_bfloat16_pretraining_fine_tunes_in_float32(tmp_path, hopper_file, capsys):
     pre, out = tmp_path / "pre", tmp_path / "ft"
     code, _, err = cli_main(
