@@ -324,7 +324,35 @@ def test_curves_name_their_seeds_and_a_success_rate_band_stays_within_0_to_100(t
     maze = _seeds_folder(tmp_path / "maze", MAZE, finals=(0.0, 100.0, 0.0))  # a spread past both bounds
     plot_sweep(maze, tmp_path / "plots")
     assert bands and all(low.min() >= 0.0 and high.max() <= 100.0 for low, high in bands)
-    assert any("maze (n = 3)" in labels for labels in legends)
+    assert any("enoto-lapo (n = 3)" in labels for labels in legends)  # the method, not the folder's name
+
+
+def test_legends_name_methods_and_a_band_shows_no_score_that_no_seed_had(tmp_path, monkeypatch):
+    from matplotlib.axes import Axes
+
+    from enoto.views.plotting import plot_sweep
+
+    bands, legends = [], []
+    original_fill, original_legend = Axes.fill_between, Axes.legend
+    monkeypatch.setattr(
+        Axes, "fill_between", lambda ax, x, lo, hi, **k: bands.append((lo, hi)) or original_fill(ax, x, lo, hi, **k)
+    )
+    monkeypatch.setattr(
+        Axes,
+        "legend",
+        lambda ax, *a, **k: legends.append(ax.get_legend_handles_labels()[1]) or original_legend(ax, *a, **k),
+    )
+    cql = _seeds_folder(tmp_path / "a", HOPPER, finals=(-5.0, -5.0, 60.0))  # skewed: mean − std is −13.9
+    also = _seeds_folder(tmp_path / "b", HOPPER, finals=(30.0, 31.0))
+    lapo = _seeds_folder(tmp_path / "c", MAZE, finals=(0.0, 100.0))
+    plot_sweep([cql, also], tmp_path / "plots")
+    curve_legends = [labels for labels in legends if any("(n = " in label for label in labels)]
+    assert ["cql-sac (a) (n = 3)", "cql-sac (b) (n = 2)"] in curve_legends  # one method: the folders tell them apart
+    finals = [(float(np.min(lo)), float(np.max(hi))) for lo, hi in bands]
+    assert min(lo for lo, _ in finals) == pytest.approx(-5.0)  # within the seeds' range, below 0 where a seed is
+    legends.clear()
+    plot_sweep([cql, lapo], tmp_path / "plots2")
+    assert any(set(labels) >= {"cql-sac (n = 3)", "enoto-lapo (n = 2)"} for labels in legends)
 
 
 def test_one_seed_is_not_called_a_spread_and_an_unevaluated_run_says_so(tmp_path, monkeypatch):

@@ -148,15 +148,16 @@ def test_plot_draws_several_sweeps_as_one(grid, tmp_path):
 
 def test_plot_draws_run_folders_seeds_folders_and_pretrainings(grid, tmp_path):
     """Any folder enoto writes: a run, a folder of seed runs (mean ± std over them, labelled with
-    the folder's name), a pre-training alone (offline steps from 0, its last offline score)."""
+    the method, and the folder's name where folders share one), a pre-training alone (offline steps from 0, its last offline score)."""
     _, out, _ = grid
     seeds_dir = next((out / "runs" / "ENOTO").iterdir())
     pretrained = next(d for d in (out / "pretrained").rglob("config.json")).parent
     enoto("plot", seeds_dir, seeds_dir / "seed0", "--out", tmp_path / "runs")
     table = (tmp_path / "runs" / "scores.md").read_text().split("\n\n")[0].splitlines()  # the scores' table
     rows = {line.split(" | ")[0].strip("| "): line for line in table[2:]}
-    assert set(rows) == {seeds_dir.name, "seed0"} and rows[seeds_dir.name].split(" | ")[2] == "2"
-    assert " ± " in rows[seeds_dir.name] and " ± " not in rows["seed0"]  # one seed has no spread
+    both, one = f"enoto-cql ({seeds_dir.name})", "enoto-cql (seed0)"  # one method: the folders tell them apart
+    assert set(rows) == {both, one} and rows[both].split(" | ")[2] == "2"
+    assert " ± " in rows[both] and " ± " not in rows[one]  # one seed has no spread
     assert len(list((tmp_path / "runs").glob("curves-*.png"))) == 2  # the dataset's and the aggregate
     enoto("plot", pretrained, "--out", tmp_path / "pre")
     row = (tmp_path / "pre" / "scores.md").read_text().splitlines()[2].split(" | ")

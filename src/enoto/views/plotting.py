@@ -246,13 +246,6 @@ def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]], strat
     return row
 
 
-def _mean_std(curves: list[list[tuple[int, float]]]):
-    steps, table = _table(curves)
-    if not len(steps):
-        return steps, steps, steps
-    return steps, table.mean(0), table.std(0)
-
-
 FIGURE_FORMATS = ("png", "pdf", "svg")
 """The file formats of :func:`plot_sweep`'s figures (``enoto plot --format``)."""
 
@@ -410,7 +403,7 @@ def _read_all(dirs: list[Path]) -> tuple[list[dict], dict[str, list[str]]]:
     name joined."""
     runs: list[dict] = []
     figures: dict[str, list[str]] = {}
-    names = _folder_labels(dirs)
+    names = _method_labels(dirs)
     for d in dirs:
         more_runs, more_figures = _read_summary(d, names[d])
         runs += more_runs
@@ -437,6 +430,27 @@ def _mean_over_datasets_rows(per_label_scores: dict[str, list], n_datasets: int)
                 )
             )
     return rows
+
+
+def _method_labels(dirs: list[Path]) -> dict[Path, str]:
+    """The label of each run or ``--seeds`` folder: its method, or "method (folder)" where
+    several folders ran one method (a sweep's folder keeps its grid's labels)."""
+    methods = {d: _folder_method(d) for d in dirs}
+    folders = _folder_labels(dirs)
+    counts = {m: list(methods.values()).count(m) for m in methods.values()}
+    return {d: folders[d] if m is None else m if counts[m] == 1 else f"{m} ({folders[d]})" for d, m in methods.items()}
+
+
+def _folder_method(folder: Path) -> str | None:
+    """The method of a run folder or of a ``--seeds`` folder's first run; None for any other folder."""
+    if (folder / "summary.json").exists():
+        return None
+    runs = [folder] if RunFolder(folder).config.exists() else sorted(folder.glob("seed*"), key=lambda d: d.name)
+    for run in runs:
+        stored = RunFolder(run).stored_json()
+        if stored is not None:
+            return stored.get("method")
+    return None
 
 
 def _folder_labels(dirs: list[Path]) -> dict[Path, str]:
@@ -507,17 +521,18 @@ class _Canvas:
         self.colors = {label: plt.get_cmap("tab10")(i % 10) for i, label in enumerate(labels)}
         self.dashes = {label: ("-", "--", ":")[i // 10 % 3] for i, label in enumerate(labels)}  # past ten labels
 
-    def band(self, ax, steps, mean, std, label, n: int | None = None, bounds: tuple[float, float] | None = None):
-        """One label's mean curve and its ± std band, the band's edges drawn thin so that
-        overlapping bands stay apart; ``n`` (its seeds) in the legend; ``bounds`` clip the band
-        (a success rate stays within 0–100 %)."""
-        low, high = mean - std, mean + std
+    def band(self, ax, steps, table, label, show_n: bool = True, bounds: tuple[float, float] | None = None):
+        """One label's mean curve over its seeds' ``table`` (seeds, steps) and its ± std band,
+        the band's edges drawn thin so that overlapping bands stay apart. The band stays within the
+        seeds' own lowest and highest value at each step (it shows no score that no seed had) and
+        within ``bounds`` (a success rate's 0–100 %); the legend gives n, the seeds, with ``show_n``."""
+        mean, std = table.mean(0), table.std(0)
+        low, high = (mean - std).clip(table.min(0), None), (mean + std).clip(None, table.max(0))
         if bounds is not None:
             low, high = low.clip(*bounds), high.clip(*bounds)
         color = self.colors[label]
-        ax.plot(
-            steps, mean, color=color, ls=self.dashes[label], lw=1.6, label=label if n is None else f"{label} (n = {n})"
-        )
+        name = f"{label} (n = {len(table)})" if show_n else label
+        ax.plot(steps, mean, color=color, ls=self.dashes[label], lw=1.6, label=name)
         ax.fill_between(steps, low, high, color=color, alpha=0.12, lw=0)
         for edge in (low, high):
             ax.plot(steps, edge, color=color, lw=0.5, alpha=0.6)
@@ -549,9 +564,9 @@ def _dataset_figures(canvas: _Canvas, stem: str, groups: dict[str, list[dict]]) 
     for label, group in groups.items():
         # a run shared by the datasets of its environment logged Q on its own dataset's samples only
         own = [r for r in group if r.get("run_dataset", r["dataset"]) == r["dataset"]]
-        q_steps, q_mean, q_std = _mean_std([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in own) if c])
+        q_steps, q_table = _table([c for c in (_train_curve(Path(r["out"]), "dataset_q") for r in own) if c])
         if len(q_steps):
-            canvas.band(ax_q, q_steps, q_mean, q_std, label)
+            canvas.band(ax_q, q_steps, q_table, label)
         distances = np.concatenate([_action_distances(r) for r in group] or [np.zeros(0)])
         if distances.size:
             ax_d.hist(
@@ -601,15 +616,7 @@ def _curve_figures(
         for label in group:
             if (label, dataset) in curves_of:
                 steps, table = _table(curves_of[(label, dataset)])
-                canvas.band(
-                    ax,
-                    steps,
-                    table.mean(0),
-                    table.std(0),
-                    label,
-                    n=len(table),
-                    bounds=(0.0, 100.0) if canvas.mazes.get(dataset, False) else None,
-                )
+                canvas.band(ax, steps, table, label, bounds=(0.0, 100.0) if canvas.mazes.get(dataset, False) else None)
                 drawn += list(steps)
                 most_seeds = max(most_seeds, len(table))
         ylabel = score_axis_label([canvas.mazes.get(dataset, False)])
@@ -632,15 +639,7 @@ def _curve_figures(
             steps, per_seed = _table(_mean_over_datasets(per_dataset))
             if len(steps):
                 mazes = all(canvas.mazes.get(d, False) for d in datasets if (label, d) in curves_of)
-                canvas.band(
-                    ax,
-                    steps,
-                    per_seed.mean(0),
-                    per_seed.std(0),
-                    label,
-                    n=len(per_seed),
-                    bounds=(0.0, 100.0) if mazes else None,
-                )
+                canvas.band(ax, steps, per_seed, label, bounds=(0.0, 100.0) if mazes else None)
                 drawn += list(steps)
     ylabel = score_axis_label([canvas.mazes.get(d, False) for d in dict.fromkeys(drawn_datasets)])
     canvas.finish(
