@@ -148,7 +148,8 @@ def test_plot_draws_several_sweeps_as_one(grid, tmp_path):
 
 def test_plot_draws_run_folders_seeds_folders_and_pretrainings(grid, tmp_path):
     """Any folder enoto writes: a run, a folder of seed runs (mean ± std over them, labelled with
-    the method, and the folder's name where folders share one), a pre-training alone (offline steps from 0, its last offline score)."""
+    the method, and the folder's name where folders share one), a pre-training alone (offline
+    steps from 0, its last offline score)."""
     _, out, _ = grid
     seeds_dir = next((out / "runs" / "ENOTO").iterdir())
     pretrained = next(d for d in (out / "pretrained").rglob("config.json")).parent
