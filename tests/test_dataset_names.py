@@ -130,6 +130,104 @@ def d4rl_server(tmp_path, hopper_file, monkeypatch):
     server.server_close()
 
 
+class _LoopbackStorage:
+    """A Minari remote storage that reads a loopback HTTP server (``MINARI_REMOTE=http://HOST:PORT``):
+    ``index.json`` lists the datasets and namespaces, every other file sits at its dataset path.
+    Minari's own download (which datasets exist, their versions, the namespaces, the copy) runs
+    on it unchanged."""
+
+    def __init__(self, name, token=None):
+        self.base = f"http://{name}"
+
+    def _get(self, path: str) -> bytes:
+        import urllib.request
+
+        with urllib.request.urlopen(f"{self.base}/{path}", timeout=10) as reply:
+            return reply.read()
+
+    def _index(self) -> dict:
+        return json.loads(self._get("index.json"))
+
+    def list_datasets(self, prefix=None):
+        return [d for d in self._index()["datasets"] if prefix is None or d.startswith(prefix)]
+
+    def get_dataset_metadata(self, dataset_id):
+        return json.loads(self._get(f"{dataset_id}/data/metadata.json"))
+
+    def download_dataset(self, dataset_id, path):
+        for name in ("main_data.hdf5", "metadata.json"):
+            target = path / dataset_id / "data" / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(self._get(f"{dataset_id}/data/{name}"))
+
+    def list_namespaces(self):
+        return self._index()["namespaces"]
+
+    def download_namespace_metadata(self, namespace, path):
+        (path / namespace / "namespace_metadata.json").write_bytes(self._get(f"{namespace}/namespace_metadata.json"))
+
+
+@pytest.fixture
+def minari_server(tmp_path, monkeypatch):
+    """A loopback stand-in for Minari's remote holding test/hopper-tiny-v0 (made with Minari's
+    DataCollector) and listing test/listed-v0 without its files; the local dataset folder starts
+    empty. Yields the GET paths, the server and the served folder."""
+    minari = pytest.importorskip("minari", reason="the minari extra is not installed")
+    import gymnasium as gym
+    from minari.storage import remotes
+
+    served = tmp_path / "served"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(served))
+    env = minari.DataCollector(gym.make("Hopper-v5", max_episode_steps=25))
+    for episode in range(3):
+        env.reset(seed=episode)
+        env.action_space.seed(episode)
+        while not any(env.step(env.action_space.sample())[2:4]):
+            pass
+    env.create_dataset("test/hopper-tiny-v0", eval_env="Hopper-v5", algorithm_name="random", description="tiny")
+    (served / "index.json").write_text(
+        json.dumps({"datasets": ["test/hopper-tiny-v0", "test/listed-v0"], "namespaces": ["test"]})
+    )
+    requests = []
+
+    class Handler(http.server.SimpleHTTPRequestHandler):
+        def do_GET(self):
+            requests.append(self.path)
+            super().do_GET()
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Handler, directory=str(served)))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    monkeypatch.setitem(remotes._registry, "http", lambda: _LoopbackStorage)
+    monkeypatch.setenv("MINARI_REMOTE", f"http://127.0.0.1:{server.server_address[1]}")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "local"))
+    yield requests, server, served
+    server.shutdown()
+    server.server_close()
+
+
+def test_minari_downloads_through_its_remote_and_names_an_unknown_id_or_no_network(minari_server):
+    requests, server, served = minari_server
+    ds = data.load("minari:test/hopper-tiny-v0")  # not on disk: minari downloads it from the stand-in
+    assert "/test/hopper-tiny-v0/data/main_data.hdf5" in requests and ds.num_episodes == 3
+    with h5py.File(served / "test" / "hopper-tiny-v0" / "data" / "main_data.hdf5") as f:
+        assert len(ds) == sum(len(f[f"episode_{k}/rewards"]) for k in range(3))
+    asked = len(requests)
+    assert len(data.load("minari:test/hopper-tiny-v0")) == len(ds) and len(requests) == asked  # once only
+    with pytest.raises(EnotoError, match="could not download it: the server does not give it") as e:
+        data.load("minari:test/missing-v0")
+    assert "\n" not in str(e.value) and "minari:test/missing-v0" in str(e.value)
+    with pytest.raises(EnotoError, match="the server does not give it .*HTTP Error 404"):  # an answer, not no network
+        data.load("minari:test/listed-v0")
+    server.shutdown()
+    server.server_close()
+    with pytest.raises(EnotoError, match="could not download it: no network reached the dataset server") as e:
+        data.load("minari:test/other-v0")
+    assert "\n" not in str(e.value)
+
+
 def test_d4rl_names_download_once_into_the_cache(cache, d4rl_server, hopper_file, capsys):
     ds = data.load("d4rl:hopper-medium-v2")
     assert len(ds) == len(data.load(hopper_file)) and d4rl_server == ["/gym_mujoco_v2/hopper_medium-v2.hdf5"]

@@ -182,8 +182,6 @@ def test_minari_dataset_from_data_collector(tmp_path, monkeypatch):
     assert ds.metadata["ref_min_score"] == -10.0
     card = data.summary(ds, "Hopper-v5")
     assert card["reference"] == "dataset"
-    with pytest.raises(EnotoError, match="minari:test/missing-v0"):
-        data.load("minari:test/missing-v0")
 
 
 def _cli(*args):

@@ -78,7 +78,10 @@ def download(minari, dataset_id: str) -> None:
         ) from None
     except Exception as e:  # requests' connection errors, minari's ValueError for unknown ids, ...
         first = str(e).splitlines()[0] if str(e) else ""
-        offline = isinstance(e, (ConnectionError, OSError, TimeoutError)) or "connect" in type(e).__name__.lower()
+        answered = getattr(getattr(e, "response", None), "status_code", None) or getattr(e, "code", None)
+        offline = not answered and (  # an HTTP status is the server's answer (requests', urllib's errors)
+            isinstance(e, (ConnectionError, OSError, TimeoutError)) or "connect" in type(e).__name__.lower()
+        )
         cause = "no network reached the dataset server" if offline else "the server does not give it"
         raise EnotoError(
             f"dataset 'minari:{dataset_id}' is not on disk under {datasets_root()} and minari could not "
