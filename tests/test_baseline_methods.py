@@ -3,6 +3,7 @@ Hopper-v5 (smoke preset): their configs, both phases' evaluations, their checkpo
 resume after a crash in the online phase."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -64,6 +65,14 @@ def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_pa
         assert meta["learner"] == learner and EXPECTED[method](config)
     saved = [crash_after_online_step(out / f"seed{k}") for k in (0, 1)]
     assert all(("priorities" in s) == (method == "br") for s in saved)
+    if method == "br":  # its replay has two parts: one of them gone is one line, not a traceback
+        broken = tmp_path / "broken"
+        shutil.copytree(out, broken)
+        (broken / "seed0" / "checkpoints" / "online_buffer.npz").unlink()
+        at = args.index("--out") + 1
+        proc = subprocess.run([*args[:at], str(broken), *args[at + 1 :], "--resume"], capture_output=True, text=True)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert "lacks its part 'buffer'" in proc.stderr.strip().splitlines()[-1]
     proc = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     for k in (0, 1):

@@ -347,6 +347,12 @@ class _OnlineLoop(_Loop):
             replay = self.learner.make_replay(self.config, ctx.run, *dims, arrays, rng, saved)
         except ValueError as e:
             raise EnotoError(f"method '{ctx.run.method}': {e}") from None
+        except KeyError as e:  # a saved replay with one of its parts gone (a stop while saving, a file removed)
+            where = ctx.folder.path if ctx.folder is not None else "the run"
+            raise EnotoError(
+                f"--resume: the replay saved in '{where}' lacks its part {e}; delete its online_latest.ckpt "
+                "and the replay beside it to go on from the previous checkpoint's phase"
+            ) from None
         obs, _ = env.reset(seed=ctx.run.seed + self.step)
         return _Stream(ctx, env, replay, rng, obs, int(rng.integers(self.config.num_critics)))
 
