@@ -478,6 +478,22 @@ def test_ray_without_its_extra_is_one_line_and_leaves_no_folder(tmp_path, hopper
     assert not (tmp_path / "out").exists()
 
 
+def test_an_unreachable_ray_address_is_one_line_and_leaves_no_folder(tmp_path, hopper_file):
+    import socket
+
+    pytest.importorskip("ray", reason="the ray extra is not installed")
+    from enoto.errors import EnotoError
+    from enoto.sweep import load_spec, run_sweep
+
+    with socket.socket() as s:  # a port nothing listens on once closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    spec = load_spec(_spec(tmp_path / "g.yaml", hopper_file))
+    with pytest.raises(EnotoError, match=f"no Ray cluster answers at 127.0.0.1:{port}"):
+        run_sweep(spec, tmp_path / "out", use_ray=True, ray_address=f"127.0.0.1:{port}", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_sweep_writing_to_a_log_file_prints_lines_not_bars(tmp_path, hopper_file):
     spec = tmp_path / "small.yaml"
     spec.write_text(

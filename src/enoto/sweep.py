@@ -491,8 +491,9 @@ def run_sweep(
     out_dir = Path(out_dir)
     selection.check(spec)
     pretrains, finetunes, rows = plan(spec, out_dir, selection)
-    if use_ray:
-        _require_ray()  # refused before the output folder exists
+    if use_ray:  # refused before the output folder exists: no extra, or no cluster at the address
+        _require_ray()
+        _check_reachable(ray_address)
     out_dir.mkdir(parents=True, exist_ok=True)
     for task in [*pretrains, *finetunes]:
         for run, out in zip(task.runs, task.outs):
