@@ -38,11 +38,11 @@ def test_scores_md_gives_the_first_labels_probability_of_improvement(tmp_path):
     b = _seeds_folder(tmp_path / "B", finals=(30.0, 60.0, 70.0))
     result = plot_sweep([a, b], tmp_path / "plots")
     (row,) = result["improvement"]
-    assert (row["label"], row["against"], row["datasets"]) == ("A", "B", 1)
+    assert (row["label"], row["against"], row["datasets"]) == ("cql-sac (A)", "cql-sac (B)", 1)  # one method
     assert row["final_p"] == pytest.approx(5.5 / 9)
     online_means = lambda finals: [(30.0 + f) / 2 for f in finals]  # noqa: E731  # online evaluations: 30, final
     assert row["online_p"] == pytest.approx(
         probability_of_improvement([online_means((40, 60, 80))], [online_means((30, 60, 70))])
     )
     text = (tmp_path / "plots" / "scores.md").read_text()
-    assert f"| B | 1 | {row['final_p']:.2f} [{row['final_p_low']:.2f}, {row['final_p_high']:.2f}] |" in text
+    assert f"| cql-sac (B) | 1 | {row['final_p']:.2f} [{row['final_p_low']:.2f}, {row['final_p_high']:.2f}] |" in text
