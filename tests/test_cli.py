@@ -808,49 +808,6 @@ def test_a_half_written_or_stale_replay_is_refused_on_resume(smoke_run, tmp_path
     assert not any(r["step"] > 150 for r in read_metrics(half / "metrics.jsonl") if r["phase"] == "online")
 
 
-def test_a_full_disk_is_one_line_with_its_own_exit_code_and_the_run_resumes(tmp_path, hopper_file, capsys, monkeypatch):
-    import errno
-    from pathlib import Path
-
-    out = tmp_path / "full"
-    args = [
-        "run",
-        "--method",
-        "cql-sac",
-        "--dataset",
-        hopper_file,
-        "--env",
-        "Hopper-v5",
-        "--out",
-        out,
-        "--preset",
-        "smoke",
-        "--no-progress",
-    ]
-    real = Path.write_bytes
-
-    def full(self, data):
-        if self.name.startswith("online_latest"):  # the disk fills halfway through the file
-            real(self, data[: len(data) // 2])
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return real(self, data)
-
-    monkeypatch.setattr(Path, "write_bytes", full)
-    code, _, err = cli_main(capsys, *args)
-    lines = [line for line in err.strip().splitlines() if line.startswith("enoto: ")]  # after the progress lines
-    assert code == 4 and len(lines) == 1 and "No space left on device" in lines[0] and "--resume" in lines[0]
-    assert (
-        "online_latest.ckpt" in lines[0]
-        and "Traceback" not in err
-        and not list((out / "checkpoints").glob("*.partial*"))
-    )
-    assert (out / "checkpoints" / "offline_final.ckpt").exists()
-    monkeypatch.setattr(Path, "write_bytes", real)
-    code, _, err = cli_main(capsys, *args, "--resume")
-    assert code == 0, err
-    assert (out / "checkpoints" / "online_final.ckpt").exists()
-
-
 def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path, hopper_file):
     out = tmp_path / "short"
     enoto(

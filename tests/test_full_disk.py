@@ -1,6 +1,5 @@
 """A full disk, whichever file meets it: one line (what could not be written, how to go on), exit
-code 4, no partial file left, and the resumed run's files whole. (A checkpoint written halfway:
-tests/test_cli.py.)"""
+code 4, no partial file left, and the resumed run's files whole."""
 
 import errno
 import json
@@ -14,31 +13,52 @@ from enoto.errors import EnotoError, WriteError, write_text
 from enoto.run.logger import MetricsLogger, read_metrics
 
 
-def test_a_log_line_cut_by_a_full_disk_is_one_line_and_the_resumed_metrics_are_whole(
+def test_a_full_disk_is_one_line_with_its_own_exit_code_and_the_run_resumes_whole(
     tmp_path, hopper_file, capsys, monkeypatch
 ):
+    """The disk fills halfway through the online checkpoint; after a resume, halfway through a
+    metrics line; a second resume finishes with every file whole."""
+    from pathlib import Path
+
     out = tmp_path / "full"
     args = ["run", "--method", "cql-sac", "--dataset", hopper_file, "--env", "Hopper-v5", "--out", out]
     args += ["--preset", "smoke", "--no-progress"]
-    real = MetricsLogger.log
+    real_write, real_log = Path.write_bytes, MetricsLogger.log
+
+    def full(self, data):
+        if self.name.startswith("online_latest"):  # the disk fills halfway through the file
+            real_write(self, data[: len(data) // 2])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write(self, data)
+
+    def one_line(err):
+        lines = [line for line in err.strip().splitlines() if line.startswith("enoto: error")]
+        assert len(lines) == 1 and "Traceback" not in err and "No space left on device" in lines[0], err
+        assert "--resume" in lines[0]
+        return lines[0]
+
+    monkeypatch.setattr(Path, "write_bytes", full)
+    code, _, err = cli_main(capsys, *args)
+    assert code == 4 and "online_latest.ckpt" in one_line(err)
+    assert not list((out / "checkpoints").glob("*.partial*"))
+    assert (out / "checkpoints" / "offline_final.ckpt").exists()
+    monkeypatch.setattr(Path, "write_bytes", real_write)
 
     def fills(self, kind, phase, step, values, total_step=None):
         if phase == "online" and kind == "eval" and step > 150:  # after the online checkpoint at 150
             self._jsonl.write('{"kind": "eval", "phase": "onl')  # half a line, then the disk is full
             self._jsonl.flush()
             raise OSError(errno.ENOSPC, "No space left on device")
-        return real(self, kind, phase, step, values, total_step)
+        return real_log(self, kind, phase, step, values, total_step)
 
     monkeypatch.setattr(MetricsLogger, "log", fills)
-    code, _, err = cli_main(capsys, *args)
-    lines = [line for line in err.strip().splitlines() if line.startswith("enoto: ")]
-    assert code == 4 and len(lines) == 1 and "Traceback" not in err, err
-    assert "No space left on device" in lines[0] and "--resume" in lines[0]
+    code, _, err = cli_main(capsys, *args, "--resume")
+    assert code == 4 and one_line(err)
     assert not (out / "metrics.jsonl").read_text().endswith("\n")  # the cut line is there
-
-    monkeypatch.setattr(MetricsLogger, "log", real)
+    monkeypatch.setattr(MetricsLogger, "log", real_log)
     code, _, err = cli_main(capsys, *args, "--resume")
     assert code == 0, err
+    assert (out / "checkpoints" / "online_final.ckpt").exists()
     records = read_metrics(out / "metrics.jsonl")  # every line whole again
     online = [r["step"] for r in records if r["phase"] == "online" and r["kind"] == "eval"]
     assert len(online) == len(set(online)) and max(online) > 150
