@@ -189,5 +189,15 @@ def test_a_run_folder_stands_for_its_last_checkpoint(smoke_run, capsys, tmp_path
         (smoke_run / "checkpoints" / "offline_final.ckpt").read_bytes()
     )
     assert _evaluate(capsys, pre)["phase"] == "offline"
+    import shutil
+
+    from enoto.run import checkpoints
+
+    extended = tmp_path / "extended"  # a run extended past its end and stopped: online_latest is the later
+    shutil.copytree(smoke_run, extended)
+    state, config, meta = checkpoints.load(extended / "checkpoints" / "online_final.ckpt")
+    later = {**meta["extra"], "step": int(meta["extra"]["step"]) + 100}
+    checkpoints.save(extended / "checkpoints" / "online_latest.ckpt", state, config, later)
+    assert _evaluate(capsys, extended)["checkpoint"] == str(extended / "checkpoints" / "online_latest.ckpt")
     (tmp_path / "empty").mkdir()
     assert "holds no checkpoint" in _refused(capsys, tmp_path / "empty")

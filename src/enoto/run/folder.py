@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from enoto.errors import EnotoError, write_or_explain, write_text
-from enoto.run import migration
+from enoto.run import checkpoints, migration
 from enoto.run.logger import EVAL_CSV_COLUMNS, read_metrics
 from enoto.run.methods import RunConfig, run_config_from_json
 
@@ -51,11 +51,15 @@ class RunFolder:
         return self.checkpoints / f"{name}.ckpt"
 
     def last_checkpoint(self) -> Path:
-        """The checkpoint a run folder stands for: online_final, else online_latest, else
-        offline_final, else offline_latest (refused with one line when it holds none)."""
-        for name in ("online_final", "online_latest", "offline_final", "offline_latest"):
-            if self.checkpoint(name).exists():
-                return self.checkpoint(name)
+        """The checkpoint a run folder stands for: its online phase's latest, else its offline
+        phase's; within a phase the one at the later step (an extended run stopped before its
+        end holds a ``latest`` past its old ``final``), ``final`` at equal steps. Refused with one
+        line when it holds none."""
+        for phase in ("online", "offline"):
+            found = [self.checkpoint(f"{phase}_{at}") for at in ("final", "latest")]
+            found = [path for path in found if path.exists()]
+            if found:
+                return max(found, key=lambda path: int(checkpoints.read_meta(path)["extra"]["step"]))
         raise EnotoError(f"'{self.path}' holds no checkpoint (checkpoints/online_final.ckpt, offline_final.ckpt, ...)")
 
     def kept_checkpoints(self) -> list[tuple[int, Path]]:
