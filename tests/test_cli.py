@@ -889,6 +889,13 @@ def test_with_stored_command_keeps_the_given_flags_and_fills_the_rest(tmp_path):
     assert with_stored_command(["run", "--out", str(tmp_path)]) == ["run", "--out", str(tmp_path)]  # no --resume
 
 
+def test_data_info_prints_every_float_to_six_digits():
+    from enoto.cli.data import shown
+
+    assert shown(np.float32(0.1)) == "0.1" and shown(1 / 3) == "0.333333" and shown(7) == 7
+    assert shown([np.float32(2 / 3), 1.0]) == "[0.666667, 1]" and shown({"a": 1 / 7}) == "{a: 0.142857}"
+
+
 def test_negative_steps_name_their_flag(capsys):
     code, _, err = cli_main(
         capsys, "run", "--method", "sac", "--env", "Hopper-v5", "--out", "never", "--online-steps", -5

@@ -44,12 +44,25 @@ def data_info(
     if json_output:
         print(json.dumps(card))
         return
-    shown = lambda v: f"{v:.6g}" if isinstance(v, float) else v  # noqa: E731  # --json keeps every digit
-    for key, value in card.items():
+    for key, value in card.items():  # --json keeps every digit
         if key != "metadata":
             print(f"{key:>24}: {shown(value)}")
     for key, value in card["metadata"].items():
         print(f"{'metadata/' + key:>24}: {shown(value)}")
+
+
+def shown(value):
+    """A card's value as `data info` prints it: every float (numpy's too, inside lists and
+    mappings) to 6 significant digits."""
+    import numpy as np
+
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.6g}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(str(shown(v)) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k}: {shown(v)}" for k, v in value.items()) + "}"
+    return value
 
 
 def data_make(
