@@ -35,3 +35,12 @@ def test_seeds_needed_follow_the_normal_approximation():
     assert math.isclose(ct.seeds_needed_welch(x, y), 2 * (2.8 * 6 / 3) ** 2)
     assert math.isclose(ct.seeds_needed_paired([1.0, 3.0], bound=0.0), (2.8 * math.sqrt(2) / 2) ** 2)
     assert ct.seeds_needed_welch([1.0, 2.0], [1.0, 2.0]) == math.inf
+
+
+def test_pairs_name_which_label_is_judged_above_which():
+    import pytest
+
+    assert ct.parse_pairs("A+B>A, C > D") == [("A+B", "A"), ("C", "D")] and ct.parse_pairs("") == []
+    for bad in ("A", "A>", "A>B>C"):
+        with pytest.raises(SystemExit):
+            ct.parse_pairs(bad)

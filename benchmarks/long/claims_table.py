@@ -112,6 +112,11 @@ def main() -> None:
     p.add_argument("--controls", nargs="+", required=True, help="FAMILY=DIR, e.g. cql10=DIR cql2=DIR")
     p.add_argument("--labels", default="ENOTO:cql10,CQLN-SACN:cql10,CQL-SAC:cql2,CQL-CQL:cql2")
     p.add_argument("--online-steps", type=int, default=30000)
+    p.add_argument(
+        "--pairs",
+        default="",
+        help="A>B,...: P(A > B) for these pairs of labels too, each judged on the online mean as claim 3",
+    )
     a = p.parse_args()
     controls = dict(c.split("=", 1) for c in a.controls)
     labels = dict(x.split(":") for x in a.labels.split(","))
@@ -163,6 +168,21 @@ def main() -> None:
             need = _n(seeds_needed_welch(col(first, key), col(other, key))) if verdict == "not decided" else ""
             name = f"{first} above {other}" if judged else ""
             print(f"| {name} | P({first} > {other}), {key.replace('_', ' ')} | {_p(pi)} | {verdict} | {need} |")
+    for above, below in parse_pairs(a.pairs):
+        for key, judged in (("online_mean", True), ("final", False)):
+            pi = probability_of_improvement_interval([col(above, key)], [col(below, key)])
+            verdict = better(pi) if judged else "(beside)"
+            need = _n(seeds_needed_welch(col(above, key), col(below, key))) if verdict == "not decided" else ""
+            name = f"{above} above {below}" if judged else ""
+            print(f"| {name} | P({above} > {below}), {key.replace('_', ' ')} | {_p(pi)} | {verdict} | {need} |")
+
+
+def parse_pairs(text: str) -> list[tuple[str, str]]:
+    """``A>B,C>D`` as [(A, B), (C, D)]; blank for none."""
+    pairs = [tuple(x.split(">")) for x in text.split(",") if x.strip()]
+    if any(len(p) != 2 or not all(p) for p in pairs):
+        raise SystemExit(f"--pairs '{text}': expected A>B,C>D")
+    return [(a.strip(), b.strip()) for a, b in pairs]
 
 
 if __name__ == "__main__":
