@@ -126,11 +126,13 @@ def test_the_shipped_agent_and_the_zoo_load_through_the_migration(entry):
     """The package's agent and the committed zoo entries (format 1) read as they were trained."""
     run = RunFolder(entry.path).stored_run()
     stored = json.loads((entry.path / "config.json").read_text())["run"]
-    assert run.offline.conservative_reduction == stored["offline"].get("conservative_reduction", "sum")
+    if hasattr(run.offline, "conservative_reduction"):  # the CQL family's (format 1 summed the penalty)
+        assert run.offline.conservative_reduction == stored["offline"].get("conservative_reduction", "sum")
     assert run.switch_optimizers == stored.get("switch_optimizers", "reset")
     assert run_config_from_json(run.to_json()) == run
     state, config, meta = checkpoints.load(entry.checkpoint)
+    from_data = ("observation_mean", "observation_std", "reward_scale")  # what each learner's prepare() fills in
     assert config == dataclasses.replace(
-        run.offline, **{k: getattr(config, k) for k in ("observation_mean", "observation_std")}
+        run.offline, **{k: getattr(config, k) for k in from_data if hasattr(config, k)}
     )
     assert meta["format"] == migration.CHECKPOINT_FORMAT
