@@ -58,8 +58,10 @@ class RunFolder:
         for phase in ("online", "offline"):
             found = [self.checkpoint(f"{phase}_{at}") for at in ("final", "latest")]
             found = [path for path in found if path.exists()]
-            if found:
+            if len(found) == 2:  # only then are steps read (each read is the whole checkpoint)
                 return max(found, key=lambda path: int(checkpoints.read_meta(path)["extra"]["step"]))
+            if found:
+                return found[0]
         raise EnotoError(f"'{self.path}' holds no checkpoint (checkpoints/online_final.ckpt, offline_final.ckpt, ...)")
 
     def kept_checkpoints(self) -> list[tuple[int, Path]]:
