@@ -161,14 +161,8 @@ def main() -> None:
             f"| {claim} | fall − continuation's fall (paired t) "
             f"| {d[0]:+.1f} [{d[1]:+.1f}, {d[2]:+.1f}] | {verdict} | {need} |"
         )
-    for other in [x for x in ("CQLN-SACN", "CQL-SAC", "CQL-CQL") if x in stats]:
-        for key, judged in (("online_mean", True), ("final", False)):
-            pi = probability_of_improvement_interval([col(first, key)], [col(other, key)])
-            verdict = better(pi) if judged else "(beside)"
-            need = _n(seeds_needed_welch(col(first, key), col(other, key))) if verdict == "not decided" else ""
-            name = f"{first} above {other}" if judged else ""
-            print(f"| {name} | P({first} > {other}), {key.replace('_', ' ')} | {_p(pi)} | {verdict} | {need} |")
-    for above, below in parse_pairs(a.pairs):
+    pairs = [(first, other) for other in ("CQLN-SACN", "CQL-SAC", "CQL-CQL") if other in stats]
+    for above, below in pairs + parse_pairs(a.pairs):
         for key, judged in (("online_mean", True), ("final", False)):
             pi = probability_of_improvement_interval([col(above, key)], [col(below, key)])
             verdict = better(pi) if judged else "(beside)"
