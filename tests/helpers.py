@@ -76,3 +76,14 @@ def assert_resumed(out, saved: dict, online_steps: int = 300, step: int = 150, w
     for column, rows in saved["buffer"].items():
         if column not in ("size", "cursor"):
             np.testing.assert_array_equal(final["buffer"][column][:n], rows[:n], err_msg=column)
+
+
+def random_episodes(env, episodes: int):
+    """``episodes`` episodes of uniformly random actions in ``env`` (a Minari ``DataCollector``
+    records them), episode k reset and its action space seeded with k; returns ``env``."""
+    for k in range(episodes):
+        env.reset(seed=k)
+        env.action_space.seed(k)
+        while not any(env.step(env.action_space.sample())[2:4]):  # until terminated or truncated
+            pass
+    return env

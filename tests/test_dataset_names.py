@@ -9,7 +9,7 @@ import threading
 
 import h5py
 import pytest
-from helpers import cli_main
+from helpers import cli_main, random_episodes
 
 from enoto import data
 from enoto.data import download
@@ -106,12 +106,9 @@ def test_d4rl_urls_are_d4rls():
     assert len(urls) == 4 * (5 + 2 * 6) + 3 * 6
 
 
-@pytest.fixture
-def d4rl_server(tmp_path, hopper_file, monkeypatch):
-    """A loopback HTTP server with D4RL's path layout, holding hopper-medium-v2; counts GETs."""
-    root = tmp_path / "served"
-    (root / "gym_mujoco_v2").mkdir(parents=True)
-    shutil.copy(hopper_file, root / "gym_mujoco_v2" / "hopper_medium-v2.hdf5")
+def _serve(root):
+    """A loopback HTTP server of the folder ``root`` on a free port, in a thread: (the GET paths
+    it was asked for, the server)."""
     requests = []
 
     class Handler(http.server.SimpleHTTPRequestHandler):
@@ -124,6 +121,16 @@ def d4rl_server(tmp_path, hopper_file, monkeypatch):
 
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Handler, directory=str(root)))
     threading.Thread(target=server.serve_forever, daemon=True).start()
+    return requests, server
+
+
+@pytest.fixture
+def d4rl_server(tmp_path, hopper_file, monkeypatch):
+    """A loopback HTTP server with D4RL's path layout, holding hopper-medium-v2; counts GETs."""
+    root = tmp_path / "served"
+    (root / "gym_mujoco_v2").mkdir(parents=True)
+    shutil.copy(hopper_file, root / "gym_mujoco_v2" / "hopper_medium-v2.hdf5")
+    requests, server = _serve(root)
     monkeypatch.setenv("ENOTO_D4RL_URL", f"http://127.0.0.1:{server.server_address[1]}")
     yield requests
     server.shutdown()
@@ -178,28 +185,12 @@ def minari_server(tmp_path, monkeypatch):
 
     served = tmp_path / "served"
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(served))
-    env = minari.DataCollector(gym.make("Hopper-v5", max_episode_steps=25))
-    for episode in range(3):
-        env.reset(seed=episode)
-        env.action_space.seed(episode)
-        while not any(env.step(env.action_space.sample())[2:4]):
-            pass
+    env = random_episodes(minari.DataCollector(gym.make("Hopper-v5", max_episode_steps=25)), 3)
     env.create_dataset("test/hopper-tiny-v0", eval_env="Hopper-v5", algorithm_name="random", description="tiny")
     (served / "index.json").write_text(
         json.dumps({"datasets": ["test/hopper-tiny-v0", "test/listed-v0"], "namespaces": ["test"]})
     )
-    requests = []
-
-    class Handler(http.server.SimpleHTTPRequestHandler):
-        def do_GET(self):
-            requests.append(self.path)
-            super().do_GET()
-
-        def log_message(self, *args):
-            pass
-
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(Handler, directory=str(served)))
-    threading.Thread(target=server.serve_forever, daemon=True).start()
+    requests, server = _serve(served)
     monkeypatch.setitem(remotes._registry, "http", lambda: _LoopbackStorage)
     monkeypatch.setenv("MINARI_REMOTE", f"http://127.0.0.1:{server.server_address[1]}")
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "local"))

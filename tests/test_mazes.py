@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import random_episodes
 
 from enoto import data
 from enoto.envs import env_spec, make_env, normalized_score
@@ -107,12 +108,7 @@ def test_enoto_lapo_on_a_minari_antmaze_dataset_takes_its_env_task_and_settings(
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     make_env("AntMaze_UMaze-v4").close()  # registers gymnasium-robotics
-    env = minari.DataCollector(gym.make("AntMaze_UMaze-v4", max_episode_steps=30))
-    for ep in range(2):
-        env.reset(seed=ep)
-        env.action_space.seed(ep)
-        while not any(env.step(env.action_space.sample())[2:4]):
-            pass
+    env = random_episodes(minari.DataCollector(gym.make("AntMaze_UMaze-v4", max_episode_steps=30)), 2)
     goal_map = eval_maze_map(env.unwrapped.maze.maze_map, (1, 1))
     evaluation = gym.make(
         "AntMaze_UMaze-v4", maze_map=goal_map, continuing_task=True, reset_target=False, max_episode_steps=40
