@@ -86,6 +86,10 @@ PARITY_OVERRIDES = {
         "temperature_order": "first",
         "actor_q_params": "updated",
     },
+    # d3rlpy 2.8.1's AWAC: its Gaussian N(tanh m, σ²) and its target at temperature 1, the awac
+    # method's defaults until 2026-12-24 (E2O's d3rlpy 1.x fork's tanh Gaussian and entropy-free
+    # target since)
+    "awac": {"policy_distribution": "gaussian", "backup": "soft"},
     "calql": {  # the settings d3rlpy's CalQL is given (fixed β = 5 per member, the max backup), as on 2026-12-13
         "conservative_weight": "5.0",
         "backup": "max",

@@ -1,5 +1,6 @@
-"""AWAC against its definition (docs/algorithms.md, "AWAC"): d3rlpy 2.8.1's update by default,
-rlkit's as options, through the learner interface, the switch, checkpoints and the methods."""
+"""AWAC against its definition (docs/algorithms.md, "AWAC"): E2O's d3rlpy 1.x fork's update by
+default, d3rlpy 2.8.1's and rlkit's as options, through the learner interface, the switch,
+checkpoints and the methods."""
 
 import dataclasses
 import math
@@ -19,8 +20,9 @@ from enoto.run.methods import build_run_config, run_config_from_json
 SMALL = awac.AWACConfig(hidden_dims=(16, 16), batch_size=8)
 WIDE = dataclasses.replace(SMALL, log_std_min=-1.0, log_std_max=1.0)
 """σ = 1 at the start, so that the tanh of the target and the clip of V's actions both matter."""
+D3RLPY2 = dataclasses.replace(WIDE, policy_distribution="gaussian", backup="soft")
 RLKIT = dataclasses.replace(
-    WIDE, backup="plain", actor_loss_reduction="mean", clip_value_actions=False, awac_lambda=2.0
+    D3RLPY2, backup="plain", actor_loss_reduction="mean", clip_value_actions=False, awac_lambda=2.0
 )
 
 
@@ -58,32 +60,45 @@ def _expected_losses(state, new, batch, key, config):
     obs, act, nxt = batch["observations"], batch["actions"], batch["next_observations"]
     m, ls = map(_np, state.actor.apply_fn(state.actor.params, nxt))
     eps = _np(jax.random.normal(k_next, m.shape))
-    if config.backup == "soft":  # a' = tanh(u), u = m(s') + σ ε, log π̃ with the tanh's Jacobian
+    if config.backup in ("soft", "squashed"):  # a' = tanh(u), u = m(s') + σ ε, log π̃ with the tanh's Jacobian
         u = np.arctanh(m) + np.exp(ls) * eps
         a_next = np.tanh(u)
         log_pi = np.sum(-0.5 * eps**2 - ls - 0.5 * math.log(2 * math.pi) - np.log(1 - np.tanh(u) ** 2), axis=-1)
+        log_pi = log_pi if config.backup == "soft" else 0.0
     else:
         a_next, log_pi = m + np.exp(ls) * eps, 0.0
     q_next = np.min(_np(state.critic.apply_fn(state.target_critic_params, nxt, jnp.asarray(a_next, jnp.float32))), 0)
     y = _np(batch["rewards"]) + config.reward_shift + 0.99 * (1 - _np(batch["terminals"])) * (q_next - log_pi)
     q = _np(state.critic.apply_fn(state.critic.params, obs, act))
     critic = np.sum(np.mean((q - y) ** 2, axis=1))
-    m, ls = state.actor.apply_fn(state.actor.params, obs)
-    a_v = _np(m) + np.exp(_np(ls)) * _np(jax.random.normal(k_value, (1, *m.shape))[0])
-    a_v = np.clip(a_v, -1, 1) if config.clip_value_actions else a_v
+    m, ls = map(_np, state.actor.apply_fn(state.actor.params, obs))
+    eps_v = _np(jax.random.normal(k_value, (1, *m.shape))[0])
+    if config.policy_distribution == "tanh_gaussian":  # a_j = tanh(m(s) + σ ε); log π at atanh(clip(a))
+        a_v = np.tanh(np.arctanh(m) + np.exp(ls) * eps_v)
+        a = np.clip(_np(act), -1 + 1e-6, 1 - 1e-6)
+        z = (np.arctanh(a) - np.arctanh(m)) / np.exp(ls)
+        log_prob = np.sum(-0.5 * z**2 - ls - 0.5 * math.log(2 * math.pi) - np.log(1 - a**2), axis=-1)
+    else:
+        a_v = m + np.exp(ls) * eps_v
+        a_v = np.clip(a_v, -1, 1) if config.clip_value_actions else a_v
+        log_prob = _np(gaussian_log_prob(act, jnp.asarray(m), jnp.asarray(ls)))
     v = np.min(_np(new.critic.apply_fn(new.critic.params, obs, jnp.asarray(a_v, jnp.float32))), axis=0)
     adv = np.min(_np(new.critic.apply_fn(new.critic.params, obs, act)), axis=0) - v
     w = len(adv) * np.exp(adv / config.awac_lambda) / np.exp(adv / config.awac_lambda).sum()
-    weighted = -w * _np(gaussian_log_prob(act, m, ls))
+    weighted = -w * log_prob
     return critic, (weighted.sum() if config.actor_loss_reduction == "sum" else weighted.mean()), v.mean()
 
 
 @pytest.mark.parametrize(
-    "config", [WIDE, dataclasses.replace(WIDE, reward_shift=-1.0), RLKIT], ids=["d3rlpy", "reward-shift", "rlkit"]
+    "config",
+    [WIDE, D3RLPY2, dataclasses.replace(WIDE, reward_shift=-1.0), RLKIT],
+    ids=["e2o", "d3rlpy2", "reward-shift", "rlkit"],
 )
 def test_one_update_computes_the_critic_and_actor_losses_by_definition(config):
-    """d3rlpy's: soft target on a squashed sample at temperature 1, V from actions clipped to
-    [−1, 1], the loss summed over the batch; rlkit's: plain target, no clip, the mean."""
+    """E2O's fork's: the target on a squashed sample without an entropy term, V from squashed
+    samples, log π of the tanh Gaussian, the loss summed over the batch; d3rlpy 2.x's: the target
+    at temperature 1, the Gaussian around tanh m, V's actions clipped to [−1, 1]; rlkit's: plain
+    target, no clip, the mean."""
     state, batch = _agent(config), tiny_batch()
     key = jax.random.PRNGKey(3)
     new, info = awac.update(state, batch, key, config)
@@ -93,6 +108,16 @@ def test_one_update_computes_the_critic_and_actor_losses_by_definition(config):
     assert float(info["actor_loss"]) == pytest.approx(actor, rel=1e-4)
     assert not checkpoints.params_equal(state.actor.params, new.actor.params)
     assert not checkpoints.params_equal(state.target_critic_params, new.target_critic_params)
+
+
+def test_the_tanh_gaussian_explores_with_squashed_samples_and_the_gaussian_with_clipped_ones():
+    obs, key = tiny_batch()["observations"], jax.random.PRNGKey(5)
+    for config in (WIDE, D3RLPY2):
+        state = _agent(config)
+        m, ls = map(_np, state.actor.apply_fn(state.actor.params, obs))
+        eps = _np(jax.random.normal(key, m.shape))
+        expected = np.tanh(np.arctanh(m) + np.exp(ls) * eps) if config is WIDE else np.clip(m + np.exp(ls) * eps, -1, 1)
+        np.testing.assert_allclose(_np(awac.explore(state, obs, key, None, config)), expected, rtol=1e-4, atol=1e-6)
 
 
 def test_log_std_starts_at_the_middle_of_its_sigmoid_range():
@@ -122,13 +147,14 @@ def test_checkpoint_round_trip_is_bit_exact(tmp_path):
     assert loaded_config == config and meta["learner"] == "awac" and checkpoints.params_equal(state, loaded)
 
 
-def test_method_awac_follows_the_paper_table_and_d3rlpy():
+def test_method_awac_follows_the_paper_table_and_the_e2o_fork():
     run = build_run_config("awac", "Hopper-v5", "data.hdf5", preset="cpu")
     assert isinstance(run.online, awac.AWACConfig)
     off = run.offline
     assert (off.num_critics, off.batch_size, off.actor_lr, off.critic_lr) == (2, 1024, 3e-4, 3e-4)
     assert (off.awac_lambda, off.actor_weight_decay, off.num_value_samples) == (1.0, 1e-4, 1)
-    assert (run.online.backup, run.online.actor_loss_reduction, run.online.clip_value_actions) == ("soft", "sum", True)
+    forms = (run.online.policy_distribution, run.online.backup, run.online.actor_loss_reduction)
+    assert forms == ("tanh_gaussian", "squashed", "sum")
     loop = (run.online_buffer, run.buffer_capacity, run.random_steps, run.switch_optimizers)
     assert loop == ("offline", 1_000_000, 0, "restore")
     assert run.offline.reward_shift == run.online.reward_shift == 0.0

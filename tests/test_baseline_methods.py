@@ -16,7 +16,7 @@ from enoto.run.logger import read_metrics
 
 EXPECTED = {
     "iql": lambda cfg: cfg.expectile == 0.9 and cfg.advantage_value == "before_step" and cfg.switch_target == "critic",
-    "awac": lambda cfg: cfg.batch_size == 32 and cfg.awac_lambda == 1.0 and cfg.backup == "soft",
+    "awac": lambda cfg: cfg.batch_size == 32 and cfg.awac_lambda == 1.0 and cfg.backup == "squashed",
     # online: CORL's calibration is off; the observation statistics were resolved from the data
     "calql": lambda cfg: cfg.cql_lower_bound == "none" and cfg.backup == "sampled" and cfg.observation_std is not None,
     "pex": lambda cfg: cfg.expand and cfg.inv_temperature == 10.0,

@@ -98,6 +98,24 @@ def test_a_format1_checkpoint_loads_with_its_old_learner_config(tmp_path, smoke_
     assert old_meta["format"] == migration.CHECKPOINT_FORMAT
 
 
+def test_a_format2_awac_run_and_checkpoint_read_as_the_gaussian_they_were_made_with(tmp_path):
+    run = build_run_config("awac", "Hopper-v5", "data.hdf5", preset="smoke")
+    assert run.offline.policy_distribution == run.online.policy_distribution == "tanh_gaussian"
+    d = run.to_json()
+    for side in ("offline", "online"):
+        d[side] = {k: v for k, v in d[side].items() if k != "policy_distribution"}
+    (tmp_path / "config.json").write_text(json.dumps({"format": 2, "run": d}))
+    old = RunFolder(tmp_path).stored_run()
+    assert old.offline.policy_distribution == old.online.policy_distribution == "gaussian"
+    assert old.offline.backup == run.offline.backup  # a format-2 file holds its backup
+    assert dataclasses.replace(old.offline, policy_distribution="tanh_gaussian") == run.offline
+    meta = {"format": migration.FORMAT2_CHECKPOINT, "learner": "awac", "config": d["offline"], "extra": {"run": d}}
+    meta["config"] = {k: v for k, v in meta["config"].items() if k != "learner"}
+    new = migration.checkpoint_meta(meta, "old.ckpt")
+    assert new["config"]["policy_distribution"] == new["extra"]["run"]["online"]["policy_distribution"] == "gaussian"
+    assert new["format"] == migration.CHECKPOINT_FORMAT
+
+
 def test_a_format1_api_save_without_its_run_reloads_with_its_old_behaviour(tmp_path):
     import enoto
 
@@ -128,6 +146,8 @@ def test_the_shipped_agent_and_the_zoo_load_through_the_migration(entry):
     stored = json.loads((entry.path / "config.json").read_text())["run"]
     if hasattr(run.offline, "conservative_reduction"):  # the CQL family's (format 1 summed the penalty)
         assert run.offline.conservative_reduction == stored["offline"].get("conservative_reduction", "sum")
+    if hasattr(run.offline, "policy_distribution"):  # AWAC's (format 2 wrote d3rlpy 2.x's Gaussian)
+        assert run.offline.policy_distribution == stored["offline"].get("policy_distribution", "gaussian")
     assert run.switch_optimizers == stored.get("switch_optimizers", "reset")
     assert run_config_from_json(run.to_json()) == run
     state, config, meta = checkpoints.load(entry.checkpoint)

@@ -63,7 +63,7 @@ def test_the_value_regression_reads_the_target_critics(name):
     assert abs(float(online_read) - float(expected)) > 1e-3 * abs(float(expected))
 
 
-@pytest.mark.parametrize("backup", ["soft", "plain"])
+@pytest.mark.parametrize("backup", ["squashed", "soft", "plain"])
 def test_awacs_backup_reads_the_target_critics(backup):
     config = awac.AWACConfig(hidden_dims=(16, 16), batch_size=8, backup=backup)
     state = _apart(awac.create_agent(jax.random.PRNGKey(0), 5, 2, config))

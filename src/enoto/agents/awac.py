@@ -1,19 +1,23 @@
 """AWAC: advantage-weighted actor-critic (Nair et al., 2020), offline and online with the same
-losses (docs/algorithms.md, "AWAC"). The paper's AWAC baseline, which it takes from d3rlpy.
+losses (docs/algorithms.md, "AWAC"). The paper's AWAC baseline, the d3rlpy 1.x fork of E2O's
+repository (``d3rlpy_new/d3rlpy/algos/awac.py``, ``torch/awac_impl.py``).
 
-With two critics Q_i, targets Q̄_i and π a Gaussian N(tanh m(s), σ²) with a state-independent σ:
+With two critics Q_i, targets Q̄_i and π = tanh(N(m(s), σ²)) with a state-independent σ:
     critics:  L_Q = Σ_i mean_b (Q_i(s, a) − y)²,
-              y = r̃ + γ (1 − d) [min_i Q̄_i(s', a') − log π̃(a'|s')],  a' = tanh(m(s') + σ ε)
+              y = r̃ + γ (1 − d) min_i Q̄_i(s', a'),  a' = tanh(m(s') + σ ε)
     actor:    L_π = −Σ_b w_b log π(a_b|s_b),  w = B · softmax_b(A / λ),
-              A = min_i Q_i(s, a) − V(s),  V(s) = mean_j min_i Q_i(s, a_j),  a_j = clip(a ~ π(·|s), −1, 1)
-then Q̄ ← τ Q + (1 − τ) Q̄, with r̃ = r + reward_shift. π̃ is the tanh-squashed Gaussian around
-m(s') (d3rlpy's AWAC inherits SAC's target with a fixed temperature 1); A and V use the critics
-just updated; the weights have no exponent clip.
+              A = min_i Q_i(s, a) − V(s),  V(s) = mean_j min_i Q_i(s, a_j),  a_j = tanh(m(s) + σ ε_j)
+then Q̄ ← τ Q + (1 − τ) Q̄, with r̃ = r + reward_shift. log π(a|s) is the squashed Gaussian's
+density at u = atanh(clip(a, ±(1 − 10⁻⁶))), its tanh Jacobian included. The fork builds AWAC on
+its SAC with a fixed temperature 10⁻²⁰, so y's entropy term is 10⁻²⁰ log π: enoto drops it. A
+and V use the critics just updated; the weights have no exponent clip.
 
-Defaults are d3rlpy 2.8.1's (``algos/qlearning/awac.py``, ``torch/awac_impl.py``) and its
-reproduction scripts': λ = 1, one action sample for V, Adam 3e-4 for actor and critics with
+Defaults are the fork's: λ = 1, one action sample for V, Adam 3e-4 for actor and critics with
 torch Adam's coupled L2 1e-4 on the actor (``weight_decay``) against the summed loss, batch 1024,
-log σ = −6 + 6 sigmoid(p) (initially −3). The official rlkit code's variant stays as options:
+log σ = −6 + 6 sigmoid(p) (initially −3). d3rlpy 2.8.1's AWAC, which enoto's parity checks run
+against, stays as options: ``policy_distribution="gaussian"`` (π = N(tanh m(s), σ²), log π at a,
+V's actions clipped to [−1, 1]) with ``backup="soft"`` (its target's temperature is exp(0) = 1:
+y subtracts log π̃(a'|s')). The official rlkit code's: ``policy_distribution="gaussian"``,
 ``backup="plain"`` (a' ~ π(·|s') unclipped, no entropy term), ``actor_loss_reduction="mean"``
 (the loss divided by B, so the same L2 weighs B times more), ``clip_value_actions=False``,
 ``awac_lambda=2`` (its MuJoCo sweep).
@@ -41,12 +45,19 @@ from enoto.agents.base import (
     keep_networks,
     soft_update,
 )
-from enoto.ensemble.networks import MLP, EnsembleCritic, GaussianActor, gaussian_log_prob, tanh_gaussian_sample
+from enoto.ensemble.networks import (
+    MLP,
+    EnsembleCritic,
+    GaussianActor,
+    gaussian_log_prob,
+    tanh_gaussian_log_prob,
+    tanh_gaussian_sample,
+)
 
 
 @dataclasses.dataclass(frozen=True)
 class AWACConfig(ConfigBase):
-    """Hyperparameters of AWAC; defaults are d3rlpy 2.8.1's and the paper's table."""
+    """Hyperparameters of AWAC; defaults are E2O's d3rlpy 1.x fork's and the paper's table."""
 
     num_critics: int = 2
     """N, the number of Q-networks (their minimum gives the target, A and V)."""
@@ -66,13 +77,20 @@ class AWACConfig(ConfigBase):
     """λ of the weights B · softmax_b(A / λ) (d3rlpy's default and scripts: 1; rlkit's MuJoCo sweep: 2)."""
     num_value_samples: int = 1
     """Actions drawn from π(·|s) for V(s)."""
-    backup: Literal["soft", "plain"] = "soft"
-    """Critic target: soft (d3rlpy: a' = tanh(m(s') + σ ε), y subtracts log π̃(a'|s') of the squashed
-    Gaussian at temperature 1) or plain (rlkit: a' ~ N(tanh m(s'), σ²) unclipped, no entropy term)."""
+    policy_distribution: Literal["tanh_gaussian", "gaussian"] = "tanh_gaussian"
+    """π(a|s): tanh_gaussian (E2O's fork: a = tanh(m(s) + σ ε); log π of a dataset action at
+    atanh(clip(a, ±(1 − 10⁻⁶))) with the tanh Jacobian; V's actions and exploration squashed samples)
+    or gaussian (d3rlpy 2.x and rlkit: N(tanh m(s), σ²), log π at a, V's actions clipped per
+    ``clip_value_actions``, exploration clipped to [−1, 1])."""
+    backup: Literal["squashed", "soft", "plain"] = "squashed"
+    """Critic target: squashed (E2O's fork: a' = tanh(m(s') + σ ε), no entropy term, its temperature
+    being 10⁻²⁰), soft (d3rlpy 2.x: the same a', y subtracts log π̃(a'|s') of the squashed Gaussian
+    at temperature 1) or plain (rlkit: a' ~ N(tanh m(s'), σ²) unclipped, no entropy term)."""
     actor_loss_reduction: Literal["sum", "mean"] = "sum"
     """The actor loss over the batch, weights w = B · softmax: sum (d3rlpy) or mean (rlkit, 1/B of it)."""
     clip_value_actions: bool = True
-    """Clip the actions drawn for V(s) to [−1, 1] (d3rlpy's Gaussian sample) or not (rlkit)."""
+    """With ``policy_distribution="gaussian"``: clip the actions drawn for V(s) to [−1, 1] (d3rlpy
+    2.x's Gaussian sample) or not (rlkit). A squashed sample needs no clip."""
     reward_shift: float = 0.0
     """Added to every reward, offline and online (d3rlpy's AntMaze script: −1)."""
     log_std_min: float = -6.0
@@ -159,10 +177,12 @@ def critic_loss(q_pred: jax.Array, target: jax.Array) -> jax.Array:
 
 def next_value(state: AWACState, next_obs: jax.Array, key: jax.Array, backup: str) -> tuple[jax.Array, jax.Array]:
     """(min_i Q̄_i(s', a') − log π̃(a'|s'), log π̃(a'|s')) for the soft backup, a' = tanh(m(s') + σ ε);
-    (min_i Q̄_i(s', a'), 0) for the plain one, a' = tanh m(s') + σ ε unclipped. (B, obs) -> (B,), (B,)."""
-    if backup == "soft":
+    (min_i Q̄_i(s', a'), 0) for the squashed one (the same a') and the plain one (a' = tanh m(s') + σ ε
+    unclipped). (B, obs) -> (B,), (B,)."""
+    if backup in ("soft", "squashed"):
         raw_mean, log_std = pre_tanh_mean(state.actor, state.actor.params, next_obs)
         next_actions, log_prob = tanh_gaussian_sample(key, raw_mean, log_std)
+        log_prob = log_prob if backup == "soft" else jnp.zeros_like(log_prob)
     else:
         mean, log_std = state.actor.apply_fn(state.actor.params, next_obs)
         next_actions = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
@@ -171,22 +191,32 @@ def next_value(state: AWACState, next_obs: jax.Array, key: jax.Array, backup: st
     return q_next - log_prob, log_prob
 
 
-def state_value(
-    critic: TrainState,
-    mean: jax.Array,
-    log_std: jax.Array,
-    obs: jax.Array,
-    key: jax.Array,
-    num_samples: int,
-    clip: bool,
-) -> jax.Array:
-    """V(s) = mean_j min_i Q_i(s, a_j), a_j = mean + σ ε_j (clipped to [−1, 1] when ``clip``), j < k.
-    Shapes: mean, log_std (B, act), obs (B, obs) -> (B,)."""
-    sampled = mean[None] + jnp.exp(log_std)[None] * jax.random.normal(key, (num_samples, *mean.shape))
-    sampled = jnp.clip(sampled, -1.0, 1.0) if clip else sampled  # (k, B, act)
-    obs_k = jnp.broadcast_to(obs, (num_samples, *obs.shape)).reshape(-1, obs.shape[-1])
-    q_sampled = critic.apply_fn(critic.params, obs_k, sampled.reshape(-1, sampled.shape[-1]))  # (N, k B)
-    return jnp.mean(jnp.min(q_sampled, axis=0).reshape(num_samples, -1), axis=0)
+def policy_actions(actor: TrainState, params: Any, obs: jax.Array, noise: jax.Array, config: AWACConfig) -> jax.Array:
+    """Samples of π(·|s) for the noise ε: tanh(m(s) + σ ε) for the tanh Gaussian; tanh m(s) + σ ε
+    for the Gaussian, clipped to [−1, 1] when ``clip_value_actions``. (B, obs), (..., B, act) -> (..., B, act)."""
+    if config.policy_distribution == "tanh_gaussian":
+        raw_mean, log_std = pre_tanh_mean(actor, params, obs)
+        return jnp.tanh(raw_mean + jnp.exp(log_std) * noise)
+    mean, log_std = actor.apply_fn(params, obs)
+    sampled = mean + jnp.exp(log_std) * noise
+    return jnp.clip(sampled, -1.0, 1.0) if config.clip_value_actions else sampled
+
+
+def state_value(critic: TrainState, actions: jax.Array, obs: jax.Array) -> jax.Array:
+    """V(s) = mean_j min_i Q_i(s, a_j) over the k sampled actions a_j: (k, B, act), (B, obs) -> (B,)."""
+    k = actions.shape[0]
+    obs_k = jnp.broadcast_to(obs, (k, *obs.shape)).reshape(-1, obs.shape[-1])
+    q_sampled = critic.apply_fn(critic.params, obs_k, actions.reshape(-1, actions.shape[-1]))  # (N, k B)
+    return jnp.mean(jnp.min(q_sampled, axis=0).reshape(k, -1), axis=0)
+
+
+def actor_log_prob(actor: TrainState, params: Any, obs: jax.Array, actions: jax.Array, config: AWACConfig) -> jax.Array:
+    """log π(a|s) of dataset actions under ``policy_distribution``: (B, obs), (B, act) -> (B,)."""
+    if config.policy_distribution == "tanh_gaussian":
+        raw_mean, log_std = pre_tanh_mean(actor, params, obs)
+        return tanh_gaussian_log_prob(actions, raw_mean, log_std)
+    mean, log_std = actor.apply_fn(params, obs)
+    return gaussian_log_prob(actions, mean, log_std)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -216,14 +246,14 @@ def update(state: AWACState, batch: Batch, key: jax.Array, config: AWACConfig) -
     critic = state.critic.apply_gradients(grads=q_grads)
 
     # Advantage with the updated critics; V from num_value_samples actions of π(·|s).
-    mean, log_std = state.actor.apply_fn(state.actor.params, obs)
-    value = state_value(critic, mean, log_std, obs, k_value, config.num_value_samples, config.clip_value_actions)
+    noise = jax.random.normal(k_value, (config.num_value_samples, *actions.shape))  # (k, B, act)
+    value = state_value(critic, policy_actions(state.actor, state.actor.params, obs, noise, config), obs)
     advantage = jnp.min(critic.apply_fn(critic.params, obs, actions), axis=0) - value  # (B,)
     weights = awac_weights(advantage, config.awac_lambda)
 
     def actor_loss_fn(params):
-        m, ls = state.actor.apply_fn(params, obs)
-        return awac_actor_loss(gaussian_log_prob(actions, m, ls), weights, config.actor_loss_reduction)
+        log_prob = actor_log_prob(state.actor, params, obs, actions, config)
+        return awac_actor_loss(log_prob, weights, config.actor_loss_reduction)
 
     a_loss, a_grads = jax.value_and_grad(actor_loss_fn)(state.actor.params)
     actor = state.actor.apply_gradients(grads=a_grads)
@@ -252,6 +282,15 @@ def update(state: AWACState, batch: Batch, key: jax.Array, config: AWACConfig) -
 # Acting, diagnostics, the switch.
 
 
+def explore(state: AWACState, observation: jax.Array, key: jax.Array, head: jax.Array, config: AWACConfig) -> jax.Array:
+    """An online action a ~ π(·|s): tanh(m(s) + σ ε) (the fork's squashed sample) or, for the
+    Gaussian, tanh m(s) + σ ε clipped to [−1, 1] (d3rlpy 2.x's and rlkit's rule)."""
+    if config.policy_distribution == "gaussian":
+        return gaussian_explore(state, observation, key, head, config)
+    noise = jax.random.normal(key, (*observation.shape[:-1], state.action_dim))
+    return policy_actions(state.actor, state.actor.params, observation, noise, config)
+
+
 def diagnostics(state: AWACState, batch: Batch) -> dict:
     q = state.critic.apply_fn(state.critic.params, batch["observations"], batch["actions"])  # (N, B)
     return ensemble_diagnostics(q, gaussian_mean_action(state, batch["observations"]), batch["actions"])
@@ -271,7 +310,7 @@ LEARNER = Learner(
     create=create_agent,
     update=update,
     eval_action=gaussian_mean_action,
-    explore=gaussian_explore,
+    explore=explore,
     diagnostics=diagnostics,
     switch=switch_to_online,
 )

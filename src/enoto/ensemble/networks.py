@@ -194,6 +194,19 @@ def tanh_gaussian_sample(key: jax.Array, mean: jax.Array, log_std: jax.Array) ->
     return jnp.tanh(u), jnp.sum(log_normal - log_det, axis=-1)
 
 
+def tanh_gaussian_log_prob(
+    actions: jax.Array, mean: jax.Array, log_std: jax.Array, bound: float = 1.0 - 1e-6
+) -> jax.Array:
+    """log π(a|s) of given actions under a = tanh(u), u ~ N(μ, σ²): at u = atanh(clip(a, ±bound)),
+    Σ_j [log N(u_j; μ_j, σ_j) − log(1 − tanh(u_j)²)] (d3rlpy 1.x's ``squash_action`` at its clip
+    1 − 10⁻⁶). Shapes: (..., act) -> (...)."""
+    u = jnp.arctanh(jnp.clip(actions, -bound, bound))
+    z = (u - mean) * jnp.exp(-log_std)
+    log_normal = -0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi)
+    log_det = 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+    return jnp.sum(log_normal - log_det, axis=-1)
+
+
 def deterministic_action(mean: jax.Array) -> jax.Array:
     """The evaluation action tanh(μ)."""
     return jnp.tanh(mean)
