@@ -122,6 +122,25 @@ def baseline(a, d3rlpy, encoder):
     return cfg.create(device="cpu:0")
 
 
+def e2o_awac(algo, dataset) -> None:
+    """d3rlpy 2.8.1's AWAC made E2O's d3rlpy 1.x fork's (docs/algorithms.md, "AWAC"): its policy
+    read as the tanh-squashed Gaussian around the actor's raw mean (the fork's
+    ``create_squashed_normal_policy``; 2.8.1's ``SquashedGaussianDistribution.log_prob`` clamps at
+    1 − 10⁻⁶ and takes the atanh as the fork's ``squash_action`` does) for the actor's log π, V's
+    samples and exploration, and the dummy temperature set to 10⁻²⁰ (the fork's
+    ``initial_temperature``; 2.8.1's is exp(0) = 1)."""
+    import math
+
+    import torch
+    from d3rlpy.algos.qlearning.torch import awac_impl
+    from d3rlpy.models.torch import build_squashed_gaussian_distribution
+
+    awac_impl.build_gaussian_distribution = build_squashed_gaussian_distribution
+    algo.build_with_dataset(dataset)
+    with torch.no_grad():
+        next(algo.impl.modules.log_temp.parameters()).fill_(math.log(1e-20))
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("algo", choices=["cql", "sac", "iql", "awac", "calql"])
@@ -140,6 +159,12 @@ def main():
     p.add_argument("--online-eval-interval", type=int, default=1000)
     p.add_argument("--learning-starts", type=int, default=1000)
     p.add_argument("--awac-lambda", type=float, default=2.0)
+    p.add_argument(
+        "--awac-form",
+        choices=["d3rlpy2", "e2o"],
+        default="d3rlpy2",
+        help="awac: d3rlpy 2.8.1's own, or with E2O's d3rlpy 1.x fork's policy and temperature",
+    )
     p.add_argument("--weight-decay", type=float, default=0.0, help="the actor's coupled L2 (AWAC)")
     p.add_argument("--buffer-capacity", type=int, default=200_000)
     p.add_argument("--max-q-backup", type=int, default=1, help="calql: the max backup (1) or the deterministic one (0)")
@@ -227,6 +252,8 @@ def main():
     elif a.algo in ("iql", "awac", "calql"):
         algo = baseline(a, d3rlpy, encoder)
         dataset = load_d4rl(a.dataset)
+        if a.algo == "awac" and a.awac_form == "e2o":
+            e2o_awac(algo, dataset)
         algo.fit(
             dataset,
             n_steps=a.steps,

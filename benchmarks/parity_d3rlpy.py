@@ -13,6 +13,9 @@ temperature lr 1e-4, batch 256):
 - ``sac``: SAC from scratch, N = 2, ``--online-steps`` steps on ``--env``; 1,000 uniform random
   steps, updates from step 1,000 (enoto's ``sac`` method; d3rlpy's ``random_steps`` and
   ``update_start_step``).
+- ``awac-e2o``: the awac method at its defaults (E2O's d3rlpy 1.x fork's tanh Gaussian and target
+  without entropy term) against d3rlpy 2.8.1's AWAC given the fork's two differences
+  (``d3rlpy_parity_peer.py --awac-form e2o``); ``awac`` runs d3rlpy 2.8.1's own AWAC.
 - ``iql``, ``awac``, ``calql``: the methods, ``--offline-steps`` offline then
   ``--baseline-online-steps`` online, updates from step 1,000 without random steps; d3rlpy gets
   the same sizes and rates (IQL: the return-range reward scale ×1000, enoto set to d3rlpy's log σ
@@ -39,12 +42,13 @@ CASES = {
     "sac": ("sac", 2),
     "iql": ("iql", 2),
     "awac": ("awac", 2),
+    "awac-e2o": ("awac", 2),
     "calql": ("calql", 2),
     "iql-pex": ("iql", 2),
     "calql-corl": ("calql", 2),
 }
 """case -> (enoto method, number of critics)."""
-BASELINES = ("iql", "awac", "calql", "iql-pex", "calql-corl")
+BASELINES = ("iql", "awac", "awac-e2o", "calql", "iql-pex", "calql-corl")
 """Cases trained offline, then online for ``--baseline-online-steps``."""
 PARITY_OVERRIDES = {
     "iql": {
@@ -171,7 +175,7 @@ def run_peer(a, case: str, seed: int) -> dict:
             "--buffer-capacity",
             str(run.buffer_capacity),
         ]
-        if case == "awac":
+        if case.startswith("awac"):
             # the peer multiplies --weight-decay by B (its summed loss against a mean one): enoto's
             # default loss is d3rlpy's sum already, so it gets the L2 divided by B, d3rlpy's 1e-4.
             per = learner.batch_size if learner.actor_loss_reduction == "sum" else 1
@@ -180,6 +184,8 @@ def run_peer(a, case: str, seed: int) -> dict:
                 str(learner.awac_lambda),
                 "--weight-decay",
                 str(learner.actor_weight_decay / per),
+                "--awac-form",
+                "e2o" if case == "awac-e2o" else "d3rlpy2",
             ]
         if case == "iql-pex":
             extra += [
