@@ -1,10 +1,18 @@
-"""Aggregates as rliable computes them: the probability of improvement against rliable's own
-function, and its stratified-bootstrap interval."""
+"""Aggregates as rliable computes them: the probability of improvement and the mean against
+rliable's own functions, the performance profile by its definition, and their stratified-bootstrap
+intervals."""
 
 import numpy as np
 import pytest
 
-from enoto.views.aggregates import probability_of_improvement, probability_of_improvement_interval
+from enoto.views.aggregates import (
+    mean_interval,
+    mean_score,
+    performance_profile,
+    performance_profile_interval,
+    probability_of_improvement,
+    probability_of_improvement_interval,
+)
 
 
 def test_probability_of_improvement_is_rliables():
@@ -46,3 +54,30 @@ def test_scores_md_gives_the_first_labels_probability_of_improvement(tmp_path):
     )
     text = (tmp_path / "plots" / "scores.md").read_text()
     assert f"| cql-sac (B) | 1 | {row['final_p']:.2f} [{row['final_p_low']:.2f}, {row['final_p_high']:.2f}] |" in text
+
+
+def test_the_mean_is_rliables_and_its_interval_keeps_each_tasks_count():
+    from rliable import metrics
+
+    rng = np.random.default_rng(1)
+    x = rng.normal(50, 10, size=(5, 3))  # (runs, tasks)
+    assert mean_score(x.T) == pytest.approx(metrics.aggregate_mean(x))
+    value, low, high = mean_interval(x.T)
+    assert value == pytest.approx(x.mean()) and low < value < high
+    assert mean_interval(x.T) == (value, low, high) and mean_interval(x.T, seed=1) != (value, low, high)
+    assert mean_interval([[0.0] * 3, [100.0] * 3]) == (50.0, 50.0, 50.0)  # each task's scores equal: no width
+    assert mean_interval([[1.0, float("nan")]]) is None and mean_interval([[]]) is None
+
+
+def test_the_performance_profile_is_the_share_of_runs_above_each_threshold():
+    strata = [[10.0, 20.0, 30.0, 40.0], [25.0, 35.0, 45.0, 55.0]]
+    taus = np.array([0.0, 20.0, 30.0, 50.0, 60.0])
+    pooled = [v for s in strata for v in s]
+    expected = [sum(v > t for v in pooled) / len(pooled) for t in taus]  # rliable's run_score_deviation
+    np.testing.assert_allclose(performance_profile(strata, taus), expected)
+    share, low, high = performance_profile_interval(strata, taus)
+    np.testing.assert_allclose(share, expected)
+    assert np.all(low <= share) and np.all(share <= high) and np.all(np.diff(share) <= 0)
+    assert (low[0], high[0], low[-1], high[-1]) == (1.0, 1.0, 0.0, 0.0)  # above or below every score
+    assert high[2] - low[2] > 0.1
+    assert performance_profile_interval([[1.0, float("nan")]], taus) is None

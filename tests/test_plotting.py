@@ -203,7 +203,9 @@ def test_sweep_curves_label_their_steps_and_maze_scores_and_keep_every_legend_of
         assert figures[name]["xlabel"] == "offline: gradient steps | online: environment steps"
     assert figures["q-hopper-medium-v5.png"]["xlabel"] == "online: environment steps"
     assert all(_outside_and_kept(f) for f in saved if f["legend"] is not None)
-    assert sum(f["legend"] is not None for f in saved) == 3  # the curves; Q and distances have none without training
+    assert (
+        sum(f["legend"] is not None for f in saved) == 4
+    )  # curves, profile; Q and distances have none without training
     drawn = len(saved)
     plot_sweep([_seeds_folder(tmp_path / "pre", HOPPER, online=False)], tmp_path / "pre-plots")  # pre-trainings alone
     assert [f["xlabel"] for f in saved[drawn:]] == ["offline: gradient steps"] * 2  # the dataset's and the aggregate
@@ -223,7 +225,7 @@ def test_enoto_plot_writes_every_figure_in_the_chosen_format(tmp_path, capsys, m
     main(["plot", str(folder), "--out", str(tmp_path / "plots"), *(["--format", fmt] if fmt != "png" else [])])
     files = [Path(f) for f in json.loads(capsys.readouterr().out)["files"]]
     figures = [f for f in files if not f.name.startswith("scores.")]
-    assert len(figures) == 4 and {f.suffix for f in figures} == {f".{fmt}"}  # curves, aggregate, Q, distances
+    assert len(figures) == 5 and {f.suffix for f in figures} == {f".{fmt}"}  # curves, aggregate, profile, Q, distances
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == sorted(f.name for f in files)
     for f in figures:
         head = f.read_bytes()[:200]
@@ -263,7 +265,7 @@ def test_iqm_interval_is_a_reproducible_stratified_bootstrap():
 
 
 def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_path):
-    from enoto.views.aggregates import iqm_interval
+    from enoto.views.aggregates import iqm_interval, mean_interval
     from enoto.views.plotting import plot_sweep
 
     maze = _seeds_folder(tmp_path / "runs" / "maze", MAZE, finals=(10.0, 30.0, 80.0))
@@ -276,9 +278,17 @@ def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_pa
         float(rows["mean over datasets"][c]) for c in ("final_iqm", "final_iqm_low", "final_iqm_high")
     ] == pytest.approx(pooled)
     assert float(rows["pointmaze-umaze"]["final_iqm"]) == pytest.approx(40.0)  # three seeds: nothing cut
+    means = mean_interval([[10.0, 30.0, 80.0], [40.0, 60.0, 70.0]])
+    assert means[0] == pytest.approx(float(rows["mean over datasets"]["final_mean"]))
+    assert [float(rows["mean over datasets"][c]) for c in ("final_mean_low", "final_mean_high")] == pytest.approx(
+        means[1:]
+    )
     table = (tmp_path / "plots" / "scores.md").read_text()
-    assert table.splitlines()[0].endswith("| final IQM [95 % CI] |")
-    assert f"| {pooled[0]:.1f} [{pooled[1]:.1f}, {pooled[2]:.1f}] |" in table
+    assert table.splitlines()[0].endswith("| final IQM [95 % CI] | final mean [95 % CI] |")
+    assert (
+        f"| {pooled[0]:.1f} [{pooled[1]:.1f}, {pooled[2]:.1f}] | {means[0]:.1f} [{means[1]:.1f}, {means[2]:.1f}] |"
+        in table
+    )
     assert plot_sweep(maze, tmp_path / "again")["rows"] == result["rows"]
     assert (tmp_path / "again" / "scores.md").read_text() == table
 

@@ -1,7 +1,7 @@
 """Aggregates over runs as rliable computes them (Agarwal et al., 2021): the interquartile mean,
-the probability of improvement, and their stratified-bootstrap intervals, over tasks (datasets)
-each holding its seeds' scores. Pure functions of score arrays; ``enoto plot`` writes them into
-scores.md."""
+the mean, the probability of improvement, the performance profile (score distribution), and
+their stratified-bootstrap intervals, over tasks (datasets) each holding its seeds' scores. Pure
+functions of score arrays; ``enoto plot`` writes them into scores.md and profile figures."""
 
 from __future__ import annotations
 
@@ -21,6 +21,26 @@ def iqm(scores) -> float:
     return float(trim_mean(np.concatenate([np.ravel(np.asarray(s, dtype=float)) for s in scores]), 0.25))
 
 
+def _strata(strata) -> list[np.ndarray] | None:
+    """The non-empty strata as float arrays; None when none is left or one holds a NaN."""
+    arrays = [np.asarray(x, dtype=float).ravel() for x in strata]
+    arrays = [x for x in arrays if x.size]
+    return None if not arrays or any(np.isnan(x).any() for x in arrays) else arrays
+
+
+def _resampled(strata: list[np.ndarray], resamples: int, seed: int) -> list[np.ndarray]:
+    """Per stratum, ``resamples`` draws of as many of its scores as it holds, with replacement, from
+    ``numpy.random.default_rng(seed)`` (rliable's ``StratifiedBootstrap``): [(R, n_k)]."""
+    rng = np.random.default_rng(seed)
+    return [x[rng.integers(0, x.size, size=(resamples, x.size))] for x in strata]
+
+
+def _percentiles(values: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
+    """The percentile interval at ``level`` over the resamples' axis 0."""
+    low, high = np.percentile(values, [50 * (1 - level), 50 * (1 + level)], axis=0)
+    return low, high
+
+
 def iqm_interval(
     strata, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED, level: float = 0.95
 ) -> tuple[float, float, float] | None:
@@ -29,14 +49,53 @@ def iqm_interval(
     ``StratifiedBootstrap``: each resample draws, within every stratum apart (a label's datasets,
     each holding its seeds' scores), as many scores as the stratum holds, with replacement), from
     ``numpy.random.default_rng(seed)``. None when there is no score or one is NaN."""
-    strata = [np.asarray(s, dtype=float).ravel() for s in strata]
-    strata = [s for s in strata if s.size]
-    if not strata or any(np.isnan(s).any() for s in strata):
+    arrays = _strata(strata)
+    if arrays is None:
         return None
-    rng = np.random.default_rng(seed)
-    draws = np.concatenate([s[rng.integers(0, s.size, size=(resamples, s.size))] for s in strata], axis=1)
-    low, high = np.percentile(trim_mean(draws, 0.25, axis=1), [50 * (1 - level), 50 * (1 + level)])
-    return iqm(strata), float(low), float(high)
+    low, high = _percentiles(
+        trim_mean(np.concatenate(_resampled(arrays, resamples, seed), axis=1), 0.25, axis=1), level
+    )
+    return iqm(arrays), float(low), float(high)
+
+
+def mean_score(strata) -> float:
+    """The mean over strata (tasks) of each stratum's mean over its runs (rliable's ``aggregate_mean``)."""
+    return float(np.mean([np.mean(np.asarray(x, dtype=float)) for x in strata]))
+
+
+def mean_interval(
+    strata, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED, level: float = 0.95
+) -> tuple[float, float, float] | None:
+    """(mean, low, high): :func:`mean_score` and its stratified-bootstrap percentile interval, the
+    resamples drawn as :func:`iqm_interval`'s. None when there is no score or one is NaN."""
+    arrays = _strata(strata)
+    if arrays is None:
+        return None
+    low, high = _percentiles(np.mean([r.mean(axis=1) for r in _resampled(arrays, resamples, seed)], axis=0), level)
+    return mean_score(arrays), float(low), float(high)
+
+
+def performance_profile(strata, taus) -> np.ndarray:
+    """The score distribution at each threshold τ: the share of all runs (every stratum's pooled)
+    scoring above τ (rliable's ``create_performance_profile`` with ``use_score_distribution``):
+    (T,) thresholds -> (T,)."""
+    pooled = np.concatenate([np.asarray(x, dtype=float).ravel() for x in strata])
+    return np.mean(pooled[None, :] > np.asarray(taus, dtype=float)[:, None], axis=1)
+
+
+def performance_profile_interval(
+    strata, taus, resamples: int = IQM_RESAMPLES, seed: int = IQM_SEED, level: float = 0.95
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(profile, low, high), each (T,): :func:`performance_profile` and its pointwise stratified
+    bootstrap percentile band. None when there is no score or one is NaN."""
+    arrays = _strata(strata)
+    if arrays is None:
+        return None
+    draws = np.concatenate(_resampled(arrays, resamples, seed), axis=1)  # (R, n)
+    taus = np.asarray(taus, dtype=float)
+    shares = np.mean(draws[:, None, :] > taus[None, :, None], axis=2)  # (R, T)
+    low, high = _percentiles(shares, level)
+    return performance_profile(arrays, taus), low, high
 
 
 def _pairwise_win(x: np.ndarray, y: np.ndarray) -> float:

@@ -13,7 +13,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from enoto.run.folder import RunFolder  # noqa: E402
-from enoto.views.aggregates import iqm_interval, probability_of_improvement_interval  # noqa: E402
+from enoto.views.aggregates import (  # noqa: E402
+    iqm_interval,
+    mean_interval,
+    performance_profile_interval,
+    probability_of_improvement_interval,
+)
 from enoto.views.style import legend_outside  # noqa: E402
 
 
@@ -228,6 +233,8 @@ def _offline_scores(curves: list[list[tuple[int, float]]]) -> dict[str, list[flo
 
 IQM_COLUMNS = ("final_iqm", "final_iqm_low", "final_iqm_high")
 """scores.csv's IQM of the final scores over the row's runs and its 95 % interval (:func:`iqm_interval`)."""
+MEAN_INTERVAL_COLUMNS = ("final_mean_low", "final_mean_high")
+"""scores.csv's 95 % interval of the mean final score (:func:`mean_interval`, rliable's mean)."""
 
 
 def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]], strata=None) -> dict[str, Any]:
@@ -241,8 +248,9 @@ def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]], strat
         ok = values.size and not np.isnan(values).any()
         row[f"{key}_mean"] = float(values.mean()) if ok else None
         row[f"{key}_std"] = float(values.std()) if ok else None
-    interval = iqm_interval([per_seed["final"]] if strata is None else strata)
-    row.update(zip(IQM_COLUMNS, interval or (None,) * len(IQM_COLUMNS)))
+    strata = [per_seed["final"]] if strata is None else strata
+    row.update(zip(IQM_COLUMNS, iqm_interval(strata) or (None,) * len(IQM_COLUMNS)))
+    row.update(zip(MEAN_INTERVAL_COLUMNS, (mean_interval(strata) or (None,) * 3)[1:]))
     return row
 
 
@@ -322,6 +330,8 @@ def plot_sweep(
             f" ({name})",
             offline_only,
         )
+    if not offline_only:
+        _profile_figure(canvas, labels, per_label_scores, len(datasets))
     if len(datasets) > 1:
         rows += _mean_over_datasets_rows(per_label_scores, len(datasets))
     state_files, state_rows = (
@@ -653,6 +663,42 @@ def _curve_figures(
     )
 
 
+PROFILE_THRESHOLDS = 101
+"""Points of the performance profile's threshold axis, from the lowest final score to the highest."""
+
+
+def _profile_figure(canvas: _Canvas, labels: list[str], per_label_scores: dict[str, list], n_datasets: int) -> None:
+    """profile.<format>: each label's performance profile of its final scores over every dataset it
+    ran (the share of runs scoring above τ, :func:`performance_profile_interval`) with its 95 %
+    stratified-bootstrap band, τ over the range of every label's final scores."""
+    import numpy as np
+
+    strata_of = {label: [d["final"] for d in per_label_scores[label]] for label in labels if label in per_label_scores}
+    finals = [v for strata in strata_of.values() for stratum in strata for v in stratum if not np.isnan(v)]
+    if not finals:
+        return
+    taus = np.linspace(min(finals), max(finals), PROFILE_THRESHOLDS)
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for label, strata in strata_of.items():
+        profile = performance_profile_interval(strata, taus)
+        if profile is None:
+            continue
+        share, low, high = profile
+        color = canvas.colors[label]
+        name = f"{label} (n = {sum(len(s) for s in strata)} runs, {len(strata)} dataset(s))"
+        ax.plot(taus, share, color=color, ls=canvas.dashes[label], lw=1.6, label=name)
+        ax.fill_between(taus, low, high, color=color, alpha=0.12, lw=0)
+    canvas.finish(
+        ax,
+        fig,
+        f"performance profile of the final scores over {n_datasets} dataset(s) (95 % stratified bootstrap)",
+        "share of runs with final score > τ",
+        "profile",
+        "τ, final score",
+        switch=False,
+    )
+
+
 def _drawn_phases(steps, offline_only: bool = False) -> set[str]:
     """The phases a curve figure shows: offline alone for pre-trainings alone (gradient steps
     from 0), else online, and offline too when a curve has steps below 0 (its pre-training)."""
@@ -666,10 +712,18 @@ def _write_scores(out: Path, rows: list[dict], more: Sequence[str] = ()) -> list
     mean over datasets in the "mean over datasets" rows), and the IQM of the final scores of the
     row's runs (its seeds; every seed on every dataset in the "mean over datasets" rows) with its
     95 % interval over :data:`IQM_RESAMPLES` resamples stratified by dataset (:func:`iqm_interval`);
+    and the mean final score with its interval (:func:`mean_interval`, the same resamples);
     scores.md's lines ``more`` after the table."""
     import csv
 
-    fields = ["label", "dataset", "seeds", *(f"{c}_{m}" for c in SCORE_COLUMNS for m in ("mean", "std")), *IQM_COLUMNS]
+    fields = [
+        "label",
+        "dataset",
+        "seeds",
+        *(f"{c}_{m}" for c in SCORE_COLUMNS for m in ("mean", "std")),
+        *IQM_COLUMNS,
+        *MEAN_INTERVAL_COLUMNS,
+    ]
     with open(out / "scores.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
@@ -682,13 +736,16 @@ def _write_scores(out: Path, rows: list[dict], more: Sequence[str] = ()) -> list
         return "—" if value is None else f"{value:.1f} [{low:.1f}, {high:.1f}]"
 
     lines = [
-        "| label | dataset | seeds | " + " | ".join(SCORE_COLUMNS.values()) + " | final IQM [95 % CI] |",
-        "|---|---|---|" + "---|" * (len(SCORE_COLUMNS) + 1),
+        "| label | dataset | seeds | "
+        + " | ".join(SCORE_COLUMNS.values())
+        + " | final IQM [95 % CI] | final mean [95 % CI] |",
+        "|---|---|---|" + "---|" * (len(SCORE_COLUMNS) + 2),
     ]
     lines += [
         f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
         + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS)
-        + f" | {fmt_iqm(*(r[c] for c in IQM_COLUMNS))} |"
+        + f" | {fmt_iqm(*(r[c] for c in IQM_COLUMNS))}"
+        + f" | {fmt_iqm(r['final_mean'], *(r[c] for c in MEAN_INTERVAL_COLUMNS))} |"
         for r in rows
     ]
     (out / "scores.md").write_text("\n".join([*lines, *more]) + "\n")
