@@ -13,8 +13,9 @@ from helpers import tiny_batch
 
 from enoto.agents import awac
 from enoto.agents import learner as learners
-from enoto.ensemble.networks import gaussian_log_prob
-from enoto.run import checkpoints
+from enoto.ensemble.networks import gaussian_log_prob, tanh_gaussian_log_prob
+from enoto.errors import EnotoError
+from enoto.run import checkpoints, methods
 from enoto.run.methods import build_run_config, run_config_from_json
 
 SMALL = awac.AWACConfig(hidden_dims=(16, 16), batch_size=8)
@@ -118,6 +119,37 @@ def test_the_tanh_gaussian_explores_with_squashed_samples_and_the_gaussian_with_
         eps = _np(jax.random.normal(key, m.shape))
         expected = np.tanh(np.arctanh(m) + np.exp(ls) * eps) if config is WIDE else np.clip(m + np.exp(ls) * eps, -1, 1)
         np.testing.assert_allclose(_np(awac.explore(state, obs, key, None, config)), expected, rtol=1e-4, atol=1e-6)
+
+
+def test_the_tanh_gaussian_actor_loss_differentiates_through_the_pre_tanh_mean():
+    """The gradient through the captured pre-tanh mean equals the one through atanh of the mean."""
+    state, batch = _agent(WIDE), tiny_batch()
+    obs, act = batch["observations"], batch["actions"]
+    w = jnp.linspace(0.5, 1.5, obs.shape[0])
+
+    def via_capture(params):
+        return awac.awac_actor_loss(awac.actor_log_prob(state.actor, params, obs, act, WIDE), w)
+
+    def via_arctanh(params):
+        m, ls = state.actor.apply_fn(params, obs)
+        return awac.awac_actor_loss(tanh_gaussian_log_prob(act, jnp.arctanh(m), ls), w)
+
+    g1, g2 = jax.grad(via_capture)(state.actor.params), jax.grad(via_arctanh)(state.actor.params)
+    for a, b in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-5)
+    assert all(float(jnp.abs(g).max()) > 0 for g in jax.tree_util.tree_leaves(g1))  # log σ's p included
+
+
+def test_a_checkpoint_fixes_the_policy_distribution_of_its_fine_tuning():
+    """A d3rlpy-2.x (Gaussian) AWAC pre-training is fine-tuned as the Gaussian it was made with."""
+    origin = {
+        "learner": "awac",
+        "config": dataclasses.asdict(dataclasses.replace(SMALL, policy_distribution="gaussian")),
+    }
+    assert methods.checkpoint_settings(origin, "awac")["policy_distribution"] == "gaussian"
+    run = build_run_config("awac", "Hopper-v5", "d", preset="smoke")
+    with pytest.raises(EnotoError, match="policy_distribution"):
+        dataclasses.replace(run, online=dataclasses.replace(run.online, policy_distribution="gaussian")).validate()
 
 
 def test_log_std_starts_at_the_middle_of_its_sigmoid_range():

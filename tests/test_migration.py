@@ -1,5 +1,6 @@
-"""Files of format 1 (every file written before the format had a number) read through the one
-migration step as the behaviour they were made with; new files are written at the current format."""
+"""Files of format 1 (every file written before the format had a number) and format 2 read through
+the migration's steps as the behaviour they were made with; new files are written at the current
+format."""
 
 import dataclasses
 import json
@@ -22,16 +23,30 @@ def _format1_run(run) -> dict:
     d["offline_step_keys"] = "per_chunk"  # a format-1 setting format 2 no longer has
     for side in ("offline", "online"):
         if d.get(side) is not None:
-            legacy = migration.FORMAT1_LEARNERS[d[side]["learner"]]
+            legacy = {
+                **migration.FORMAT1_LEARNERS[d[side]["learner"]],
+                **migration.FORMAT2_LEARNERS.get(d[side]["learner"], {}),
+            }
             d[side] = {k: v for k, v in d[side].items() if k not in legacy}
     return d
 
 
-def test_every_learner_has_its_format1_table():
+def test_every_learner_has_its_format1_table_and_the_format2_table_names_fields():
     assert set(migration.FORMAT1_LEARNERS) == set(learners.all_learners())
-    for name, table in migration.FORMAT1_LEARNERS.items():
+    assert set(migration.FORMAT2_LEARNERS) <= set(learners.all_learners())
+    for name, table in [*migration.FORMAT1_LEARNERS.items(), *migration.FORMAT2_LEARNERS.items()]:
         fields = {f.name for f in dataclasses.fields(learners.get(name).config_type)}
         assert set(table) <= fields, name
+
+
+def test_a_format1_awac_run_reads_as_the_gaussian_and_rlkits_backup():
+    run = build_run_config("awac", "Hopper-v5", "data.hdf5", preset="smoke")
+    old = run_config_from_json(migration.run_json(_format1_run(run), 1))
+    assert (old.offline.policy_distribution, old.offline.backup, old.online.policy_distribution) == (
+        "gaussian",
+        "plain",
+        "gaussian",
+    )
 
 
 @pytest.mark.parametrize("learner", sorted(METHOD_OF))
@@ -102,13 +117,15 @@ def test_a_format2_awac_run_and_checkpoint_read_as_the_gaussian_they_were_made_w
     run = build_run_config("awac", "Hopper-v5", "data.hdf5", preset="smoke")
     assert run.offline.policy_distribution == run.online.policy_distribution == "tanh_gaussian"
     d = run.to_json()
-    for side in ("offline", "online"):
-        d[side] = {k: v for k, v in d[side].items() if k != "policy_distribution"}
+    for side in ("offline", "online"):  # as format 2 wrote it: d3rlpy 2.x's soft backup, no policy_distribution
+        d[side] = {**{k: v for k, v in d[side].items() if k != "policy_distribution"}, "backup": "soft"}
     (tmp_path / "config.json").write_text(json.dumps({"format": 2, "run": d}))
     old = RunFolder(tmp_path).stored_run()
     assert old.offline.policy_distribution == old.online.policy_distribution == "gaussian"
-    assert old.offline.backup == run.offline.backup  # a format-2 file holds its backup
-    assert dataclasses.replace(old.offline, policy_distribution="tanh_gaussian") == run.offline
+    assert old.offline.backup == "soft"  # a format-2 file holds its backup
+    assert dataclasses.replace(old.offline, policy_distribution="tanh_gaussian", backup="squashed") == run.offline
+    with pytest.raises(EnotoError, match=r"offline.policy_distribution='gaussian' \(now 'tanh_gaussian'\)"):
+        RunFolder(tmp_path).open(run, resume=True, dataset_card=None, versions={})
     meta = {"format": migration.FORMAT2_CHECKPOINT, "learner": "awac", "config": d["offline"], "extra": {"run": d}}
     meta["config"] = {k: v for k, v in meta["config"].items() if k != "learner"}
     new = migration.checkpoint_meta(meta, "old.ckpt")

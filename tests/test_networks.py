@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from enoto.ensemble.networks import EnsembleCritic, tanh_gaussian_sample
+from enoto.ensemble.networks import EnsembleCritic, tanh_gaussian_log_prob, tanh_gaussian_sample
 
 
 @pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
@@ -25,7 +25,7 @@ def test_vectorized_critic_equals_loop_over_members(dtype):
     assert not np.allclose(q[0], q[1])
 
 
-def test_tanh_gaussian_log_prob_matches_change_of_variables():
+def test_tanh_gaussian_samples_log_prob_matches_change_of_variables():
     mean = jnp.asarray([[0.3, -1.2], [2.0, 0.1]])
     log_std = jnp.asarray([[-0.5, 0.2], [0.0, -1.0]])
     a, logp = tanh_gaussian_sample(jax.random.PRNGKey(0), mean, log_std)
@@ -35,6 +35,20 @@ def test_tanh_gaussian_log_prob_matches_change_of_variables():
     expected = (normal - np.log(1 - np.tanh(u) ** 2)).sum(-1)
     np.testing.assert_allclose(logp, expected, rtol=1e-3, atol=1e-3)
     assert np.all(np.abs(a) < 1)
+
+
+def test_the_log_prob_of_given_actions_clips_at_the_bound_as_d3rlpy_1x():
+    """At u = atanh(clip(a, ±(1 − 10⁻⁶))) in float32, as the fork's AWAC, actions at ±1 included."""
+    actions = jnp.asarray([[1.0, -1.0], [0.3, -0.999]])
+    mean = jnp.asarray([[0.5, -2.0], [0.1, 0.0]])
+    log_std = jnp.asarray([[-3.0, -1.0], [0.0, -2.0]])
+    bound = float(np.float32(1 - 1e-6))
+    u = np.arctanh(np.clip(np.asarray(actions, np.float64), -bound, bound))
+    std = np.exp(np.asarray(log_std, np.float64))
+    normal = -0.5 * ((u - np.asarray(mean, np.float64)) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)
+    expected = (normal - np.log(1 - np.tanh(u) ** 2)).sum(-1)
+    np.testing.assert_allclose(tanh_gaussian_log_prob(actions, mean, log_std), expected, rtol=1e-4)
+    assert np.all(np.isfinite(expected)) and expected[0] < -1000  # a = ±1 far from a σ = e⁻³ mean
 
 
 def test_bf16_feature_major_matmul_backward_matches_float32_autodiff():

@@ -148,7 +148,7 @@ def create_agent(key: jax.Array, observation_dim: int, action_dim: int, config: 
 
 def pre_tanh_mean(actor: TrainState, params: Any, observations: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(m(s), log σ): the actor's mean before its tanh (the output of GaussianActor's MLP, whose
-    tanh is the policy's mean) and its log σ, for the squashed Gaussian of the soft target."""
+    tanh is the policy's mean) and its log σ, for the tanh-squashed Gaussian around m(s)."""
     (_, log_std), captured = actor.apply_fn(
         params, observations, mutable=["intermediates"], capture_intermediates=lambda module, _: isinstance(module, MLP)
     )

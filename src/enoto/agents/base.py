@@ -202,13 +202,14 @@ def ensemble_diagnostics(q: jax.Array, policy_actions: jax.Array, actions: jax.A
 
 
 def gaussian_mean_action(state: Any, observation: jax.Array) -> jax.Array:
-    """Evaluation action of a learner whose actor returns (mean, log σ) of an unsquashed
-    Gaussian around tanh(m(s)) (IQL, AWAC): the mean. (obs,) or (B, obs)."""
+    """Evaluation action of a learner whose actor returns (mean, log σ) of a Gaussian around
+    tanh(m(s)) (IQL, AWAC; tanh m(s) is the squashed Gaussian's too): the mean. (obs,) or (B, obs)."""
     return state.actor.apply_fn(state.actor.params, observation)[0]
 
 
 def gaussian_explore(state: Any, observation: jax.Array, key: jax.Array, head: jax.Array, config: Any) -> jax.Array:
-    """Exploration of the same learners: a ~ N(mean, σ²) clipped to [−1, 1] (their codes' rule)."""
+    """Exploration of the unsquashed Gaussian: a ~ N(mean, σ²) clipped to [−1, 1] (IQL's code, and
+    AWAC's with ``policy_distribution="gaussian"``)."""
     del head, config
     mean, log_std = state.actor.apply_fn(state.actor.params, observation)
     return jnp.clip(mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape), -1.0, 1.0)

@@ -214,7 +214,8 @@ def deterministic_action(mean: jax.Array) -> jax.Array:
 
 class GaussianActor(nn.Module):
     """π(a|s) = N(tanh(m(s)), σ²) with one learned, state-independent log σ per action dimension,
-    not squashed (IQL's and AWAC's policy). Returns (mean, log σ): (B, act) and (act,) broadcast.
+    not squashed (IQL's policy; AWAC reads the same network as tanh(N(m(s), σ²)) by default, its
+    ``policy_distribution``). Returns (mean, log σ): (B, act) and (act,) broadcast.
 
     ``log_std_parameterization``: "clip" keeps a free parameter p (initially 0) clipped to
     [log_std_min, log_std_max] (the official IQL code); "sigmoid" maps it to

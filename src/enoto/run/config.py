@@ -22,9 +22,11 @@ SHAPE_FIELDS = (
     "latent_dim",
     "compute_dtype",
     "normalize_observations",
+    "policy_distribution",
 )
-"""Learner fields that shape the networks or what they read (normalised observations): the
-offline and online learners must agree on them."""
+"""Learner fields that shape the networks, what they read (normalised observations) or what their
+outputs mean (AWAC's policy distribution): the offline and online learners must agree on them, and
+a pre-trained checkpoint fixes them for its fine-tuning."""
 
 
 @dataclasses.dataclass(frozen=True)

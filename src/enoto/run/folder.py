@@ -34,6 +34,23 @@ STEP_FIELDS = ("offline_steps", "online_steps")
 """The settings a resumed run may grow (``--resume`` with more steps extends a run)."""
 
 
+def settings_apart(previous: RunConfig, run: RunConfig, fields: Iterable[str]) -> list[str]:
+    """Each of ``fields`` where ``run`` differs from the stored ``previous``, as
+    "name=stored (now new)"; a learner (offline, online) by the settings in which it differs."""
+    out = []
+    for name in fields:
+        old, new = getattr(previous, name), getattr(run, name)
+        if dataclasses.is_dataclass(old) and type(old) is type(new):
+            out += [
+                f"{name}.{f.name}={getattr(old, f.name)!r} (now {getattr(new, f.name)!r})"
+                for f in dataclasses.fields(old)
+                if getattr(old, f.name) != getattr(new, f.name)
+            ]
+        else:
+            out.append(f"{name}={old!r} (now {new!r})")
+    return out
+
+
 class RunFolder:
     """One run's folder (see the module docstring for its layout)."""
 
@@ -132,9 +149,10 @@ class RunFolder:
             other, grown = self.differences(previous, run)
             if other:
                 raise EnotoError(
-                    f"--resume: the run in '{self.path}' used other settings ({', '.join(other)}); "
-                    "resume with the same command (only --offline-steps before the switch and "
-                    "--online-steps may grow), or choose another --out"
+                    f"--resume: the run in '{self.path}' used other settings ({', '.join(other)}: "
+                    f"{'; '.join(settings_apart(previous, run, other))}); resume with the same command and "
+                    "settings (--set KEY=VALUE for a default that changed since; only --offline-steps before "
+                    "the switch and --online-steps may grow), or choose another --out"
                 )
             if grown:  # a longer run: config.json says what the folder now holds
                 stored = json.loads(self.config.read_text())

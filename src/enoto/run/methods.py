@@ -242,8 +242,8 @@ NOT_OVERRIDABLE = ("offline", "online", "method", "preset", "env_id", "dataset",
 
 def checkpoint_settings(origin: dict[str, Any], method: str) -> dict[str, Any]:
     """The settings a pre-trained checkpoint fixes for ``method`` (``resolve``'s ``checkpoint``):
-    the network sizes in its config (``SHAPE_FIELDS``), which both learners must share to load
-    it; empty when ``method``'s learner is not the checkpoint's (refused later, with the reason).
+    the network sizes and what they mean in its config (``SHAPE_FIELDS``), which both learners
+    must share to load it; empty when ``method``'s learner is not the checkpoint's (refused later, with the reason).
     ``origin`` is :func:`enoto.run.checkpoints.origin` of the checkpoint."""
     if method not in METHODS or METHODS[method].learner != origin["learner"]:
         return {}
