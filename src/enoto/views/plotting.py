@@ -664,20 +664,22 @@ def _curve_figures(
 
 
 PROFILE_THRESHOLDS = 101
-"""Points of the performance profile's threshold axis, from the lowest final score to the highest."""
+"""Points of the performance profile's threshold axis, from just below the lowest final score (every
+run above it: share 1) to just above the highest (share 0)."""
 
 
 def _profile_figure(canvas: _Canvas, labels: list[str], per_label_scores: dict[str, list], n_datasets: int) -> None:
     """profile.<format>: each label's performance profile of its final scores over every dataset it
     ran (the share of runs scoring above τ, :func:`performance_profile_interval`) with its 95 %
-    stratified-bootstrap band, τ over the range of every label's final scores."""
+    stratified-bootstrap band, τ over the range of every label's final scores and 5 % beyond."""
     import numpy as np
 
     strata_of = {label: [d["final"] for d in per_label_scores[label]] for label in labels if label in per_label_scores}
     finals = [v for strata in strata_of.values() for stratum in strata for v in stratum if not np.isnan(v)]
     if not finals:
         return
-    taus = np.linspace(min(finals), max(finals), PROFILE_THRESHOLDS)
+    margin = 0.05 * ((max(finals) - min(finals)) or 1.0)  # from below the lowest score: every run above it
+    taus = np.linspace(min(finals) - margin, max(finals) + margin, PROFILE_THRESHOLDS)
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for label, strata in strata_of.items():
         profile = performance_profile_interval(strata, taus)
