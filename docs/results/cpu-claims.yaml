@@ -1,7 +1,6 @@
 # The paper's claims about the switch, retested from pre-trainings that are kept in the zoo
 # (docs/results/cpu-claims.md). The data, then the pre-trainings (each `enoto pretrain` below, seeds
 # 0-4, then `enoto zoo add RUN --name NAME` with the names the variants read), then this grid:
-#   enoto data make hopper-medium-v5 --preset cpu --seed 0        # sha256 6a42c030653ac3c991e444727684b5cd55270795ce2744bea73d14cf6b9428a4
 #   enoto data make halfcheetah-medium-v5 --preset cpu --seed 0
 #   enoto data make walker2d-medium-v5 --preset cpu --seed 0
 #   enoto pretrain --method cqln-sacn --dataset TASK-medium-v5-cpu --env ENV --preset cpu --seed S --offline-steps 50000 \
@@ -17,7 +16,7 @@ set: {online_eval_interval: 1000, eval_episodes: 10}
 datasets:
   - {dataset: halfcheetah-medium-v5-cpu, env: HalfCheetah-v5}
   - {dataset: walker2d-medium-v5-cpu, env: Walker2d-v5}
-  - {dataset: hopper-medium-v5-cpu, env: Hopper-v5}
+  # Hopper: cpu-claims-hopper.yaml (its pre-trainings sum the conservative penalty, and so does its CQL->CQL online)
 variants:   # the first label is the one scores.md's probability of improvement compares with each other
   - {label: ENOTO, method: enoto-cql, pretrained: "zoo:cql10-{dataset}-seed{seed}"}
   - {label: CQLN-SACN, method: cqln-sacn, pretrained: "zoo:cql10-{dataset}-seed{seed}"}
