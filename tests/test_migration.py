@@ -173,3 +173,28 @@ def test_the_shipped_agent_and_the_zoo_load_through_the_migration(entry):
         run.offline, **{k: getattr(config, k) for k in from_data if hasattr(config, k)}
     )
     assert meta["format"] == migration.CHECKPOINT_FORMAT
+
+
+def test_the_long_runs_branch_tool_reads_an_older_config_through_the_migration(tmp_path, smoke_run):
+    """benchmarks/long/branch_run.py branches a format-1 run as the behaviour it was made with and
+    writes the branch's config.json at the current format."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "long"))
+    import branch_run
+
+    src = tmp_path / "src"
+    shutil.copytree(smoke_run, src)
+    stored = json.loads((src / "config.json").read_text())
+    run = run_config_from_json(stored["run"])
+    (src / "config.json").write_text(json.dumps({**stored, "format": 1, "run": _format1_run(run)}))
+    out = tmp_path / "branch"
+    step = branch_run.branch(src, src / "checkpoints" / "offline_final.ckpt", out, run.offline_steps * 2, {})
+    assert step == run.offline_steps
+    written = json.loads((out / "config.json").read_text())
+    assert written["format"] == migration.RUN_FORMAT
+    branched = RunFolder(out).stored_run()
+    assert (branched.switch_optimizers, branched.offline.conservative_reduction) == ("reset", "sum")
+    assert branched.offline_steps == run.offline_steps * 2

@@ -21,7 +21,7 @@ import shutil
 from pathlib import Path
 
 from enoto.agents import learner as learners
-from enoto.run import checkpoints
+from enoto.run import checkpoints, migration
 from enoto.run.config import run_config_from_json
 
 
@@ -72,7 +72,8 @@ def branch(src: Path, checkpoint: Path, out: Path, offline_steps: int, settings:
     if not 0 < step < offline_steps:
         raise SystemExit(f"branch_run: the checkpoint's step {step} is not below --offline-steps {offline_steps}")
     config = json.loads((src / "config.json").read_text())
-    run = config["run"]
+    run = migration.run_json(config["run"], migration.run_format(config))  # an older file as it was made
+    config = {**config, "format": migration.RUN_FORMAT, "run": run}
     run["offline_steps"] = offline_steps
     for key, raw in settings.items():
         part, _, field = key.rpartition(".")
