@@ -35,7 +35,10 @@ METHOD_PINS = {
 update and the switch: the methods' other update paths. ``calql-online`` also z-scores the
 observations (CORL's normalisation, with the fixed statistics ``OBS_STATS``); ``lapo-online`` is
 LAPO's online update (the official ``finetune`` branch's losses)."""
-ALGOS = BENCH_ALGOS + tuple(METHOD_PINS)
+VARIANT_PINS = {"awac-d3rlpy2": ("awac", dict(policy_distribution="gaussian", backup="soft"))}
+"""Pinned through a bench config with options set: d3rlpy 2.8.1's AWAC (the parity cases' form,
+AWAC's default until 2026-12-24, whose pins it keeps)."""
+ALGOS = BENCH_ALGOS + tuple(METHOD_PINS) + tuple(VARIANT_PINS)
 SIZES = dict(num_critics=10, batch_size=64, hidden_dims=(64, 64), compute_dtype="float32")
 OBS, ACT, UPDATES = 11, 3, 3
 OBS_STATS = dict(
@@ -48,6 +51,9 @@ def _configs(algo: str) -> tuple[object, object | None]:
     """The offline config updated first, and the online config the state switches to (or None)."""
     if algo in BENCH_ALGOS:
         return bench.bench_config(algo, **SIZES), None
+    if algo in VARIANT_PINS:
+        base, options = VARIANT_PINS[algo]
+        return dataclasses.replace(bench.bench_config(base, **SIZES), **options), None
     run = build_run_config(
         algo.split("-")[0],
         "Hopper-v5",
