@@ -66,6 +66,8 @@ def test_the_mean_is_rliables_and_its_interval_keeps_each_tasks_count():
     assert value == pytest.approx(x.mean()) and low < value < high
     assert mean_interval(x.T) == (value, low, high) and mean_interval(x.T, seed=1) != (value, low, high)
     assert mean_interval([[0.0] * 3, [100.0] * 3]) == (50.0, 50.0, 50.0)  # each task's scores equal: no width
+    assert mean_score([[0.0], [10.0, 20.0, 30.0]]) == 10.0  # tasks weigh the same (a pooled mean: 15)
+    assert mean_interval([[0.0], [10.0, 10.0, 10.0]]) == (5.0, 5.0, 5.0)  # resampled within each task
     assert mean_interval([[1.0, float("nan")]]) is None and mean_interval([[]]) is None
 
 
@@ -80,4 +82,20 @@ def test_the_performance_profile_is_the_share_of_runs_above_each_threshold():
     assert np.all(low <= share) and np.all(share <= high) and np.all(np.diff(share) <= 0)
     assert (low[0], high[0], low[-1], high[-1]) == (1.0, 1.0, 0.0, 0.0)  # above or below every score
     assert high[2] - low[2] > 0.1
+    # per task, then averaged: a task of one run weighs as one of three
+    np.testing.assert_allclose(performance_profile([[0.0], [10.0, 20.0, 30.0]], [5.0]), [0.5])
+    # resampled within each task: four 0s and four 100s keep half above 50 in every resample
+    assert performance_profile_interval([[0.0] * 4, [100.0] * 4], [50.0]) == ([0.5], [0.5], [0.5])
     assert performance_profile_interval([[1.0, float("nan")]], taus) is None
+    assert performance_profile([[1.0, float("nan")]], taus) is None and performance_profile([], taus) is None
+
+
+def test_the_profiles_thresholds_start_below_every_score_and_end_above_them():
+    from enoto.views.plotting import PROFILE_THRESHOLDS, profile_thresholds
+
+    finals = [10.0, 20.0, 40.0]
+    taus = profile_thresholds(finals)
+    assert len(taus) == PROFILE_THRESHOLDS and taus[0] < 10.0 and taus[-1] > 40.0
+    share = performance_profile([finals], taus)
+    assert share[0] == 1.0 and share[-1] == 0.0
+    assert profile_thresholds([5.0, 5.0])[0] < 5.0 < profile_thresholds([5.0, 5.0])[-1]  # no range: ±5 % of 1

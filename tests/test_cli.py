@@ -431,7 +431,7 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file,
     if case != "cql-sac":
         return
     other = enoto(*args, "--resume", "--seed", 1, check=False)
-    assert other.returncode == 2 and "used other settings (seed: seed=0 (now 1))" in other.stderr
+    assert other.returncode == 2 and "used other settings (seed=0 (now 1))" in other.stderr
 
 
 def test_online_switches_reach_the_config(tmp_path):
@@ -829,7 +829,7 @@ def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path,
     assert "resuming 1 run(s) in" in resumed.stderr and "from online step 150" in resumed.stderr
     assert_resumed(out, saved)
     other = enoto("run", "--out", out, "--resume", "--seed", 1, check=False)  # a flag given must agree
-    assert other.returncode == 2 and "used other settings (seed: seed=0 (now 1))" in other.stderr
+    assert other.returncode == 2 and "used other settings (seed=0 (now 1))" in other.stderr
 
 
 def test_a_seeds_run_resumes_from_its_folder_and_one_seed_folder_is_pointed_there(tmp_path):

@@ -175,14 +175,15 @@ def test_the_shipped_agent_and_the_zoo_load_through_the_migration(entry):
     assert meta["format"] == migration.CHECKPOINT_FORMAT
 
 
-def test_the_long_runs_branch_tool_reads_an_older_config_through_the_migration(tmp_path, smoke_run):
+def test_the_long_runs_branch_tool_reads_an_older_config_through_the_migration(tmp_path, smoke_run, monkeypatch):
     """benchmarks/long/branch_run.py branches a format-1 run as the behaviour it was made with and
     writes the branch's config.json at the current format."""
     import shutil
     import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "long"))
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks" / "long"))
+    monkeypatch.delitem(sys.modules, "branch_run", raising=False)
     import branch_run
 
     src = tmp_path / "src"

@@ -279,10 +279,8 @@ def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_pa
     ] == pytest.approx(pooled)
     assert float(rows["pointmaze-umaze"]["final_iqm"]) == pytest.approx(40.0)  # three seeds: nothing cut
     means = mean_interval([[10.0, 30.0, 80.0], [40.0, 60.0, 70.0]])
-    assert means[0] == pytest.approx(float(rows["mean over datasets"]["final_mean"]))
-    assert [float(rows["mean over datasets"][c]) for c in ("final_mean_low", "final_mean_high")] == pytest.approx(
-        means[1:]
-    )
+    mean_columns = ("final_mean_estimate", "final_mean_low", "final_mean_high")
+    assert [float(rows["mean over datasets"][c]) for c in mean_columns] == pytest.approx(means)
     table = (tmp_path / "plots" / "scores.md").read_text()
     assert table.splitlines()[0].endswith("| final IQM [95 % CI] | final mean [95 % CI] |")
     assert (
@@ -290,6 +288,7 @@ def test_scores_carry_the_iqm_of_the_final_scores_over_seeds_and_datasets(tmp_pa
         in table
     )
     assert plot_sweep(maze, tmp_path / "again")["rows"] == result["rows"]
+    assert f"{means[0]:.1f}" == f"{(40.0 + 170.0 / 3) / 2:.1f}"  # each dataset's mean, then their mean
     assert (tmp_path / "again" / "scores.md").read_text() == table
 
 

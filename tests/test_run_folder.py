@@ -122,3 +122,16 @@ def test_a_folder_is_discarded_only_when_this_command_made_it_and_wrote_no_check
     (resumed.checkpoints / "online_latest.ckpt").unlink()
     resumed.discard_if_unstarted()  # a resumed folder is never this command's to remove
     assert resumed.config.exists()
+
+
+def test_a_refused_resume_names_each_setting_apart_with_its_stored_and_new_value():
+    from enoto.run.folder import settings_apart
+
+    run = build_run_config("cql-sac", "Hopper-v5", "d.hdf5", preset="smoke")
+    other = dataclasses.replace(run, seed=3, offline=dataclasses.replace(run.offline, actor_lr=0.5))
+    assert settings_apart(run, other, ["seed", "offline"]) == [
+        "seed=0 (now 3)",
+        f"offline.actor_lr={run.offline.actor_lr!r} (now 0.5)",
+    ]
+    iql = build_run_config("iql", "Hopper-v5", "d.hdf5", preset="smoke")
+    assert settings_apart(run, iql, ["online"]) == ["online=SACNConfig (now IQLConfig)"]

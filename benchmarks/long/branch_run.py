@@ -11,7 +11,9 @@ SRC_RUN's own (its config.json's ``command``) with ``--offline-steps N``, the sa
 items added and ``--out OUT --resume``. That command goes on from the checkpoint's step with
 only those settings changed (tests/test_cli.py: a resumed pre-training
 computes what the uninterrupted one does). The long runs keep only their latest checkpoint, so
-CHECKPOINT is one copied aside while the run passed it."""
+CHECKPOINT is one copied aside while the run passed it. A SRC_RUN of an older format is read as it
+was made (enoto/run/migration.py); where enoto's defaults changed since, the printed command needs
+those settings as further --set items, which the refused resume names with their stored values."""
 
 import argparse
 import dataclasses

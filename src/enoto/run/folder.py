@@ -36,11 +36,15 @@ STEP_FIELDS = ("offline_steps", "online_steps")
 
 def settings_apart(previous: RunConfig, run: RunConfig, fields: Iterable[str]) -> list[str]:
     """Each of ``fields`` where ``run`` differs from the stored ``previous``, as
-    "name=stored (now new)"; a learner (offline, online) by the settings in which it differs."""
+    "name=stored (now new)"; a learner (offline, online) by the settings in which it differs, or
+    by its type's name when the learners differ."""
     out = []
     for name in fields:
         old, new = getattr(previous, name), getattr(run, name)
-        if dataclasses.is_dataclass(old) and type(old) is type(new):
+        if dataclasses.is_dataclass(old) or dataclasses.is_dataclass(new):
+            if type(old) is not type(new):
+                out.append(f"{name}={type(old).__name__} (now {type(new).__name__})")
+                continue
             out += [
                 f"{name}.{f.name}={getattr(old, f.name)!r} (now {getattr(new, f.name)!r})"
                 for f in dataclasses.fields(old)
@@ -149,8 +153,8 @@ class RunFolder:
             other, grown = self.differences(previous, run)
             if other:
                 raise EnotoError(
-                    f"--resume: the run in '{self.path}' used other settings ({', '.join(other)}: "
-                    f"{'; '.join(settings_apart(previous, run, other))}); resume with the same command and "
+                    f"--resume: the run in '{self.path}' used other settings "
+                    f"({'; '.join(settings_apart(previous, run, other))}); resume with the same command and "
                     "settings (--set KEY=VALUE for a default that changed since; only --offline-steps before "
                     "the switch and --online-steps may grow), or choose another --out"
                 )

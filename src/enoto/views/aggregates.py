@@ -59,8 +59,10 @@ def iqm_interval(
 
 
 def mean_score(strata) -> float:
-    """The mean over strata (tasks) of each stratum's mean over its runs (rliable's ``aggregate_mean``)."""
-    return float(np.mean([np.mean(np.asarray(x, dtype=float)) for x in strata]))
+    """The mean over strata (tasks) of each stratum's mean over its runs (rliable's ``aggregate_mean``):
+    every task weighs the same whatever its number of runs. NaN when there is no score or one is NaN."""
+    arrays = _strata(strata)
+    return float("nan") if arrays is None else float(np.mean([x.mean() for x in arrays]))
 
 
 def mean_interval(
@@ -75,12 +77,18 @@ def mean_interval(
     return mean_score(arrays), float(low), float(high)
 
 
-def performance_profile(strata, taus) -> np.ndarray:
-    """The score distribution at each threshold τ: the share of all runs (every stratum's pooled)
-    scoring above τ (rliable's ``create_performance_profile`` with ``use_score_distribution``):
-    (T,) thresholds -> (T,)."""
-    pooled = np.concatenate([np.asarray(x, dtype=float).ravel() for x in strata])
-    return np.mean(pooled[None, :] > np.asarray(taus, dtype=float)[:, None], axis=1)
+def _shares_above(strata: list[np.ndarray], taus: np.ndarray) -> np.ndarray:
+    """Mean over strata of each one's share of runs above each τ: [(..., n_k)], (T,) -> (..., T)."""
+    return np.mean([np.mean(x[..., None, :] > taus[:, None], axis=-1) for x in strata], axis=0)
+
+
+def performance_profile(strata, taus) -> np.ndarray | None:
+    """The score distribution at each threshold τ: per stratum (task) the share of its runs scoring
+    above τ, averaged over strata as :func:`mean_score` averages (rliable's
+    ``create_performance_profile`` with ``use_score_distribution``, which for equal run counts is the
+    share of all runs): (T,) thresholds -> (T,). None when there is no score or one is NaN."""
+    arrays = _strata(strata)
+    return None if arrays is None else _shares_above(arrays, np.asarray(taus, dtype=float))
 
 
 def performance_profile_interval(
@@ -91,11 +99,10 @@ def performance_profile_interval(
     arrays = _strata(strata)
     if arrays is None:
         return None
-    draws = np.concatenate(_resampled(arrays, resamples, seed), axis=1)  # (R, n)
     taus = np.asarray(taus, dtype=float)
-    shares = np.mean(draws[:, None, :] > taus[None, :, None], axis=2)  # (R, T)
+    shares = _shares_above(_resampled(arrays, resamples, seed), taus)  # (R, T)
     low, high = _percentiles(shares, level)
-    return performance_profile(arrays, taus), low, high
+    return _shares_above(arrays, taus), low, high
 
 
 def _pairwise_win(x: np.ndarray, y: np.ndarray) -> float:

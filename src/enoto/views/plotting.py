@@ -233,8 +233,9 @@ def _offline_scores(curves: list[list[tuple[int, float]]]) -> dict[str, list[flo
 
 IQM_COLUMNS = ("final_iqm", "final_iqm_low", "final_iqm_high")
 """scores.csv's IQM of the final scores over the row's runs and its 95 % interval (:func:`iqm_interval`)."""
-MEAN_INTERVAL_COLUMNS = ("final_mean_low", "final_mean_high")
-"""scores.csv's 95 % interval of the mean final score (:func:`mean_interval`, rliable's mean)."""
+MEAN_INTERVAL_COLUMNS = ("final_mean_estimate", "final_mean_low", "final_mean_high")
+"""scores.csv's mean final score as rliable computes it over the row's strata (each dataset's mean
+over all its seeds, averaged over datasets: :func:`mean_interval`) and its 95 % interval."""
 
 
 def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]], strata=None) -> dict[str, Any]:
@@ -250,7 +251,7 @@ def _score_row(label: str, dataset: str, per_seed: dict[str, list[float]], strat
         row[f"{key}_std"] = float(values.std()) if ok else None
     strata = [per_seed["final"]] if strata is None else strata
     row.update(zip(IQM_COLUMNS, iqm_interval(strata) or (None,) * len(IQM_COLUMNS)))
-    row.update(zip(MEAN_INTERVAL_COLUMNS, (mean_interval(strata) or (None,) * 3)[1:]))
+    row.update(zip(MEAN_INTERVAL_COLUMNS, mean_interval(strata) or (None,) * len(MEAN_INTERVAL_COLUMNS)))
     return row
 
 
@@ -664,22 +665,35 @@ def _curve_figures(
 
 
 PROFILE_THRESHOLDS = 101
-"""Points of the performance profile's threshold axis, from just below the lowest final score (every
-run above it: share 1) to just above the highest (share 0)."""
+"""Points of the performance profile's threshold axis (:func:`profile_thresholds`)."""
+
+
+def profile_thresholds(finals: Sequence[float]):
+    """The profile's τ axis: :data:`PROFILE_THRESHOLDS` points from 5 % of the scores' range below
+    the lowest (every run above it) to 5 % above the highest (none)."""
+    import numpy as np
+
+    margin = 0.05 * ((max(finals) - min(finals)) or 1.0)
+    return np.linspace(min(finals) - margin, max(finals) + margin, PROFILE_THRESHOLDS)
 
 
 def _profile_figure(canvas: _Canvas, labels: list[str], per_label_scores: dict[str, list], n_datasets: int) -> None:
     """profile.<format>: each label's performance profile of its final scores over every dataset it
-    ran (the share of runs scoring above τ, :func:`performance_profile_interval`) with its 95 %
-    stratified-bootstrap band, τ over the range of every label's final scores and 5 % beyond."""
+    ran (per dataset the share of runs scoring above τ, averaged over datasets:
+    :func:`performance_profile_interval`) with its 95 % stratified-bootstrap band, τ over
+    :func:`profile_thresholds` of every label's final scores. A run without a final score (NaN) is
+    left out, and the legend counts the runs drawn."""
     import numpy as np
 
-    strata_of = {label: [d["final"] for d in per_label_scores[label]] for label in labels if label in per_label_scores}
-    finals = [v for strata in strata_of.values() for stratum in strata for v in stratum if not np.isnan(v)]
+    strata_of = {
+        label: [s for s in ([v for v in d["final"] if not np.isnan(v)] for d in per_label_scores[label]) if s]
+        for label in labels
+        if label in per_label_scores
+    }
+    finals = [v for strata in strata_of.values() for stratum in strata for v in stratum]
     if not finals:
         return
-    margin = 0.05 * ((max(finals) - min(finals)) or 1.0)  # from below the lowest score: every run above it
-    taus = np.linspace(min(finals) - margin, max(finals) + margin, PROFILE_THRESHOLDS)
+    taus = profile_thresholds(finals)
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for label, strata in strata_of.items():
         profile = performance_profile_interval(strata, taus)
@@ -735,7 +749,7 @@ def _write_scores(out: Path, rows: list[dict], more: Sequence[str] = ()) -> list
         return "—" if mean is None else f"{mean:.1f}" if seeds == 1 else f"{mean:.1f} ± {std:.1f}"
 
     def fmt_iqm(value, low, high):
-        return "—" if value is None else f"{value:.1f} [{low:.1f}, {high:.1f}]"
+        return "—" if None in (value, low, high) else f"{value:.1f} [{low:.1f}, {high:.1f}]"
 
     lines = [
         "| label | dataset | seeds | "
@@ -747,7 +761,7 @@ def _write_scores(out: Path, rows: list[dict], more: Sequence[str] = ()) -> list
         f"| {r['label']} | {r['dataset']} | {r['seeds']} | "
         + " | ".join(fmt(r[f"{c}_mean"], r[f"{c}_std"], r["seeds"]) for c in SCORE_COLUMNS)
         + f" | {fmt_iqm(*(r[c] for c in IQM_COLUMNS))}"
-        + f" | {fmt_iqm(r['final_mean'], *(r[c] for c in MEAN_INTERVAL_COLUMNS))} |"
+        + f" | {fmt_iqm(*(r[c] for c in MEAN_INTERVAL_COLUMNS))} |"
         for r in rows
     ]
     (out / "scores.md").write_text("\n".join([*lines, *more]) + "\n")
