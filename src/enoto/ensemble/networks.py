@@ -180,6 +180,11 @@ class Temperature(nn.Module):
         return jnp.exp(log_alpha)
 
 
+def tanh_log_det(u: jax.Array) -> jax.Array:
+    """log(1 − tanh(u)²) per entry, by the stable identity 2 (log 2 − u − softplus(−2u))."""
+    return 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+
+
 def tanh_gaussian_sample(key: jax.Array, mean: jax.Array, log_std: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Reparameterised sample a = tanh(μ + σ ε) and its log-density (tanh change of variables).
 
@@ -190,8 +195,7 @@ def tanh_gaussian_sample(key: jax.Array, mean: jax.Array, log_std: jax.Array) ->
     eps = jax.random.normal(key, mean.shape, mean.dtype)
     u = mean + std * eps
     log_normal = -0.5 * eps**2 - log_std - 0.5 * math.log(2 * math.pi)
-    log_det = 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
-    return jnp.tanh(u), jnp.sum(log_normal - log_det, axis=-1)
+    return jnp.tanh(u), jnp.sum(log_normal - tanh_log_det(u), axis=-1)
 
 
 def tanh_gaussian_log_prob(
@@ -203,8 +207,7 @@ def tanh_gaussian_log_prob(
     u = jnp.arctanh(jnp.clip(actions, -bound, bound))
     z = (u - mean) * jnp.exp(-log_std)
     log_normal = -0.5 * z**2 - log_std - 0.5 * math.log(2 * math.pi)
-    log_det = 2.0 * (math.log(2.0) - u - jax.nn.softplus(-2.0 * u))
-    return jnp.sum(log_normal - log_det, axis=-1)
+    return jnp.sum(log_normal - tanh_log_det(u), axis=-1)
 
 
 def deterministic_action(mean: jax.Array) -> jax.Array:

@@ -138,5 +138,5 @@ def probability_of_improvement_interval(
         diff = xs[:, :, None] - ys[:, None, :]  # (R, n, m)
         values += np.mean((diff > 0) + 0.5 * (diff == 0), axis=(1, 2))
     values /= len(pairs)
-    low, high = np.percentile(values, [50 * (1 - level), 50 * (1 + level)])
+    low, high = _percentiles(values, level)
     return probability_of_improvement(*zip(*pairs)), float(low), float(high)
