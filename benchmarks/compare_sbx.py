@@ -2,6 +2,7 @@
 
     python benchmarks/compare_sbx.py --peer-python PY [--envs Hopper-v5,HalfCheetah-v5] [--critics 10,2]
         [--hidden 256,256 256,256,256] [--steps 6000] [--window 2000:6000] [--rounds 2]
+        [--enoto-dtypes float32,bfloat16]
     python benchmarks/compare_sbx.py --peer-python PY --curves [--seeds 3] [--curve-steps 20000] ...
 
 ``--peer-python`` is a Python with ``sbx-rl`` (benchmarks/sbx_peer.py runs there). Each round
@@ -10,8 +11,10 @@ over the window (after compilation, one update per step from step 1,000, evaluat
 enoto runs its ``sac`` method with the settings SBX's SAC has: N critics, the minimum in the
 target and in the actor's objective, float32, batch 256, Adam 3e-4 for actor, critics and α,
 α stepped last on log α (``temperature_order=last temperature_loss_form=log_alpha``), 1,000
-uniform random steps. Prints one JSON line per measurement, then a summary with the median
-ratio (enoto / SBX) per setting. ``--curves`` runs both sides' learning curves instead (the
+uniform random steps. ``--enoto-dtypes float32,bfloat16`` adds enoto at its presets' product
+dtype (bfloat16 products, float32 accumulation and parameters) beside the float32 runs; SBX stays
+float32, the only dtype it offers. Prints one JSON line per measurement, then a summary with the
+median ratio (enoto / SBX) per setting and enoto dtype. ``--curves`` runs both sides' learning curves instead (the
 evaluations every 2,000 steps, 10 episodes, on enoto's evaluation seeds), so that equal speed is
 seen to be equal work.
 """
@@ -31,7 +34,6 @@ from enoto.bench import steady_rate
 HERE = Path(__file__).resolve().parent
 
 EQUAL = [
-    "compute_dtype=float32",
     "actor_lr=3e-4",
     "critic_lr=3e-4",
     "temperature_lr=3e-4",
@@ -45,13 +47,21 @@ EQUAL = [
 
 
 def enoto_side(
-    env: str, critics: int, hidden: list[int], steps: int, window: tuple[int, int], seed: int, eval_interval: int
+    env: str,
+    critics: int,
+    hidden: list[int],
+    steps: int,
+    window: tuple[int, int],
+    seed: int,
+    eval_interval: int,
+    compute_dtype: str = "float32",
 ) -> dict:
     """enoto's env steps per second over ``window`` (its log lines there), and its evaluations."""
     lo, hi = window
     with tempfile.TemporaryDirectory() as out:
         settings = [
             *EQUAL,
+            f"compute_dtype={compute_dtype}",
             f"num_critics={critics}",
             f"hidden_dims={','.join(map(str, hidden))}",
             f"online_eval_interval={eval_interval or 10 * steps}",
@@ -94,6 +104,7 @@ def enoto_side(
     rate = steady_rate(train, "env_steps_per_sec") if not eval_interval else None
     return {
         "side": "enoto",
+        "compute_dtype": compute_dtype,
         "env": env,
         "critics": critics,
         "hidden": hidden,
@@ -148,6 +159,7 @@ def main() -> None:
     p.add_argument("--curves", action="store_true")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--curve-steps", type=int, default=20000)
+    p.add_argument("--enoto-dtypes", default="float32", help="enoto's compute_dtype values, each beside SBX's float32")
     a = p.parse_args()
     window = tuple(int(x) for x in a.window.split(":"))
     settings = [
@@ -156,35 +168,40 @@ def main() -> None:
         for n in a.critics.split(",")
         for hidden in a.hidden
     ]
+    dtypes = a.enoto_dtypes.split(",")
+    sides = [(dtype, lambda *x, d=dtype: enoto_side(*x, compute_dtype=d)) for dtype in dtypes]
+    sides.append(("sbx", lambda *x: sbx_side(a.peer_python, *x)))
     if a.curves:
         for env, n, hidden in settings:
             for seed in range(a.seeds):
-                for side in (enoto_side, lambda *x: sbx_side(a.peer_python, *x)):
+                for _, side in sides:
                     print(json.dumps(side(env, n, hidden, a.curve_steps, window, seed, 2000)), flush=True)
         return
     rates: dict[tuple, dict[str, list[float]]] = {}
     for _ in range(a.rounds):
         for env, n, hidden in settings:
-            for name, side in (("enoto", enoto_side), ("sbx", lambda *x: sbx_side(a.peer_python, *x))):
+            for name, side in sides:
                 row = side(env, n, hidden, a.steps, window, 0, 0)
                 print(json.dumps(row), flush=True)
                 rates.setdefault((env, n, tuple(hidden)), {}).setdefault(name, []).append(row["env_steps_per_sec"])
     for (env, n, hidden), r in rates.items():
-        ratios = [e / s for e, s in zip(r["enoto"], r["sbx"])]
-        print(
-            json.dumps(
-                {
-                    "summary": True,
-                    "env": env,
-                    "critics": n,
-                    "hidden": list(hidden),
-                    "enoto": r["enoto"],
-                    "sbx": r["sbx"],
-                    "ratios": ratios,
-                    "median_ratio": statistics.median(ratios),
-                }
+        for dtype in dtypes:
+            ratios = [e / s for e, s in zip(r[dtype], r["sbx"])]
+            print(
+                json.dumps(
+                    {
+                        "summary": True,
+                        "env": env,
+                        "critics": n,
+                        "hidden": list(hidden),
+                        "enoto_dtype": dtype,
+                        "enoto": r[dtype],
+                        "sbx": r["sbx"],
+                        "ratios": ratios,
+                        "median_ratio": statistics.median(ratios),
+                    }
+                )
             )
-        )
 
 
 if __name__ == "__main__":
