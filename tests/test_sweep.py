@@ -518,3 +518,27 @@ def test_only_seeds_names_the_seeds_themselves():
     for bad in ("x", "1,1", "-1", ","):
         with pytest.raises(EnotoError, match="--only-seeds"):
             _selection(None, None, bad)
+
+
+def test_local_workers_default_to_one_per_core_each_pinned_to_a_core_of_its_own():
+    import os
+    import time
+
+    from enoto import sweep as sweeps
+
+    cores = sweeps.usable_cores()
+    assert sweeps.worker_count(None, tasks=100) == len(cores)
+    assert sweeps.worker_count(None, tasks=1) == 1  # never more processes than tasks
+    assert sweeps.worker_count(3, tasks=1) == 3  # --workers W is W
+    assert sweeps.worker_cores(len(cores) + 1, cores) is None  # more workers than cores: none pinned
+    if len(cores) < 2 or not hasattr(os, "sched_setaffinity"):
+        pytest.skip("pinning needs two usable cores")
+    with sweeps.local_pool(2) as pool:
+        list(pool.map(time.sleep, [1.0, 1.0]))
+        pids = list(pool._processes)  # the pool's worker processes (concurrent.futures keeps them here)
+        deadline = time.monotonic() + 30
+        while any(len(os.sched_getaffinity(pid)) != 1 for pid in pids) and time.monotonic() < deadline:
+            time.sleep(0.2)  # a worker that ran no task may still be starting
+        affinities = [os.sched_getaffinity(pid) for pid in pids]
+    assert len(pids) == 2
+    assert sorted(a.pop() for a in affinities if len(a) == 1) == cores[:2]

@@ -476,16 +476,47 @@ def execute(task: Task) -> list[dict]:
     return results
 
 
+def usable_cores() -> list[int]:
+    """The cores this process may run on (its affinity mask, which ``taskset`` narrows)."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+def worker_count(workers: int | None, tasks: int) -> int:
+    """``workers``, or by default one local process per usable core (at most one per task).
+
+    One process per core, each pinned to its core, is the default because it measured faster than
+    one process vmapping more work: on 2 cores, K single-core processes ran SAC-N, IQL and LAPO-N
+    1.5-2.1x faster than K seeds vmapped in one process (docs/benchmarks.md, "Grid throughput")."""
+    if workers is not None:
+        return workers
+    return max(1, min(len(usable_cores()), tasks))
+
+
+def worker_cores(workers: int, cores: list[int]) -> list[int] | None:
+    """The core each local worker is pinned to, or None (no pinning) when there are more workers
+    than cores: a pinned worker's XLA sizes its thread pool to its one core, so two workers never
+    share a core's time."""
+    return cores[:workers] if workers <= len(cores) else None
+
+
+def _pin_worker(cores) -> None:
+    """A local worker's initializer: take one core from the queue and run on it alone."""
+    os.sched_setaffinity(0, {cores.get()})
+
+
 def run_sweep(
     spec: SweepSpec,
     out_dir: str | Path,
-    workers: int = 1,
+    workers: int | None = None,
     ray_address: str | None = None,
     use_ray: bool = False,
     progress: bool = True,
     selection: Selection = Selection(),
 ) -> dict:
-    """``selection``: run only the runs it picks and the pre-trainings they start from;
+    """``workers``: local processes (None: one per usable core, see ``worker_count``).
+    ``selection``: run only the runs it picks and the pre-trainings they start from;
     summary.json still lists the whole grid (the other rows as ``excluded``, with the scores
     their folders hold), so ``enoto plot`` draws every run done so far."""
     out_dir = Path(out_dir)
@@ -499,6 +530,7 @@ def run_sweep(
         for run, out in zip(task.runs, task.outs):
             status_of(task.kind, run, out)  # refuse mixed configurations before any work
     results: dict[str, dict] = {}
+    workers = worker_count(workers, len(pretrains) + len(finetunes))
     for task_results in _schedule(pretrains, finetunes, workers, use_ray, ray_address, progress):
         for result in task_results:
             results[result["out"]] = result
@@ -603,6 +635,18 @@ def _ray_started(ray_address: str | None):
     return ray
 
 
+def local_pool(workers: int) -> ProcessPoolExecutor:
+    """``workers`` spawned processes, each pinned to its own usable core where there are enough."""
+    context = get_context("spawn")
+    pinned = worker_cores(workers, usable_cores()) if hasattr(os, "sched_setaffinity") else None
+    if pinned is None:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    queue = context.Queue()
+    for core in pinned:
+        queue.put(core)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pin_worker, initargs=(queue,))
+
+
 def _schedule(
     pretrains: list[Task], finetunes: list[Task], workers: int, use_ray: bool, ray_address: str | None, progress: bool
 ):
@@ -640,7 +684,7 @@ def _schedule(
             yield execute(task)
             bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        with local_pool(workers) as pool:
             futures = {pool.submit(execute, t): i for i, t in enumerate(pretrains)}
             done_pretrains: set[int] = set()
             waiting = list(range(len(finetunes)))

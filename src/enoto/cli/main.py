@@ -526,7 +526,7 @@ def sweep(
     online_steps: int | None = None,
     env: str | None = None,
     overrides: Overrides = (),
-    workers: int = 1,
+    workers: int | None = None,
     ray: str | None = None,
     progress: bool = True,
     only: str | None = None,
@@ -545,7 +545,8 @@ def sweep(
         offline_steps: Short form: offline gradient steps (default: the preset's).
         online_steps: Short form: online environment steps (default: the preset's).
         env: Short form: the Gymnasium environment of every dataset (default: inferred from each name).
-        workers: Local worker processes.
+        workers: Local worker processes (default: one per core this process may use, each pinned
+            to its core, which measured faster than vmapping more seeds in one process).
         ray: Run the runs as Ray tasks (the ray extra): `--ray local` on a local instance,
             `--ray ADDRESS` on a cluster.
         progress: Show progress bars.
