@@ -4,6 +4,7 @@
         [--hidden 256,256 256,256,256] [--steps 6000] [--window 2000:6000] [--rounds 2]
         [--enoto-dtypes float32,bfloat16]
     python benchmarks/compare_sbx.py --peer-python PY --curves [--seeds 3] [--curve-steps 20000] ...
+    python benchmarks/compare_sbx.py --peer-python PY --update-only 300 ...
 
 ``--peer-python`` is a Python with ``sbx-rl`` (benchmarks/sbx_peer.py runs there). Each round
 runs, per setting, enoto then SBX in fresh processes, and reads environment steps per second
@@ -16,7 +17,10 @@ dtype (bfloat16 products, float32 accumulation and parameters) beside the float3
 float32, the only dtype it offers. Prints one JSON line per measurement, then a summary with the
 median ratio (enoto / SBX) per setting and enoto dtype. ``--curves`` runs both sides' learning curves instead (the
 evaluations every 2,000 steps, 10 episodes, on enoto's evaluation seeds), so that equal speed is
-seen to be equal work.
+seen to be equal work. ``--update-only U`` times the update alone on both sides instead, U updates
+after compilation: enoto's ``sac`` update at the same settings through ``enoto.bench.time_updates``
+(one jitted call per update on host batches, synthetic data of the task's sizes, with XLA's FLOP
+count) against SBX's ``train(gradient_steps=1)`` on its filled buffer.
 """
 
 import argparse
@@ -116,6 +120,31 @@ def enoto_side(
     }
 
 
+SIZES = {"Hopper-v5": (11, 3), "HalfCheetah-v5": (17, 6), "Walker2d-v5": (17, 6)}
+"""Observation and action sizes of the tasks, for the synthetic data of ``--update-only``."""
+
+
+def enoto_update_side(env: str, critics: int, hidden: list[int], updates: int, compute_dtype: str) -> dict:
+    """enoto's ``sac`` update alone at the equal settings: updates/s and XLA's GFLOP per update."""
+    from enoto import bench
+    from enoto.run.methods import build_run_config, parse_overrides
+
+    settings = parse_overrides(
+        [*EQUAL, f"compute_dtype={compute_dtype}", f"num_critics={critics}", f"hidden_dims={','.join(map(str, hidden))}"]
+    )
+    config = build_run_config("sac", env, None, preset="cpu", overrides=settings).online
+    row = bench.time_updates(config, updates, *SIZES[env])
+    return {
+        "side": "enoto",
+        "compute_dtype": compute_dtype,
+        "env": env,
+        "critics": critics,
+        "hidden": hidden,
+        "updates_per_sec": row["updates_per_sec"],
+        "gflop_per_update": row["gflop_per_update"],
+    }
+
+
 def sbx_side(
     peer: str,
     env: str,
@@ -159,6 +188,7 @@ def main() -> None:
     p.add_argument("--curves", action="store_true")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--curve-steps", type=int, default=20000)
+    p.add_argument("--update-only", type=int, default=0, help="time this many updates alone on both sides")
     p.add_argument("--enoto-dtypes", default="float32", help="enoto's compute_dtype values, each beside SBX's float32")
     a = p.parse_args()
     window = tuple(int(x) for x in a.window.split(":"))
@@ -171,6 +201,14 @@ def main() -> None:
     dtypes = a.enoto_dtypes.split(",")
     sides = [(dtype, lambda *x, d=dtype: enoto_side(*x, compute_dtype=d)) for dtype in dtypes]
     sides.append(("sbx", lambda *x: sbx_side(a.peer_python, *x)))
+    if a.update_only:
+        for _ in range(a.rounds):
+            for env, n, hidden in settings:
+                for dtype in dtypes:
+                    print(json.dumps(enoto_update_side(env, n, hidden, a.update_only, dtype)), flush=True)
+                peer = [a.peer_python, str(HERE / "sbx_peer.py"), "--env", env, "--critics", str(n), "--hidden"]
+                print(json.dumps(run_json([*peer, *map(str, hidden), "--update-only", str(a.update_only)])), flush=True)
+        return
     if a.curves:
         for env, n, hidden in settings:
             for seed in range(a.seeds):

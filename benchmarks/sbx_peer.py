@@ -2,6 +2,7 @@
 
     PEER_PYTHON benchmarks/sbx_peer.py --env Hopper-v5 --critics 10 --hidden 256 256 --steps 6000 \
         --window 2000:6000 [--seed 0] [--eval-interval 0] [--eval-episodes 10]
+    PEER_PYTHON benchmarks/sbx_peer.py --env Hopper-v5 --critics 10 --hidden 256 256 --update-only 300
 
 Run with a Python that has ``sbx-rl`` (PEER_PYTHON; enoto's own does not need it). The settings
 are enoto's ``sac`` method at ``compare_sbx.py``'s equal settings: N critics whose minimum is
@@ -10,7 +11,9 @@ both the target and the actor's objective, float32, batch 256, Adam 3e-4 for act
 1,000 uniform random steps (SB3's ``learning_starts``). Prints one JSON line: environment steps
 per second over the window (wall time between those steps, after compilation), and with
 ``--eval-interval`` the deterministic evaluations (mean return of ``--eval-episodes`` episodes
-reset from seeds 10,000 + 1,000 · seed + e, enoto's evaluation seeds).
+reset from seeds 10,000 + 1,000 · seed + e, enoto's evaluation seeds). ``--update-only U`` times
+SBX's train step alone instead: after 1,100 steps (buffer filled, compiled) and 20 more calls, U
+calls of ``train(gradient_steps=1)``, one gradient step each as at one update per environment step.
 """
 
 import argparse
@@ -18,6 +21,7 @@ import json
 import time
 
 import gymnasium as gym
+import jax
 import numpy as np
 from sbx import SAC
 from stable_baselines3.common.callbacks import BaseCallback
@@ -60,6 +64,19 @@ def evaluate(model: SAC, env_id: str, seed: int, episodes: int) -> float:
     return float(np.mean(returns))
 
 
+def time_train(model: SAC, updates: int) -> dict:
+    """Updates per second of SBX's train step alone, after its buffer is filled and it is compiled."""
+    model.learn(total_timesteps=LEARNING_STARTS + 100, progress_bar=False)
+    for _ in range(20):
+        model.train(gradient_steps=1, batch_size=256)
+    jax.block_until_ready(model.policy.actor_state.params)
+    start = time.perf_counter()
+    for _ in range(updates):
+        model.train(gradient_steps=1, batch_size=256)
+    jax.block_until_ready(model.policy.actor_state.params)
+    return {"updates_per_sec": updates / (time.perf_counter() - start)}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="Hopper-v5")
@@ -70,6 +87,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-interval", type=int, default=0)
     p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--update-only", type=int, default=0, help="time this many train steps alone")
     a = p.parse_args()
     lo, hi = (int(x) for x in a.window.split(":"))
     env = gym.make(a.env)
@@ -89,6 +107,9 @@ def main() -> None:
         seed=a.seed,
         verbose=0,
     )
+    if a.update_only:
+        print(json.dumps({"side": "sbx", "env": a.env, "critics": a.critics, "hidden": a.hidden, **time_train(model, a.update_only)}))
+        return
     clock = Clock(a.env, a.seed, a.eval_interval, a.eval_episodes)
     started = time.perf_counter()
     model.learn(total_timesteps=a.steps, callback=clock, progress_bar=False)

@@ -144,8 +144,10 @@ def explore_actions(
     return jax.vmap(lambda s, o, k, h: learner.explore(s, o, k, h, config))(states, observations, keys, heads)
 
 
-fold_in_seeds = jax.vmap(jax.random.fold_in, in_axes=(0, None))
-"""(K,) keys and one integer -> the (K,) keys fold_in(keys[k], data): a step's keys for K seeds."""
+fold_in_seeds = jax.jit(jax.vmap(jax.random.fold_in, in_axes=(0, None)))
+"""(K,) keys and one integer -> the (K,) keys fold_in(keys[k], data): a step's keys for K seeds.
+Jitted, so that a call from the host costs microseconds, not a trace of the vmap (about 3 ms a
+call measured; ``enoto bench --fused 1`` calls it once per update)."""
 
 
 @functools.partial(jax.jit, static_argnames=("learner", "config", "explore"), donate_argnames=("states",))
