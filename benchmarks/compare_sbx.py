@@ -130,7 +130,12 @@ def enoto_update_side(env: str, critics: int, hidden: list[int], updates: int, c
     from enoto.run.methods import build_run_config, parse_overrides
 
     settings = parse_overrides(
-        [*EQUAL, f"compute_dtype={compute_dtype}", f"num_critics={critics}", f"hidden_dims={','.join(map(str, hidden))}"]
+        [
+            *EQUAL,
+            f"compute_dtype={compute_dtype}",
+            f"num_critics={critics}",
+            f"hidden_dims={','.join(map(str, hidden))}",
+        ]
     )
     config = build_run_config("sac", env, None, preset="cpu", overrides=settings).online
     row = bench.time_updates(config, updates, *SIZES[env])

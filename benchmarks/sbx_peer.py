@@ -108,7 +108,17 @@ def main() -> None:
         verbose=0,
     )
     if a.update_only:
-        print(json.dumps({"side": "sbx", "env": a.env, "critics": a.critics, "hidden": a.hidden, **time_train(model, a.update_only)}))
+        print(
+            json.dumps(
+                {
+                    "side": "sbx",
+                    "env": a.env,
+                    "critics": a.critics,
+                    "hidden": a.hidden,
+                    **time_train(model, a.update_only),
+                }
+            )
+        )
         return
     clock = Clock(a.env, a.seed, a.eval_interval, a.eval_episodes)
     started = time.perf_counter()
