@@ -11,22 +11,28 @@ import tempfile
 TEST_XLA_FLAGS = "--xla_force_host_platform_device_count=1 --xla_backend_optimization_level=0"
 os.environ.setdefault("XLA_FLAGS", TEST_XLA_FLAGS)
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
-# One persistent compilation cache for the whole suite, its subprocesses included: the CLI and
-# sweep tests compile the same smoke-sized programs again and again (an `enoto run` of the
-# smoke preset measured 23 s cold, 10 s with the cache warm). Keys hash the programs, so a cache
-# left by other code can only miss, never serve a wrong program. One cache per pytest-xdist worker
-# (PYTEST_XDIST_WORKER, e.g. gw0): two processes never write one entry at once.
-_worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+# One persistent compilation cache for the suite's subprocesses: the CLI and sweep tests compile the
+# same smoke-sized programs again and again (an `enoto run` of the smoke preset measured 23 s cold,
+# 10 s with the cache warm), and the two pytest-xdist workers' subprocesses share it (the workers
+# inherit the controller's setting). Keys hash the programs, so a cache left by other code can
+# only miss, never serve a wrong program.
 os.environ.setdefault(
-    "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"enoto-tests-jax-cache-{os.getuid()}-{_worker}")
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"enoto-tests-jax-cache-{os.getuid()}")
 )
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
-import numpy as np  # noqa: E402  (after the environment above, which JAX reads at import)
+import jax  # noqa: E402  (after the environment above, which JAX reads at import)
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from enoto.data import write_hdf5  # noqa: E402
+
+# The pytest workers themselves compile without the persistent cache; their subprocesses keep the
+# folder above. In-process, jax's (de)serialisation of the offline loop's fused updates crashed a
+# worker three times in test_training (a segmentation fault reading an entry, an abort writing one,
+# both inside jax/_src/compilation_cache.py), and jit's in-memory cache serves a worker's repeats.
+jax.config.update("jax_enable_compilation_cache", False)  # noqa: E402
 
 
 def rollout_arrays(env_id="Hopper-v5", steps=400, seed=0, max_len=60):

@@ -1,6 +1,7 @@
 """enoto sweep and enoto plot on a two-variant, two-seed smoke grid."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -530,7 +531,7 @@ def test_local_workers_default_to_one_per_core_each_pinned_to_a_core_of_its_own(
     assert sweeps.worker_count(None, tasks=100) == len(cores)
     assert sweeps.worker_count(None, tasks=1) == 1  # never more processes than tasks
     assert sweeps.worker_count(3, tasks=1) == 3  # --workers W is W
-    assert sweeps.worker_cores(len(cores) + 1, cores) is None  # more workers than cores: none pinned
+    assert sweeps.worker_slots(len(cores) + 1, cores) == [(i, None) for i in range(len(cores) + 1)]  # none pinned
     if len(cores) < 2 or not hasattr(os, "sched_setaffinity"):
         pytest.skip("pinning needs two usable cores")
     with sweeps.local_pool(2) as pool:
@@ -542,3 +543,16 @@ def test_local_workers_default_to_one_per_core_each_pinned_to_a_core_of_its_own(
         affinities = [os.sched_getaffinity(pid) for pid in pids]
     assert len(pids) == 2
     assert sorted(a.pop() for a in affinities if len(a) == 1) == cores[:2]
+
+
+def test_a_worker_compiles_into_its_own_cache_folder(tmp_path):
+    # jax writes cache entries in place: two workers sharing a folder could read a half-written one
+    code = (
+        "from enoto import sweep; sweep.own_compilation_cache(3); "
+        "import jax, jax.numpy as jnp; jax.jit(lambda x: x * 2 + 1)(jnp.arange(3.0)).block_until_ready()"
+    )
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(tmp_path)}
+    subprocess.run([sys.executable, "-c", code], env=env, check=True, timeout=300)
+    own = tmp_path / "worker-3"
+    assert own.is_dir() and any(own.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["worker-3"]  # nothing written beside it

@@ -494,16 +494,38 @@ def worker_count(workers: int | None, tasks: int) -> int:
     return max(1, min(len(usable_cores()), tasks))
 
 
-def worker_cores(workers: int, cores: list[int]) -> list[int] | None:
-    """The core each local worker is pinned to, or None (no pinning) when there are more workers
-    than cores: a pinned worker's XLA sizes its thread pool to its one core, so two workers never
-    share a core's time."""
-    return cores[:workers] if workers <= len(cores) else None
+def worker_slots(workers: int, cores: list[int]) -> list[tuple[int, int | None]]:
+    """Each local worker's (index, core): pinned to a core of its own where there are as many cores
+    as workers (a pinned worker's XLA sizes its thread pool to that core, so two workers never share
+    a core's time), else not pinned (None)."""
+    pinned = workers <= len(cores) and hasattr(os, "sched_setaffinity")
+    return [(i, cores[i] if pinned else None) for i in range(workers)]
 
 
-def _pin_worker(cores) -> None:
-    """A local worker's initializer: take one core from the queue and run on it alone."""
-    os.sched_setaffinity(0, {cores.get()})
+def own_compilation_cache(index: int) -> None:
+    """Move this process's persistent compilation cache to its own subfolder, ``worker-<index>``.
+    jax writes a cache entry in place, without a lock or a rename, so two processes compiling the
+    same program at once could each read the other's half-written file; a sweep's workers start the
+    same programs together. Call before the first compilation."""
+    from enoto.machine import compilation_cache
+
+    folder = os.environ.get(compilation_cache.ENV)
+    if not folder:  # the cache is off
+        return
+    own = os.path.join(folder, f"worker-{index}")
+    os.environ[compilation_cache.ENV] = own
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", own)
+
+
+def _start_worker(slots) -> None:
+    """A local worker's initializer: take its (index, core), run on that core alone if it has one,
+    and keep its own compilation cache."""
+    index, core = slots.get()
+    if core is not None:
+        os.sched_setaffinity(0, {core})
+    own_compilation_cache(index)
 
 
 def run_sweep(
@@ -636,15 +658,12 @@ def _ray_started(ray_address: str | None):
 
 
 def local_pool(workers: int) -> ProcessPoolExecutor:
-    """``workers`` spawned processes, each pinned to its own usable core where there are enough."""
+    """``workers`` spawned processes (see ``worker_slots`` and ``own_compilation_cache``)."""
     context = get_context("spawn")
-    pinned = worker_cores(workers, usable_cores()) if hasattr(os, "sched_setaffinity") else None
-    if pinned is None:
-        return ProcessPoolExecutor(max_workers=workers, mp_context=context)
-    queue = context.Queue()
-    for core in pinned:
-        queue.put(core)
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pin_worker, initargs=(queue,))
+    slots = context.Queue()
+    for slot in worker_slots(workers, usable_cores()):
+        slots.put(slot)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_start_worker, initargs=(slots,))
 
 
 def _schedule(
