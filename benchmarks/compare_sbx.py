@@ -50,6 +50,21 @@ EQUAL = [
 """enoto's ``sac`` at SBX SAC's settings (benchmarks/sbx_peer.py's docstring lists them)."""
 
 
+def equal_settings(critics: int, hidden: list[int], compute_dtype: str) -> list[str]:
+    """``--set`` items of one measured setting: EQUAL, the dtype, N and the layers."""
+    return [
+        *EQUAL,
+        f"compute_dtype={compute_dtype}",
+        f"num_critics={critics}",
+        f"hidden_dims={','.join(map(str, hidden))}",
+    ]
+
+
+def row_head(env: str, critics: int, hidden: list[int], compute_dtype: str) -> dict:
+    """The fields that name an enoto measurement's setting."""
+    return {"side": "enoto", "compute_dtype": compute_dtype, "env": env, "critics": critics, "hidden": hidden}
+
+
 def enoto_side(
     env: str,
     critics: int,
@@ -64,10 +79,7 @@ def enoto_side(
     lo, hi = window
     with tempfile.TemporaryDirectory() as out:
         settings = [
-            *EQUAL,
-            f"compute_dtype={compute_dtype}",
-            f"num_critics={critics}",
-            f"hidden_dims={','.join(map(str, hidden))}",
+            *equal_settings(critics, hidden, compute_dtype),
             f"online_eval_interval={eval_interval or 10 * steps}",
             "log_interval=500",
             "eval_episodes=10",
@@ -107,11 +119,7 @@ def enoto_side(
     ]
     rate = steady_rate(train, "env_steps_per_sec") if not eval_interval else None
     return {
-        "side": "enoto",
-        "compute_dtype": compute_dtype,
-        "env": env,
-        "critics": critics,
-        "hidden": hidden,
+        **row_head(env, critics, hidden, compute_dtype),
         "seed": seed,
         "steps": steps,
         "window": list(window),
@@ -129,22 +137,11 @@ def enoto_update_side(env: str, critics: int, hidden: list[int], updates: int, c
     from enoto import bench
     from enoto.run.methods import build_run_config, parse_overrides
 
-    settings = parse_overrides(
-        [
-            *EQUAL,
-            f"compute_dtype={compute_dtype}",
-            f"num_critics={critics}",
-            f"hidden_dims={','.join(map(str, hidden))}",
-        ]
-    )
+    settings = parse_overrides(equal_settings(critics, hidden, compute_dtype))
     config = build_run_config("sac", env, None, preset="cpu", overrides=settings).online
     row = bench.time_updates(config, updates, *SIZES[env])
     return {
-        "side": "enoto",
-        "compute_dtype": compute_dtype,
-        "env": env,
-        "critics": critics,
-        "hidden": hidden,
+        **row_head(env, critics, hidden, compute_dtype),
         "updates_per_sec": row["updates_per_sec"],
         "gflop_per_update": row["gflop_per_update"],
     }

@@ -21,7 +21,7 @@ import time
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-from compare_sbx import EQUAL
+from compare_sbx import equal_settings
 
 from enoto import bench
 from enoto.agents import learner as learners
@@ -82,7 +82,7 @@ def main() -> None:
     p.add_argument("--updates", type=int, default=200)
     p.add_argument("--rounds", type=int, default=3)
     a = p.parse_args()
-    settings = parse_overrides([*EQUAL, "compute_dtype=float32", "num_critics=10", f"hidden_dims={a.hidden}"])
+    settings = parse_overrides(equal_settings(10, [int(h) for h in a.hidden.split(",")], "float32"))
     config = build_run_config("sac", "Hopper-v5", None, preset="cpu", overrides=settings).online
     config, data = bench.prepared_on_synthetic_data(config, 11, 3)
     batch = {k: jnp.asarray(v[: config.batch_size]) for k, v in data.items()}

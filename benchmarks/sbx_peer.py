@@ -107,18 +107,9 @@ def main() -> None:
         seed=a.seed,
         verbose=0,
     )
+    head = {"side": "sbx", "env": a.env, "critics": a.critics, "hidden": a.hidden}
     if a.update_only:
-        print(
-            json.dumps(
-                {
-                    "side": "sbx",
-                    "env": a.env,
-                    "critics": a.critics,
-                    "hidden": a.hidden,
-                    **time_train(model, a.update_only),
-                }
-            )
-        )
+        print(json.dumps({**head, **time_train(model, a.update_only)}))
         return
     clock = Clock(a.env, a.seed, a.eval_interval, a.eval_episodes)
     started = time.perf_counter()
@@ -127,10 +118,7 @@ def main() -> None:
     print(
         json.dumps(
             {
-                "side": "sbx",
-                "env": a.env,
-                "critics": a.critics,
-                "hidden": a.hidden,
+                **head,
                 "seed": a.seed,
                 "steps": a.steps,
                 "window": [lo, hi],
