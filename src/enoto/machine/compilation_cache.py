@@ -22,10 +22,11 @@ def use_compilation_cache() -> None:
     measured 23 s cold and 10 s warm). ``JAX_COMPILATION_CACHE_DIR`` chooses another folder; set
     it empty to turn the cache off. jax reads it when it is first imported, so this runs before
     (``import enoto``, the CLI's ``main``); where jax came first and has no folder set, its
-    config is updated instead (effective for programs not yet compiled). Sweep workers use
-    a subfolder each (``enoto.sweep.own_compilation_cache``). No size limit is set: jax's LRU eviction keeps access-time files that processes sharing
-    the folder (a sweep's workers) race on, and its errors would print warnings; the cache is an
-    optimisation, so its failures stay silent."""
+    config is updated instead (effective for programs not yet compiled). Sweep workers use a
+    subfolder each (``enoto.sweep.own_compilation_cache``). No size limit is set: jax's LRU
+    eviction keeps access-time files that processes sharing the folder (a sweep's workers) race
+    on, and its errors would print warnings; the cache is an optimisation, so its failures stay
+    silent."""
     if ENV not in os.environ:
         os.environ[ENV] = str(default_dir())
         if "jax" in sys.modules:  # imported before enoto: the variable came too late for it
