@@ -92,10 +92,12 @@ def test_api_fits_offline_then_online_and_round_trips(method, hopper_file, tmp_p
 
 
 def test_sweep_short_form_runs_the_baselines_beside_sac(tmp_path, hopper_file):
-    """Through a sweep: a baseline that keeps the dataset in its buffer (IQL), one of several
-    agents (BR) and SAC from scratch; every method's own run is tested above, two seeds at once."""
+    """Through a sweep: a baseline that keeps the dataset in its buffer (IQL) and one of several
+    agents (BR); every method's own run is tested above, two seeds at once (SAC from scratch
+    through a sweep: tests/test_sweep.py). One worker, so that it reads the programs the two-seed
+    runs above left in the shared compilation cache (a pool's workers keep folders of their own)."""
     out = tmp_path / "grid"
-    methods = ["br", "iql", "sac"]
+    methods = ["br", "iql"]
     proc = subprocess.run(
         [
             sys.executable,
@@ -117,6 +119,8 @@ def test_sweep_short_form_runs_the_baselines_beside_sac(tmp_path, hopper_file):
             "--out",
             str(out),
             "--no-progress",
+            "--workers",
+            "1",
         ],
         capture_output=True,
         text=True,

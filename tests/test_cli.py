@@ -405,7 +405,9 @@ column: a crash once); every other learner resumes in tests/test_baseline_method
 @pytest.mark.parametrize("case", list(RESUMED))
 def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file, case):
     """A run that stops after its online checkpoint at step 150 (a crash or a kill: everything
-    later is gone) resumes from it, with the replay it saved (helpers.assert_resumed)."""
+    later is gone) resumes from it, with the replay it saved (helpers.assert_resumed): cql-sac's
+    from its output folder alone (its stored command fills in the rest, and a flag given must
+    agree with it), calql-bound's with its whole command."""
     method = "calql" if case == "calql-bound" else case
     out = tmp_path / "interrupted"
     args = [
@@ -426,11 +428,15 @@ def test_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, hopper_file,
     enoto(*args)
     saved = crash_after_online_step(out)
     assert ("returns_to_go" in saved["buffer"]) == (case == "calql-bound")
-    enoto(*args, "--resume")
+    if case == "cql-sac":
+        resumed = enoto("run", "--out", out, "--resume", "--no-progress")
+        assert "resuming 1 run(s) in" in resumed.stderr and "from online step 150" in resumed.stderr
+    else:
+        enoto(*args, "--resume")
     assert_resumed(out, saved, whole_episodes=case == "calql-bound")
     if case != "cql-sac":
         return
-    other = enoto(*args, "--resume", "--seed", 1, check=False)
+    other = enoto("run", "--out", out, "--resume", "--seed", 1, check=False)
     assert other.returncode == 2 and "used other settings (seed=0 (now 1))" in other.stderr
 
 
@@ -806,30 +812,6 @@ def test_a_half_written_or_stale_replay_is_refused_on_resume(smoke_run, tmp_path
     refused = enoto(*args, "--out", half, check=False)
     assert refused.returncode == 2 and "without its replay" in refused.stderr
     assert not any(r["step"] > 150 for r in read_metrics(half / "metrics.jsonl") if r["phase"] == "online")
-
-
-def test_resume_needs_only_the_output_folder_and_says_where_it_goes_on(tmp_path, hopper_file):
-    out = tmp_path / "short"
-    enoto(
-        "run",
-        "--method",
-        "cql-sac",
-        "--dataset",
-        hopper_file,
-        "--env",
-        "Hopper-v5",
-        "--out",
-        out,
-        "--preset",
-        "smoke",
-        "--no-progress",
-    )
-    saved = crash_after_online_step(out)
-    resumed = enoto("run", "--out", out, "--resume", "--no-progress")
-    assert "resuming 1 run(s) in" in resumed.stderr and "from online step 150" in resumed.stderr
-    assert_resumed(out, saved)
-    other = enoto("run", "--out", out, "--resume", "--seed", 1, check=False)  # a flag given must agree
-    assert other.returncode == 2 and "used other settings (seed=0 (now 1))" in other.stderr
 
 
 def test_a_seeds_run_resumes_from_its_folder_and_one_seed_folder_is_pointed_there(tmp_path):

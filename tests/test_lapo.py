@@ -21,6 +21,8 @@ from enoto.run.methods import build_run_config
 
 SMALL = lapo.LAPOConfig(hidden_dims=(16, 16), batch_size=8, num_critics=3, losses="main")
 FINETUNE = dataclasses.replace(SMALL, losses="finetune")
+UPDATE = jax.jit(lapo.update, static_argnames="config")
+"""LAPO's update, jitted as the loops call it (an eager call compiles every operation on its own)."""
 
 
 def _dataset(rewards):
@@ -92,7 +94,7 @@ def test_prepare_scales_rewards_clips_v_and_sets_the_z_scoring_from_the_dataset(
 def test_an_update_changes_every_network_and_moves_each_target_by_tau(losses):
     cfg = dataclasses.replace(SMALL, losses=losses)
     state = lapo.create_agent(jax.random.PRNGKey(0), 5, 2, cfg)
-    new, info = jax.jit(lapo.update, static_argnames="config")(state, tiny_batch(), jax.random.PRNGKey(1), cfg)
+    new, info = UPDATE(state, tiny_batch(), jax.random.PRNGKey(1), cfg)
     assert bool(info["finite"])
     for net, target in (
         ("actor", "target_actor_params"),
@@ -139,9 +141,7 @@ def test_acting_decodes_the_latent_policy_and_ucb_picks_the_best_decoded_candida
 
 def test_switch_and_checkpoint_keep_every_network_and_the_statistics(tmp_path):
     cfg = lapo.prepare(SMALL, _dataset([1.0, 2.0, 3.0]))
-    state, _ = lapo.update(
-        lapo.create_agent(jax.random.PRNGKey(0), 5, 2, cfg), tiny_batch(), jax.random.PRNGKey(1), cfg
-    )
+    state, _ = UPDATE(lapo.create_agent(jax.random.PRNGKey(0), 5, 2, cfg), tiny_batch(), jax.random.PRNGKey(1), cfg)
     online = lapo.switch_to_online(state, dataclasses.replace(cfg, exploration="ucb"), "restore")
     assert checkpoints.params_equal(online, state)
     path = checkpoints.save(tmp_path / "lapo.ckpt", online, cfg, {"phase": "online", "step": 1})
@@ -201,7 +201,7 @@ def test_the_finetune_update_computes_the_fine_tuning_branchs_losses_by_hand():
     cfg = dataclasses.replace(FINETUNE, value_clip=(-0.2, 0.2), reward_scale=0.5)
     state = _targets_apart(lapo.create_agent(jax.random.PRNGKey(0), 5, 2, cfg), jax.random.PRNGKey(9))
     batch, key = tiny_batch(size=64), jax.random.PRNGKey(7)
-    new, info = lapo.update(state, batch, key, cfg)
+    new, info = UPDATE(state, batch, key, cfg)
     k_value, k_data, k_policy, k_vae, _, _ = jax.random.split(key, 6)
     obs, next_obs, act = (
         batch["observations"],
@@ -253,13 +253,13 @@ def test_the_finetune_clip_of_v_widens_with_the_replays_reward_range_but_not_on_
     cfg = dataclasses.replace(FINETUNE, value_clip=(0.0, 1.0), reward_scale=0.5)
     state = lapo.create_agent(jax.random.PRNGKey(0), 5, 2, cfg)
     batch = {**tiny_batch(), "reward_min": jnp.full(8, -2.0), "reward_max": jnp.full(8, 4.0)}
-    _, info = lapo.update(state, batch, jax.random.PRNGKey(1), cfg)
+    _, info = UPDATE(state, batch, jax.random.PRNGKey(1), cfg)
     assert (float(info["value_clip_low"]), float(info["value_clip_high"])) == pytest.approx((-100.0, 200.0))
     for fixed_cfg, fixed_batch in (
         (dataclasses.replace(cfg, reward_normalization="antmaze"), batch),
         (cfg, tiny_batch()),
     ):
-        _, info = lapo.update(state, fixed_batch, jax.random.PRNGKey(1), fixed_cfg)
+        _, info = UPDATE(state, fixed_batch, jax.random.PRNGKey(1), fixed_cfg)
         assert (float(info["value_clip_low"]), float(info["value_clip_high"])) == (0.0, 1.0)
 
 

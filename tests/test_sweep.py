@@ -85,6 +85,19 @@ def test_rerun_does_nothing_and_an_interrupted_run_resumes(grid):
     assert steps == sorted(set(steps)) and steps[-1] == 200
 
 
+def test_a_finished_grid_reruns_in_this_process_without_a_pool(grid, monkeypatch):
+    from enoto import sweep as sweeps
+
+    spec, out, _ = grid
+
+    def no_pool(workers):
+        raise AssertionError(f"a pool of {workers} workers started for a finished grid")
+
+    monkeypatch.setattr(sweeps, "local_pool", no_pool)
+    summary = sweeps.run_sweep(sweeps.load_spec(spec), out, progress=False)
+    assert [r["status"] for r in summary["runs"]] == ["skipped"] * 4
+
+
 def test_a_label_never_mixes_configurations(grid, tmp_path):
     spec, out, _ = grid
     changed = tmp_path / "changed.yaml"

@@ -107,5 +107,5 @@ def test_balanced_replays_online_backup_reads_each_agents_target_critics():
 
     _rows_follow_the_target_critics(y_of, state.agents)
     assert np.asarray(y_of(state.agents)).shape == (3, 8)
-    _, info = br.update(state, batch, key, online)
+    _, info = jax.jit(br.update, static_argnames="config")(state, batch, key, online)
     assert float(info["target_q"]) == pytest.approx(float(np.mean(y_of(state.agents))), rel=1e-5, abs=1e-6)

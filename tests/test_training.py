@@ -48,6 +48,11 @@ class _Recorder(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+OFFLINE_LOOP = pytest.mark.xdist_group("offline-loop")
+"""The in-process offline-loop tests: enoto-cql's and CQL-N's one smoke config, chunks of 10 and 20
+updates (and 7's remainders); on one worker they compile each chunk's program once."""
+
+
 @pytest.mark.parametrize("utd", [1, 2])
 def test_online_update_count_and_buffer_contents(monkeypatch, utd, hopper_file):
     """Each stored transition is the step the environment took: a time-limit truncation is stored
@@ -204,7 +209,12 @@ def test_mixed_batches_hold_the_ratio():
     assert batch["rewards"].shape == (40,) and batch["rewards"].sum() == 30
 
 
-def test_offline_phase_counts_steps_and_checkpoints(tmp_path, hopper_file):
+@OFFLINE_LOOP
+def test_offline_phase_counts_steps_logs_and_checkpoints(tmp_path, hopper_file):
+    """30 steps, logs every 7, evaluations every 20: the logs land on every multiple of the log
+    interval whatever the evaluations, the checkpoints at the end."""
+    from enoto.run.logger import MetricsLogger, read_metrics
+
     ds = data.load(hopper_file)
     run = build_run_config(
         "enoto-cql",
@@ -216,12 +226,16 @@ def test_offline_phase_counts_steps_and_checkpoints(tmp_path, hopper_file):
     )
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
     folder = RunFolder(tmp_path)
-    ctx = PhaseContext(run, None, folder, make_env("Hopper-v5"), ds, progress=False)
-    new = pretrain(state, run.offline, ctx)
+    logger = MetricsLogger(tmp_path)
+    new = pretrain(state, run.offline, PhaseContext(run, logger, folder, make_env("Hopper-v5"), ds, progress=False))
+    logger.close()
     assert int(new.step) == 30
     final, _, meta = checkpoints.load(folder.checkpoint("offline_final"))
     assert meta["extra"]["step"] == 30 and checkpoints.params_equal(jax.device_get(new), final)
     assert checkpoints.load(folder.checkpoint("offline_latest"))[2]["extra"]["step"] == 30
+    records = read_metrics(tmp_path / "metrics.jsonl")
+    assert [r["step"] for r in records if r["kind"] == "train"] == [7, 14, 21, 28, 30]
+    assert [r["step"] for r in records if r["kind"] == "eval"] == [20, 30]
 
 
 def test_bootstrap_masks_travel_with_the_stored_transitions(monkeypatch):
@@ -292,6 +306,7 @@ def test_fused_update_and_explore_equals_an_update_then_acting():
     assert not checkpoints.params_equal(jax.device_get(new), jax.device_get(states))
 
 
+@OFFLINE_LOOP
 def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypatch, hopper_file):
     """The offline loop's host transfers depend on its chunks (log and evaluation intervals), not
     on its number of updates: what keeps a GPU busy (docs/benchmarks.md, "GPU")."""
@@ -310,7 +325,7 @@ def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypat
     monkeypatch.setattr(learners, "update_many_seeds", many)
     monkeypatch.setattr(jax, "device_get", get)
     counts = []
-    for steps in (40, 160):
+    for steps in (20, 40):
         calls.update(chunks=[], device_get=0)
         run = build_run_config(
             "enoto-cql",
@@ -327,9 +342,12 @@ def test_offline_phase_syncs_with_the_host_once_per_chunk_not_per_step(monkeypat
     assert counts[0] == counts[1] > 0
 
 
+@OFFLINE_LOOP
 def test_the_log_and_evaluation_intervals_do_not_change_offline_training(hopper_file):
     """Update t's batch and noise come from fold_in(seed key, t): cutting the fused updates into
-    other chunks (log_interval 7 against 20, an evaluation at 30) gives the same parameters."""
+    other chunks (log_interval 10 against 20, an evaluation at 30) gives the same parameters.
+    Its chunk lengths (10 and 20) are the other offline-loop tests', so that one worker's
+    compiled programs serve them all (their xdist group)."""
     ds = data.load(hopper_file)
 
     def params(log_interval, eval_interval, steps=40):
@@ -347,9 +365,9 @@ def test_the_log_and_evaluation_intervals_do_not_change_offline_training(hopper_
         )
 
     reference = params(20, 40)
-    assert checkpoints.params_equal(params(7, 40), reference)
+    assert checkpoints.params_equal(params(10, 40), reference)
     assert checkpoints.params_equal(params(20, 30), reference)
-    assert not checkpoints.params_equal(params(20, 40, steps=39), reference)  # each update counts
+    assert not checkpoints.params_equal(params(20, 40, steps=30), reference)  # the updates count
 
 
 def test_the_state_given_to_the_online_loop_stays_usable():
@@ -447,6 +465,7 @@ def test_each_finished_exploration_episode_is_one_record_of_the_stored_transitio
         start = e["step"]
 
 
+@OFFLINE_LOOP
 def test_the_last_evaluations_offline_checkpoints_are_kept_when_asked(tmp_path, hopper_file):
     ds = data.load(hopper_file)
     run = build_run_config(
@@ -455,7 +474,7 @@ def test_the_last_evaluations_offline_checkpoints_are_kept_when_asked(tmp_path, 
         str(hopper_file),
         preset="smoke",
         offline_steps=40,
-        overrides={"log_interval": 5, "offline_eval_interval": 10, "keep_offline_checkpoints": 2},
+        overrides={"log_interval": 10, "offline_eval_interval": 10, "keep_offline_checkpoints": 2},
     )
     state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
     folder = RunFolder(tmp_path)
@@ -468,6 +487,7 @@ def test_the_last_evaluations_offline_checkpoints_are_kept_when_asked(tmp_path, 
     assert checkpoints.params_equal(checkpoints.load(kept[1][1])[0], jax.device_get(new))
 
 
+@OFFLINE_LOOP
 def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterrupted_one_does(tmp_path, hopper_file):
     """The offline continuation (the control beside a fine-tuning): 20 steps, then 20 more from that
     run's final checkpoint at the same seed, end where 40 steps in one go end; another seed goes
@@ -484,7 +504,7 @@ def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterru
             seed=seed,
             preset="smoke",
             offline_steps=steps,
-            overrides={"offline_eval_interval": 10, "log_interval": 5},
+            overrides={"offline_eval_interval": 10, "log_interval": 10},
         )
 
     run_experiments([run(40)], [tmp_path / "whole"], phases=("offline",), progress=False)
@@ -504,26 +524,3 @@ def test_an_offline_phase_going_on_from_a_checkpoint_computes_what_the_uninterru
     assert not checkpoints.params_equal(final("whole"), final("on1"))
     evals = [r["step"] for r in RunFolder(tmp_path / "on0").records("eval")]
     assert evals == [30, 40]  # from the checkpoint's step on
-
-
-def test_offline_logs_land_on_every_multiple_of_the_log_interval_whatever_the_evaluations(tmp_path, hopper_file):
-    from enoto.run.logger import MetricsLogger, read_metrics
-
-    ds = data.load(hopper_file)
-    run = build_run_config(
-        "enoto-cql",
-        "Hopper-v5",
-        str(hopper_file),
-        preset="smoke",
-        offline_steps=60,
-        overrides={"log_interval": 7, "offline_eval_interval": 20},
-    )
-    state = sacn.create_agent(jax.random.PRNGKey(0), 11, 3, run.offline)
-    logger = MetricsLogger(tmp_path)
-    pretrain(
-        state, run.offline, PhaseContext(run, logger, RunFolder(tmp_path), make_env("Hopper-v5"), ds, progress=False)
-    )
-    logger.close()
-    records = read_metrics(tmp_path / "metrics.jsonl")
-    assert [r["step"] for r in records if r["kind"] == "train"] == [7, 14, 21, 28, 35, 42, 49, 56, 60]
-    assert [r["step"] for r in records if r["kind"] == "eval"] == [20, 40, 60]

@@ -484,7 +484,8 @@ def usable_cores() -> list[int]:
 
 
 def worker_count(workers: int | None, tasks: int) -> int:
-    """``workers``, or by default one local process per usable core (at most one per task).
+    """``workers``, or by default one local process per usable core (at most one per task with
+    work left, so that a rerun of a finished grid only reads its folders, in this process).
 
     One process per core, each pinned to its core, is the default because it measured faster than
     one process vmapping more work: on 2 cores, K single-core processes ran SAC-N, IQL and LAPO-N
@@ -548,11 +549,12 @@ def run_sweep(
         _require_ray()
         _check_reachable(ray_address)
     out_dir.mkdir(parents=True, exist_ok=True)
+    left = 0  # tasks with a run not done: a finished grid's rerun starts no process pool
     for task in [*pretrains, *finetunes]:
-        for run, out in zip(task.runs, task.outs):
-            status_of(task.kind, run, out)  # refuse mixed configurations before any work
+        statuses = [status_of(task.kind, run, out) for run, out in zip(task.runs, task.outs)]  # refuse mixed
+        left += any(status != "done" for status in statuses)  # configurations before any work
     results: dict[str, dict] = {}
-    workers = worker_count(workers, len(pretrains) + len(finetunes))
+    workers = worker_count(workers, left)
     for task_results in _schedule(pretrains, finetunes, workers, use_ray, ray_address, progress):
         for result in task_results:
             results[result["out"]] = result
