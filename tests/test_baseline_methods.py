@@ -91,7 +91,7 @@ def test_api_fits_offline_then_online_and_round_trips(method, hopper_file, tmp_p
     assert again.method == method and again.phase == "online" and checkpoints.params_equal(again.state, agent.state)
 
 
-def test_sweep_short_form_runs_the_baselines_beside_sac(tmp_path, hopper_file):
+def test_sweep_short_form_runs_a_baseline_keeping_the_dataset_and_one_of_several_agents(tmp_path, hopper_file):
     """Through a sweep: a baseline that keeps the dataset in its buffer (IQL) and one of several
     agents (BR); every method's own run is tested above, two seeds at once (SAC from scratch
     through a sweep: tests/test_sweep.py). One worker, so that it reads the programs the two-seed
