@@ -6,8 +6,8 @@ import tempfile
 # default level, 7.4 s of 15.5 s at 0); the numbers differ only in rounding (the smoke run's
 # offline return 296.427758 against 296.427742). The whole suite, cold, on 2 cores of an AMD EPYC
 # family 25 model 1 (Zen 3): 813 s at the default level, 639 s at 0 (2026-12-22). The update pins
-# compute at XLA's defaults (tests/test_update_pins.py: production_xla_flags). XLA_FLAGS set outside the suite win:
-# `XLA_FLAGS= make test` runs everything at XLA's defaults.
+# too compute at 0, within their tolerance of the pins written at the default (tests/test_update_pins.py).
+# XLA_FLAGS set outside the suite win: `XLA_FLAGS= make test` runs everything at XLA's defaults.
 TEST_XLA_FLAGS = "--xla_force_host_platform_device_count=1 --xla_backend_optimization_level=0"
 os.environ.setdefault("XLA_FLAGS", TEST_XLA_FLAGS)
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
