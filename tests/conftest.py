@@ -25,6 +25,7 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 import jax  # noqa: E402  (after the environment above, which JAX reads at import)
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from helpers import mappings  # noqa: E402
 
 from enoto.data import write_hdf5  # noqa: E402
 
@@ -33,6 +34,20 @@ from enoto.data import write_hdf5  # noqa: E402
 # worker three times in test_training (a segmentation fault reading an entry, an abort writing one,
 # both inside jax/_src/compilation_cache.py), and jit's in-memory cache serves a worker's repeats.
 jax.config.update("jax_enable_compilation_cache", False)  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def release_compiled_programs():
+    """Every compiled program a worker keeps holds memory mappings of its own (one update of the
+    update pins' learners: 450–1,000 of them), and Linux refuses a process's mapping beyond
+    ``vm.max_map_count`` (65,530 here): a worker that had compiled every pin beside its other
+    tests aborted inside XLA's compiler, and the next shared library it loaded failed to map.
+    Past half the limit, jit's caches are emptied after the test, which gives the mappings back
+    (1,640 → 696 after one CQL-N update); below it, tests go on sharing their programs."""
+    yield
+    count = mappings()
+    if count is not None and count[0] > count[1] // 2:
+        jax.clear_caches()
 
 
 def rollout_arrays(env_id="Hopper-v5", steps=400, seed=0, max_len=60):

@@ -87,3 +87,12 @@ def random_episodes(env, episodes: int):
         while not any(env.step(env.action_space.sample())[2:4]):  # until terminated or truncated
             pass
     return env
+
+
+def mappings() -> tuple[int, int] | None:
+    """(this process's memory mappings, the most Linux gives one: ``vm.max_map_count``), or None off Linux."""
+    try:
+        with open("/proc/self/maps", "rb") as maps, open("/proc/sys/vm/max_map_count") as limit:
+            return maps.read().count(b"\n"), int(limit.read())
+    except OSError:
+        return None

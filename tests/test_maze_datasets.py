@@ -149,6 +149,9 @@ def test_online_training_and_evaluation_both_run_the_datasets_task(umaze_file, t
         return real(env_id, seed=seed, kwargs=kwargs)
 
     monkeypatch.setattr(experiment, "make_env", recording)
+    # the environments are made before either phase runs; the phases' training is not what is tested here
+    monkeypatch.setattr(experiment, "pretrain_seeds", lambda states, *args, **kwargs: states)
+    monkeypatch.setattr(experiment, "finetune_seeds", lambda *args, **kwargs: None)
     run = build_run_config(
         "lapo",
         "PointMaze_UMaze-v3",

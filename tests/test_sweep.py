@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import mappings
 
 from enoto.run.logger import read_metrics
 
@@ -423,7 +424,10 @@ datasets:
 variants:
   - {{label: ENOTO, method: enoto-cql, pretrained: "zoo:cqln-{{dataset}}-seed{{seed}}"}}
 """)
-    summary = sweep.run_sweep(sweep.load_spec(path), tmp_path / "zout", progress=False)
+    before = mappings()
+    summary = sweep.run_sweep(sweep.load_spec(path), tmp_path / "zout", progress=False)  # one task: in this process
+    # the task's compiled programs are given back with their memory mappings (sweep.execute)
+    assert before is None or mappings()[0] < before[0] + 500, (before, mappings())
     assert not (tmp_path / "zout" / "pretrained").exists()
     for row in summary["runs"]:
         entry = tmp_path / "zoo" / f"cqln-{Path(hopper_file).stem}-seed{row['seed']}"

@@ -446,7 +446,16 @@ def status_of(kind: str, run_json: dict, out: str | Path) -> str:
 
 def execute(task: Task) -> list[dict]:
     """Run one task in this process (what each worker calls): its seeds that stopped at the same
-    step (new ones and ones without a checkpoint alike) together, its finished seeds not at all."""
+    step (new ones and ones without a checkpoint alike) together, its finished seeds not at all.
+
+    jit's caches are emptied when the task ends. A worker runs task after task, and every program
+    it keeps compiled holds memory mappings of its own (one smoke-preset run of one method leaves
+    1,300–1,700), where Linux refuses a process's mapping beyond ``vm.max_map_count`` (65,530 by
+    default) and XLA aborts: a worker with a few dozen tasks behind it would die mid-grid. The
+    next task rarely runs the same programs, and a worker's persistent compilation cache serves
+    those it does."""
+    import jax
+
     from enoto.run.experiment import run_experiments
 
     statuses = [status_of(task.kind, run, out) for run, out in zip(task.runs, task.outs)]
@@ -457,22 +466,26 @@ def execute(task: Task) -> list[dict]:
             batches.setdefault(point, []).append(i)
     phases = ("offline",) if task.kind == "pretrain" else ("online",)
     results: list[dict[str, Any]] = [{"out": out, "status": "skipped"} for out in task.outs]
-    for members in batches.values():
-        summaries = run_experiments(
-            [run_config_from_json(task.runs[i]) for i in members],
-            [task.outs[i] for i in members],
-            phases=phases,
-            checkpoint=[task.checkpoints[i] for i in members],
-            resume=True,
-            progress=False,
-        )
-        for i, summary in zip(members, summaries):
-            plot_run(task.outs[i])
-            results[i] = {
-                "out": task.outs[i],
-                "status": "resumed" if statuses[i] == "partial" else "ran",
-                "summary": summary,
-            }
+    try:
+        for members in batches.values():
+            summaries = run_experiments(
+                [run_config_from_json(task.runs[i]) for i in members],
+                [task.outs[i] for i in members],
+                phases=phases,
+                checkpoint=[task.checkpoints[i] for i in members],
+                resume=True,
+                progress=False,
+            )
+            for i, summary in zip(members, summaries):
+                plot_run(task.outs[i])
+                results[i] = {
+                    "out": task.outs[i],
+                    "status": "resumed" if statuses[i] == "partial" else "ran",
+                    "summary": summary,
+                }
+    finally:
+        if batches:
+            jax.clear_caches()
     return results
 
 

@@ -6,7 +6,6 @@ functions of score arrays; ``enoto plot`` writes them into scores.md and profile
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import trim_mean
 
 IQM_RESAMPLES = 2000
 """Bootstrap resamples of the IQM's confidence interval (rliable's default is 2,000 too)."""
@@ -14,11 +13,19 @@ IQM_SEED = 0
 """The bootstrap's seed: the same runs give the same interval, so that scores.md is reproducible."""
 
 
+def _trim_mean(x: np.ndarray, axis: int = 0) -> np.ndarray:
+    """``scipy.stats.trim_mean(x, 0.25, axis)``, scipy.stats imported here: it takes 1.5–2 s to import,
+    and every ``enoto run`` loads this module through its curve's drawing, which needs none of it."""
+    from scipy.stats import trim_mean
+
+    return trim_mean(x, 0.25, axis=axis)
+
+
 def iqm(scores) -> float:
     """Interquartile mean: the mean of the middle 50 % of all the scores pooled, what is left after
     cutting ⌊n / 4⌋ of the n scores from each end of their sorted order (rliable's
     ``aggregate_iqm``, ``scipy.stats.trim_mean(x, 0.25)``); n < 4 cuts nothing (the mean)."""
-    return float(trim_mean(np.concatenate([np.ravel(np.asarray(s, dtype=float)) for s in scores]), 0.25))
+    return float(_trim_mean(np.concatenate([np.ravel(np.asarray(s, dtype=float)) for s in scores])))
 
 
 def _strata(strata) -> list[np.ndarray] | None:
@@ -52,9 +59,7 @@ def iqm_interval(
     arrays = _strata(strata)
     if arrays is None:
         return None
-    low, high = _percentiles(
-        trim_mean(np.concatenate(_resampled(arrays, resamples, seed), axis=1), 0.25, axis=1), level
-    )
+    low, high = _percentiles(_trim_mean(np.concatenate(_resampled(arrays, resamples, seed), axis=1), axis=1), level)
     return iqm(arrays), float(low), float(high)
 
 
