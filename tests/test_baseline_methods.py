@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import assert_resumed, crash_after_online_step
+from helpers import assert_resumed, cli_main, crash_after_online_step
 
 from enoto.run import checkpoints
 from enoto.run.logger import read_metrics
@@ -27,32 +27,31 @@ LEARNER = {"iql": "iql", "awac": "awac", "calql": "sacn", "pex": "pex", "br": "b
 
 
 @pytest.mark.parametrize("method", sorted(EXPECTED))
-def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_path, hopper_file):
+def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_path, hopper_file, capsys):
     """Two seeds in one process, each seed's files its own; then a crash after the online
     checkpoint at step 150 and ``--resume``: each seed resumes with the replay it saved (its
-    columns and rows; Balanced Replay's priorities file beside it), helpers.assert_resumed."""
+    columns and rows; Balanced Replay's priorities file beside it), helpers.assert_resumed. The
+    command runs in this process (its main, exit code and stderr), so that the resume reuses the
+    first run's compiled programs."""
     out = tmp_path / method
     args = [
-        sys.executable,
-        "-m",
-        "enoto.cli",
         "run",
         "--method",
         method,
         "--dataset",
-        str(hopper_file),
+        hopper_file,
         "--env",
         "Hopper-v5",
         "--out",
-        str(out),
+        out,
         "--preset",
         "smoke",
         "--no-progress",
         "--seeds",
         "0,1",
     ]
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
+    code, _, err = cli_main(capsys, *args)
+    assert code == 0, err
     learner = LEARNER[method]
     for k in (0, 1):
         run = json.loads((out / f"seed{k}" / "config.json").read_text())["run"]
@@ -70,11 +69,11 @@ def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_pa
         shutil.copytree(out, broken)
         (broken / "seed0" / "checkpoints" / "online_buffer.npz").unlink()
         at = args.index("--out") + 1
-        proc = subprocess.run([*args[:at], str(broken), *args[at + 1 :], "--resume"], capture_output=True, text=True)
-        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
-        assert "lacks its part 'buffer'" in proc.stderr.strip().splitlines()[-1]
-    proc = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
+        code, _, err = cli_main(capsys, *args[:at], broken, *args[at + 1 :], "--resume")
+        assert code == 2 and "Traceback" not in err, err
+        assert "lacks its part 'buffer'" in err.strip().splitlines()[-1]
+    code, _, err = cli_main(capsys, *args, "--resume")
+    assert code == 0, err
     for k in (0, 1):
         assert_resumed(out / f"seed{k}", saved[k])
 
