@@ -445,23 +445,59 @@ def _mean_over_datasets_rows(per_label_scores: dict[str, list], n_datasets: int)
 
 def _method_labels(dirs: list[Path]) -> dict[Path, str]:
     """The label of each run or ``--seeds`` folder: its method, or "method (folder)" where
-    several folders ran one method (a sweep's folder keeps its grid's labels)."""
-    methods = {d: _folder_method(d) for d in dirs}
+    several folders ran one method (a sweep's folder keeps its grid's labels). Folders whose runs
+    differ in their seeds only (one run's seeds made one at a time: ``enoto pretrain --seed S``
+    for each S) are one label, their seeds pooled, named by their names' common part where the
+    method has other folders."""
+    runs = {d: _folder_runs(d) for d in dirs}
+    methods = {d: rs[0].get("method") if rs else None for d, rs in runs.items()}
     folders = _folder_labels(dirs)
-    counts = {m: list(methods.values()).count(m) for m in methods.values()}
-    return {d: folders[d] if m is None else m if counts[m] == 1 else f"{m} ({folders[d]})" for d, m in methods.items()}
+    groups: dict[tuple, list[Path]] = {}  # (method, the runs' settings but the seed) -> its folders
+    for d, rs in runs.items():
+        if methods[d] is not None:
+            groups.setdefault((methods[d], _without_seed(rs[0])), []).append(d)
+    for key, members in list(groups.items()):
+        seeds = [r["seed"] for d in members for r in runs[d]]
+        if len(set(seeds)) < len(seeds) or any(len({_without_seed(r) for r in runs[d]}) > 1 for d in members):
+            del groups[key]  # a seed twice, or a folder of several settings: each folder its own label
+            groups.update({(key[0], str(d)): [d] for d in members})
+    group_of = {d: members for members in groups.values() for d in members}
+    per_method = {m: sum(1 for key in groups if key[0] == m) for m in methods.values()}
+    labels = {}
+    for d, m in methods.items():
+        if m is None:
+            labels[d] = folders[d]
+        elif per_method[m] == 1:
+            labels[d] = m
+        else:
+            names = [folders[g] for g in group_of[d]]
+            labels[d] = f"{m} ({names[0] if len(names) == 1 else _common_name(names)})"
+    return labels
 
 
-def _folder_method(folder: Path) -> str | None:
-    """The method of a run folder or of a ``--seeds`` folder's first run; None for any other folder."""
+def _folder_runs(folder: Path) -> list[dict]:
+    """The stored runs (config.json's ``run``) of a run folder or a ``--seeds`` folder; none for
+    any other folder."""
     if (folder / "summary.json").exists():
-        return None
+        return []
     runs = [folder] if RunFolder(folder).config.exists() else sorted(folder.glob("seed*"), key=lambda d: d.name)
-    for run in runs:
-        stored = RunFolder(run).stored_json()
-        if stored is not None:
-            return stored.get("method")
-    return None
+    return [stored for stored in (RunFolder(run).stored_json() for run in runs) if stored is not None]
+
+
+def _without_seed(run: dict) -> str:
+    """A stored run's settings but its seed, as one comparable string."""
+    import json
+
+    return json.dumps({k: v for k, v in run.items() if k != "seed"}, sort_keys=True, default=str)
+
+
+def _common_name(names: list[str]) -> str:
+    """The folder names' common beginning without a trailing seed number and separators
+    (``cql10-hopper-seed0``, ``cql10-hopper-seed1`` → ``cql10-hopper``), else the names joined."""
+    import re
+
+    common = re.sub(r"(seed)?\d*$", "", os.path.commonprefix(names)).rstrip("-_ ")
+    return common or ", ".join(names)
 
 
 def _folder_labels(dirs: list[Path]) -> dict[Path, str]:
