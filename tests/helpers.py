@@ -14,7 +14,8 @@ def tiny_batch(seed: int = 0, size: int = 8) -> dict:
 
 
 def cli_main(capsys, *args) -> tuple[int, str, str]:
-    """`enoto ARGS` in this process: (exit code, stdout, stderr)."""
+    """`enoto ARGS` in this process: (exit code, stdout, stderr); ``capsys`` or ``capfd`` (the latter
+    also takes what native code writes to the stderr file, as a subprocess's stderr would)."""
     import pytest
 
     from enoto.cli import main as cli

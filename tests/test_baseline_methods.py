@@ -27,12 +27,12 @@ LEARNER = {"iql": "iql", "awac": "awac", "calql": "sacn", "pex": "pex", "br": "b
 
 
 @pytest.mark.parametrize("method", sorted(EXPECTED))
-def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_path, hopper_file, capsys):
+def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_path, hopper_file, capfd):
     """Two seeds in one process, each seed's files its own; then a crash after the online
     checkpoint at step 150 and ``--resume``: each seed resumes with the replay it saved (its
     columns and rows; Balanced Replay's priorities file beside it), helpers.assert_resumed. The
-    command runs in this process (its main, exit code and stderr), so that the resume reuses the
-    first run's compiled programs."""
+    command runs in this process (its main, exit code and everything written to the stderr file),
+    so that the resume reuses the first run's compiled programs."""
     out = tmp_path / method
     args = [
         "run",
@@ -50,7 +50,7 @@ def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_pa
         "--seeds",
         "0,1",
     ]
-    code, _, err = cli_main(capsys, *args)
+    code, _, err = cli_main(capfd, *args)
     assert code == 0, err
     learner = LEARNER[method]
     for k in (0, 1):
@@ -69,10 +69,10 @@ def test_cli_runs_the_method_for_two_seeds_at_once_and_resumes_it(method, tmp_pa
         shutil.copytree(out, broken)
         (broken / "seed0" / "checkpoints" / "online_buffer.npz").unlink()
         at = args.index("--out") + 1
-        code, _, err = cli_main(capsys, *args[:at], broken, *args[at + 1 :], "--resume")
+        code, _, err = cli_main(capfd, *args[:at], broken, *args[at + 1 :], "--resume")
         assert code == 2 and "Traceback" not in err, err
         assert "lacks its part 'buffer'" in err.strip().splitlines()[-1]
-    code, _, err = cli_main(capsys, *args, "--resume")
+    code, _, err = cli_main(capfd, *args, "--resume")
     assert code == 0, err
     for k in (0, 1):
         assert_resumed(out / f"seed{k}", saved[k])

@@ -138,7 +138,7 @@ def test_a_minari_maze_dataset_takes_its_eval_task_and_is_relabelled_to_its_goal
         task_kwargs(ds.metadata, "PointMaze_Large-v3")
 
 
-def test_online_training_and_evaluation_both_run_the_datasets_task(umaze_file, tmp_path, monkeypatch):
+def test_the_online_and_evaluation_environments_are_made_with_the_datasets_task(umaze_file, tmp_path, monkeypatch):
     from enoto.run import experiment
 
     made = []

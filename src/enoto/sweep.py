@@ -448,7 +448,8 @@ def execute(task: Task) -> list[dict]:
     """Run one task in this process (what each worker calls): its seeds that stopped at the same
     step (new ones and ones without a checkpoint alike) together, its finished seeds not at all.
 
-    jit's caches are emptied when the task ends. A worker runs task after task, and every program
+    jit's caches are emptied when the task ends (this process's: a pool worker's, or with one
+    worker the caller's own). A worker runs task after task, and every program
     it keeps compiled holds memory mappings of its own (one smoke-preset run of one method leaves
     1,300–1,700), where Linux refuses a process's mapping beyond ``vm.max_map_count`` (65,530 by
     default) and XLA aborts: a worker with a few dozen tasks behind it would die mid-grid. The

@@ -594,8 +594,9 @@ def plot(
 ) -> None:
     """Paper-style figures and the table of final and best normalised scores for a sweep folder,
     a run folder or a --seeds folder (mean ± std over its seeds), or several drawn as one: their
-    runs together (a run or --seeds folder labelled with its method, and its name where folders share one;
-    folders that differ in their seed only are one label, their seeds pooled), figure groups of one name joined.
+    runs together (a run or --seeds folder labelled with its method, and its name where folders share
+    one; folders that differ in their seed and dataset only are one label, their seeds pooled), figure
+    groups of one name joined.
 
     Args:
         sweep_dirs: Folders written by `enoto sweep`, `enoto run` (with or without --seeds) or `enoto pretrain`.

@@ -446,9 +446,11 @@ def _mean_over_datasets_rows(per_label_scores: dict[str, list], n_datasets: int)
 def _method_labels(dirs: list[Path]) -> dict[Path, str]:
     """The label of each run or ``--seeds`` folder: its method, or "method (folder)" where
     several folders ran one method (a sweep's folder keeps its grid's labels). Folders whose runs
-    differ in their seeds only (one run's seeds made one at a time: ``enoto pretrain --seed S``
-    for each S) are one label, their seeds pooled, named by their names' common part where the
-    method has other folders."""
+    differ in their seeds and tasks only (one run's seeds made one at a time, ``enoto pretrain
+    --seed S`` for each S, on each dataset) are one label, their seeds pooled; where the method has
+    other folders it is named by their names less the seed (``cql10-hopper-seed0``, ``-seed1`` →
+    ``cql10-hopper``), or by their names joined where that name is taken or a name does not end in
+    its seed."""
     runs = {d: _folder_runs(d) for d in dirs}
     methods = {d: rs[0].get("method") if rs else None for d, rs in runs.items()}
     folders = _folder_labels(dirs)
@@ -457,22 +459,20 @@ def _method_labels(dirs: list[Path]) -> dict[Path, str]:
         if methods[d] is not None:
             groups.setdefault((methods[d], _without_seed(rs[0])), []).append(d)
     for key, members in list(groups.items()):
-        seeds = [r["seed"] for d in members for r in runs[d]]
+        seeds = [(r.get("dataset") or r.get("env_id"), r["seed"]) for d in members for r in runs[d]]
         if len(set(seeds)) < len(seeds) or any(len({_without_seed(r) for r in runs[d]}) > 1 for d in members):
-            del groups[key]  # a seed twice, or a folder of several settings: each folder its own label
+            del groups[key]  # a seed twice on a dataset, or a folder of several settings: each folder its own label
             groups.update({(key[0], str(d)): [d] for d in members})
-    group_of = {d: members for members in groups.values() for d in members}
+    names = {key: _group_name([folders[d] for d in members]) for key, members in groups.items()}
+    for key, members in groups.items():  # a group's name that another group of its method has: its folders' names
+        if len(members) > 1 and any(k[0] == key[0] and k != key and names[k] == names[key] for k in groups):
+            names[key] = ", ".join(folders[d] for d in members)
     per_method = {m: sum(1 for key in groups if key[0] == m) for m in methods.values()}
     labels = {}
-    for d, m in methods.items():
-        if m is None:
-            labels[d] = folders[d]
-        elif per_method[m] == 1:
-            labels[d] = m
-        else:
-            names = [folders[g] for g in group_of[d]]
-            labels[d] = f"{m} ({names[0] if len(names) == 1 else _common_name(names)})"
-    return labels
+    for key, members in groups.items():
+        for d in members:
+            labels[d] = key[0] if per_method[key[0]] == 1 else f"{key[0]} ({names[key]})"
+    return {d: labels.get(d, folders[d]) for d in dirs}
 
 
 def _folder_runs(folder: Path) -> list[dict]:
@@ -485,19 +485,23 @@ def _folder_runs(folder: Path) -> list[dict]:
 
 
 def _without_seed(run: dict) -> str:
-    """A stored run's settings but its seed, as one comparable string."""
+    """A stored run's settings but its seed and its task (dataset and environment: a label's rows
+    are per dataset already), as one comparable string."""
     import json
 
-    return json.dumps({k: v for k, v in run.items() if k != "seed"}, sort_keys=True, default=str)
+    return json.dumps(
+        {k: v for k, v in run.items() if k not in ("seed", "dataset", "env_id")}, sort_keys=True, default=str
+    )
 
 
-def _common_name(names: list[str]) -> str:
-    """The folder names' common beginning without a trailing seed number and separators
-    (``cql10-hopper-seed0``, ``cql10-hopper-seed1`` → ``cql10-hopper``), else the names joined."""
+def _group_name(names: list[str]) -> str:
+    """A group's folder name, or for several, their names' common stem where each ends in its seed
+    (``cql10-hopper-seed0``, ``cql10-hopper-seed1`` → ``cql10-hopper``), else their names joined."""
     import re
 
-    common = re.sub(r"(seed)?\d*$", "", os.path.commonprefix(names)).rstrip("-_ ")
-    return common or ", ".join(names)
+    stems = {re.sub(r"[-_ ]?seed\d+$", "", name) for name in names}
+    stem = stems.pop() if len(stems) == 1 else ""
+    return names[0] if len(names) == 1 else stem if stem and stem not in names else ", ".join(names)
 
 
 def _folder_labels(dirs: list[Path]) -> dict[Path, str]:
