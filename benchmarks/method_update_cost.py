@@ -6,9 +6,9 @@ two methods' costs per update compare at equal arithmetic.
         [--set compute_dtype=float32]
 
 The update is the method's offline learner on synthetic data of the environment's sizes
-(``enoto.bench.synthetic_data``, with Balanced Replay's density-ratio columns), jitted and run
-once before ``--updates`` timed calls; the methods alternate for ``--rounds`` rounds. Prints one
-JSON line per method and round.
+(``enoto.bench.learner_batch``, with Balanced Replay's and Cal-QL's columns), jitted and run once
+before ``--updates`` timed calls, its FLOP count ``enoto.bench.update_cost``'s, read after the
+timing; the methods alternate for ``--rounds`` rounds. Prints one JSON line per method and round.
 """
 
 import argparse
@@ -22,15 +22,6 @@ import jax.numpy as jnp
 from enoto import bench
 from enoto.agents import learner as learners
 from enoto.run.methods import build_run_config
-
-
-def _batch(size: int, obs: int, act: int) -> dict:
-    batch = bench.synthetic_data(size, obs, act, seed=0)
-    other = bench.synthetic_data(size, obs, act, seed=1)
-    for side in ("offline", "online"):  # Balanced Replay's density-ratio samples
-        batch[f"ratio_{side}_observations"], batch[f"ratio_{side}_actions"] = other["observations"], other["actions"]
-    batch["returns_to_go"] = 20.0 * other["rewards"]  # Cal-QL's bound
-    return {k: jnp.asarray(v) for k, v in batch.items()}
 
 
 def main() -> None:
@@ -47,16 +38,14 @@ def main() -> None:
     env = gym.make(a.env)
     obs, act = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
+    overrides = dict(item.split("=", 1) for item in a.set)
     for round_ in range(a.rounds):
         for method in a.methods:
-            overrides = dict(item.split("=", 1) for item in a.set)
             config = build_run_config(method, a.env, "synthetic.hdf5", preset=a.preset, overrides=overrides).offline
             learner = learners.learner_for(config)
             state = learner.create(jax.random.PRNGKey(0), obs, act, config)
-            batch = _batch(config.batch_size, obs, act)
+            batch = {k: jnp.asarray(v) for k, v in bench.learner_batch(config.batch_size, obs, act, 0, 1).items()}
             update = jax.jit(learner.update, static_argnames="config")
-            cost = update.lower(state, batch, jax.random.PRNGKey(1), config=config).compile().cost_analysis()
-            cost = cost[0] if isinstance(cost, list) else cost
             state, _ = update(state, batch, jax.random.PRNGKey(1), config=config)
             jax.block_until_ready(state)
             start = time.perf_counter()
@@ -73,7 +62,9 @@ def main() -> None:
                         "compute_dtype": getattr(config, "compute_dtype", None),
                         "batch_size": config.batch_size,
                         "ms_per_update": round(1000 * seconds, 1),
-                        "gflop_per_update": round(float(cost.get("flops", 0.0)) / 1e9, 2),
+                        "gflop_per_update": round(
+                            bench.update_cost(learner, state, batch, config)["gflop_per_update"], 2
+                        ),
                     }
                 ),
                 flush=True,

@@ -10,9 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import METHOD_OF
-from pins.update_pins import ALGOS, _configs, learner_batch
+from pins.update_pins import ALGOS, _configs
 
 from enoto.agents import learner as learners
+from enoto.bench import learner_batch
 from enoto.run import checkpoints
 from enoto.run.methods import build_run_config
 

@@ -58,6 +58,18 @@ def synthetic_data(size: int, observation_dim: int, action_dim: int, seed: int =
     }
 
 
+def learner_batch(size: int, obs: int, act: int, seed: int, other_seed: int) -> dict[str, np.ndarray]:
+    """``bench.synthetic_data`` with every column some learner reads besides the five: Balanced
+    Replay's density-ratio samples (both sides the draw of ``other_seed``) and Cal-QL's
+    returns-to-go (20 × that draw's rewards)."""
+    batch = synthetic_data(size, obs, act, seed=seed)
+    other = synthetic_data(size, obs, act, seed=other_seed)
+    for side in ("offline", "online"):
+        batch[f"ratio_{side}_observations"], batch[f"ratio_{side}_actions"] = other["observations"], other["actions"]
+    batch["returns_to_go"] = 20.0 * other["rewards"]  # Cal-QL's bound
+    return batch
+
+
 def prepared_on_synthetic_data(
     config: Any, observation_dim: int, action_dim: int, size: int = 100_000
 ) -> tuple[Any, dict[str, np.ndarray]]:

@@ -67,18 +67,6 @@ def _configs(algo: str) -> tuple[object, object | None]:
     return (offline, None) if METHOD_PINS[algo] == "offline" else (offline, online)
 
 
-def learner_batch(size: int, obs: int, act: int, seed: int, other_seed: int) -> dict[str, np.ndarray]:
-    """``bench.synthetic_data`` with every column some learner reads besides the five: Balanced
-    Replay's density-ratio samples (both sides the draw of ``other_seed``) and Cal-QL's
-    returns-to-go (20 × that draw's rewards)."""
-    batch = bench.synthetic_data(size, obs, act, seed=seed)
-    other = bench.synthetic_data(size, obs, act, seed=other_seed)
-    for side in ("offline", "online"):
-        batch[f"ratio_{side}_observations"], batch[f"ratio_{side}_actions"] = other["observations"], other["actions"]
-    batch["returns_to_go"] = 20.0 * other["rewards"]  # Cal-QL's bound
-    return batch
-
-
 def pinned_outputs(algo: str) -> dict[str, np.ndarray]:
     """A fingerprint of every floating-point state leaf (parameters, target parameters, optimiser
     moments) and every metric after ``UPDATES`` float32 updates from seed 0 on one fixed synthetic
@@ -91,7 +79,7 @@ def pinned_outputs(algo: str) -> dict[str, np.ndarray]:
     config, online = _configs(algo)
     learner = learners.learner_for(config)
     state = learner.create(jax.random.PRNGKey(0), OBS, ACT, config)
-    batch = learner_batch(SIZES["batch_size"], OBS, ACT, seed=3, other_seed=4)
+    batch = bench.learner_batch(SIZES["batch_size"], OBS, ACT, seed=3, other_seed=4)
     update = jax.jit(learner.update, static_argnames="config")
     if online is not None:
         state, config = learner.switch(state, online, "reset"), online
