@@ -180,7 +180,7 @@ def test_plot_draws_run_folders_seeds_folders_and_pretrainings(grid, tmp_path):
     last = [r for r in read_metrics(pretrained / "metrics.jsonl") if r["kind"] == "eval"][-1]["normalized_score"]
     assert row[3].startswith(f"{last:.1f}") and row[4] == "—"
     assert not list((tmp_path / "pre").glob("q-*.png"))  # no online phase: no fine-tuning figures
-    # folders that differ in their seed only (one pre-training per seed, made apart) are one label
+    # folders that differ in their seed and dataset only (one pre-training per seed, made apart) are one label
     from enoto.views.plotting import plot_sweep
 
     pres = sorted(c.parent for c in (out / "pretrained").rglob("config.json"))

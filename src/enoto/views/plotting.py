@@ -451,27 +451,26 @@ def _method_labels(dirs: list[Path]) -> dict[Path, str]:
     other folders it is named by their names less the seed (``cql10-hopper-seed0``, ``-seed1`` →
     ``cql10-hopper``), or by their names joined where that name is taken or a name does not end in
     its seed."""
+    import collections
+
     runs = {d: _folder_runs(d) for d in dirs}
-    methods = {d: rs[0].get("method") if rs else None for d, rs in runs.items()}
     folders = _folder_labels(dirs)
-    groups: dict[tuple, list[Path]] = {}  # (method, the runs' settings but the seed) -> its folders
+    groups: dict[tuple, list[Path]] = {}  # (method, the runs' settings but seed and task) -> its folders
     for d, rs in runs.items():
-        if methods[d] is not None:
-            groups.setdefault((methods[d], _without_seed(rs[0])), []).append(d)
+        settings = {_without_seed(r) for r in rs}
+        if rs and rs[0].get("method") is not None:  # a folder of several settings is a group of its own
+            groups.setdefault((rs[0].get("method"), settings.pop() if len(settings) == 1 else str(d)), []).append(d)
     for key, members in list(groups.items()):
         seeds = [(r.get("dataset") or r.get("env_id"), r["seed"]) for d in members for r in runs[d]]
-        if len(set(seeds)) < len(seeds) or any(len({_without_seed(r) for r in runs[d]}) > 1 for d in members):
-            del groups[key]  # a seed twice on a dataset, or a folder of several settings: each folder its own label
+        if len(set(seeds)) < len(seeds):  # a seed twice on a dataset: each folder its own label
+            del groups[key]
             groups.update({(key[0], str(d)): [d] for d in members})
     names = {key: _group_name([folders[d] for d in members]) for key, members in groups.items()}
     for key, members in groups.items():  # a group's name that another group of its method has: its folders' names
         if len(members) > 1 and any(k[0] == key[0] and k != key and names[k] == names[key] for k in groups):
             names[key] = ", ".join(folders[d] for d in members)
-    per_method = {m: sum(1 for key in groups if key[0] == m) for m in methods.values()}
-    labels = {}
-    for key, members in groups.items():
-        for d in members:
-            labels[d] = key[0] if per_method[key[0]] == 1 else f"{key[0]} ({names[key]})"
+    per_method = collections.Counter(method for method, _ in groups)
+    labels = {d: m if per_method[m] == 1 else f"{m} ({names[m, k]})" for (m, k), ds in groups.items() for d in ds}
     return {d: labels.get(d, folders[d]) for d in dirs}
 
 
