@@ -384,3 +384,20 @@ def test_one_seed_is_not_called_a_spread_and_an_unevaluated_run_says_so(tmp_path
     (empty / "metrics.jsonl").write_text("")
     plot_run(empty)
     assert "no evaluation yet" in texts
+
+
+def test_folders_of_one_runs_seeds_are_one_label_whose_name_no_other_folder_has(tmp_path):
+    """`enoto pretrain --seed S` folders (names ending in their seeds, settings the same) pool their
+    seeds under one label; where that label's name (``x``) is another folder's, of other settings,
+    the group is named by its folders' names, so that the two never pool."""
+    from enoto.views.plotting import plot_sweep
+
+    seeds = [_run_folder(tmp_path / f"x-seed{s}", seed=s, final=40.0 + s) for s in (0, 1)]
+    other = _run_folder(tmp_path / "x", seed=0)
+    config = json.loads((other / "config.json").read_text())
+    config["run"]["online_steps"] += 1  # other settings, the same method
+    (other / "config.json").write_text(json.dumps(config))
+    rows = plot_sweep([*seeds, other], tmp_path / "plots")["rows"]
+    assert sorted((r["label"], r["seeds"]) for r in rows) == [("cql-sac (x)", 1), ("cql-sac (x-seed0, x-seed1)", 2)]
+    rows = plot_sweep(seeds, tmp_path / "alone")["rows"]
+    assert [(r["label"], r["seeds"]) for r in rows] == [("cql-sac", 2)]
