@@ -2,8 +2,6 @@
 # its own source's recipe at `cpu` sizes (docs/results/cpu-baselines.md, "The comparison from
 # pre-trainings that hold: plan"). The data, then each method's pre-trainings, seeds 0-4:
 #   enoto data make halfcheetah-medium-v5 --preset cpu --seed 0
-#   enoto data make walker2d-medium-v5 --preset cpu --seed 0
-#   enoto data make hopper-medium-v5 --preset cpu --seed 0        # sha256 6a42c030653ac3c991e444727684b5cd55270795ce2744bea73d14cf6b9428a4
 #   enoto pretrain --method M --dataset TASK-medium-v5-cpu --env ENV --preset cpu --seed S --offline-steps 50000 \
 #       --set offline_eval_interval=2500 eval_episodes=10 keep_offline_checkpoints=5 --out RUN
 #   enoto zoo add RUN --name PREFIX-TASK-medium-v5-cpu-seedS
@@ -18,8 +16,9 @@ online_steps: 30000
 set: {online_eval_interval: 1000, eval_episodes: 10}
 datasets:
   - {dataset: halfcheetah-medium-v5-cpu, env: HalfCheetah-v5}
-  - {dataset: walker2d-medium-v5-cpu, env: Walker2d-v5}
-  - {dataset: hopper-medium-v5-cpu, env: Hopper-v5}
+  # Walker2d is left out (CQL-10's pre-trainings do not hold there; docs/results/cpu-claims.md).
+  # Hopper: cpu-comparison-hopper.yaml (its CQL pre-trainings sum the conservative penalty, and so
+  # does its CQL->CQL online).
 variants:   # the first label is the one scores.md's probability of improvement compares with each other
   - {label: ENOTO, method: enoto-cql, pretrained: "zoo:cql10-{dataset}-seed{seed}"}
   - {label: AWAC, method: awac, pretrained: "zoo:awac-{dataset}-seed{seed}"}
