@@ -135,3 +135,25 @@ def test_a_refused_resume_names_each_setting_apart_with_its_stored_and_new_value
     ]
     iql = build_run_config("iql", "Hopper-v5", "d.hdf5", preset="smoke")
     assert settings_apart(run, iql, ["online"]) == ["online=SACNConfig (now IQLConfig)"]
+
+
+CARD = {"transitions": 200, "episodes": 4, "return_mean": 812.5, "return_std": 30.25, "env_id": "Hopper-v5"}
+
+
+def test_a_fine_tuning_that_reads_other_data_than_its_pre_training_says_so_once(tmp_path):
+    from enoto.run.experiment import other_dataset_notes
+
+    pre = RunFolder(tmp_path / "pre")
+    pre.open(RUN, resume=False, dataset_card=CARD, versions={})
+    assert pre.stored_card() == CARD
+    start = pre.checkpoint("offline_final")
+    iql = build_run_config("iql", "Hopper-v5", "data.hdf5", preset="smoke")  # half of each batch from the data
+    assert iql.offline_ratio > 0
+    assert other_dataset_notes(iql, [start, start], dict(CARD)) == []
+    (note,) = other_dataset_notes(iql, [start, start], dict(CARD, return_mean=790.0))
+    assert "pre-trained on another dataset than 'data.hdf5'" in note
+    assert "mean return 812.5, here 200 transitions, mean return 790.0" in note
+    assert other_dataset_notes(iql, [start], dict(CARD, episodes=5)) != []
+    # the online phase of cql-sac reads no data: nothing to say; nor without a stored card
+    assert other_dataset_notes(RUN, [start], dict(CARD, return_mean=790.0)) == []
+    assert other_dataset_notes(iql, [tmp_path / "elsewhere" / "checkpoints" / "x.ckpt"], CARD) == []

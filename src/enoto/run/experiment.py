@@ -116,7 +116,7 @@ def run_experiments(
         if resume and progress and start_points:
             _say_resuming(folders, start_points)
         states = None if starts[0] is None else learners.stack([_load_pretrained(c, run, spec) for c in starts])
-        for note in () if resume else notes:
+        for note in () if resume else [*notes, *other_dataset_notes(run, starts, card)]:
             print(note, file=sys.stderr)
         if "offline" in phases:
             states = _offline_phase(train_runs, ctxs, spec, start_points, None if starts[0] is None else starts)
@@ -221,6 +221,40 @@ def prepare_run(run: RunConfig, dataset) -> RunConfig:
 def summarize(out_dir: str | Path) -> dict[str, Any]:
     """The last evaluation of each phase in a run folder."""
     return RunFolder(out_dir).summary()
+
+
+CARD_IDENTITY = ("transitions", "episodes", "return_mean", "return_std")
+"""The dataset card's fields that tell two files apart: equal for the same file, and a dataset
+generated again on another machine or software stack differs in them."""
+
+
+def other_dataset_notes(run: RunConfig, starts: Sequence, card: dict | None) -> list[str]:
+    """A line for each pre-trained checkpoint whose pre-training read another dataset than the one
+    this fine-tuning draws from online (``offline_ratio`` > 0 or ``online_buffer = offline``): the
+    two dataset cards (its run folder's ``config.json`` and this run's) differ in CARD_IDENTITY.
+    A note, not a refusal: fine-tuning on other data can be meant; unmeant, the fine-tuning's
+    offline batches come from a file the critic was not trained on."""
+    if card is None or not (run.offline_ratio > 0 or run.online_buffer == "offline"):
+        return []
+    lines = []
+    for start in dict.fromkeys(str(c) for c in starts if c is not None):
+        stored = RunFolder(checkpoints.run_folder_of(start)).stored_card()
+        if stored is None or all(stored.get(k) == card.get(k) for k in CARD_IDENTITY):
+            continue
+        lines.append(
+            f"enoto: note: '{start}' was pre-trained on another dataset than '{run.dataset}' "
+            f"({_card_line(stored)}, here {_card_line(card)}); its fine-tuning's offline batches come from this one"
+        )
+    return lines
+
+
+def _card_line(card: dict) -> str:
+    size, mean = card.get("transitions"), card.get("return_mean")
+    return (
+        f"{size:,} transitions, mean return {mean:.1f}"
+        if isinstance(size, int) and isinstance(mean, float)
+        else "unknown"
+    )
 
 
 def _dataset_card(dataset, env_id: str) -> dict | None:

@@ -133,6 +133,12 @@ class RunFolder:
         config = json.loads(self.config.read_text())
         return migration.run_json(config["run"], migration.run_format(config))
 
+    def stored_card(self) -> dict | None:
+        """config.json's dataset card (the summary of the dataset the run read), or None."""
+        if not self.config.exists():
+            return None
+        return json.loads(self.config.read_text()).get("dataset_card")
+
     def open(self, run: RunConfig, resume: bool, dataset_card: dict | None, versions: dict[str, str]) -> None:
         """Create the folder and its config.json, or, with ``resume``, check that it holds this
         same run; a folder with files is never overwritten."""
