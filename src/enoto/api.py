@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import Any, Callable
 
@@ -237,7 +236,7 @@ class Agent:
                 f"checkpoint '{path}' names no run and '{folder.config}' does not exist; expected a file "
                 "saved by Agent.save or one in a run folder's checkpoints/"
             )
-        card = json.loads(folder.config.read_text()).get("dataset_card") or {}
+        card = folder.stored_card() or {}
         agent = cls(run.method, env_id or run.env_id, run.preset, run.seed)
         agent.run, agent.task = run, dict(card.get("task_kwargs") or {})
         if card.get("reference") == "dataset" and run.dataset and env_id in (None, run.env_id):
