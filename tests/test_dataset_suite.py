@@ -227,3 +227,20 @@ def test_an_interrupted_make_leaves_no_file_and_restarts(tmp_path, monkeypatch):
     )
     path = generate.make("hopper-expert-v5", preset="smoke", progress=False)
     assert path.exists() and data.load(path).num_episodes >= 1
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="a one-core machine runs XLA on one thread anyway")
+def test_data_make_runs_xla_on_one_core_whatever_the_machine_has(tmp_path):
+    # XLA's thread count reaches a 256-wide behaviour run's numbers (docs/datasets.md), so the CLI
+    # starts XLA on one core: the file is then the same on a 2-core and a 64-core machine
+    proc = subprocess.run(
+        [sys.executable, "-m", "enoto.cli", "data", "make", "hopper-medium-v5", "--preset", "smoke", "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "ENOTO_DATA_DIR": str(tmp_path)},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert len(data.load(json.loads(proc.stdout)["path"])) > 0
+    run = json.loads((tmp_path / "behaviour" / "hopper-seed0-smoke" / "run.json").read_text())
+    assert run["cores"] == 1

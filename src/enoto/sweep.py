@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any, cast
 
 from enoto.errors import EnotoError, did_you_mean, write_text
+from enoto.machine.cores import usable_cores
 from enoto.run.folder import RunFolder
 from enoto.run.methods import RunConfig, build_run_config, run_config_from_json
 from enoto.views.plotting import plot_run
@@ -488,13 +489,6 @@ def execute(task: Task) -> list[dict]:
         if batches:
             jax.clear_caches()
     return results
-
-
-def usable_cores() -> list[int]:
-    """The cores this process may run on (its affinity mask, which ``taskset`` narrows)."""
-    if hasattr(os, "sched_getaffinity"):
-        return sorted(os.sched_getaffinity(0))
-    return list(range(os.cpu_count() or 1))
 
 
 def worker_count(workers: int | None, tasks: int) -> int:

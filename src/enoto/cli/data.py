@@ -74,7 +74,8 @@ def data_make(
     force: bool = False,
 ) -> None:
     """Generate a D4RL-style dataset: on a Gymnasium v5 task (SAC behaviour run, D4RL's recipe),
-    or on a PointMaze (waypoint planner and PD controller, D4RL's maze2d recipe).
+    or on a PointMaze (waypoint planner and PD controller, D4RL's maze2d recipe). Runs on one
+    core, so that the file does not depend on the machine's core count.
 
     Args:
         name: {hopper,halfcheetah,walker2d,ant}-{random,medium,medium-replay,expert,medium-expert}-v5,
@@ -86,7 +87,9 @@ def data_make(
         force: Replace the output file if it exists.
     """
     from enoto.generation import locomotion as generate
+    from enoto.machine.cores import one_core_before_xla
 
+    one_core_before_xla()  # the file then does not depend on the machine's core count
     path = generate.make(name, preset=preset, out=out, seed=seed, progress=progress, force=force)
     print(json.dumps({"path": str(path)}))
 

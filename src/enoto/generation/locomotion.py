@@ -34,6 +34,7 @@ from enoto.ensemble.networks import tanh_gaussian_sample
 from enoto.envs import TASKS, make_env, normalized_score
 from enoto.errors import DATA_GO_ON, EnotoError, write_or_explain, write_text
 from enoto.generation.provenance import versions
+from enoto.machine.cores import usable_cores
 from enoto.replay.buffer import ReplayBuffer
 from enoto.run import checkpoints
 from enoto.run.evaluation import evaluate
@@ -272,6 +273,7 @@ class BehaviourRun:
             "seed": self.seed,
             "generation_config": _jsonable(dataclasses.asdict(self.cfg)),
             "snapshots": [{"step": s["step"], "return": s["return"]} for s in run["snapshots"]],
+            "cores": len(usable_cores()),  # XLA's threads, which reach the numbers (machine.cores)
         }
         write_text(self.info_path, json.dumps(info, indent=2), DATA_GO_ON)
 
@@ -312,7 +314,10 @@ def make(
     :mod:`enoto.generation.maze`) and write it; returns the path. The default file is
     ``data.preset_name(name, preset)`` in the cache; an existing file is refused unless ``force``.
 
-    The behaviour run of (task, seed, preset) is trained once and reused by every kind."""
+    The behaviour run of (task, seed, preset) is trained once and reused by every kind. Its
+    numbers depend on XLA's thread count, so ``enoto data make`` starts XLA on one core
+    (:func:`enoto.machine.cores.one_core_before_xla`); a caller in a process whose XLA already
+    runs on more cores gets another file than the command (docs/datasets.md)."""
     from enoto.data import cache_dir, output_path
 
     if name.startswith("pointmaze-"):
