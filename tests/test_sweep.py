@@ -211,6 +211,21 @@ variants:
     assert result["status"] == {"ran": 1}
 
 
+def test_a_local_ray_instance_runs_its_workers_at_the_commands_priority(monkeypatch):
+    # Ray starts workers at nice 15: beside any other busy process a local grid then crawled (the
+    # one-run smoke sweep above took 7 min beside two runs, 28 s at nice 0); a cluster keeps its own
+    from enoto import sweep as sweeps
+
+    started = []
+    fake = type("Ray", (), {"is_initialized": staticmethod(lambda: False), "init": lambda **k: started.append(k)})
+    monkeypatch.setattr(sweeps, "_require_ray", lambda: fake)
+    monkeypatch.setattr(sweeps, "_check_reachable", lambda address: None)
+    for address, niceness in ((None, "0"), ("local", "0"), ("10.0.0.1:6379", None)):
+        monkeypatch.delenv("RAY_worker_niceness", raising=False)
+        sweeps._ray_started(address)
+        assert os.environ.get("RAY_worker_niceness") == niceness and started[-1]["address"] == address
+
+
 def test_the_seeds_of_one_variant_and_dataset_are_one_task(tmp_path, hopper_file):
     from enoto.sweep import load_spec, plan
 

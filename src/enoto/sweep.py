@@ -658,6 +658,9 @@ def _ray_started(ray_address: str | None):
     ray = _require_ray()
     if not ray.is_initialized():
         _check_reachable(ray_address)
+        if ray_address in (None, "local"):  # Ray starts its workers at nice 15 (its worker_niceness):
+            # a local instance's workers are the grid itself, which any other process would starve
+            os.environ.setdefault("RAY_worker_niceness", "0")
         try:
             ray.init(address=ray_address, include_dashboard=False, log_to_driver=False)
         except Exception as e:  # ray raises many kinds (ConnectionError, AuthenticationError, …)
