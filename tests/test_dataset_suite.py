@@ -12,6 +12,7 @@ import pytest
 from enoto import data
 from enoto.errors import EnotoError
 from enoto.generation import locomotion as generate
+from enoto.machine.cores import usable_cores
 
 # one pytest-xdist worker runs this file's tests, so its module fixture is built once (`make test`: --dist loadgroup)
 pytestmark = pytest.mark.xdist_group("dataset-suite")
@@ -229,7 +230,7 @@ def test_an_interrupted_make_leaves_no_file_and_restarts(tmp_path, monkeypatch):
     assert path.exists() and data.load(path).num_episodes >= 1
 
 
-@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="a one-core machine runs XLA on one thread anyway")
+@pytest.mark.skipif(len(usable_cores()) < 2, reason="a one-core machine runs XLA on one thread anyway")
 def test_data_make_runs_xla_on_one_core_whatever_the_machine_has(tmp_path):
     # XLA's thread count reaches a 256-wide behaviour run's numbers (docs/datasets.md), so the CLI
     # starts XLA on one core: the file is then the same on a 2-core and a 64-core machine

@@ -17,13 +17,12 @@ def usable_cores() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
-def one_core_before_xla() -> bool:
+def one_core_before_xla() -> None:
     """Pin this process to its first usable core if XLA's backend has not started yet, so that
-    its thread pool is one thread; True if the process now runs on one core. Where the backend
-    already runs (a library caller, a test process) nothing changes: its pool is already sized."""
+    its thread pool is one thread. Where the backend already runs (a library caller, a test
+    process) nothing changes: its pool is already sized."""
     from jax._src import xla_bridge
 
     cores = usable_cores()
     if len(cores) > 1 and hasattr(os, "sched_setaffinity") and not xla_bridge.backends_are_initialized():
         os.sched_setaffinity(0, {cores[0]})
-    return len(usable_cores()) == 1
